@@ -1,0 +1,31 @@
+# Everything runs inside .venv/ at the repository root; `make train` and `make test` create it on demand.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+ARGS ?=
+
+.PHONY: install train test test-slow bench bench-env sweep clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --upgrade pip
+	$(PY) -m pip install -e ".[dev]"
+	touch $(STAMP)
+
+train: $(STAMP)
+	$(PY) -m uav_snn_rl.train $(ARGS)
+
+test: $(STAMP)
+	$(PY) -m pytest $(ARGS)
+
+test-slow: $(STAMP)
+	$(PY) -m pytest -m slow $(ARGS)
+
+bench-env: $(STAMP)
+	$(PY) tools/bench_env.py $(ARGS)
+
+clean:
+	rm -rf $(VENV) outputs multirun .pytest_cache

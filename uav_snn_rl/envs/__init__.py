@@ -1,0 +1,38 @@
+"""The window-flight task: tensor dynamics, the TorchRL env and its transforms, the gymnasium adapter."""
+
+from __future__ import annotations
+
+import torch
+from torchrl.envs import Compose, TransformedEnv
+
+from uav_snn_rl.envs import dynamics
+from uav_snn_rl.envs.curriculum import WindowCurriculum
+from uav_snn_rl.envs.dynamics import EVENT_NAMES, TaskParams
+from uav_snn_rl.envs.torchrl_env import UAVWindowEnv
+from uav_snn_rl.envs.transforms import TanhActionScaling, TaskObservationNorm
+
+__all__ = [
+    "EVENT_NAMES",
+    "TaskParams",
+    "TanhActionScaling",
+    "TaskObservationNorm",
+    "UAVWindowEnv",
+    "WindowCurriculum",
+    "dynamics",
+    "make_env",
+]
+
+
+def make_env(
+    num_envs: int = 1,
+    window_size: float = 20.0,
+    seed: int | None = 0,
+    device: torch.device | str = "cpu",
+    **overrides,
+) -> TransformedEnv:
+    """The agent's view of the task: ``"observation"`` is the normalised 6-D observation and ``"action"``
+    the raw (unbounded) action ``u``; the env receives ``action_bound * tanh(u)``.
+    ``**overrides`` are :class:`TaskParams` fields (``dt``, ``v_max``, ``max_steps``, reward coefficients...).
+    """
+    base = UAVWindowEnv(num_envs=num_envs, device=device, window_size=window_size, seed=seed, **overrides)
+    return TransformedEnv(base, Compose(TaskObservationNorm(base.params), TanhActionScaling(base.params.action_bound)))
