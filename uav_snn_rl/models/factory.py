@@ -1,0 +1,80 @@
+"""Build the actor (``ProbabilisticActor``) and critic (``ValueOperator``) from a model config."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from tensordict.nn import InteractionType, TensorDictModule
+from torchrl.data import Unbounded
+from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
+
+from uav_snn_rl.models.spiking import AnnBody, GaussianPolicyHead, SpikingBody, ValueHead
+
+MODELS = ("snn", "ann")
+SPIKES_KEY = "actor_spikes"
+
+
+def _get(cfg: Any, name: str, default):
+    return getattr(cfg, name, default) if cfg is not None else default
+
+
+def make_body(cfg: Any, head_sizes, in_features: int = 6):
+    """A spiking (``cfg.name == "snn"``) or ANN body of the paper's shape; ``cfg`` may be None (paper defaults)."""
+    name = _get(cfg, "name", "snn")
+    if name not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}, got {name!r}")
+    common = dict(
+        in_features=in_features,
+        hidden=tuple(_get(cfg, "hidden", (256, 64))),
+        head_sizes=head_sizes,
+        init_std=_get(cfg, "init_std", 0.08),
+        init_bias=_get(cfg, "init_bias", 0.05),
+    )
+    if name == "ann":
+        return AnnBody(**common)
+    return SpikingBody(
+        **common,
+        num_steps=_get(cfg, "num_steps", 20),
+        beta=_get(cfg, "beta", 0.9),
+        threshold=_get(cfg, "threshold", 1.0),
+        surrogate_slope=_get(cfg, "surrogate_slope", 25.0),
+        backend=_get(cfg, "backend", "fused"),
+    )
+
+
+def make_actor(cfg: Any = None, action_dim: int = 3, action_bound: float = 0.7, in_features: int = 6,
+               obs_key: str = "observation") -> ProbabilisticActor:
+    """Gaussian policy over the raw action u ~ Normal(loc, scale); the sampled u's log-prob is stored as
+    ``"action_log_prob"``. A spiking actor also writes its per-layer spike counts to ``"actor_spikes"``."""
+    body = make_body(cfg, (action_dim, action_dim), in_features)
+    head = GaussianPolicyHead(body, action_dim, action_bound, squash_mean=_get(cfg, "squash_mean", True),
+                              min_std=_get(cfg, "min_std", 0.03), max_std=_get(cfg, "max_std", 1.0))
+    spiking = isinstance(body, SpikingBody)
+    out_keys = ["loc", "scale", SPIKES_KEY] if spiking else ["loc", "scale"]
+    module = TensorDictModule(_DropSpikes(head) if not spiking else head, in_keys=[obs_key], out_keys=out_keys)
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        spec=Unbounded(shape=(action_dim,)),
+        distribution_class=IndependentNormal,
+        distribution_kwargs={"tanh_loc": False},
+        return_log_prob=True,
+        default_interaction_type=InteractionType.RANDOM,
+    )
+
+
+def make_critic(cfg: Any = None, in_features: int = 6, obs_key: str = "observation") -> ValueOperator:
+    """State-value critic writing ``"state_value"`` (the value head's final membrane for the SNN)."""
+    return ValueOperator(ValueHead(make_body(cfg, (1,), in_features)), in_keys=[obs_key])
+
+
+class _DropSpikes(GaussianPolicyHead.__base__):  # nn.Module
+    """Adapter for bodies without spikes: returns (loc, scale) only."""
+
+    def __init__(self, head):
+        super().__init__()
+        self.head = head
+
+    def forward(self, obs):
+        loc, scale, _ = self.head(obs)
+        return loc, scale

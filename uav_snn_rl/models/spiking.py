@@ -1,0 +1,162 @@
+"""The paper's spiking actor and critic bodies (section 3.2), and their ANN twins (same shapes, same init).
+
+A body maps a ``[..., 6]`` observation to the final membranes of its output heads. Two backends compute the
+spiking body: ``"fused"`` (layer-by-layer, :mod:`uav_snn_rl.models.lif`) and ``"snntorch"`` (the reference
+implementation's step-by-step loop of ``snntorch.Leaky`` modules). Tests prove they agree in outputs and
+gradients; ``fused`` is the default because it is several times faster.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import snntorch as snn
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from uav_snn_rl.models.lif import lif_final_membrane, lif_over_time, make_spike_fn
+
+BACKENDS = ("fused", "snntorch")
+
+
+def init_linear(layer: nn.Linear, std: float, bias: float) -> nn.Linear:
+    nn.init.normal_(layer.weight, mean=0.0, std=std)
+    nn.init.constant_(layer.bias, bias)
+    return layer
+
+
+class SpikingBody(nn.Module):
+    """Linear+LIF hidden layers, then Linear+LIF output heads read out as their final membrane.
+
+    The observation is fed as the same input current at each of the ``num_steps`` internal steps.
+    ``forward`` returns ``(head membranes [..., sum(head sizes)], spike counts per hidden layer [..., L])``,
+    the counts summed over neurons and steps (the metrics issue reads them).
+    """
+
+    def __init__(
+        self,
+        in_features: int = 6,
+        hidden: Sequence[int] = (256, 64),
+        head_sizes: Sequence[int] = (3, 3),
+        num_steps: int = 20,
+        beta: float = 0.9,
+        threshold: float = 1.0,
+        surrogate_slope: float = 25.0,
+        init_std: float = 0.08,
+        init_bias: float = 0.05,
+        backend: str = "fused",
+    ):
+        super().__init__()
+        if backend not in BACKENDS:
+            raise ValueError(f"model.backend must be one of {BACKENDS}, got {backend!r}")
+        if num_steps < 1:
+            raise ValueError(f"model.num_steps must be >= 1, got {num_steps!r}")
+        if not 0 < beta <= 1:
+            raise ValueError(f"model.beta must lie in (0, 1], got {beta!r}")
+        self.num_steps, self.beta, self.threshold, self.backend = int(num_steps), float(beta), float(threshold), backend
+        self.head_sizes = tuple(int(h) for h in head_sizes)
+        sizes = [in_features, *hidden]
+        self.hidden = nn.ModuleList(init_linear(nn.Linear(a, b), init_std, init_bias) for a, b in zip(sizes, sizes[1:]))
+        self.heads = nn.ModuleList(init_linear(nn.Linear(sizes[-1], h), init_std, init_bias) for h in self.head_sizes)
+        self.spike_fn = make_spike_fn(surrogate_slope)
+        # snnTorch neurons for the reference backend (stateless use: membranes are passed explicitly)
+        self._leaky = nn.ModuleList(
+            snn.Leaky(beta=beta, threshold=threshold, spike_grad=self.spike_fn, init_hidden=False)
+            for _ in range(len(self.hidden) + len(self.heads))
+        )
+
+    @property
+    def num_hidden_neurons(self) -> tuple[int, ...]:
+        return tuple(layer.out_features for layer in self.hidden)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.backend == "snntorch":
+            return self._forward_snntorch(obs)
+        return self._forward_fused(obs)
+
+    def _forward_fused(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        counts = []
+        # first layer: the input is constant over the T steps, so its current is computed once
+        spikes, _ = lif_over_time(self.hidden[0](obs), self.num_steps, self.beta, self.threshold,
+                                  self.spike_fn, constant_input=True)
+        counts.append(spikes.sum(dim=(0, -1)))
+        for layer in self.hidden[1:]:
+            spikes, _ = lif_over_time(layer(spikes), self.num_steps, self.beta, self.threshold, self.spike_fn)
+            counts.append(spikes.sum(dim=(0, -1)))
+        mems = [lif_final_membrane(head(spikes), self.beta, self.threshold) for head in self.heads]
+        return torch.cat(mems, dim=-1), torch.stack(counts, dim=-1)
+
+    def _forward_snntorch(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        n_hidden = len(self.hidden)
+        mems = [lif.init_leaky() for lif in self._leaky]
+        counts = [obs.new_zeros(obs.shape[:-1]) for _ in range(n_hidden)]
+        head_mems = [None] * len(self.heads)
+        for _ in range(self.num_steps):
+            x = obs
+            for i, layer in enumerate(self.hidden):
+                x, mems[i] = self._leaky[i](layer(x), mems[i])
+                counts[i] = counts[i] + x.sum(-1)
+            for j, head in enumerate(self.heads):
+                _, mems[n_hidden + j] = self._leaky[n_hidden + j](head(x), mems[n_hidden + j])
+                head_mems[j] = mems[n_hidden + j]
+        return torch.cat(head_mems, dim=-1), torch.stack(counts, dim=-1)
+
+
+class AnnBody(nn.Module):
+    """The ANN baseline: the same layers and init with ReLU activations; heads are plain linear read-outs."""
+
+    def __init__(self, in_features: int = 6, hidden: Sequence[int] = (256, 64), head_sizes: Sequence[int] = (3, 3),
+                 init_std: float = 0.08, init_bias: float = 0.05, **_ignored):
+        super().__init__()
+        self.head_sizes = tuple(int(h) for h in head_sizes)
+        sizes = [in_features, *hidden]
+        self.hidden = nn.ModuleList(init_linear(nn.Linear(a, b), init_std, init_bias) for a, b in zip(sizes, sizes[1:]))
+        self.heads = nn.ModuleList(init_linear(nn.Linear(sizes[-1], h), init_std, init_bias) for h in self.head_sizes)
+
+    @property
+    def num_hidden_neurons(self) -> tuple[int, ...]:
+        return tuple(layer.out_features for layer in self.hidden)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = obs
+        for layer in self.hidden:
+            x = F.relu(layer(x))
+        out = torch.cat([head(x) for head in self.heads], dim=-1)
+        return out, obs.new_zeros((*obs.shape[:-1], 0))
+
+
+class GaussianPolicyHead(nn.Module):
+    """Body -> (loc, scale, spikes). loc = b*tanh(m_mu) (or m_mu unsquashed), scale = softplus(m_sigma) + 0.03.
+
+    As the reference implementation, NaN in loc/scale maps to a safe value and scale is clamped to
+    [min_std, max_std].
+    """
+
+    def __init__(self, body: nn.Module, action_dim: int = 3, action_bound: float = 0.7, squash_mean: bool = True,
+                 min_std: float = 0.03, max_std: float = 1.0):
+        super().__init__()
+        self.body, self.action_dim, self.action_bound = body, action_dim, float(action_bound)
+        self.squash_mean, self.min_std, self.max_std = bool(squash_mean), float(min_std), float(max_std)
+
+    def forward(self, obs: torch.Tensor):
+        out, spikes = self.body(obs)
+        m_mu, m_sigma = out[..., : self.action_dim], out[..., self.action_dim:]
+        b = self.action_bound
+        loc = b * torch.tanh(m_mu) if self.squash_mean else m_mu
+        scale = F.softplus(m_sigma) + self.min_std
+        loc = torch.nan_to_num(loc, nan=0.0, posinf=b, neginf=-b)
+        scale = torch.nan_to_num(scale, nan=0.1, posinf=self.max_std, neginf=0.1).clamp(self.min_std, self.max_std)
+        return loc, scale, spikes
+
+
+class ValueHead(nn.Module):
+    """Body -> state value (the final membrane of the value head)."""
+
+    def __init__(self, body: nn.Module):
+        super().__init__()
+        self.body = body
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        out, _ = self.body(obs)
+        return out

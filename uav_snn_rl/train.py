@@ -1,0 +1,62 @@
+"""``uav-snn-train`` / ``python -m uav_snn_rl.train``: Hydra entry point of the trainer.
+
+Examples::
+
+    uav-snn-train                                   # the paper protocol (3000 episodes, seed 7)
+    uav-snn-train seed=3 train.episodes=50 logger=csv hydra.run.dir=runs/try
+    uav-snn-train hydra.run.dir=runs/try resume=true   # continue a killed run
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from uav_snn_rl.training.config import ConfigError, register_configs, validate
+
+CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
+register_configs()
+
+
+def run(cfg: DictConfig, run_dir: str) -> dict:
+    from uav_snn_rl.training.trainer import Trainer
+
+    validate(cfg)
+    trainer = Trainer(cfg, run_dir)
+    summary = trainer.run()
+    print_summary(summary, run_dir)
+    return summary
+
+
+def print_summary(s: dict, run_dir: str) -> None:
+    print(f"\nTraining summary ({run_dir})")
+    print(f"  episodes            : {s['episodes']}")
+    if s.get("episodes"):
+        print(f"  full successes      : {s['successes']}  ({100 * s['success_rate']:.2f}%)")
+        print(f"  mean reward         : {s['mean_reward']:.2f}")
+        print(f"  mean windows passed : {s['mean_windows_passed']:.2f}")
+        print(f"  mean episode length : {s['mean_steps']:.2f} steps")
+    print(f"  wall time           : {s['wall_time_s']:.1f} s")
+
+
+@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
+def _main(cfg: DictConfig) -> None:
+    from uav_snn_rl.training.checkpoint import CheckpointError
+
+    try:
+        run(cfg, HydraConfig.get().runtime.output_dir)
+    except (ConfigError, CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+def main() -> None:
+    _main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,312 @@
+"""The training loop, the TorchRL way: collector -> returns -> ClipPPOLoss -> two optimisers.
+
+Read it top to bottom: :func:`build` makes the pieces from a config, :class:`Trainer.run` is the loop.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import signal
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+from torchrl.objectives import ClipPPOLoss
+
+from uav_snn_rl.envs import WindowCurriculum, make_env
+from uav_snn_rl.envs.dynamics import EVENT_NAMES, TaskParams
+from uav_snn_rl.models import make_actor, make_critic
+from uav_snn_rl.objectives import MonteCarloReturn
+from uav_snn_rl.training import checkpoint as ckpt
+from uav_snn_rl.training.collectors import EpisodeCollector
+from uav_snn_rl.training.logging import EpisodeLog, MetricsLogger
+
+TASK_FIELDS = {f for f in TaskParams.__dataclass_fields__}
+
+
+def task_params(env_cfg) -> TaskParams:
+    values = {k: v for k, v in OmegaConf.to_container(env_cfg, resolve=True).items() if k in TASK_FIELDS}
+    return TaskParams(**values)
+
+
+def curriculum_of(cfg) -> WindowCurriculum:
+    c = cfg.curriculum
+    return WindowCurriculum(start=c.start, end=cfg.env.window_size, warmup=c.warmup, enabled=c.enabled)
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def maybe_compile(module: torch.nn.Module, enabled: bool) -> None:
+    """Compile a network body's forward in place (its state_dict keys stay the same)."""
+    if enabled:
+        module.forward = torch.compile(module.forward, dynamic=True)
+
+
+@dataclass
+class Parts:
+    env: object
+    actor: object
+    critic: object
+    returns: MonteCarloReturn
+    loss: ClipPPOLoss
+    opt_actor: torch.optim.Optimizer
+    opt_critic: torch.optim.Optimizer
+    curriculum: WindowCurriculum
+
+
+def build(cfg) -> Parts:
+    params = task_params(cfg.env)
+    curriculum = curriculum_of(cfg)
+    env = make_env(num_envs=cfg.collector.num_envs, window_size=curriculum.size(0), seed=cfg.seed,
+                   device=cfg.env.device, params=params)
+    actor = make_actor(cfg.model, action_bound=params.action_bound)
+    critic = make_critic(cfg.model)
+    maybe_compile(actor.module[0].module.body, cfg.model.compile)
+    maybe_compile(critic.module.body, cfg.model.compile)
+    a = cfg.algorithm
+    returns = MonteCarloReturn(gamma=a.gamma, value_network=critic, batch_cut=a.batch_cut,
+                               average_adv=a.normalize_advantage)
+    loss = ClipPPOLoss(actor, critic, clip_epsilon=a.clip_epsilon, entropy_bonus=a.entropy_coeff > 0,
+                       entropy_coeff=a.entropy_coeff, critic_coeff=a.critic_coeff, loss_critic_type="l2",
+                       normalize_advantage=False)
+    opt_actor = torch.optim.Adam(actor.parameters(), lr=a.actor_lr)
+    opt_critic = torch.optim.Adam(critic.parameters(), lr=a.critic_lr)
+    return Parts(env, actor, critic, returns, loss, opt_actor, opt_critic, curriculum)
+
+
+def episode_rows(batch, start_episode: int, wall_time: float) -> list[dict]:
+    """The finished episodes of a collected batch, as ``episodes.csv`` rows."""
+    nxt = batch.get("next")
+    done = nxt.get("done").squeeze(-1)
+    if not bool(done.any()):
+        return []
+    ends = nxt[done]
+    rows = []
+    for i in range(ends.shape[0]):
+        rows.append({
+            "episode": start_episode + i + 1,
+            "reward": round(float(ends["episode_reward"][i]), 4),
+            "steps": int(ends["step_count"][i]),
+            "windows_passed": int(ends["passed_windows"][i]),
+            "success": int(bool(ends["success"][i])),
+            "window_size": round(float(ends["window_size"][i, 0]), 4),
+            "event": EVENT_NAMES[int(ends["event"][i])],
+            "wall_time": round(wall_time, 3),
+        })
+    return rows
+
+
+class Trainer:
+    def __init__(self, cfg, run_dir: str | Path):
+        self.cfg, self.run_dir = cfg, Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        (self.run_dir / "checkpoints").mkdir(exist_ok=True)
+        if cfg.train.threads:
+            torch.set_num_threads(cfg.train.threads)
+        seed_everything(cfg.seed)
+        self.parts = build(cfg)
+        self.episode = 0  # finished episodes
+        self.frames = 0
+        self.updates = 0
+        self.elapsed = 0.0  # training wall time, summed over resumed segments
+        self.run_id = None
+        self._stop_signal = None
+        self._resume_from = self._resume_path()
+        if self._resume_from is not None:
+            self._load(self._resume_from)
+
+    # ------------------------------------------------------------------------------ checkpoints
+    def _resume_path(self) -> Path | None:
+        r = self.cfg.resume
+        if r is False or r is None or (isinstance(r, str) and r.lower() in ("false", "")):
+            return None
+        if r is True or (isinstance(r, str) and r.lower() == "true"):
+            path = self.run_dir / "checkpoints" / "last.pt"
+            if not path.exists():
+                raise ckpt.CheckpointError(f"resume=true but there is no checkpoint {str(path)!r} in this run dir")
+            return path
+        return Path(str(r))
+
+    def state(self) -> dict:
+        p = self.parts
+        return {
+            "actor": p.actor.state_dict(),
+            "critic": p.critic.state_dict(),
+            "opt_actor": p.opt_actor.state_dict(),
+            "opt_critic": p.opt_critic.state_dict(),
+            "episode": self.episode,
+            "frames": self.frames,
+            "updates": self.updates,
+            "elapsed": self.elapsed,
+            "env": p.env.base_env.get_task_state(),
+            "rng": ckpt.rng_states(),
+            "run_id": self.run_id,
+            "config": OmegaConf.to_container(self.cfg, resolve=True),
+            "model_config": OmegaConf.to_container(self.cfg.model, resolve=True),
+            "env_config": OmegaConf.to_container(self.cfg.env, resolve=True),
+        }
+
+    def save(self, name: str = "last.pt") -> Path:
+        path = self.run_dir / "checkpoints" / name
+        ckpt.save_checkpoint(path, self.state())
+        return path
+
+    def _load(self, path: Path) -> None:
+        data = ckpt.load_checkpoint(path)
+        mine = OmegaConf.to_container(self.cfg, resolve=True)
+        theirs = data.get("config", {})
+        for section in ("model", "env", "algorithm", "collector", "curriculum"):
+            if theirs.get(section) != mine.get(section):
+                diff = sorted(k for k in set(mine[section]) | set(theirs.get(section, {}))
+                              if mine[section].get(k) != theirs.get(section, {}).get(k))
+                raise ckpt.CheckpointError(
+                    f"checkpoint {str(path)!r} was made with another config: {section}.{diff[0]} is "
+                    f"{theirs.get(section, {}).get(diff[0])!r} there, {mine[section].get(diff[0])!r} here")
+        p = self.parts
+        ckpt.load_state_checked(p.actor, data["actor"], "actor", path)
+        ckpt.load_state_checked(p.critic, data["critic"], "critic", path)
+        p.opt_actor.load_state_dict(data["opt_actor"])
+        p.opt_critic.load_state_dict(data["opt_critic"])
+        p.env.base_env.set_task_state(data["env"])
+        ckpt.set_rng_states(data["rng"])
+        self.episode, self.frames, self.updates = data["episode"], data["frames"], data["updates"]
+        self.elapsed, self.run_id = data["elapsed"], data.get("run_id")
+
+    def _on_signal(self, signum, frame):
+        self._stop_signal = signum
+
+    # ------------------------------------------------------------------------------------ update
+    def update(self, batch) -> dict:
+        p, a = self.parts, self.cfg.algorithm
+        p.returns(batch)
+        flat = batch.reshape(-1)
+        if "mc_valid" in flat.keys():
+            flat = flat[flat.get("mc_valid")]
+        n = flat.shape[0]
+        mb = a.minibatch_size if 0 < a.minibatch_size < n else n
+        stats = []
+        for _ in range(a.epochs):
+            order = torch.randperm(n) if mb < n else torch.arange(n)
+            for start in range(0, n - mb + 1, mb):
+                out = p.loss(flat[order[start:start + mb]])
+                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+                p.opt_actor.zero_grad(set_to_none=True)
+                p.opt_critic.zero_grad(set_to_none=True)
+                total.backward()
+                gn_a = torch.nn.utils.clip_grad_norm_(p.actor.parameters(), a.max_grad_norm)
+                gn_c = torch.nn.utils.clip_grad_norm_(p.critic.parameters(), a.max_grad_norm)
+                p.opt_actor.step()
+                p.opt_critic.step()
+                stats.append(torch.stack([out["loss_objective"].detach(), out["loss_critic"].detach(),
+                                          out.get("loss_entropy", torch.zeros(())).detach(),
+                                          out["kl_approx"].detach(), out["clip_fraction"].detach(),
+                                          out["explained_variance"].detach().reshape(()),
+                                          out["entropy"].detach() if "entropy" in out.keys() else torch.zeros(()),
+                                          gn_a.detach(), gn_c.detach()]))
+        s = torch.stack(stats).mean(0).tolist()
+        self.updates += 1
+        return {"loss/objective": s[0], "loss/critic": s[1], "loss/entropy": s[2], "train/approx_kl": s[3],
+                "train/clipfrac": s[4], "train/explained_variance": s[5], "train/entropy": s[6],
+                "train/grad_norm_actor": s[7], "train/grad_norm_critic": s[8]}
+
+    # ---------------------------------------------------------------------------------------- loop
+    def run(self) -> dict:
+        cfg, p = self.cfg, self.parts
+        total = cfg.train.episodes
+        logger = MetricsLogger(cfg.logger.name, self.run_dir, OmegaConf.to_container(cfg, resolve=True),
+                               project=cfg.logger.project, mode=cfg.logger.mode, group=cfg.logger.group,
+                               run_id=self.run_id)
+        self.run_id = logger.run_id
+        log = EpisodeLog(self.run_dir / "episodes.csv", keep_first=self.episode if self._resume_from else None)
+        collector = EpisodeCollector(p.env, p.actor, p.curriculum.size, start_episode=self.episode,
+                                     total_episodes=total)
+        old_handlers = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        recent = deque(maxlen=100)
+        bar = None
+        if cfg.train.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, initial=self.episode, desc="train", unit="ep", dynamic_ncols=True)
+        t_segment = time.perf_counter() - self.elapsed
+        try:
+            while self.episode < total:
+                t0 = time.perf_counter()
+                batch = collector.collect_one()
+                t_collect = time.perf_counter() - t0
+                steps = batch.numel()
+                self.frames += steps
+                rows = episode_rows(batch, self.episode, time.perf_counter() - t_segment)
+                metrics = {}
+                t1 = time.perf_counter()
+                if steps >= cfg.algorithm.min_update_steps:
+                    metrics.update(self.update(batch))
+                t_update = time.perf_counter() - t1
+                for row in rows:
+                    log.write(row)
+                    recent.append(row["success"])
+                self.episode += len(rows)
+                self.elapsed = time.perf_counter() - t_segment
+                if rows:
+                    last = rows[-1]
+                    metrics.update({"train/reward": last["reward"], "train/episode_length": last["steps"],
+                                    "train/windows_passed": last["windows_passed"],
+                                    "train/success_rate": sum(recent) / len(recent),
+                                    "train/window_size": last["window_size"], "train/frames": self.frames,
+                                    "time/collect": t_collect, "time/update": t_update,
+                                    "time/elapsed": self.elapsed})
+                    logger.log(metrics, step=self.episode)
+                if bar is not None:
+                    bar.update(len(rows))
+                    if rows:
+                        bar.set_postfix(success=f"{sum(recent) / len(recent):.0%}", reward=f"{rows[-1]['reward']:.0f}",
+                                        w=f"{rows[-1]['window_size']:.1f}")
+                if self.episode % cfg.train.checkpoint_every == 0 or self._stop_signal is not None:
+                    self.save()
+                if self._stop_signal is not None:
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+            for s, h in old_handlers.items():
+                signal.signal(s, h)
+            log.close()
+        interrupted = self._stop_signal is not None
+        self.save()
+        if not interrupted:
+            self.save("final.pt")
+        summary = summarize_episodes(self.run_dir / "episodes.csv")
+        summary.update({"wall_time_s": round(self.elapsed, 2), "frames": self.frames, "interrupted": interrupted})
+        logger.summary(summary)
+        logger.close()
+        if interrupted:
+            raise KeyboardInterrupt(f"stopped by signal {self._stop_signal}; resume with resume=true")
+        return summary
+
+
+def summarize_episodes(path: str | Path) -> dict:
+    """The paper's overall figures from an ``episodes.csv``."""
+    import csv
+
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return {"episodes": 0}
+    n = len(rows)
+    succ = sum(int(r["success"]) for r in rows)
+    return {
+        "episodes": n,
+        "successes": succ,
+        "success_rate": succ / n,
+        "mean_reward": sum(float(r["reward"]) for r in rows) / n,
+        "mean_steps": sum(int(r["steps"]) for r in rows) / n,
+        "mean_windows_passed": sum(int(r["windows_passed"]) for r in rows) / n,
+    }
