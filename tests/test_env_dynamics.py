@@ -139,16 +139,18 @@ class TorchRLRunner:
     def __init__(self, **overrides):
         self.env = UAVWindowEnv(num_envs=1, seed=0, **overrides)
 
-    def reset(self, state, window=20.0, steps=0):
+    def reset(self, state, window=20.0, steps=0, target=0, passed=0):
         self.env.set_window_size(window)
         self.env.reset()
         saved = self.env.get_task_state()
         ts = saved["task_state"]
+        assert int(ts["target"][0]) == 0 and int(ts["passed"][0]) == 0 and int(ts["steps"][0]) == 0
+        assert ts["window"][0].tolist() == [window, window]
         ts["pos"][0] = torch.tensor(state[:3], dtype=torch.float32)
         ts["vel"][0] = torch.tensor(state[3:], dtype=torch.float32)
         ts["steps"][0] = steps
-        assert int(ts["target"][0]) == 0 and int(ts["passed"][0]) == 0
-        assert ts["window"][0].tolist() == [window, window]
+        ts["target"][0] = target
+        ts["passed"][0] = passed
         self.env.set_task_state(saved)
 
     def step(self, action):
@@ -390,6 +392,28 @@ def test_timeout_step_with_window_pass_torchrl_preset_steps():
     assert out["steps"] == 220
     assert out["reward"] == pytest.approx(r_ref, abs=1e-5)
     assert out["reward"] == pytest.approx(-0.1 + 40 + 0.25 * 0.75 + 0.3, abs=1e-5)
+
+
+@pytest.mark.parametrize(
+    "start, target, event",
+    [
+        ([59.5, 61.0, 50, 1.0, 0, 0], 0, "missed_window"),
+        ([40, 50, 99.5, 0, 0, 3.0], 0, "out_of_bounds"),
+        ([79.5, 50, 50, 1.0, 0, 0], 2, "success"),
+    ],
+)
+def test_termination_on_step_220_is_not_a_timeout(start, target, event):
+    runner = TorchRLRunner()
+    runner.reset(start, steps=219, target=target, passed=target)
+    out = runner.step([0, 0, 0])
+    ref, r_ref, terms, term, trunc, ref_event = ref_step(RefState(start, steps=219, target=target, passed=target),
+                                                         [0, 0, 0])
+    assert (term, trunc, ref_event) == (True, False, event) and "timeout" not in terms
+    assert out["terminated"] and not out["truncated"] and out["event"] == event
+    assert out["steps"] == 220
+    assert out["reward"] == pytest.approx(r_ref, abs=1e-4)
+    if event == "success":
+        assert out["passed"] == 3 and out["reward"] > 349.0
 
 
 def test_corridor_bonus_and_alignment_hand_checked(runner_cls):

@@ -179,8 +179,8 @@ def random_case(rng, n_steps):
     return np.asarray(start, dtype=np.float32), actions.astype(np.float32)
 
 
-def run_gym(start, actions, window=20.0):
-    env = gymnasium.make("UAVWindow-v0")
+def run_gym(start, actions, window=20.0, **overrides):
+    env = gymnasium.make("UAVWindow-v0", **overrides)
     obs, _ = env.reset(options={"state": start.tolist(), "window_size": window})
     rows = []
     for a in actions:
@@ -211,13 +211,13 @@ def test_torchrl_single_env_matches_gym_exactly(case_seed):
 
 
 def test_torchrl_single_env_matches_gym_on_timeout():
-    # tiny random actions around zero: the episode runs the full 220 steps
+    # tiny random actions around zero: the episode runs to the step limit (shortened to 80 on both sides)
     rng = np.random.default_rng(11)
     start = np.array([30, 50, 50, 0, 0, 0], dtype=np.float32)
-    actions = (rng.normal(0, 0.02, size=(220, 3))).astype(np.float32)
-    rows = run_gym(start, actions)
-    assert len(rows) == 220 and rows[-1][3] and rows[-1][4] == "timeout"
-    env = UAVWindowEnv(num_envs=1, seed=0)
+    actions = (rng.normal(0, 0.02, size=(80, 3))).astype(np.float32)
+    rows = run_gym(start, actions, max_steps=80)
+    assert len(rows) == 80 and rows[-1][3] and rows[-1][4] == "timeout"
+    env = UAVWindowEnv(num_envs=1, seed=0, max_steps=80)
     env.reset()
     set_states(env, start[None])
     total = 0.0

@@ -141,7 +141,8 @@ def reset_state(window: torch.Tensor, params: TaskParams, generator: torch.Gener
     pos[:, 2] = (params.window_center_z + params.start_pos_std * noise[:, 1]).clamp(0.0, params.box)
     vel = params.start_vel_std * noise[:, 2:5]
     zeros = torch.zeros(batch, dtype=torch.int64, device=device)
-    return TaskState(pos, vel, zeros, zeros.clone(), zeros.clone(), window.to(torch.float32))
+    # a copy: the caller's buffer (the env's next-episode window) must not alias the running episodes'
+    return TaskState(pos, vel, zeros, zeros.clone(), zeros.clone(), window.to(torch.float32).clone())
 
 
 def state_from_vector(vec: torch.Tensor, window: torch.Tensor) -> TaskState:
@@ -149,7 +150,7 @@ def state_from_vector(vec: torch.Tensor, window: torch.Tensor) -> TaskState:
     zeros = torch.zeros(vec.shape[0], dtype=torch.int64, device=vec.device)
     vec = vec.to(torch.float32)
     return TaskState(vec[:, :3].clone(), vec[:, 3:].clone(), zeros, zeros.clone(), zeros.clone(),
-                     window.to(torch.float32))
+                     window.to(torch.float32).clone())
 
 
 def target_plane(target: torch.Tensor, params: TaskParams) -> torch.Tensor:

@@ -8,8 +8,10 @@ snnTorch's update for one step, with membrane ``U`` and input current ``I``::
 
 The functions here run a whole layer over all T steps at once (the layer-by-layer schedule: layer l's spikes
 for every step are known before layer l+1 starts, because nothing feeds back). That turns T small matmuls
-per layer into one, and computes the first layer's constant input current once. The membrane state is a
-local variable -- never snnTorch's process-global hidden state.
+per layer into one, and computes the first layer's constant input current once. Since ``reset_t`` is the
+forward value of ``S_{t-1}``, it is taken from the previous spike instead of being recomputed. Without
+gradient (collection, evaluation) the surrogate is skipped entirely. The membrane state is a local
+variable -- never snnTorch's process-global hidden state.
 """
 
 from __future__ import annotations
@@ -18,9 +20,34 @@ import torch
 from snntorch import surrogate
 
 
-def make_spike_fn(slope: float = 25.0):
-    """snnTorch's own fast-sigmoid surrogate (forward: Heaviside of ``U - thr`` > 0)."""
+def snntorch_spike_fn(slope: float = 25.0):
+    """snnTorch's own fast-sigmoid surrogate: forward ``x > 0``, backward ``1 / (slope*|x| + 1)^2``."""
     return surrogate.fast_sigmoid(slope=slope)
+
+
+def compilable_spike_fn(slope: float = 25.0):
+    """The same surrogate as a straight-through expression, for ``torch.compile`` (snnTorch's
+    ``autograd.Function`` keeps ``slope`` on ``ctx``, which dynamic-shape compilation rejects).
+
+    Forward: ``x > 0`` exactly. Backward: the gradient of ``x / (1 + slope*|x|)``, i.e.
+    ``1 / (slope*|x| + 1)^2`` up to float rounding (a test checks it against snnTorch's).
+    """
+    slope = float(slope)
+
+    def spike(x: torch.Tensor) -> torch.Tensor:
+        soft = x / (1.0 + slope * x.abs())
+        return (x > 0).to(x.dtype) + (soft - soft.detach())
+
+    return spike
+
+
+def _membrane_step(mem: torch.Tensor, cur: torch.Tensor, reset: torch.Tensor | None, beta: float,
+                   threshold: float) -> torch.Tensor:
+    # the same operations in the same order as snnTorch: (beta * U + I) - reset * thr
+    mem = beta * mem + cur
+    if reset is not None:
+        mem = mem - (reset if threshold == 1.0 else reset * threshold)
+    return mem
 
 
 def lif_over_time(
@@ -40,14 +67,19 @@ def lif_over_time(
         ``(spikes [T, ..., N], final membrane [..., N])``.
     """
     beta = min(max(float(beta), 0.0), 1.0)
-    first = current if constant_input else current[0]
-    mem = torch.zeros_like(first)
+    grad = torch.is_grad_enabled() and current.requires_grad
+    mem = torch.zeros_like(current if constant_input else current[0])
+    reset = None  # U_0 = 0 is below threshold: no reset on the first step
     spikes = []
     for t in range(num_steps):
-        cur = current if constant_input else current[t]
-        reset = (mem - threshold > 0).to(mem.dtype)  # == H(U_{t-1} - thr), no gradient (as snnTorch's detach)
-        mem = beta * mem + cur - reset * threshold
-        spikes.append(spike_fn(mem - threshold))
+        mem = _membrane_step(mem, current if constant_input else current[t], reset, beta, threshold)
+        if grad:
+            spk = spike_fn(mem - threshold)
+            reset = spk.detach()
+        else:
+            spk = (mem - threshold > 0).to(mem.dtype)
+            reset = spk
+        spikes.append(spk)
     return torch.stack(spikes, dim=0), mem
 
 
@@ -58,7 +90,8 @@ def lif_final_membrane(current: torch.Tensor, beta: float, threshold: float) -> 
     """
     beta = min(max(float(beta), 0.0), 1.0)
     mem = torch.zeros_like(current[0])
+    reset = None
     for t in range(current.shape[0]):
-        reset = (mem - threshold > 0).to(mem.dtype)
-        mem = beta * mem + current[t] - reset * threshold
+        mem = _membrane_step(mem, current[t], reset, beta, threshold)
+        reset = (mem.detach() - threshold > 0).to(mem.dtype)
     return mem

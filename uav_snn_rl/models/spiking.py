@@ -15,7 +15,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from uav_snn_rl.models.lif import lif_final_membrane, lif_over_time, make_spike_fn
+from uav_snn_rl.models.lif import compilable_spike_fn, lif_final_membrane, lif_over_time, snntorch_spike_fn
 
 BACKENDS = ("fused", "snntorch")
 
@@ -59,16 +59,21 @@ class SpikingBody(nn.Module):
         sizes = [in_features, *hidden]
         self.hidden = nn.ModuleList(init_linear(nn.Linear(a, b), init_std, init_bias) for a, b in zip(sizes, sizes[1:]))
         self.heads = nn.ModuleList(init_linear(nn.Linear(sizes[-1], h), init_std, init_bias) for h in self.head_sizes)
-        self.spike_fn = make_spike_fn(surrogate_slope)
+        self.surrogate_slope = float(surrogate_slope)
+        self.spike_fn = snntorch_spike_fn(surrogate_slope)
         # snnTorch neurons for the reference backend (stateless use: membranes are passed explicitly)
         self._leaky = nn.ModuleList(
-            snn.Leaky(beta=beta, threshold=threshold, spike_grad=self.spike_fn, init_hidden=False)
+            snn.Leaky(beta=beta, threshold=threshold, spike_grad=snntorch_spike_fn(surrogate_slope), init_hidden=False)
             for _ in range(len(self.hidden) + len(self.heads))
         )
 
     @property
     def num_hidden_neurons(self) -> tuple[int, ...]:
         return tuple(layer.out_features for layer in self.hidden)
+
+    def use_compilable_surrogate(self) -> None:
+        """Switch the fused backend to the straight-through surrogate before ``torch.compile``."""
+        self.spike_fn = compilable_spike_fn(self.surrogate_slope)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if self.backend == "snntorch":
@@ -84,8 +89,14 @@ class SpikingBody(nn.Module):
         for layer in self.hidden[1:]:
             spikes, _ = lif_over_time(layer(spikes), self.num_steps, self.beta, self.threshold, self.spike_fn)
             counts.append(spikes.sum(dim=(0, -1)))
-        mems = [lif_final_membrane(head(spikes), self.beta, self.threshold) for head in self.heads]
-        return torch.cat(mems, dim=-1), torch.stack(counts, dim=-1)
+        # all output heads read the same spikes: one matmul and one membrane loop for all their neurons
+        if len(self.heads) == 1:
+            head_current = self.heads[0](spikes)
+        else:
+            weight = torch.cat([h.weight for h in self.heads], dim=0)
+            bias = torch.cat([h.bias for h in self.heads], dim=0)
+            head_current = F.linear(spikes, weight, bias)
+        return lif_final_membrane(head_current, self.beta, self.threshold), torch.stack(counts, dim=-1)
 
     def _forward_snntorch(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         n_hidden = len(self.hidden)

@@ -48,6 +48,8 @@ def seed_everything(seed: int) -> None:
 def maybe_compile(module: torch.nn.Module, enabled: bool) -> None:
     """Compile a network body's forward in place (its state_dict keys stay the same)."""
     if enabled:
+        if hasattr(module, "use_compilable_surrogate"):
+            module.use_compilable_surrogate()
         module.forward = torch.compile(module.forward, dynamic=True)
 
 
