@@ -54,9 +54,11 @@ class MetricsLogger:
             os.environ.setdefault("WANDB_SILENT", "true")
             if mode == "offline":
                 os.environ["WANDB_MODE"] = "offline"
+            import secrets
+
             import wandb
 
-            self.run_id = run_id or wandb.util.generate_id()
+            self.run_id = run_id or secrets.token_hex(4)
             self._wandb = wandb.init(project=project, dir=str(self.run_dir), config=config, mode=mode, group=group,
                                      id=self.run_id, resume="allow", reinit="finish_previous")
         elif name == "csv":
