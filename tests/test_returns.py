@@ -1,0 +1,85 @@
+"""Monte Carlo returns, batch cuts and advantage normalisation, against hand-computed figures."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+
+from uav_snn_rl.objectives import MonteCarloReturn, discounted_returns, normalize_advantage
+
+
+def test_discounted_returns_restart_after_done():
+    r = torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0]).reshape(1, 5, 1)
+    d = torch.tensor([False, True, False, False, True]).reshape(1, 5, 1)
+    out = discounted_returns(r, d, 0.5).flatten().tolist()
+    assert out == pytest.approx([1 + 0.5 * 2, 2, 3 + 0.5 * 4 + 0.25 * 5, 4 + 0.5 * 5, 5])
+
+
+def test_paper_return_matches_reference_loop():
+    torch.manual_seed(0)
+    rewards = torch.randn(40)
+    expected, running = [], 0.0
+    for rew in reversed(rewards.tolist()):  # the reference implementation's compute_returns
+        running = rew + 0.99 * running
+        expected.append(running)
+    expected.reverse()
+    done = torch.zeros(1, 40, 1, dtype=torch.bool)
+    done[0, -1] = True
+    out = discounted_returns(rewards.reshape(1, 40, 1), done, 0.99).flatten()
+    torch.testing.assert_close(out, torch.tensor(expected), rtol=1e-5, atol=1e-4)
+
+
+class ConstValue(torch.nn.Module):
+    def __init__(self, v):
+        super().__init__()
+        self.v = v
+
+    def forward(self, obs):
+        return torch.full((*obs.shape[:-1], 1), self.v)
+
+
+def batch(done_last: bool):
+    T = 4
+    done = torch.zeros(1, T, 1, dtype=torch.bool)
+    done[0, 1] = True
+    done[0, -1] = done_last
+    return TensorDict({
+        "observation": torch.zeros(1, T, 2),
+        "next": {"observation": torch.zeros(1, T, 2), "reward": torch.ones(1, T, 1), "done": done,
+                 "terminated": done.clone()},
+    }, [1, T])
+
+
+def critic(v=10.0):
+    return TensorDictModule(ConstValue(v), in_keys=["observation"], out_keys=["state_value"])
+
+
+def test_bootstrap_at_batch_cut():
+    td = batch(done_last=False)
+    MonteCarloReturn(gamma=0.5, value_network=critic(), batch_cut="bootstrap", average_adv=False)(td)
+    # steps 2,3 form an unfinished tail: R3 = 1 + 0.5*V = 6, R2 = 1 + 0.5*6 = 4
+    assert td["value_target"].flatten().tolist() == pytest.approx([1.5, 1.0, 4.0, 6.0])
+    assert td["advantage"].flatten().tolist() == pytest.approx([-8.5, -9.0, -6.0, -4.0])
+
+
+def test_drop_at_batch_cut_marks_tail_invalid():
+    td = batch(done_last=False)
+    MonteCarloReturn(gamma=0.5, value_network=critic(), batch_cut="drop", average_adv=False)(td)
+    assert td["mc_valid"].flatten().tolist() == [True, True, False, False]
+    assert td["value_target"].flatten().tolist() == pytest.approx([1.5, 1.0, 1.5, 1.0])
+
+
+def test_normalisation_population_std_and_centring_only():
+    adv = torch.tensor([1.0, 2.0, 3.0, 4.0])
+    out = normalize_advantage(adv)
+    std = torch.tensor(1.25).sqrt()  # population std of 1..4
+    torch.testing.assert_close(out, (adv - 2.5) / (std + 1e-8))
+    flat = torch.full((5,), 3.0) + torch.tensor([0, 1e-8, 0, 0, 0])
+    assert torch.equal(normalize_advantage(flat), flat - flat.mean())
+
+
+def test_bad_options():
+    with pytest.raises(ValueError, match="batch_cut"):
+        MonteCarloReturn(gamma=0.9, value_network=critic(), batch_cut="maybe")
+    with pytest.raises(ValueError, match="gamma"):
+        MonteCarloReturn(gamma=1.5, value_network=critic())
