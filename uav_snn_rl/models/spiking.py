@@ -60,6 +60,9 @@ class SpikingBody(nn.Module):
         self.hidden = nn.ModuleList(init_linear(nn.Linear(a, b), init_std, init_bias) for a, b in zip(sizes, sizes[1:]))
         self.heads = nn.ModuleList(init_linear(nn.Linear(sizes[-1], h), init_std, init_bias) for h in self.head_sizes)
         self.surrogate_slope = float(surrogate_slope)
+        # evaluation sets record_trains to keep the last forward's hidden spike trains [T, ..., N]
+        self.record_trains = False
+        self.last_trains: list[torch.Tensor] = []
         self.spike_fn = snntorch_spike_fn(surrogate_slope)
         # snnTorch neurons for the reference backend (stateless use: membranes are passed explicitly)
         self._leaky = nn.ModuleList(
@@ -81,14 +84,18 @@ class SpikingBody(nn.Module):
         return self._forward_fused(obs)
 
     def _forward_fused(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        counts = []
+        counts, trains = [], []
         # first layer: the input is constant over the T steps, so its current is computed once
         spikes, _ = lif_over_time(self.hidden[0](obs), self.num_steps, self.beta, self.threshold,
                                   self.spike_fn, constant_input=True)
         counts.append(spikes.sum(dim=(0, -1)))
+        trains.append(spikes)
         for layer in self.hidden[1:]:
             spikes, _ = lif_over_time(layer(spikes), self.num_steps, self.beta, self.threshold, self.spike_fn)
             counts.append(spikes.sum(dim=(0, -1)))
+            trains.append(spikes)
+        if self.record_trains:
+            self.last_trains = [t.detach() for t in trains]
         # all output heads read the same spikes: one matmul and one membrane loop for all their neurons
         if len(self.heads) == 1:
             head_current = self.heads[0](spikes)

@@ -184,6 +184,9 @@ class Trainer:
         self.elapsed, self.run_id = data["elapsed"], data.get("run_id")
 
     def _on_signal(self, signum, frame):
+        # first signal: finish the current update, checkpoint, stop; a second one stops at once
+        if self._stop_signal is not None:
+            raise KeyboardInterrupt(f"second signal {signum}: stopping without a final checkpoint")
         self._stop_signal = signum
 
     # ------------------------------------------------------------------------------------ update

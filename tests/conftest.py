@@ -1,0 +1,31 @@
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("WANDB_MODE", "offline")
+os.environ.setdefault("WANDB_SILENT", "true")
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def compose():
+    """Compose the project's Hydra config with overrides, as the CLI would."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    from uav_snn_rl.train import CONF_DIR
+
+    def _compose(*overrides):
+        with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+            return hydra_compose(config_name="config", overrides=list(overrides))
+
+    return _compose
+
+
+def run_cli(args, cwd, timeout=300):
+    import subprocess
+
+    return subprocess.run([sys.executable, "-m", "uav_snn_rl.train", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=timeout)

@@ -1,0 +1,89 @@
+"""The trainer end to end: a short paper-protocol run through the Hydra config, outputs and summary."""
+
+import csv
+import json
+
+import pytest
+import torch
+
+from tests.conftest import ROOT, run_cli
+from uav_snn_rl.train import run
+from uav_snn_rl.training.config import ConfigError, validate
+from uav_snn_rl.training.trainer import Trainer
+
+
+def test_default_config_is_the_paper_protocol(compose):
+    cfg = compose()
+    assert cfg.experiment_name == "paper" and cfg.seed == 7 and cfg.train.episodes == 3000
+    assert cfg.collector.kind == "episode" and cfg.collector.num_envs == 1
+    assert (cfg.curriculum.start, cfg.curriculum.warmup, cfg.env.window_size) == (60.0, 800, 20.0)
+    a = cfg.algorithm
+    assert (a.gamma, a.actor_lr, a.critic_lr, a.clip_epsilon, a.epochs, a.entropy_coeff, a.critic_coeff,
+            a.max_grad_norm) == (0.99, 3e-4, 1e-3, 0.2, 10, 0.0005, 0.5, 1.0)
+    assert (cfg.model.name, cfg.model.num_steps, cfg.model.beta) == ("snn", 20, 0.9)
+    assert cfg.logger.name == "wandb" and cfg.logger.mode == "offline"
+
+
+def test_short_training_run_end_to_end(compose, tmp_path):
+    cfg = compose("train.episodes=6", "train.checkpoint_every=3", "logger=csv", "train.progress=false",
+                  "curriculum.warmup=4")
+    summary = run(cfg, str(tmp_path))
+    with open(tmp_path / "episodes.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["episode"]) for r in rows] == [1, 2, 3, 4, 5, 6]
+    for col in ("episode", "reward", "steps", "windows_passed", "success", "window_size", "event"):
+        assert col in rows[0]
+    # the curriculum: 60 -> 20 over 4 episodes
+    assert [float(r["window_size"]) for r in rows] == pytest.approx([60, 50, 40, 30, 20, 20])
+    assert all(r["event"] in ("success", "missed_window", "out_of_bounds", "timeout") for r in rows)
+    assert all(1 <= int(r["steps"]) <= 220 for r in rows)
+    assert (tmp_path / "checkpoints" / "last.pt").exists() and (tmp_path / "checkpoints" / "final.pt").exists()
+    assert summary["episodes"] == 6 and json.loads((tmp_path / "summary.json").read_text())["episodes"] == 6
+    metrics = (tmp_path / "metrics.csv").read_text()
+    for key in ("train/reward", "train/episode_length", "train/approx_kl", "train/clipfrac",
+                "train/explained_variance", "loss/critic", "time/update"):
+        assert key in metrics
+
+
+def test_training_changes_the_networks(compose, tmp_path):
+    cfg = compose("train.episodes=2", "logger=none", "train.progress=false")
+    trainer = Trainer(cfg, tmp_path)
+    before = [p.detach().clone() for p in trainer.parts.actor.parameters()]
+    trainer.run()
+    after = list(trainer.parts.actor.parameters())
+    assert any(not torch.equal(a, b) for a, b in zip(after, before))
+    assert trainer.parts.opt_actor.param_groups[0]["lr"] == 3e-4
+    assert trainer.parts.opt_critic.param_groups[0]["lr"] == 1e-3
+
+
+def test_same_seed_same_episodes(compose, tmp_path):
+    outs = []
+    for name in ("a", "b"):
+        cfg = compose("train.episodes=3", "logger=none", "train.progress=false", "seed=11")
+        run(cfg, str(tmp_path / name))
+        rows = (tmp_path / name / "episodes.csv").read_text().splitlines()
+        outs.append([",".join(r.split(",")[:-1]) for r in rows])  # all but wall_time
+    assert outs[0] == outs[1]
+
+
+@pytest.mark.parametrize("override,needle", [
+    ("env.window_size=150", "env.window_size=150.0 is invalid"),
+    ("env.dt=0", "env.dt=0.0 is invalid"),
+    ("algorithm.gamma=1.5", "algorithm.gamma=1.5 is invalid"),
+    ("model.beta=0", "model.beta=0.0 is invalid"),
+    ("train.episodes=0", "train.episodes=0 is invalid"),
+    ("algorithm.actor_lr=-1", "algorithm.actor_lr=-1.0 is invalid"),
+])
+def test_bad_values_are_rejected_with_their_key(compose, override, needle):
+    with pytest.raises(ConfigError, match=needle.replace(".", r"\.").replace("=", "=")):
+        validate(compose(override))
+
+
+def test_cli_runs_and_rejects_bad_input_without_traceback(tmp_path):
+    ok = run_cli(["train.episodes=2", "logger=none", "train.progress=false", f"hydra.run.dir={tmp_path}/run"], ROOT)
+    assert ok.returncode == 0, ok.stderr
+    assert "Training summary" in ok.stdout and (tmp_path / "run" / ".hydra" / "config.yaml").exists()
+    bad = run_cli(["env.dt=-1", f"hydra.run.dir={tmp_path}/bad"], ROOT)
+    assert bad.returncode == 2 and "env.dt=-1.0 is invalid" in bad.stderr and "Traceback" not in bad.stderr
+    typo = run_cli(["algorithm.gama=0.9", f"hydra.run.dir={tmp_path}/typo"], ROOT)
+    assert typo.returncode != 0 and "gama" in typo.stderr
