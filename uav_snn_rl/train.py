@@ -52,6 +52,9 @@ def _main(cfg: DictConfig) -> None:
     except (ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
+    except KeyboardInterrupt as exc:
+        print(f"interrupted: {exc}", file=sys.stderr)
+        sys.exit(130)
 
 
 def main() -> None:

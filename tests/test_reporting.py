@@ -1,0 +1,197 @@
+"""Reporting: Wilson intervals, block tables against hand-computed figures, the reference log, the report and CLI."""
+
+import csv
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from uav_snn_rl.reporting import (BLOCKS, block_table, format_block_markdown, load_reference, parse_reference_log,
+                                  parse_reference_summary, rolling_mean, summary, wilson_interval, write_report)
+from uav_snn_rl.reporting import cli
+
+SHARED_LOG = Path(__file__).resolve().parents[2] / "shared" / "reference" / "reference_training_log.txt"
+
+
+@pytest.mark.parametrize("successes, n, expected", [
+    (0, 10, (0.0, 0.2775)),
+    (5, 10, (0.2366, 0.7634)),
+    (95, 100, (0.8882, 0.9785)),
+    (10, 10, (0.7225, 1.0)),
+    (0, 0, (0.0, 1.0)),
+])
+def test_wilson_interval_known_values(successes, n, expected):
+    assert wilson_interval(successes, n) == pytest.approx(expected, abs=1e-3)
+
+
+def test_rolling_mean_is_trailing_and_expanding_at_the_start():
+    assert rolling_mean([1, 2, 3, 4, 5], 3).tolist() == pytest.approx([1, 1.5, 2, 3, 4])
+    assert rolling_mean([], 100).tolist() == []
+
+
+def _row(episode, reward, steps, windows, success):
+    return {"episode": episode, "reward": reward, "steps": steps, "windows_passed": windows, "success": success,
+            "window_size": 20.0}
+
+
+def test_block_table_small_custom_blocks():
+    rows = [_row(1, 10.0, 40, 3, 1), _row(2, -20.0, 50, 0, 0), _row(3, 30.0, 42, 3, 1),
+            _row(4, 0.0, 44, 1, 0), _row(5, 60.0, 46, 3, 1), _row(6, 6.0, 48, 2, 0)]
+    table = block_table(rows, blocks=((1, 2), (3, 6), (7, 9)))
+    assert table[0] == {"first": 1, "last": 2, "n": 2, "success_pct": 50.0, "mean_reward": -5.0,
+                        "mean_windows": 1.5, "mean_steps": 45.0}
+    assert table[1] == {"first": 3, "last": 6, "n": 4, "success_pct": 50.0, "mean_reward": 24.0,
+                        "mean_windows": 2.25, "mean_steps": 45.0}
+    assert table[2] == {"first": 7, "last": 9, "n": 0, "success_pct": None, "mean_reward": None,
+                        "mean_windows": None, "mean_steps": None}
+    assert summary(rows) == {"episodes": 6, "successes": 3, "success_rate": 0.5, "mean_reward": 86 / 6,
+                             "mean_steps": 45.0, "mean_windows_passed": 2.0}
+
+
+def test_block_table_default_blocks_on_3000_synthetic_episodes():
+    # reward = e, steps = 40 + (e - 1) // 500, windows = e % 4, success when windows == 3
+    rows = [_row(e, float(e), 40 + (e - 1) // 500, e % 4, int(e % 4 == 3)) for e in range(1, 3001)]
+    table = block_table(rows)
+    assert [(b["first"], b["last"], b["n"]) for b in table] == [(f, la, la - f + 1) for f, la in BLOCKS]
+    assert [b["mean_reward"] for b in table] == pytest.approx([250.5, 750.5, 1250.5, 1750.5, 2500.5])
+    assert [b["mean_steps"] for b in table] == pytest.approx([40, 41, 42, 43, 44.5])
+    assert [b["mean_windows"] for b in table] == pytest.approx([1.5] * 5)
+    assert [b["success_pct"] for b in table] == pytest.approx([25.0] * 5)
+
+
+def test_block_markdown_layout_marks_and_empty_blocks():
+    rows = [_row(e, 200.0, 46, 2, int(e % 2 == 0)) for e in range(1, 11)]
+    md = format_block_markdown({"this run": block_table(rows), "reference log": block_table(load_reference())})
+    lines = md.splitlines()
+    assert lines[0] == "| Metric | Source | 1–500 | 501–1000 | 1001–1500 | 1501–2000 | 2001–3000 |"
+    assert "| Episodes present | this run | 10/500 | 0/500 | 0/500 | 0/500 | 0/1000 |" in lines
+    # 50% is inside the paper's 45-55 for block 1; 200 is inside 180-260; later blocks have no episodes
+    assert "| Success rate (%) | this run | 50.0 | – | – | – | – |" in lines
+    assert "| Avg. reward | paper (Table 2) | 180–260 | 300–380 | 380–440 | 440–480 | 480–490 |" in lines
+    assert "| Success rate (%) | reference log | 34.0 † | 60.6 | 75.8 | 68.6 † | 71.8 † |" in lines
+
+
+def test_packaged_reference_reproduces_the_paper_summary():
+    s = summary(load_reference())
+    assert s["episodes"] == 3000
+    assert s["successes"] == 1913
+    assert round(100 * s["success_rate"], 2) == 63.77
+    assert round(s["mean_reward"], 2) == 304.83
+    assert round(s["mean_steps"], 2) == 41.96
+    assert round(s["mean_windows_passed"], 2) == 2.10
+
+
+LOG_TEXT = """UAV Multi-Window Task - Full Results Log
+EPISODE LOGS
+------------
+Episode    1   Steps:  46   Reward:   487.44   Passed Windows: 3   Success: Yes   Window Size: (60.0, 60.0)
+(skip update: episode too short)
+Episode    2   Steps:  49   Reward:   -45.94   Passed Windows: 0   Success: No   Window Size: (59.9, 59.9)
+
+actor critic ppo 3000 TRAINING SUMMARY
+----------------
+Total episodes      : 2
+Total full successes: 1
+Success rate        : 50.00%
+Average reward      : 220.75
+Average steps/ep    : 47.50
+Average windows/ep  : 1.50
+Training time (s)   : 12.5
+"""
+
+
+def test_parse_reference_log_and_summary_inline():
+    assert parse_reference_log(LOG_TEXT) == [
+        {"episode": 1, "steps": 46, "reward": 487.44, "windows_passed": 3, "success": 1, "window_size": 60.0},
+        {"episode": 2, "steps": 49, "reward": -45.94, "windows_passed": 0, "success": 0, "window_size": 59.9},
+    ]
+    assert parse_reference_summary(LOG_TEXT) == {
+        "episodes": 2, "successes": 1, "success_rate": pytest.approx(0.5), "mean_reward": 220.75,
+        "mean_steps": 47.5, "mean_windows_passed": 1.5, "training_time_s": 12.5,
+    }
+
+
+@pytest.mark.skipif(not SHARED_LOG.is_file(), reason="the shared reference log is not present")
+def test_packaged_csv_matches_the_shared_log():
+    assert parse_reference_log(SHARED_LOG) == load_reference()
+    claimed = parse_reference_summary(SHARED_LOG)
+    assert (claimed["episodes"], claimed["successes"]) == (3000, 1913)
+
+
+EPISODE_HEADER = ["episode", "reward", "steps", "windows_passed", "success", "window_size", "event", "wall_time"]
+
+
+def _write_run(run_dir: Path, n: int = 6) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir / "episodes.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(EPISODE_HEADER)
+        for e in range(1, n + 1):
+            ok = e % 2 == 0
+            w.writerow([e, 485.0 if ok else -45.0, 40 + e, 3 if ok else 0, int(ok), 60.0 - 0.05 * e,
+                        "success" if ok else "out_of_bounds", 0.5 * e])
+
+
+def _eval_json() -> dict:
+    def line(y0, ok):
+        end = 100 if ok else 65
+        return {"xyz": [[x, y0 + (50 - y0) * x / end, 50.0] for x in range(0, end + 1, 5)], "success": ok,
+                "event": "success" if ok else "missed_window"}
+
+    return {
+        "policy": "snn", "deterministic": True, "episodes": 10, "success_rate": 0.8, "success_ci95": [0.49, 0.94],
+        "mean_reward": 380.5, "mean_steps": 41.0, "mean_steps_success": 40.0, "mean_windows_passed": 2.7,
+        "events": {"success": 8, "missed_window": 2}, "window_size": 20.0, "time_optimal_steps": 34,
+        "trajectories": [line(40 + 2 * i, i % 5 != 0) for i in range(10)],
+        "spikes": {"actor.lif1": {"spikes_per_decision": 310.0, "firing_rate": 0.12, "temporal_sparsity": 0.4,
+                                  "silent_fraction": 0.05}},
+        "energy": {"snn_pj_per_decision": 2900.0, "ann_pj_per_decision": 31000.0, "formula": "spikes * E_AC"},
+        "baselines": {"pd": {"episodes": 10, "success_rate": 1.0, "mean_reward": 488.0, "events": {"success": 10}},
+                      "random": {"episodes": 10, "success_rate": 0.0, "mean_reward": -50.0,
+                                 "events": {"out_of_bounds": 10}}},
+    }
+
+
+def test_write_report_short_run_with_eval(tmp_path):
+    run = tmp_path / "run"
+    _write_run(run)
+    (run / "eval.json").write_text(json.dumps(_eval_json()))
+    report = write_report(run)
+    assert report == run / "report.md"
+    md = report.read_text(encoding="utf-8")
+    assert "| Metric | Source | 1–500 | 501–1000 | 1001–1500 | 1501–2000 | 2001–3000 |" in md
+    assert "| Episodes | 6 | 3000 | 3000 |" in md
+    assert "| Full successes | 3 | 1913 | 1913 |" in md
+    assert "| Success rate (%) | 50.00 | 63.77 | 63.77 |" in md
+    assert "| Avg. reward | 220.00 | 304.83 | 304.83 |" in md
+    assert "| Avg. episode length (steps) | 43.50 | 41.96 | 41.96 |" in md
+    assert "| Avg. windows passed | 1.50 | 2.10 | 2.10 |" in md
+    assert "| Metric | snn | pd | random |" in md
+    assert "| Success rate (%) [Wilson 95% CI] | 80.0 [49.0, 94.0] | 100.0 [72.2, 100.0] | 0.0 [0.0, 27.8] |" in md
+    assert "| actor.lif1 |" in md and "| ANN / SNN | 10.69 |" in md
+    figures = re.findall(r"\]\((figures/[^)]+\.png)\)", md)
+    names = {Path(f).name for f in figures}
+    assert names == {"block_reward.png", "block_success.png", "block_steps.png", "block_windows.png",
+                     "learning_curves.png", "window_size.png", "trajectories_3d.png"}
+    for f in figures:
+        assert (run / f).stat().st_size > 1000
+
+
+def test_cli_prints_the_report_path(tmp_path, capsys, monkeypatch):
+    # the report itself is checked above; a stub keeps this test from drawing every figure again
+    run = tmp_path / "run"
+    _write_run(run, n=3)
+    monkeypatch.setattr(cli, "write_report", lambda run_dir: Path(run_dir) / "report.md")
+    assert cli.main([str(run)]) == 0
+    assert capsys.readouterr().out.strip() == str(run / "report.md")
+
+
+def test_cli_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
+    assert cli.main([str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "does not exist" in err and err.count("\n") == 1
+
+    assert cli.main([str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "episodes.csv" in err and err.count("\n") == 1
