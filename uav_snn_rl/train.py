@@ -41,6 +41,11 @@ def print_summary(s: dict, run_dir: str) -> None:
         print(f"  mean windows passed : {s['mean_windows_passed']:.2f}")
         print(f"  mean episode length : {s['mean_steps']:.2f} steps")
     print(f"  wall time           : {s['wall_time_s']:.1f} s")
+    for b in s.get("blocks", []):
+        print(f"  episodes {b['first']:>4}-{b['last']:<4} (n={b['n']:>4}): success {b['success_pct']:5.1f}%  "
+              f"reward {b['mean_reward']:7.2f}  windows {b['mean_windows']:.2f}  steps {b['mean_steps']:.2f}")
+    if s.get("report"):
+        print(f"  report              : {s['report']}")
 
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")

@@ -16,18 +16,9 @@ from uav_snn_rl.envs.dynamics import ENDING_EVENTS, EVENT_NAMES, TaskParams
 from uav_snn_rl.evaluation.baselines import PDController, RandomController, time_optimal_steps
 from uav_snn_rl.evaluation.spikes import SpikeRecorder, energy_per_decision
 from uav_snn_rl.models.spiking import SpikingBody
+from uav_snn_rl.reporting.stats import wilson_interval
 
 POLICIES = ("learned", "pd", "random")
-
-
-def wilson(successes: int, n: int, z: float = 1.959963984540054) -> list[float]:
-    if n == 0:
-        return [0.0, 1.0]
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * ((p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5) / denom
-    return [max(0.0, centre - half), min(1.0, centre + half)]
 
 
 def evaluate(policy: str, params: TaskParams, episodes: int = 1000, window_size: float = 20.0, seed: int = 0,
@@ -103,7 +94,7 @@ def evaluate(policy: str, params: TaskParams, episodes: int = 1000, window_size:
         "window_size": window_size,
         "seed": seed,
         "success_rate": n_succ / episodes,
-        "success_ci95": wilson(n_succ, episodes),
+        "success_ci95": list(wilson_interval(n_succ, episodes)),
         "mean_reward": float(result["reward"].mean()),
         "mean_steps": float(result["steps"].mean()),
         "mean_steps_success": float(result["steps"][succ].mean()) if n_succ else None,

@@ -22,6 +22,9 @@ from uav_snn_rl.envs import WindowCurriculum, make_env
 from uav_snn_rl.envs.dynamics import EVENT_NAMES, TaskParams
 from uav_snn_rl.models import make_actor, make_critic
 from uav_snn_rl.objectives import MonteCarloReturn
+from uav_snn_rl.reporting.blocks import block_table
+from uav_snn_rl.reporting.blocks import summary as block_summary
+from uav_snn_rl.reporting.report import read_episodes, write_report
 from uav_snn_rl.training import checkpoint as ckpt
 from uav_snn_rl.training.collectors import EpisodeCollector
 from uav_snn_rl.training.logging import EpisodeLog, MetricsLogger
@@ -288,30 +291,17 @@ class Trainer:
         self.save()
         if not interrupted:
             self.save("final.pt")
-        summary = summarize_episodes(self.run_dir / "episodes.csv")
+        rows = read_episodes(self.run_dir / "episodes.csv")
+        summary = block_summary(rows)
+        summary["blocks"] = [b for b in block_table(rows) if b["n"]]
         summary.update({"wall_time_s": round(self.elapsed, 2), "frames": self.frames, "interrupted": interrupted})
         logger.summary(summary)
         logger.close()
+        if cfg.train.report and not interrupted:
+            try:
+                summary["report"] = str(write_report(self.run_dir))
+            except Exception as exc:  # a report problem must not lose a finished run
+                print(f"warning: the report could not be written: {exc}")
         if interrupted:
             raise KeyboardInterrupt(f"stopped by signal {self._stop_signal}; resume with resume=true")
         return summary
-
-
-def summarize_episodes(path: str | Path) -> dict:
-    """The paper's overall figures from an ``episodes.csv``."""
-    import csv
-
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        return {"episodes": 0}
-    n = len(rows)
-    succ = sum(int(r["success"]) for r in rows)
-    return {
-        "episodes": n,
-        "successes": succ,
-        "success_rate": succ / n,
-        "mean_reward": sum(float(r["reward"]) for r in rows) / n,
-        "mean_steps": sum(int(r["steps"]) for r in rows) / n,
-        "mean_windows_passed": sum(int(r["windows_passed"]) for r in rows) / n,
-    }
