@@ -75,6 +75,10 @@ class _DropSpikes(GaussianPolicyHead.__base__):  # nn.Module
         super().__init__()
         self.head = head
 
+    @property
+    def body(self):
+        return self.head.body
+
     def forward(self, obs):
         loc, scale, _ = self.head(obs)
         return loc, scale

@@ -45,3 +45,31 @@ class EpisodeCollector:
         data = self.env.rollout(self.max_steps + 1, self.policy, break_when_any_done=True, auto_reset=True)
         self.episode += 1
         return data
+
+
+class VectorCollector:
+    """Fixed-size batches from many environments at once, through TorchRL's ``Collector``.
+
+    Episodes run on across batches (the return module handles the cut); the curriculum is driven by the
+    count of finished episodes: before each batch, rows that will reset get the size for that count.
+    Yields ``[num_envs, T]`` tensordicts.
+    """
+
+    def __init__(self, env: EnvBase, policy, frames_per_batch: int,
+                 window_size_fn: Callable[[int], float] | None = None, start_episode: int = 0):
+        from torchrl.collectors import Collector
+
+        self.env, self.window_size_fn, self.episode = env, window_size_fn, int(start_episode)
+        self.collector = Collector(env, policy, frames_per_batch=frames_per_batch, total_frames=-1,
+                                   trust_policy=True)
+        self._iter = iter(self.collector)
+
+    def collect_one(self) -> TensorDictBase:
+        if self.window_size_fn is not None:
+            self.env.base_env.set_window_size(self.window_size_fn(self.episode))
+        data = next(self._iter)
+        self.episode += int(data.get(("next", "done")).sum())
+        return data
+
+    def shutdown(self) -> None:
+        self.collector.shutdown()

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
 
 from uav_snn_rl.envs import WindowCurriculum, make_env
 from uav_snn_rl.envs.dynamics import EVENT_NAMES, TaskParams
@@ -26,7 +27,7 @@ from uav_snn_rl.reporting.blocks import block_table
 from uav_snn_rl.reporting.blocks import summary as block_summary
 from uav_snn_rl.reporting.report import read_episodes, write_report
 from uav_snn_rl.training import checkpoint as ckpt
-from uav_snn_rl.training.collectors import EpisodeCollector
+from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
 from uav_snn_rl.training.logging import EpisodeLog, MetricsLogger
 
 TASK_FIELDS = {f for f in TaskParams.__dataclass_fields__}
@@ -61,7 +62,7 @@ class Parts:
     env: object
     actor: object
     critic: object
-    returns: MonteCarloReturn
+    returns: object  # MonteCarloReturn or GAE
     loss: ClipPPOLoss
     opt_actor: torch.optim.Optimizer
     opt_critic: torch.optim.Optimizer
@@ -78,8 +79,13 @@ def build(cfg) -> Parts:
     maybe_compile(actor.module[0].module.body, cfg.model.compile)
     maybe_compile(critic.module.body, cfg.model.compile)
     a = cfg.algorithm
-    returns = MonteCarloReturn(gamma=a.gamma, value_network=critic, batch_cut=a.batch_cut,
-                               average_adv=a.normalize_advantage)
+    if a.advantage == "gae":
+        # TorchRL's GAE; vmap off because snnTorch-style surrogates do not support it
+        returns = GAE(gamma=a.gamma, lmbda=a.gae_lambda, value_network=critic, average_gae=a.normalize_advantage,
+                      deactivate_vmap=True)
+    else:
+        returns = MonteCarloReturn(gamma=a.gamma, value_network=critic, batch_cut=a.batch_cut,
+                                   average_adv=a.normalize_advantage)
     loss = ClipPPOLoss(actor, critic, clip_epsilon=a.clip_epsilon, entropy_bonus=a.entropy_coeff > 0,
                        entropy_coeff=a.entropy_coeff, critic_coeff=a.critic_coeff, loss_critic_type="l2",
                        normalize_advantage=False)
@@ -124,6 +130,7 @@ class Trainer:
         self.updates = 0
         self.elapsed = 0.0  # training wall time, summed over resumed segments
         self.run_id = None
+        self.eval_history: list[dict] = []
         self._stop_signal = None
         self._resume_from = self._resume_path()
         if self._resume_from is not None:
@@ -192,6 +199,22 @@ class Trainer:
             raise KeyboardInterrupt(f"second signal {signum}: stopping without a final checkpoint")
         self._stop_signal = signum
 
+    def make_collector(self):
+        c, p = self.cfg.collector, self.parts
+        if c.kind == "episode":
+            return EpisodeCollector(p.env, p.actor, p.curriculum.size, start_episode=self.episode,
+                                    total_episodes=self.cfg.train.episodes)
+        return VectorCollector(p.env, p.actor, c.frames_per_batch, p.curriculum.size, start_episode=self.episode)
+
+    def evaluate_now(self) -> dict:
+        """Deterministic evaluation on the task proper (window = env.window_size), as ``uav-snn-eval``."""
+        from uav_snn_rl.evaluation.evaluate import evaluate
+
+        t = self.cfg.train
+        return evaluate("learned", self.parts.env.base_env.params, episodes=t.eval_episodes,
+                        window_size=self.cfg.env.window_size, seed=10_000 + self.updates, actor=self.parts.actor,
+                        trajectories=0)
+
     # ------------------------------------------------------------------------------------ update
     def update(self, batch) -> dict:
         p, a = self.parts, self.cfg.algorithm
@@ -235,18 +258,22 @@ class Trainer:
                                run_id=self.run_id)
         self.run_id = logger.run_id
         log = EpisodeLog(self.run_dir / "episodes.csv", keep_first=self.episode if self._resume_from else None)
-        collector = EpisodeCollector(p.env, p.actor, p.curriculum.size, start_episode=self.episode,
-                                     total_episodes=total)
+        collector = self.make_collector()
         old_handlers = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         recent = deque(maxlen=100)
         bar = None
         if cfg.train.progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=total, initial=self.episode, desc="train", unit="ep", dynamic_ncols=True)
+            by_frames = cfg.train.max_frames > 0  # the fast preset's budget is frames
+            bar = tqdm(total=cfg.train.max_frames if by_frames else total,
+                       initial=self.frames if by_frames else self.episode, desc="train",
+                       unit="frame" if by_frames else "ep", dynamic_ncols=True)
         t_segment = time.perf_counter() - self.elapsed
         try:
-            while self.episode < total:
+            max_frames = cfg.train.max_frames
+            while self.episode < total and (max_frames == 0 or self.frames < max_frames):
+                episodes_before = self.episode
                 t0 = time.perf_counter()
                 batch = collector.collect_one()
                 t_collect = time.perf_counter() - t0
@@ -273,11 +300,29 @@ class Trainer:
                                     "time/elapsed": self.elapsed})
                     logger.log(metrics, step=self.episode)
                 if bar is not None:
-                    bar.update(len(rows))
+                    bar.update(steps if cfg.train.max_frames > 0 else len(rows))
                     if rows:
                         bar.set_postfix(success=f"{sum(recent) / len(recent):.0%}", reward=f"{rows[-1]['reward']:.0f}",
                                         w=f"{rows[-1]['window_size']:.1f}")
-                if self.episode % cfg.train.checkpoint_every == 0 or self._stop_signal is not None:
+                if cfg.train.eval_every and self.updates % cfg.train.eval_every == 0:
+                    t_eval = time.perf_counter()
+                    ev = self.evaluate_now()
+                    self.eval_history.append({"updates": self.updates, "frames": self.frames,
+                                              "train_time_s": round(self.elapsed, 3),
+                                              "success_rate": ev["success_rate"],
+                                              "mean_steps_success": ev["mean_steps_success"]})
+                    logger.log({"eval/success_rate": ev["success_rate"], "eval/mean_reward": ev["mean_reward"],
+                                "eval/train_time_s": self.elapsed, "eval/frames": self.frames}, step=self.episode)
+                    with open(self.run_dir / "eval_history.csv", "a") as f:
+                        if f.tell() == 0:
+                            f.write("updates,frames,train_time_s,success_rate,mean_steps_success\n")
+                        h = self.eval_history[-1]
+                        f.write(f"{h['updates']},{h['frames']},{h['train_time_s']},{h['success_rate']},"
+                                f"{h['mean_steps_success']}\n")
+                    # evaluation time is not training time
+                    t_segment += time.perf_counter() - t_eval
+                crossed = self.episode // cfg.train.checkpoint_every > episodes_before // cfg.train.checkpoint_every
+                if crossed or self._stop_signal is not None:
                     self.save()
                 if self._stop_signal is not None:
                     break
@@ -287,6 +332,8 @@ class Trainer:
             for s, h in old_handlers.items():
                 signal.signal(s, h)
             log.close()
+            if hasattr(collector, "shutdown"):
+                collector.shutdown()
         interrupted = self._stop_signal is not None
         self.save()
         if not interrupted:

@@ -1,0 +1,25 @@
+# @package _global_
+# Fast training: many envs in one batched env, TorchRL Collector, minibatch PPO, periodic deterministic eval.
+# Every number here has a reason; the paper protocol (experiment=paper) is untouched.
+defaults:
+  - override /collector: vector
+  - override /curriculum: none
+experiment_name: fast
+seed: 0
+collector:
+  num_envs: 256            # enough parallel episodes to fill big minibatches with diverse starts
+  frames_per_batch: 16384  # 64 steps per env per update: longer than an episode (~40 steps)
+algorithm:
+  advantage: gae           # bootstraps at batch cuts and timeouts; see README for the MC comparison
+  gae_lambda: 0.95
+  epochs: 4                # fewer passes over larger batches
+  minibatch_size: 4096     # big minibatches amortise the per-op cost of the SNN's time loop
+  actor_lr: 1.0e-3         # larger steps: the batch gradient is far less noisy than one episode's
+  critic_lr: 1.0e-3
+  entropy_coeff: 0.0       # exploration comes from the learned std
+train:
+  episodes: 1000000        # the frame budget below ends the run
+  max_frames: 600000
+  eval_every: 2            # updates between deterministic evaluations (eval/success_rate)
+  eval_episodes: 1000
+  checkpoint_every: 2000
