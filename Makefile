@@ -24,6 +24,9 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow $(ARGS)
 
+bench: $(STAMP)
+	$(PY) tools/bench.py $(ARGS)
+
 bench-env: $(STAMP)
 	$(PY) tools/bench_env.py $(ARGS)
 

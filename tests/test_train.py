@@ -87,3 +87,33 @@ def test_cli_runs_and_rejects_bad_input_without_traceback(tmp_path):
     assert bad.returncode == 2 and "env.dt=-1.0 is invalid" in bad.stderr and "Traceback" not in bad.stderr
     typo = run_cli(["algorithm.gama=0.9", f"hydra.run.dir={tmp_path}/typo"], ROOT)
     assert typo.returncode != 0 and "gama" in typo.stderr
+
+
+def test_fast_preset_end_to_end(compose, tmp_path):
+    cfg = compose("experiment=fast", "collector.num_envs=8", "collector.frames_per_batch=128",
+                  "algorithm.minibatch_size=64", "train.max_frames=256", "train.eval_every=1",
+                  "train.eval_episodes=16", "logger=csv", "train.progress=false", "train.report=false")
+    assert cfg.algorithm.advantage == "gae" and cfg.curriculum.enabled is False
+    summary = run(cfg, str(tmp_path))
+    assert summary["frames"] == 256
+    history = (tmp_path / "eval_history.csv").read_text().splitlines()
+    assert history[0].startswith("updates,frames,train_time_s,success_rate") and len(history) == 3
+    assert "eval/success_rate" in (tmp_path / "metrics.csv").read_text()
+
+
+def test_fast_preset_with_monte_carlo_returns_and_drop(compose, tmp_path):
+    cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
+                  "algorithm.advantage=mc", "algorithm.batch_cut=drop", "algorithm.minibatch_size=16",
+                  "train.max_frames=64", "train.eval_every=0", "logger=none", "train.progress=false",
+                  "train.report=false")
+    assert run(cfg, str(tmp_path))["frames"] == 64
+
+
+@pytest.mark.slow
+def test_ann_fast_preset_learns_the_task(compose, tmp_path):
+    """Learning check (minutes): the ANN on the fast preset reaches >= 95% deterministic success."""
+    cfg = compose("experiment=fast", "model=ann", "train.max_frames=196608", "train.eval_every=2",
+                  "logger=none", "train.progress=false", "train.report=false")
+    run(cfg, str(tmp_path))
+    rates = [float(line.split(",")[3]) for line in (tmp_path / "eval_history.csv").read_text().splitlines()[1:]]
+    assert max(rates) >= 0.95

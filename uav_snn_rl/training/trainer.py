@@ -223,6 +223,8 @@ class Trainer:
         if "mc_valid" in flat.keys():
             flat = flat[flat.get("mc_valid")]
         n = flat.shape[0]
+        if n < a.min_update_steps:  # e.g. batch_cut=drop left nothing complete
+            return {}
         mb = a.minibatch_size if 0 < a.minibatch_size < n else n
         stats = []
         for _ in range(a.epochs):

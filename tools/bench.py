@@ -1,0 +1,119 @@
+#!/usr/bin/env python
+"""Speed of the pieces that cost: actor inference, fast-preset training throughput, paper-protocol episodes.
+
+    python tools/bench.py                     # table (make bench)
+    python tools/bench.py --json              # one JSON object, e.g. {"snn_actions_per_s_b4096": ...}
+    python tools/bench.py --quick             # shorter measurements
+    python tools/bench.py --compile           # also torch.compile'd inference (one-time compile reported)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import InteractionType, set_interaction_type
+
+from uav_snn_rl.models import make_actor
+
+
+def model_cfg(name: str):
+    return type("ModelCfg", (), {"name": name})()
+
+
+def actions_per_second(name: str, batch: int, seconds: float, compiled: bool = False) -> tuple[float, float]:
+    """(actions/s, one-time compile seconds) of the deterministic actor at a batch size."""
+    torch.manual_seed(0)
+    actor = make_actor(model_cfg(name))
+    body = actor.module[0].module.body
+    compile_s = 0.0
+    if compiled:
+        if hasattr(body, "use_compilable_surrogate"):
+            body.use_compilable_surrogate()
+        body.forward = torch.compile(body.forward, dynamic=False)
+    td = TensorDict({"observation": torch.randn(batch, 6)}, [batch])
+    with torch.no_grad(), set_interaction_type(InteractionType.DETERMINISTIC):
+        t0 = time.perf_counter()
+        actor(td.clone())
+        compile_s = time.perf_counter() - t0 if compiled else 0.0
+        for _ in range(3):
+            actor(td.clone())
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            actor(td.clone())
+            n += 1
+        dt = time.perf_counter() - t0
+    return n * batch / dt, compile_s
+
+
+def train_frames_per_second(name: str, frames: int) -> float:
+    """Frames/s of the fast preset's training loop (collection + update, no evaluation)."""
+    from hydra import compose, initialize_config_dir
+
+    from uav_snn_rl.train import CONF_DIR
+    from uav_snn_rl.training.trainer import Trainer
+
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[
+            "experiment=fast", f"model={name}", f"train.max_frames={frames}", "train.eval_every=0",
+            "logger=none", "train.progress=false", "train.report=false"])
+    with tempfile.TemporaryDirectory() as d:
+        trainer = Trainer(cfg, d)
+        summary = trainer.run()
+    return summary["frames"] / summary["wall_time_s"]
+
+
+def paper_seconds_per_episode(episodes: int) -> float:
+    from hydra import compose, initialize_config_dir
+
+    from uav_snn_rl.train import CONF_DIR
+    from uav_snn_rl.training.trainer import Trainer
+
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[
+            f"train.episodes={episodes}", "logger=none", "train.progress=false", "train.report=false"])
+    with tempfile.TemporaryDirectory() as d:
+        summary = Trainer(cfg, d).run()
+    return summary["wall_time_s"] / summary["episodes"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--quick", action="store_true", help="short measurements (CI smoke run)")
+    ap.add_argument("--compile", action="store_true", help="also measure torch.compile'd inference")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    secs = 0.5 if args.quick else 2.0
+    out: dict[str, float] = {}
+    for name in ("snn", "ann"):
+        for b in (1, 256, 4096):
+            rate, _ = actions_per_second(name, b, secs)
+            out[f"{name}_actions_per_s_b{b}"] = rate
+            if args.compile:
+                rate_c, comp = actions_per_second(name, b, secs, compiled=True)
+                out[f"{name}_actions_per_s_b{b}_compiled"] = rate_c
+                out[f"{name}_compile_s_b{b}"] = comp
+        out[f"{name}_ms_per_action_b1"] = 1e3 / out[f"{name}_actions_per_s_b1"]
+    frames = 16384 if args.quick else 65536
+    for name in ("snn", "ann"):
+        out[f"{name}_fast_train_frames_per_s"] = train_frames_per_second(name, frames)
+    n_ep = 5 if args.quick else 100
+    out["paper_s_per_episode"] = paper_seconds_per_episode(n_ep)
+    out["paper_episodes_measured"] = n_ep
+    if args.json:
+        print(json.dumps({k: round(v, 4) for k, v in out.items()}))
+        return
+    print(f"{'measure':<36}{'value':>16}")
+    for k, v in out.items():
+        print(f"{k:<36}{v:>16,.3f}")
+
+
+if __name__ == "__main__":
+    main()
