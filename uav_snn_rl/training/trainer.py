@@ -50,11 +50,24 @@ def seed_everything(seed: int) -> None:
 
 
 def maybe_compile(module: torch.nn.Module, enabled: bool) -> None:
-    """Compile a network body's forward in place (its state_dict keys stay the same)."""
-    if enabled:
-        if hasattr(module, "use_compilable_surrogate"):
-            module.use_compilable_surrogate()
-        module.forward = torch.compile(module.forward, dynamic=True)
+    """Compile a network body's per-decision inference (batch 1, no gradient) in place.
+
+    That is the paper protocol's hot path: one decision per env step, where per-op overhead dominates. The
+    shapes there are static, so it compiles once (tens of seconds, cached on disk afterwards). Updates run
+    over batches of varying length; compiling them with dynamic shapes cost minutes here for little gain,
+    so they stay eager (and exact: the no-gradient path never touches the surrogate).
+    """
+    if not enabled:
+        return
+    eager = module.forward
+    compiled = torch.compile(eager, dynamic=False)
+
+    def forward(obs):
+        if not torch.is_grad_enabled() and obs.shape[:-1] == (1,):
+            return compiled(obs)
+        return eager(obs)
+
+    module.forward = forward
 
 
 @dataclass
