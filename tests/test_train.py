@@ -117,3 +117,15 @@ def test_ann_fast_preset_learns_the_task(compose, tmp_path):
     run(cfg, str(tmp_path))
     rates = [float(line.split(",")[3]) for line in (tmp_path / "eval_history.csv").read_text().splitlines()[1:]]
     assert max(rates) >= 0.95
+
+
+def test_fast_preset_is_deterministic_with_fixed_threads(compose, tmp_path):
+    outs = []
+    for name in ("a", "b"):
+        cfg = compose("experiment=fast", "collector.num_envs=8", "collector.frames_per_batch=128",
+                      "algorithm.minibatch_size=64", "train.max_frames=384", "train.eval_every=0",
+                      "train.threads=1", "logger=none", "train.progress=false", "train.report=false")
+        run(cfg, str(tmp_path / name))
+        rows = (tmp_path / name / "episodes.csv").read_text().splitlines()
+        outs.append([",".join(r.split(",")[:-1]) for r in rows])
+    assert len(outs[0]) > 1 and outs[0] == outs[1]
