@@ -30,5 +30,10 @@ bench: $(STAMP)
 bench-env: $(STAMP)
 	$(PY) tools/bench_env.py $(ARGS)
 
+# A multi-seed Hydra sweep of conf/sweep/$(SWEEP).yaml (joblib, 2 jobs at a time); then uav-snn-aggregate DIR
+SWEEP ?= default
+sweep: $(STAMP)
+	$(PY) -m uav_snn_rl.train -m +sweep=$(SWEEP) $(ARGS)
+
 clean:
 	rm -rf $(VENV) outputs multirun .pytest_cache

@@ -1,0 +1,252 @@
+"""Multi-seed sweeps: every conf/sweep config composes (joblib locally, submitit on SLURM), env=no_shaping, and
+the aggregation of a sweep directory against hand-computed means and intervals."""
+
+import csv
+import itertools
+import json
+import math
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from tests.conftest import ROOT, run_cli
+from uav_snn_rl.reporting import aggregate as agg
+from uav_snn_rl.train import CONF_DIR
+from uav_snn_rl.training.config import validate
+
+SWEEPS = sorted(p.stem for p in (ROOT / "conf" / "sweep").glob("*.yaml"))
+# the swept parameter (beside seed) of each sweep and its values
+SWEPT = {
+    "default": ("model", ["snn", "ann"]),
+    "ablate_T": ("model.num_steps", ["5", "10", "20"]),
+    "ablate_beta": ("model.beta", ["0.8", "0.9", "0.95"]),
+    "ablate_curriculum": ("curriculum", ["paper", "none"]),
+    "ablate_shaping": ("env", ["default", "no_shaping"]),
+}
+JOBLIB = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
+SLURM = "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
+SHAPING = ("progress_coeff", "align_max", "align_coeff", "stability_coeff", "corridor_bonus")
+
+
+def compose_hydra(*overrides):
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides), return_hydra_config=True)
+
+
+# ------------------------------------------------------------------------------------------------- configs
+
+
+def test_all_sweeps_are_tested():
+    assert set(SWEEPS) == set(SWEPT)
+
+
+@pytest.mark.parametrize("name", SWEEPS)
+def test_sweep_config_composes(name):
+    cfg = compose_hydra(f"+sweep={name}")
+    h = OmegaConf.to_container(cfg.hydra, resolve=False)
+    key, values = SWEPT[name]
+    params = h["sweeper"]["params"]
+    assert set(params) == {"seed", key}
+    assert [s.strip() for s in str(params["seed"]).split(",")] == ["0", "1", "2", "3", "4"]
+    assert [s.strip() for s in str(params[key]).split(",")] == values
+    assert h["launcher"]["_target_"] == JOBLIB and h["launcher"]["n_jobs"] == 2
+    assert h["runtime"]["choices"]["hydra/launcher"] == "local"
+    assert h["sweep"]["dir"].startswith(f"multirun/{name}/")
+    assert {"sweep", "resume", "logger"} <= set(h["job"]["config"]["override_dirname"]["exclude_keys"])
+    assert cfg.logger.group == name and cfg.train.progress is False
+    # the paper protocol underneath
+    assert cfg.experiment_name == "paper" and cfg.train.episodes == 3000 and cfg.collector.kind == "episode"
+
+
+@pytest.mark.parametrize("name", SWEEPS)
+def test_every_swept_job_config_is_valid(name):
+    key, values = SWEPT[name]
+    for value, seed in itertools.product(values, ("0", "4")):
+        cfg = compose_hydra(f"+sweep={name}", f"{key}={value}", f"seed={seed}")
+        validate(cfg)
+        assert cfg.seed == int(seed)
+    assert compose_hydra(f"+sweep={name}", "curriculum=none").curriculum.enabled is False
+
+
+@pytest.mark.parametrize("launcher", ["submitit_slurm", "slurm"])
+def test_sweep_on_slurm_composes(launcher):
+    cfg = compose_hydra("+sweep=default", f"hydra/launcher={launcher}")
+    assert cfg.hydra.launcher._target_ == SLURM
+    assert OmegaConf.to_container(cfg.hydra.sweeper.params) == {"seed": "0,1,2,3,4", "model": "snn,ann"}
+    if launcher == "slurm":
+        la = cfg.hydra.launcher
+        assert (la.cpus_per_task, la.mem_gb, la.timeout_min) == (2, 8, 720)
+
+
+def test_no_shaping_zeroes_the_shaping_terms_only():
+    shaped = OmegaConf.to_container(compose_hydra().env)
+    plain = OmegaConf.to_container(compose_hydra("env=no_shaping").env)
+    assert shaped.keys() == plain.keys()
+    for k in SHAPING:
+        assert plain[k] == 0.0 and shaped[k] != 0.0
+    assert {k: v for k, v in plain.items() if k not in SHAPING} == {k: v for k, v in shaped.items() if k not in SHAPING}
+
+
+# ------------------------------------------------------------------------------------------------ statistics
+
+
+def test_mean_ci_student_t():
+    assert agg.mean_ci([]) == {"mean": None, "low": None, "high": None, "n": 0}
+    assert agg.mean_ci([7.0, None]) == {"mean": 7.0, "low": 7.0, "high": 7.0, "n": 1}
+    s = agg.mean_ci([1.0, 2.0, 3.0])  # sd 1, t(0.975, 2) = 4.3027
+    assert s["mean"] == 2.0 and s["n"] == 3
+    assert (s["low"], s["high"]) == pytest.approx((2 - 4.3027 / math.sqrt(3), 2 + 4.3027 / math.sqrt(3)))
+    assert agg.t_quantile_975(1) == pytest.approx(12.7062)
+    assert agg.t_quantile_975(60) == pytest.approx(2.0003, abs=1e-4)
+    assert agg.t_quantile_975(10 ** 6) == pytest.approx(1.95996, abs=1e-4)
+
+
+def test_episodes_to_threshold_needs_a_full_window():
+    rows = [{"episode": i + 1, "success": 1} for i in range(99)]
+    assert agg.episodes_to_threshold(rows) is None  # no full window of 100 yet
+    rows = [{"episode": i + 1, "success": int(i >= 10)} for i in range(200)]
+    assert agg.episodes_to_threshold(rows) == 100  # 90 of episodes 1-100
+
+
+# ----------------------------------------------------------------------------------------- synthetic sweep
+
+
+def _write_run(path: Path, overrides, successes, wall_time, eval_json=None):
+    (path / ".hydra").mkdir(parents=True)
+    (path / ".hydra" / "overrides.yaml").write_text("".join(f"- {o}\n" for o in overrides))
+    with open(path / "episodes.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["episode", "reward", "steps", "windows_passed", "success", "window_size", "event", "wall_time"])
+        for i, s in enumerate(successes):
+            w.writerow([i + 1, 400.0 if s else -50.0, 40, 3 if s else 0, s, 20.0, "success" if s else "timeout",
+                        0.1 * (i + 1)])
+    (path / "summary.json").write_text(json.dumps({"episodes": len(successes), "wall_time_s": wall_time}))
+    if eval_json is not None:
+        (path / "eval.json").write_text(json.dumps(eval_json))
+
+
+def _eval(rate, spikes=None, snn_pj=None, ann_pj=5000.0):
+    out = {"policy": "learned", "episodes": 1000, "success_rate": rate,
+           "energy": {"ann_pj_per_decision": ann_pj, "formula": "..."}}
+    if spikes is not None:
+        out["spikes"] = {f"layer{i + 1}": {"spikes_per_decision": s, "firing_rate_per_step": 0.1}
+                         for i, s in enumerate(spikes)}
+        out["spikes"].update(time_base="one SNN step = 1 ms", decisions=1234)
+        out["energy"]["snn_pj_per_decision"] = snn_pj
+    return out
+
+
+@pytest.fixture
+def sweep_dir(tmp_path):
+    """2 groups x 2 seeds. snn: 3000 episodes (block 2001-3000 used); ann: 500 episodes (last 20% used)."""
+    root = tmp_path / "multirun" / "default" / "2026-01-01_00-00-00"
+    common = ["+sweep=default", "logger=none", "train.progress=false"]
+    # snn seed 0: fails episodes 1-1000, then always succeeds -> last block 100%, 90 of 100 at episode 1090
+    _write_run(root / "model=snn,seed=0", ["seed=0", "model=snn", *common],
+               [int(e > 1000) for e in range(1, 3001)], 100.0, _eval(0.9, [100.0, 20.0], 1000.0))
+    # snn seed 1: succeeds from episode 1501 (90 of 100 at 1590); in 2001-3000 every 5th episode fails -> 80%
+    _write_run(root / "model=snn,seed=1", ["seed=1", "model=snn", "+sweep=default", "logger=csv"],
+               [int(e > 1500 and not (e > 2000 and e % 5 == 0)) for e in range(1, 3001)], 200.0,
+               _eval(0.8, [80.0, 10.0], 800.0))
+    # ann seed 0: every 2nd episode succeeds -> last 20% (401-500) 50%, never 90%
+    _write_run(root / "model=ann,seed=0", ["seed=0", "model=ann", *common],
+               [int(e % 2 == 0) for e in range(1, 501)], 10.0, _eval(0.5))
+    # ann seed 1: never succeeds, no eval.json
+    _write_run(root / "model=ann,seed=1", ["seed=1", "model=ann", *common], [0] * 500, 30.0)
+    # not runs: the multirun file and a directory without .hydra
+    (root / "multirun.yaml").write_text("hydra: {}\n")
+    (root / "stray").mkdir()
+    (root / "stray" / "episodes.csv").write_text("episode,reward\n")
+    return root
+
+
+def _ci(a, b):
+    """Hand-computed 95% Student-t interval of two values: mean +- 12.7062 * |a - b| / 2."""
+    m, half = (a + b) / 2, 12.7062 * abs(a - b) / 2
+    return pytest.approx((m, m - half, m + half))
+
+
+def test_aggregate_synthetic_sweep(sweep_dir, capsys):
+    assert agg.main([str(sweep_dir)]) == 0
+    printed = capsys.readouterr().out.split()
+    for name in ("aggregate.md", "aggregate.csv", "aggregate_curves.png"):
+        assert str(sweep_dir / name) in printed
+        assert (sweep_dir / name).stat().st_size > 0
+    assert (sweep_dir / "aggregate_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    with open(sweep_dir / "aggregate.csv", newline="") as f:
+        rows = {r["group"]: r for r in csv.DictReader(f)}
+    assert set(rows) == {"model=ann", "model=snn"}  # logger / train.progress / seed do not split groups
+    snn, ann = rows["model=snn"], rows["model=ann"]
+
+    def stat(row, m):
+        return tuple(float(row[f"{m}_{k}"]) for k in ("mean", "ci95_low", "ci95_high"))
+
+    assert snn["n_runs"] == "2" and snn["seeds"] == "0 1" and snn["overrides"] == "+sweep=default model=snn"
+    assert stat(snn, "train_success_pct") == _ci(100.0, 80.0)
+    assert stat(snn, "eval_success_pct") == _ci(90.0, 80.0)
+    assert stat(snn, "episodes_to_90") == _ci(1090, 1590)
+    assert stat(snn, "wall_time_s") == _ci(100.0, 200.0)
+    assert stat(snn, "spikes_per_decision") == _ci(120.0, 90.0)
+    assert stat(snn, "energy_pj_per_decision") == _ci(1000.0, 800.0)
+    assert snn["train_block"] == "episodes 2001–3000" and snn["energy_estimate"] == "SNN"
+
+    assert stat(ann, "train_success_pct") == _ci(50.0, 0.0)
+    assert ann["train_block"] == "last 20%: episodes 401–500"
+    assert ann["episodes_to_90_mean"] == "" and ann["episodes_to_90_n"] == "0"  # never reached
+    assert stat(ann, "eval_success_pct") == (50.0, 50.0, 50.0) and ann["eval_success_pct_n"] == "1"
+    assert ann["spikes_per_decision_mean"] == ""  # an ANN has no spikes
+    assert stat(ann, "energy_pj_per_decision") == (5000.0, 5000.0, 5000.0) and ann["energy_estimate"] == "ANN"
+    assert stat(ann, "wall_time_s") == _ci(10.0, 30.0)
+
+    md = (sweep_dir / "aggregate.md").read_text()
+    assert "| `model=ann` | 2 (0, 1) | 25.0 [-292.7, 342.7] | 50.0 (1/2 seeds) | – |" in md
+    assert "| `model=snn` | 2 (0, 1) | 90.0 [-37.1, 217.1] | 85.0 [21.5, 148.5] | 1340 [-1837, 4517] |" in md
+    assert "Shared by every group: `+sweep=default`" in md
+    assert "![Rolling training success per group](aggregate_curves.png)" in md
+    assert md.count("| `model=snn` | ") == 3  # the group row and one row per run
+
+
+def test_aggregate_errors(tmp_path, capsys):
+    assert agg.main([str(tmp_path / "missing")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "episodes.csv").write_text("episode,reward,steps,windows_passed,success,window_size,event\n")
+    assert agg.main([str(tmp_path)]) == 2  # no .hydra/overrides.yaml: not a run
+    assert "no runs under" in capsys.readouterr().err
+
+
+def test_aggregate_skips_unreadable_runs(sweep_dir, capsys):
+    bad = sweep_dir / "model=snn,seed=9"
+    (bad / ".hydra").mkdir(parents=True)
+    (bad / ".hydra" / "overrides.yaml").write_text("- seed=9\n- model=snn\n")
+    (bad / "episodes.csv").write_text("episode,reward\n1,2\n")  # missing columns
+    assert agg.main([str(sweep_dir)]) == 0
+    assert "skipping" in capsys.readouterr().err
+    with open(sweep_dir / "aggregate.csv", newline="") as f:
+        assert {r["group"]: r["n_runs"] for r in csv.DictReader(f)} == {"model=ann": "2", "model=snn": "2"}
+
+
+# --------------------------------------------------------------------------------------- a real tiny sweep
+
+
+@pytest.mark.timeout(180)
+def test_tiny_real_multirun_and_aggregate(tmp_path):
+    out = tmp_path / "sweep"
+    proc = run_cli(["-m", "+sweep=default", "train.episodes=1", "logger=none", f"hydra.sweep.dir={out}", "seed=0",
+                    "model=snn,ann", "train.report=false"], cwd=tmp_path, timeout=170)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Joblib.Parallel(n_jobs=2" in proc.stdout + proc.stderr
+    runs = sorted(p.parent for p in out.rglob("episodes.csv"))
+    # override_dirname subdirs, without +sweep (excluded by the sweep config) and logger
+    assert [p.name.rsplit(",train.report=", 1)[0] for p in runs] == ["model=ann,seed=0,train.episodes=1",
+                                                                      "model=snn,seed=0,train.episodes=1"]
+    for run in runs:
+        cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
+        assert cfg.logger.group == "default" and cfg.train.progress is False and cfg.seed == 0
+        assert json.loads((run / "summary.json").read_text())["episodes"] == 1
+    assert agg.main([str(out)]) == 0
+    with open(out / "aggregate.csv", newline="") as f:
+        assert [r["group"] for r in csv.DictReader(f)] == ["model=ann", "model=snn"]
