@@ -300,13 +300,20 @@ def evaluation_markdown(result: Mapping) -> str:
 
     spikes = result.get("spikes")
     if spikes:
-        spike_lines = ["| Layer | spikes / decision | firing rate | temporal sparsity | silent fraction |",
-                       "|---|---:|---:|---:|---:|"]
+        spike_lines = ["| Layer | spikes / decision | spikes / episode | firing rate (per neuron per step) | "
+                       "firing rate (Hz) | temporal sparsity | silent fraction |",
+                       "|---|---:|---:|---:|---:|---:|---:|"]
         for layer, s in spikes.items():
-            cells = [_fmt(s.get(k), "{:.4g}") for k in ("spikes_per_decision", "firing_rate", "temporal_sparsity",
-                                                         "silent_fraction")]
+            if not isinstance(s, Mapping):  # "time_base", "decisions"
+                continue
+            cells = [_fmt(s.get(k), "{:.4g}") for k in ("spikes_per_decision", "spikes_per_episode",
+                                                         "firing_rate_per_step", "firing_rate_hz",
+                                                         "temporal_sparsity", "silent_fraction")]
             spike_lines.append(f"| {layer} | " + " | ".join(cells) + " |")
-        out.append("Spiking activity of the evaluated policy:\n\n" + "\n".join(spike_lines) + "\n")
+        base = spikes.get("time_base", "")
+        out.append(f"Spiking activity of the evaluated policy ({base}; temporal sparsity = share of SNN steps "
+                   "with no spike in the layer; silent = neurons that never fired):\n\n"
+                   + "\n".join(spike_lines) + "\n")
 
     energy = result.get("energy")
     if energy:
