@@ -93,7 +93,8 @@ def test_fast_preset_end_to_end(compose, tmp_path):
     cfg = compose("experiment=fast", "collector.num_envs=8", "collector.frames_per_batch=128",
                   "algorithm.minibatch_size=64", "train.max_frames=256", "train.eval_every=1",
                   "train.eval_episodes=16", "logger=csv", "train.progress=false", "train.report=false")
-    assert cfg.algorithm.advantage == "gae" and cfg.curriculum.enabled is False
+    assert cfg.algorithm.advantage == "mc" and cfg.algorithm.batch_cut == "bootstrap"
+    assert cfg.curriculum.enabled is False
     summary = run(cfg, str(tmp_path))
     assert summary["frames"] == 256
     history = (tmp_path / "eval_history.csv").read_text().splitlines()
@@ -101,12 +102,16 @@ def test_fast_preset_end_to_end(compose, tmp_path):
     assert "eval/success_rate" in (tmp_path / "metrics.csv").read_text()
 
 
-def test_fast_preset_with_monte_carlo_returns_and_drop(compose, tmp_path):
+def test_fast_preset_with_gae_and_with_drop(compose, tmp_path):
     cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
-                  "algorithm.advantage=mc", "algorithm.batch_cut=drop", "algorithm.minibatch_size=16",
+                  "algorithm.advantage=gae", "algorithm.minibatch_size=16",
                   "train.max_frames=64", "train.eval_every=0", "logger=none", "train.progress=false",
                   "train.report=false")
-    assert run(cfg, str(tmp_path))["frames"] == 64
+    assert run(cfg, str(tmp_path / "gae"))["frames"] == 64
+    cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
+                  "algorithm.batch_cut=drop", "algorithm.minibatch_size=16", "train.max_frames=64",
+                  "train.eval_every=0", "logger=none", "train.progress=false", "train.report=false")
+    assert run(cfg, str(tmp_path / "drop"))["frames"] == 64
 
 
 @pytest.mark.slow

@@ -10,8 +10,9 @@ collector:
   num_envs: 256            # enough parallel episodes to fill big minibatches with diverse starts
   frames_per_batch: 16384  # 64 steps per env per update: longer than an episode (~40 steps)
 algorithm:
-  advantage: gae           # bootstraps at batch cuts and timeouts; see README for the MC comparison
-  gae_lambda: 0.95
+  advantage: mc            # Monte Carlo returns, bootstrapped at the batch cut: reached 99% in fewer
+  batch_cut: bootstrap     # frames than GAE(0.95) on 3 of 3 ANN seeds (98-131k vs 131-197k, see README)
+  gae_lambda: 0.95         # used with algorithm.advantage=gae
   epochs: 4                # fewer passes over larger batches
   minibatch_size: 4096     # big minibatches amortise the per-op cost of the SNN's time loop
   actor_lr: 1.0e-3         # larger steps: the batch gradient is far less noisy than one episode's
