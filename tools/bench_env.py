@@ -23,7 +23,7 @@ import uav_snn_rl  # noqa: F401  (registers UAVWindow-v0)
 from uav_snn_rl.envs import make_env
 
 
-def bench_torchrl(num_envs: int, seconds: float, compile_dynamics: bool = False) -> float:
+def bench_torchrl(num_envs: int, seconds: float) -> float:
     env = make_env(num_envs=num_envs, seed=0)
     td = env.reset()
     gen = torch.Generator().manual_seed(0)
