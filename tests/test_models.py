@@ -8,7 +8,7 @@ import torch
 from snntorch import surrogate
 from tensordict import TensorDict
 
-from uav_snn_rl.models import make_actor, make_critic
+from uav_snn_rl.models import make_actor, make_critic, native
 from uav_snn_rl.models.lif import compilable_spike_fn
 from uav_snn_rl.models.spiking import SpikingBody
 
@@ -29,10 +29,15 @@ def snntorch_loop(body: SpikingBody, obs: torch.Tensor):
     return torch.cat([mems[2], mems[3]], -1), torch.stack(counts, -1)
 
 
+KERNELS = ["torch", pytest.param("native", marks=pytest.mark.skipif(not native.available(),
+                                                                   reason="no C compiler"))]
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("beta,threshold,steps", [(0.9, 1.0, 20), (0.8, 1.0, 5), (0.95, 0.7, 10)])
-def test_fused_lif_equals_snntorch_leaky(beta, threshold, steps):
+def test_fused_lif_equals_snntorch_leaky(beta, threshold, steps, kernel):
     torch.manual_seed(1)
-    body = SpikingBody(head_sizes=(3, 3), num_steps=steps, beta=beta, threshold=threshold)
+    body = SpikingBody(head_sizes=(3, 3), num_steps=steps, beta=beta, threshold=threshold, kernel=kernel)
     obs = torch.randn(64, 6) * 3
     out, counts = body(obs)
     ref_out, ref_counts = snntorch_loop(body, obs)
@@ -46,9 +51,10 @@ def test_fused_lif_equals_snntorch_leaky(beta, threshold, steps):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
 
 
-def test_backends_agree_and_no_grad_path_is_identical():
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_backends_agree_and_no_grad_path_is_identical(kernel):
     torch.manual_seed(2)
-    body = SpikingBody(head_sizes=(1,))
+    body = SpikingBody(head_sizes=(1,), kernel=kernel)
     obs = torch.randn(16, 6) * 2
     fused, c1 = body(obs)
     with torch.no_grad():

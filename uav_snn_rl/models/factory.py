@@ -39,6 +39,7 @@ def make_body(cfg: Any, head_sizes, in_features: int = 6):
         threshold=_get(cfg, "threshold", 1.0),
         surrogate_slope=_get(cfg, "surrogate_slope", 25.0),
         backend=_get(cfg, "backend", "fused"),
+        kernel=_get(cfg, "kernel", "auto"),
     )
 
 

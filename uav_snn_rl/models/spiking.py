@@ -15,9 +15,11 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from uav_snn_rl.models import native
 from uav_snn_rl.models.lif import compilable_spike_fn, lif_final_membrane, lif_over_time, snntorch_spike_fn
 
 BACKENDS = ("fused", "snntorch")
+KERNELS = ("auto", "native", "torch")
 
 
 def init_linear(layer: nn.Linear, std: float, bias: float) -> nn.Linear:
@@ -46,10 +48,17 @@ class SpikingBody(nn.Module):
         init_std: float = 0.08,
         init_bias: float = 0.05,
         backend: str = "fused",
+        kernel: str = "auto",
     ):
         super().__init__()
         if backend not in BACKENDS:
             raise ValueError(f"model.backend must be one of {BACKENDS}, got {backend!r}")
+        if kernel not in KERNELS:
+            raise ValueError(f"model.kernel must be one of {KERNELS}, got {kernel!r}")
+        if kernel == "native" and not native.available():
+            raise RuntimeError(f"model.kernel=native but the native LIF kernels are unavailable: "
+                               f"{native.unavailable_reason()}")
+        self.kernel = kernel
         if num_steps < 1:
             raise ValueError(f"model.num_steps must be >= 1, got {num_steps!r}")
         if not 0 < beta <= 1:
@@ -75,13 +84,42 @@ class SpikingBody(nn.Module):
         return tuple(layer.out_features for layer in self.hidden)
 
     def use_compilable_surrogate(self) -> None:
-        """Switch the fused backend to the straight-through surrogate before ``torch.compile``."""
+        """Prepare the fused backend for ``torch.compile``: the torch LIF loop (compile cannot trace the
+        native kernels) with the straight-through surrogate."""
         self.spike_fn = compilable_spike_fn(self.surrogate_slope)
+        self.kernel = "torch"
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if self.backend == "snntorch":
             return self._forward_snntorch(obs)
+        if self.kernel != "torch" and native.supports(obs):
+            return self._forward_native(obs)
         return self._forward_fused(obs)
+
+    def _forward_native(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        # the same schedule as _forward_fused, each layer's T-step loop in one native call
+        beta, thr, grad = min(max(self.beta, 0.0), 1.0), self.threshold, torch.is_grad_enabled()
+        counts, trains, spikes, constant = [], [], obs, True
+        for layer in self.hidden:
+            cur = layer(spikes)
+            if grad:
+                spikes, cnt = native.LIFLayer.apply(cur, self.num_steps, beta, thr, self.surrogate_slope, constant)
+            else:
+                spikes, _, cnt = native.lif_forward(cur, self.num_steps, beta, thr, constant, keep_membrane=False)
+            counts.append(cnt.sum(-1))
+            trains.append(spikes)
+            constant = False
+        if self.record_trains:
+            self.last_trains = [t.detach() for t in trains]
+        head_current = F.linear(spikes, *self._head_weights())
+        out = (native.LIFFinal.apply(head_current, beta, thr) if grad
+               else native.lif_final_forward(head_current, beta, thr))
+        return out, torch.stack(counts, dim=-1)
+
+    def _head_weights(self) -> tuple[torch.Tensor, torch.Tensor]:
+        if len(self.heads) == 1:
+            return self.heads[0].weight, self.heads[0].bias
+        return torch.cat([h.weight for h in self.heads], dim=0), torch.cat([h.bias for h in self.heads], dim=0)
 
     def _forward_fused(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         counts, trains = [], []
@@ -97,12 +135,7 @@ class SpikingBody(nn.Module):
         if self.record_trains:
             self.last_trains = [t.detach() for t in trains]
         # all output heads read the same spikes: one matmul and one membrane loop for all their neurons
-        if len(self.heads) == 1:
-            head_current = self.heads[0](spikes)
-        else:
-            weight = torch.cat([h.weight for h in self.heads], dim=0)
-            bias = torch.cat([h.bias for h in self.heads], dim=0)
-            head_current = F.linear(spikes, weight, bias)
+        head_current = F.linear(spikes, *self._head_weights())
         return lif_final_membrane(head_current, self.beta, self.threshold), torch.stack(counts, dim=-1)
 
     def _forward_snntorch(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -1,0 +1,62 @@
+"""The native LIF kernels against the torch LIF loop: bit-equal forward, equal gradients, safe fallback."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from uav_snn_rl.models import native
+from uav_snn_rl.models.lif import lif_final_membrane, lif_over_time, snntorch_spike_fn
+from uav_snn_rl.models.spiking import SpikingBody
+
+pytestmark = pytest.mark.skipif(not native.available(), reason=f"native kernels: {native.unavailable_reason()}")
+
+
+@pytest.mark.parametrize("constant", [True, False])
+def test_hidden_layer_forward_is_bit_equal_and_gradient_matches(constant):
+    torch.manual_seed(0)
+    shape = (7, 33) if constant else (12, 7, 33)
+    cur = (torch.randn(shape) * 1.5 + 0.6).requires_grad_()
+    ref_spk, _ = lif_over_time(cur, 12, 0.9, 1.0, snntorch_spike_fn(25.0), constant_input=constant)
+    spk, cnt = native.LIFLayer.apply(cur, 12, 0.9, 1.0, 25.0, constant)
+    assert 0 < ref_spk.mean() < 1, "the input must make some neurons spike and some not"
+    assert torch.equal(spk, ref_spk)
+    assert torch.equal(cnt, ref_spk.sum(0))
+    w = torch.randn_like(spk)
+    g_ref, = torch.autograd.grad((ref_spk * w).sum(), cur)
+    g, = torch.autograd.grad((spk * w).sum(), cur)
+    assert g_ref.abs().max() > 0
+    torch.testing.assert_close(g, g_ref, rtol=1e-5, atol=1e-6)
+
+
+def test_output_head_final_membrane_is_bit_equal_and_gradient_matches():
+    torch.manual_seed(1)
+    cur = (torch.randn(20, 5, 6) + 0.8).requires_grad_()
+    ref = lif_final_membrane(cur, 0.9, 1.0)
+    out = native.LIFFinal.apply(cur, 0.9, 1.0)
+    assert torch.equal(out, ref)
+    g_ref, = torch.autograd.grad(ref.sum(), cur)
+    g, = torch.autograd.grad(out.sum(), cur)
+    torch.testing.assert_close(g, g_ref, rtol=1e-6, atol=1e-7)
+
+
+def test_non_float32_input_uses_the_torch_path():
+    torch.manual_seed(2)
+    body = SpikingBody(head_sizes=(3, 3), kernel="native").double()
+    with torch.no_grad():  # snnTorch's surrogate itself returns float32 spikes, so float64 is inference-only
+        out, counts = body(torch.randn(4, 6, dtype=torch.float64))
+    assert out.dtype == torch.float64 and counts.shape == (4, 2)
+
+
+def test_disabled_native_kernels_fall_back_to_torch(tmp_path):
+    code = ("from uav_snn_rl.models import native; from uav_snn_rl.models.spiking import SpikingBody; import torch;"
+            "assert not native.available(); b = SpikingBody(head_sizes=(1,)); print(b(torch.zeros(2, 6))[0].shape)")
+    env = {**os.environ, "UAV_SNN_RL_NATIVE": "0", "UAV_SNN_RL_CACHE": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "torch.Size([2, 1])" in out.stdout
+    strict = subprocess.run([sys.executable, "-c", "from uav_snn_rl.models.spiking import SpikingBody;"
+                             "SpikingBody(kernel='native')"], env=env, capture_output=True, text=True, timeout=120)
+    assert strict.returncode != 0 and "native LIF kernels are unavailable" in strict.stderr

@@ -1,0 +1,180 @@
+"""The native LIF kernels: ``lif_kernels.c`` built once with the system C compiler and loaded with ctypes.
+
+Why: an eager 20-step LIF layer is ~80 small torch ops, and on a CPU each costs microseconds of dispatch
+-- far more than its arithmetic. The C loops do a whole layer's T steps in one call with exactly
+snnTorch's float32 arithmetic (tests check bit-equality of spikes and membranes). The matmuls stay in torch.
+
+The library is built on first use into ``$UAV_SNN_RL_CACHE`` (default ``~/.cache/uav_snn_rl``), keyed by the
+source's hash, written to a temporary name and renamed so parallel sweep jobs never see a half-written
+file. No compiler, or ``UAV_SNN_RL_NATIVE=0``: :func:`available` is False and the pure-torch path runs.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import torch
+
+_SOURCE = Path(__file__).with_name("lif_kernels.c")
+_FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math"]
+_lib = None
+_failed: str | None = None
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("UAV_SNN_RL_CACHE", Path.home() / ".cache" / "uav_snn_rl"))
+
+
+def _compiler() -> str | None:
+    for cc in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if cc and shutil.which(cc):
+            return cc
+    return None
+
+
+def _build() -> Path:
+    src = _SOURCE.read_bytes()
+    key = hashlib.sha256(src + " ".join(_FLAGS).encode() + sys.platform.encode()).hexdigest()[:16]
+    out = cache_dir() / f"lif_kernels_{key}.so"
+    if out.exists():
+        return out
+    cc = _compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler (cc, gcc or clang) found")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
+    os.close(fd)
+    try:
+        proc = subprocess.run([cc, *_FLAGS, str(_SOURCE), "-o", tmp, "-lm"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{cc} failed: {proc.stderr.strip()[:500]}")
+        os.replace(tmp, out)  # atomic: a parallel job sees the old state or the whole file
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+def _load():
+    global _lib, _failed
+    if _lib is not None or _failed is not None:
+        return _lib
+    if os.environ.get("UAV_SNN_RL_NATIVE", "1") == "0":
+        _failed = "disabled by UAV_SNN_RL_NATIVE=0"
+        return None
+    try:
+        lib = ctypes.CDLL(str(_build()))
+    except Exception as exc:  # no compiler, read-only home, ...: fall back to the torch path
+        _failed = str(exc)
+        warnings.warn(f"native LIF kernels unavailable ({exc}); using the pure-torch LIF loop", stacklevel=3)
+        return None
+    f, i64, i32, p = ctypes.c_float, ctypes.c_int64, ctypes.c_int, ctypes.c_void_p
+    lib.lif_forward.argtypes = [p, i32, i64, i64, f, f, p, p, p]
+    lib.lif_backward.argtypes = [p, p, i32, i64, i64, f, f, f, p]
+    lib.lif_final_forward.argtypes = [p, i64, i64, f, f, p]
+    lib.lif_final_backward.argtypes = [p, i64, i64, f, p]
+    for fn in (lib.lif_forward, lib.lif_backward, lib.lif_final_forward, lib.lif_final_backward):
+        fn.restype = None
+    _lib = lib
+    return lib
+
+
+def available() -> bool:
+    return _load() is not None
+
+
+def unavailable_reason() -> str | None:
+    _load()
+    return _failed
+
+
+def supports(t: torch.Tensor) -> bool:
+    """The kernels take float32 CPU tensors (others use the torch path)."""
+    return t.dtype == torch.float32 and t.device.type == "cpu" and available()
+
+
+def _ptr(t: torch.Tensor | None):
+    return None if t is None else t.data_ptr()
+
+
+def _c(t: torch.Tensor) -> torch.Tensor:
+    return t if t.is_contiguous() else t.contiguous()
+
+
+def lif_forward(current: torch.Tensor, num_steps: int, beta: float, threshold: float, constant: bool,
+                keep_membrane: bool):
+    """Spikes ``[T, *shape]``, membranes ``[T, *shape]`` (or None) and per-value counts ``[*shape]``."""
+    current = _c(current)
+    shape = current.shape if constant else current.shape[1:]
+    spikes = torch.empty((num_steps, *shape), dtype=torch.float32)
+    mem = torch.empty_like(spikes) if keep_membrane else None
+    counts = torch.empty(shape, dtype=torch.float32)
+    _lib.lif_forward(_ptr(current), int(constant), num_steps, counts.numel(), beta, threshold, _ptr(spikes),
+                     _ptr(mem), _ptr(counts))
+    return spikes, mem, counts
+
+
+def lif_backward(grad_spikes: torch.Tensor, mem: torch.Tensor, beta: float, threshold: float, slope: float,
+                 constant: bool) -> torch.Tensor:
+    grad_spikes = _c(grad_spikes)
+    T = mem.shape[0]
+    g = torch.empty(mem.shape[1:] if constant else mem.shape, dtype=torch.float32)
+    _lib.lif_backward(_ptr(grad_spikes), _ptr(mem), int(constant), T, mem[0].numel(), beta, threshold, slope,
+                      _ptr(g))
+    return g
+
+
+def lif_final_forward(current: torch.Tensor, beta: float, threshold: float) -> torch.Tensor:
+    current = _c(current)
+    out = torch.empty(current.shape[1:], dtype=torch.float32)
+    _lib.lif_final_forward(_ptr(current), current.shape[0], out.numel(), beta, threshold, _ptr(out))
+    return out
+
+
+def lif_final_backward(grad_mem: torch.Tensor, num_steps: int, beta: float) -> torch.Tensor:
+    grad_mem = _c(grad_mem)
+    g = torch.empty((num_steps, *grad_mem.shape), dtype=torch.float32)
+    _lib.lif_final_backward(_ptr(grad_mem), num_steps, grad_mem.numel(), beta, _ptr(g))
+    return g
+
+
+class LIFLayer(torch.autograd.Function):
+    """A hidden LIF layer over T steps with the fast-sigmoid surrogate; returns (spikes, counts)."""
+
+    @staticmethod
+    def forward(ctx, current, num_steps, beta, threshold, slope, constant):
+        spikes, mem, counts = lif_forward(current, num_steps, beta, threshold, constant, keep_membrane=True)
+        ctx.save_for_backward(mem)
+        ctx.consts = (beta, threshold, slope, constant)
+        ctx.mark_non_differentiable(counts)
+        return spikes, counts
+
+    @staticmethod
+    def backward(ctx, grad_spikes, _grad_counts):
+        (mem,) = ctx.saved_tensors
+        beta, threshold, slope, constant = ctx.consts
+        if grad_spikes is None:  # only the counts were used downstream
+            grad_spikes = torch.zeros_like(mem)
+        return lif_backward(grad_spikes, mem, beta, threshold, slope, constant), None, None, None, None, None
+
+
+class LIFFinal(torch.autograd.Function):
+    """An output-head LIF layer read out as its final membrane."""
+
+    @staticmethod
+    def forward(ctx, current, beta, threshold):
+        ctx.consts = (current.shape[0], beta)
+        return lif_final_forward(current, beta, threshold)
+
+    @staticmethod
+    def backward(ctx, grad_mem):
+        num_steps, beta = ctx.consts
+        return lif_final_backward(grad_mem, num_steps, beta), None, None
