@@ -135,17 +135,7 @@ class UAVWindowEnv(EnvBase):
 
     # ------------------------------------------------------------------------------------ reset/step
     def _observation(self, event: torch.Tensor, success: torch.Tensor) -> dict:
-        s = self._state
-        return {
-            "state": torch.cat([s.pos, s.vel], dim=-1),
-            "target_x": D.target_plane(s.target, self.params).unsqueeze(-1),
-            "window_size": s.window,
-            "passed_windows": s.passed.unsqueeze(-1),
-            "step_count": s.steps.unsqueeze(-1),
-            "event": event.unsqueeze(-1),
-            "success": success.unsqueeze(-1),
-            "episode_reward": self._episode_reward.unsqueeze(-1),
-        }
+        return observation_outputs(self._state, self._episode_reward, event, success, self.params)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None
@@ -162,31 +152,64 @@ class UAVWindowEnv(EnvBase):
                 torch.where(m2 if old.ndim == 2 else mask, new, old) for old, new in zip(self._state, fresh)
             ))
             self._episode_reward = torch.where(mask, 0.0, self._episode_reward)
+        return TensorDict(self._reset_outputs(), batch_size=self.batch_size, device=self.device)
+
+    def _reset_outputs(self) -> dict:
         zeros = torch.zeros(self.batch_size, dtype=torch.int64, device=self.device)
         obs = self._observation(zeros, zeros.bool())
         done = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
-        return TensorDict({**obs, "done": done, "terminated": done.clone(), "truncated": done.clone()},
-                          batch_size=self.batch_size, device=self.device)
+        return {**obs, "done": done, "terminated": done.clone(), "truncated": done.clone()}
+
+    def reset_all(self) -> dict:
+        """Start a new episode in every row; returns the reset outputs as plain tensors (what ``reset()``
+        puts in its tensordict). For lean loops that skip the tensordict machinery (the paper collector)."""
+        self._state = D.reset_state(self._next_window, self.params, self.rng)
+        self._episode_reward = torch.zeros_like(self._episode_reward)
+        return self._reset_outputs()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action")
+        return TensorDict(self.step_outputs(tensordict.get("action")), batch_size=self.batch_size,
+                          device=self.device)
+
+    def step_outputs(self, action: torch.Tensor, transition_fn=None) -> dict:
+        """One step from an env-scale action; returns the step outputs as plain tensors (what ``_step`` puts
+        in its tensordict). ``transition_fn`` replaces :func:`transition` by an equivalent (a compiled one,
+        possibly adding outputs)."""
         if self.validate_actions:
             D.check_action(action, self.num_envs)
-        out = D.step(self._state, action, self.params)
-        self._state = out.state
-        self._episode_reward = self._episode_reward + out.reward
-        done = out.terminated | out.truncated
-        event = torch.where(done, D.ending_event(out.event, out.truncated), out.event)
-        success = event == D.EVENT_SUCCESS
-        obs = self._observation(event, success)
-        return TensorDict(
-            {
-                **obs,
-                "reward": out.reward.unsqueeze(-1),
-                "done": done.unsqueeze(-1),
-                "terminated": out.terminated.unsqueeze(-1),
-                "truncated": out.truncated.unsqueeze(-1),
-            },
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+        self._state, self._episode_reward, outputs = (transition_fn or transition)(
+            self._state, self._episode_reward, action, self.params)
+        return outputs
+
+
+def observation_outputs(state: D.TaskState, episode_reward: torch.Tensor, event: torch.Tensor,
+                        success: torch.Tensor, params: D.TaskParams) -> dict:
+    """The env's observation entries (``[B, k]`` each) for a state."""
+    return {
+        "state": torch.cat([state.pos, state.vel], dim=-1),
+        "target_x": D.target_plane(state.target, params).unsqueeze(-1),
+        "window_size": state.window,
+        "passed_windows": state.passed.unsqueeze(-1),
+        "step_count": state.steps.unsqueeze(-1),
+        "event": event.unsqueeze(-1),
+        "success": success.unsqueeze(-1),
+        "episode_reward": episode_reward.unsqueeze(-1),
+    }
+
+
+def transition(state: D.TaskState, episode_reward: torch.Tensor, action: torch.Tensor,
+               params: D.TaskParams) -> tuple[D.TaskState, torch.Tensor, dict]:
+    """The env's whole step as one pure function: ``(new state, new episode reward, step outputs)``."""
+    out = D.step(state, action, params)
+    episode_reward = episode_reward + out.reward
+    done = out.terminated | out.truncated
+    event = torch.where(done, D.ending_event(out.event, out.truncated), out.event)
+    success = event == D.EVENT_SUCCESS
+    outputs = observation_outputs(out.state, episode_reward, event, success, params)
+    outputs.update({
+        "reward": out.reward.unsqueeze(-1),
+        "done": done.unsqueeze(-1),
+        "terminated": out.terminated.unsqueeze(-1),
+        "truncated": out.truncated.unsqueeze(-1),
+    })
+    return out.state, episode_reward, outputs

@@ -7,11 +7,17 @@ sets the curriculum's window size before each episode.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
+
+from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.envs.torchrl_env import transition
+from uav_snn_rl.envs.transforms import TanhActionScaling, TaskObservationNorm
+from uav_snn_rl.models.spiking import GaussianPolicyHead
 
 
 class EpisodeCollector:
@@ -22,16 +28,25 @@ class EpisodeCollector:
         policy: the actor; run without gradient in its default (stochastic) mode.
         window_size_fn: episode index -> opening size (the curriculum); ``None`` leaves the env's.
         start_episode: the index of the first episode (non-zero when resuming).
+        lean: run the episode in a plain tensor loop instead of ``env.rollout`` when ``env`` is
+            :func:`~uav_snn_rl.envs.make_env`'s and ``policy`` :func:`~uav_snn_rl.models.make_actor`'s. It
+            makes the same calls in the same order, so it returns the same tensordict bit for bit (a test
+            checks it) -- without the per-step tensordict work, which costs more than the step itself.
+        compile_dynamics: ``torch.compile`` the env's step function for the lean loop (batch 1, static).
     """
 
     def __init__(self, env: EnvBase, policy, window_size_fn: Callable[[int], float] | None = None,
-                 start_episode: int = 0, total_episodes: int | None = None):
+                 start_episode: int = 0, total_episodes: int | None = None, lean: bool = True,
+                 compile_dynamics: bool = False):
         if env.batch_size != torch.Size([1]):
             raise ValueError(f"EpisodeCollector needs a single env, got batch size {tuple(env.batch_size)}")
         self.env, self.policy, self.window_size_fn = env, policy, window_size_fn
         self.episode = int(start_episode)
         self.total_episodes = total_episodes
         self.max_steps = env.base_env.params.max_steps if hasattr(env, "base_env") else 10_000
+        self._head = _gaussian_head(policy)
+        self.lean = bool(lean) and self._head is not None and _is_task_env(env)
+        self._transition = torch.compile(_observed_transition, dynamic=False) if compile_dynamics else _observed_transition
 
     def __iter__(self) -> Iterator[TensorDictBase]:
         while self.total_episodes is None or self.episode < self.total_episodes:
@@ -42,9 +57,67 @@ class EpisodeCollector:
         base = self.env.base_env if hasattr(self.env, "base_env") else self.env
         if self.window_size_fn is not None:
             base.set_window_size(self.window_size_fn(self.episode))
-        data = self.env.rollout(self.max_steps + 1, self.policy, break_when_any_done=True, auto_reset=True)
+        if self.lean:
+            data = self._lean_rollout(base)
+        else:
+            data = self.env.rollout(self.max_steps + 1, self.policy, break_when_any_done=True, auto_reset=True)
         self.episode += 1
         return data
+
+    def _lean_rollout(self, base) -> TensorDictBase:
+        """``env.rollout(policy)`` for one episode, as plain tensor code (see ``lean``)."""
+        params, head, bound = base.params, self._head, self.env.transform[1].bound
+        with_spikes = "actor_spikes" in self.policy.out_keys
+        cur = base.reset_all()
+        cur["observation"] = D.observation_from_raw(cur["state"], cur["target_x"].squeeze(-1), params)
+        roots, nexts = [], []
+        for _ in range(self.max_steps + 1):
+            loc, scale, spikes = head(cur["observation"])
+            # IndependentNormal's rsample and log_prob, the same ops in the same order
+            action = loc + torch.empty_like(loc).normal_() * scale
+            var = scale ** 2
+            log_prob = (-((action - loc) ** 2) / (2 * var) - scale.log() - _LOG_SQRT_2PI).sum(-1)
+            step = {"loc": loc, "scale": scale, "action": action, "action_log_prob": log_prob}
+            if with_spikes:
+                step["actor_spikes"] = spikes
+            roots.append({**cur, **step})
+            nxt = base.step_outputs(bound * torch.tanh(action), self._transition)
+            nexts.append(nxt)
+            if bool(nxt["done"].any()):
+                break
+            cur = {k: v for k, v in nxt.items() if k != "reward"}
+        data = TensorDict({k: torch.stack([r[k] for r in roots], dim=1) for k in roots[0]}, batch_size=[1, len(roots)])
+        data["next"] = TensorDict({k: torch.stack([n[k] for n in nexts], dim=1) for k in nexts[0]},
+                                  batch_size=[1, len(nexts)])
+        return data
+
+
+def _observed_transition(state, episode_reward, action, params):
+    """The env's transition followed by the observation transform (one graph when compiled)."""
+    state, episode_reward, out = transition(state, episode_reward, action, params)
+    out["observation"] = D.observation_from_raw(out["state"], out["target_x"].squeeze(-1), params)
+    return state, episode_reward, out
+
+
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # as torch.distributions.Normal.log_prob
+
+
+def _gaussian_head(policy) -> GaussianPolicyHead | None:
+    """The actor's :class:`GaussianPolicyHead` when ``policy`` is :func:`make_actor`'s, else None."""
+    try:
+        module = policy.module[0].module
+    except (AttributeError, IndexError, TypeError):
+        return None
+    module = getattr(module, "head", module)  # the ANN adapter wraps the head
+    ok = (isinstance(module, GaussianPolicyHead) and list(policy.in_keys) == ["observation"]
+          and policy.out_keys[:2] == ["loc", "scale"])
+    return module if ok else None
+
+
+def _is_task_env(env) -> bool:
+    transform = getattr(env, "transform", None)
+    return (transform is not None and len(transform) == 2 and isinstance(transform[0], TaskObservationNorm)
+            and isinstance(transform[1], TanhActionScaling))
 
 
 class VectorCollector:

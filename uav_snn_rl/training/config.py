@@ -88,6 +88,8 @@ class CollectorConfig:
     kind: str = "episode"  # episode: one complete episode per update (paper) | vector: torchrl Collector
     num_envs: int = 1  # environments in the batched env
     frames_per_batch: int = 0  # vector collector only: frames per update (num_envs * steps)
+    lean: bool = True  # episode collector: plain tensor loop, bit-equal to env.rollout (false: env.rollout)
+    compile_dynamics: bool = True  # episode collector: torch.compile the env step for the lean loop
 
 
 @dataclass

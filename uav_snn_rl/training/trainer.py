@@ -101,9 +101,12 @@ def build(cfg) -> Parts:
                                    average_adv=a.normalize_advantage)
     loss = ClipPPOLoss(actor, critic, clip_epsilon=a.clip_epsilon, entropy_bonus=a.entropy_coeff > 0,
                        entropy_coeff=a.entropy_coeff, critic_coeff=a.critic_coeff, loss_critic_type="l2",
-                       normalize_advantage=False)
-    opt_actor = torch.optim.Adam(actor.parameters(), lr=a.actor_lr)
-    opt_critic = torch.optim.Adam(critic.parameters(), lr=a.critic_lr)
+                       normalize_advantage=False, functional=False)
+    # fused: one kernel per step instead of ~10 ops per parameter tensor (the update's small batches are
+    # overhead-bound); the same Adam
+    fused = cfg.env.device == "cpu" or str(cfg.env.device).startswith("cuda")
+    opt_actor = torch.optim.Adam(actor.parameters(), lr=a.actor_lr, fused=fused)
+    opt_critic = torch.optim.Adam(critic.parameters(), lr=a.critic_lr, fused=fused)
     return Parts(env, actor, critic, returns, loss, opt_actor, opt_critic, curriculum)
 
 
@@ -216,7 +219,8 @@ class Trainer:
         c, p = self.cfg.collector, self.parts
         if c.kind == "episode":
             return EpisodeCollector(p.env, p.actor, p.curriculum.size, start_episode=self.episode,
-                                    total_episodes=self.cfg.train.episodes)
+                                    total_episodes=self.cfg.train.episodes, lean=c.lean,
+                                    compile_dynamics=c.compile_dynamics)
         return VectorCollector(p.env, p.actor, c.frames_per_batch, p.curriculum.size, start_episode=self.episode)
 
     def evaluate_now(self) -> dict:

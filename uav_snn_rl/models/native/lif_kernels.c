@@ -14,14 +14,14 @@
 /* Hidden layer forward. cur: [T, M], or [M] when constant (the same current every step).
  * spk_out: [T, M] spikes (0/1). mem_out: [T, M] membranes after each step (for the backward), or NULL.
  * cnt_out: [M] spike count per value summed over steps, or NULL. */
-void lif_forward(const float *cur, int constant, int64_t T, int64_t M, float beta, float thr,
-                 float *spk_out, float *mem_out, float *cnt_out) {
-    float *u = (float *)calloc((size_t)M, sizeof(float));
-    float *r = (float *)calloc((size_t)M, sizeof(float));
+void lif_forward(const float *restrict cur, int constant, int64_t T, int64_t M, float beta, float thr,
+                 float *restrict spk_out, float *restrict mem_out, float *restrict cnt_out) {
+    float *restrict u = (float *)calloc((size_t)M, sizeof(float));
+    float *restrict r = (float *)calloc((size_t)M, sizeof(float));
     if (cnt_out) memset(cnt_out, 0, (size_t)M * sizeof(float));
     for (int64_t t = 0; t < T; ++t) {
-        const float *I = constant ? cur : cur + t * M;
-        float *s = spk_out + t * M;
+        const float *restrict I = constant ? cur : cur + t * M;
+        float *restrict s = spk_out + t * M;
         for (int64_t m = 0; m < M; ++m) {
             float v = beta * u[m] + I[m];
             v = v - r[m] * thr;
@@ -39,13 +39,13 @@ void lif_forward(const float *cur, int constant, int64_t T, int64_t M, float bet
 }
 
 /* Hidden layer backward. g_spk, mem: [T, M]. g_cur: [T, M], or [M] (summed over steps) when constant. */
-void lif_backward(const float *g_spk, const float *mem, int constant, int64_t T, int64_t M, float beta,
-                  float thr, float slope, float *g_cur) {
-    float *gu = (float *)calloc((size_t)M, sizeof(float));
+void lif_backward(const float *restrict g_spk, const float *restrict mem, int constant, int64_t T, int64_t M,
+                  float beta, float thr, float slope, float *restrict g_cur) {
+    float *restrict gu = (float *)calloc((size_t)M, sizeof(float));
     if (constant) memset(g_cur, 0, (size_t)M * sizeof(float));
     for (int64_t t = T - 1; t >= 0; --t) {
-        const float *g = g_spk + t * M, *v = mem + t * M;
-        float *out = constant ? g_cur : g_cur + t * M;
+        const float *restrict g = g_spk + t * M, *restrict v = mem + t * M;
+        float *restrict out = constant ? g_cur : g_cur + t * M;
         for (int64_t m = 0; m < M; ++m) {
             float d = slope * fabsf(v[m] - thr) + 1.0f;
             float val = g[m] / (d * d) + beta * gu[m];
@@ -57,11 +57,12 @@ void lif_backward(const float *g_spk, const float *mem, int constant, int64_t T,
 }
 
 /* Output-head forward: only the final membrane [M] is read; the reset still acts each step. */
-void lif_final_forward(const float *cur, int64_t T, int64_t M, float beta, float thr, float *mem_final) {
-    float *r = (float *)calloc((size_t)M, sizeof(float));
+void lif_final_forward(const float *restrict cur, int64_t T, int64_t M, float beta, float thr,
+                       float *restrict mem_final) {
+    float *restrict r = (float *)calloc((size_t)M, sizeof(float));
     memset(mem_final, 0, (size_t)M * sizeof(float));
     for (int64_t t = 0; t < T; ++t) {
-        const float *I = cur + t * M;
+        const float *restrict I = cur + t * M;
         for (int64_t m = 0; m < M; ++m) {
             float v = beta * mem_final[m] + I[m];
             v = v - r[m] * thr;
@@ -73,7 +74,7 @@ void lif_final_forward(const float *cur, int64_t T, int64_t M, float beta, float
 }
 
 /* Output-head backward: dU_T/dI_t = beta^(T-1-t) (the reset carries no gradient). */
-void lif_final_backward(const float *g_mem, int64_t T, int64_t M, float beta, float *g_cur) {
+void lif_final_backward(const float *restrict g_mem, int64_t T, int64_t M, float beta, float *restrict g_cur) {
     for (int64_t m = 0; m < M; ++m) g_cur[(T - 1) * M + m] = g_mem[m];
     for (int64_t t = T - 2; t >= 0; --t)
         for (int64_t m = 0; m < M; ++m) g_cur[t * M + m] = beta * g_cur[(t + 1) * M + m];
