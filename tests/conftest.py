@@ -9,6 +9,16 @@ os.environ.setdefault("WANDB_SILENT", "true")
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _short_run_defaults(overrides):
+    """Tests train for a few episodes: a small final evaluation, and no compile of the env step (its
+    one-time cost would dominate; tests/test_collectors.py checks the compiled path) unless a test sets them."""
+    overrides = list(overrides)
+    for key, value in (("train.eval_episodes", "32"), ("collector.compile_dynamics", "false")):
+        if not any(str(o).startswith(key + "=") for o in overrides):
+            overrides.append(f"{key}={value}")
+    return overrides
+
+
 @pytest.fixture
 def compose():
     """Compose the project's Hydra config with overrides, as the CLI would."""
@@ -18,6 +28,8 @@ def compose():
     from uav_snn_rl.train import CONF_DIR
 
     def _compose(*overrides):
+        # short runs: a small final evaluation unless a test sets its own
+        overrides = _short_run_defaults(overrides)
         with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
             return hydra_compose(config_name="config", overrides=list(overrides))
 
@@ -26,6 +38,8 @@ def compose():
 
 def run_cli(args, cwd, timeout=300):
     import subprocess
+
+    args = _short_run_defaults(args)
 
     return subprocess.run([sys.executable, "-m", "uav_snn_rl.train", *args], cwd=cwd, capture_output=True,
                           text=True, timeout=timeout)

@@ -241,8 +241,10 @@ def test_tiny_real_multirun_and_aggregate(tmp_path):
     assert "Joblib.Parallel(n_jobs=2" in proc.stdout + proc.stderr
     runs = sorted(p.parent for p in out.rglob("episodes.csv"))
     # override_dirname subdirs, without +sweep (excluded by the sweep config) and logger
-    assert [p.name.rsplit(",train.report=", 1)[0] for p in runs] == ["model=ann,seed=0,train.episodes=1",
-                                                                      "model=snn,seed=0,train.episodes=1"]
+    names = [set(p.name.split(",")) for p in runs]
+    for name, model in zip(names, ("ann", "snn")):
+        assert {f"model={model}", "seed=0", "train.episodes=1"} <= name
+        assert not any(kv.startswith(("+sweep", "logger")) for kv in name)
     for run in runs:
         cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
         assert cfg.logger.group == "default" and cfg.train.progress is False and cfg.seed == 0

@@ -39,6 +39,10 @@ def test_short_training_run_end_to_end(compose, tmp_path):
     assert all(1 <= int(r["steps"]) <= 220 for r in rows)
     assert (tmp_path / "checkpoints" / "last.pt").exists() and (tmp_path / "checkpoints" / "final.pt").exists()
     assert summary["episodes"] == 6 and json.loads((tmp_path / "summary.json").read_text())["episodes"] == 6
+    # the final deterministic evaluation, as uav-snn-eval writes it
+    ev = json.loads((tmp_path / "eval.json").read_text())
+    assert ev["episodes"] == 32 and ev["checkpoint"].endswith("final.pt") and "pd" in ev["baselines"]
+    assert summary["eval_success_rate"] == ev["success_rate"]
     metrics = (tmp_path / "metrics.csv").read_text()
     for key in ("train/reward", "train/episode_length", "train/approx_kl", "train/clipfrac",
                 "train/explained_variance", "loss/critic", "time/update"):

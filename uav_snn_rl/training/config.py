@@ -98,7 +98,8 @@ class TrainConfig:
     max_frames: int = 0  # also stop after this many env frames (0: no frame limit)
     checkpoint_every: int = 100  # episodes between checkpoints (checkpoints/last.pt)
     eval_every: int = 0  # vector collector: updates between deterministic evaluations (0: none)
-    eval_episodes: int = 1000  # episodes per periodic evaluation
+    eval_episodes: int = 1000  # episodes per periodic evaluation (and per final evaluation)
+    final_eval: bool = True  # evaluate final.pt deterministically at the end into RUN/eval.json (as uav-snn-eval)
     threads: int = 0  # torch threads (0: leave torch's default)
     progress: bool = True  # show a progress bar
     report: bool = True  # write the report when training ends

@@ -31,6 +31,8 @@ from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
 from uav_snn_rl.training.logging import EpisodeLog, MetricsLogger
 
 TASK_FIELDS = {f for f in TaskParams.__dataclass_fields__}
+# how a run executes, not what it computes: a resumed run may change them
+EXECUTION_OPTIONS = {"lean", "compile_dynamics", "compile", "kernel"}
 
 
 def task_params(env_cfg) -> TaskParams:
@@ -193,9 +195,9 @@ class Trainer:
         mine = OmegaConf.to_container(self.cfg, resolve=True)
         theirs = data.get("config", {})
         for section in ("model", "env", "algorithm", "collector", "curriculum"):
-            if theirs.get(section) != mine.get(section):
-                diff = sorted(k for k in set(mine[section]) | set(theirs.get(section, {}))
-                              if mine[section].get(k) != theirs.get(section, {}).get(k))
+            diff = sorted(k for k in set(mine[section]) | set(theirs.get(section, {}))
+                          if k not in EXECUTION_OPTIONS and mine[section].get(k) != theirs.get(section, {}).get(k))
+            if diff:
                 raise ckpt.CheckpointError(
                     f"checkpoint {str(path)!r} was made with another config: {section}.{diff[0]} is "
                     f"{theirs.get(section, {}).get(diff[0])!r} there, {mine[section].get(diff[0])!r} here")
@@ -231,6 +233,16 @@ class Trainer:
         return evaluate("learned", self.parts.env.base_env.params, episodes=t.eval_episodes,
                         window_size=self.cfg.env.window_size, seed=10_000 + self.updates, actor=self.parts.actor,
                         trajectories=0)
+
+    def final_evaluation(self) -> dict:
+        """``uav-snn-eval checkpoint=RUN/checkpoints/final.pt`` into ``RUN/eval.json`` (deterministic policy,
+        ``train.eval_episodes`` episodes, PD and random baselines beside it)."""
+        from uav_snn_rl.evaluation.cli import EvalConfig, run_eval
+
+        ev = OmegaConf.structured(EvalConfig(checkpoint=str(self.run_dir / "checkpoints" / "final.pt"),
+                                             episodes=self.cfg.train.eval_episodes,
+                                             window_size=self.cfg.env.window_size))
+        return run_eval(ev, str(self.run_dir))
 
     # ------------------------------------------------------------------------------------ update
     def update(self, batch) -> dict:
@@ -361,6 +373,8 @@ class Trainer:
         summary = block_summary(rows)
         summary["blocks"] = [b for b in block_table(rows) if b["n"]]
         summary.update({"wall_time_s": round(self.elapsed, 2), "frames": self.frames, "interrupted": interrupted})
+        if cfg.train.final_eval and not interrupted:
+            summary["eval_success_rate"] = self.final_evaluation()["success_rate"]
         logger.summary(summary)
         logger.close()
         if cfg.train.report and not interrupted:
