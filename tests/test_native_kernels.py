@@ -60,3 +60,26 @@ def test_disabled_native_kernels_fall_back_to_torch(tmp_path):
     strict = subprocess.run([sys.executable, "-c", "from uav_snn_rl.models.spiking import SpikingBody;"
                              "SpikingBody(kernel='native')"], env=env, capture_output=True, text=True, timeout=120)
     assert strict.returncode != 0 and "native LIF kernels are unavailable" in strict.stderr
+
+
+def test_event_driven_inference_agrees_with_the_dense_forward():
+    torch.manual_seed(3)
+    event = SpikingBody(head_sizes=(3, 3), inference="event")
+    dense = SpikingBody(head_sizes=(3, 3))
+    dense.load_state_dict(event.state_dict())
+    obs = torch.randn(300, 6) * 2
+    with torch.no_grad():
+        out_e, cnt_e = event(obs)
+        out_d, cnt_d = dense(obs)
+    assert cnt_d.sum() > 0
+    # the same neurons; only the synaptic sums' float order differs from the BLAS matmul
+    torch.testing.assert_close(out_e, out_d, rtol=1e-5, atol=1e-5)
+    assert (cnt_e == cnt_d).all(-1).float().mean() > 0.99
+    # with gradient (training) the dense path runs
+    out_g, _ = event(obs)
+    assert torch.equal(out_g.detach(), out_d)
+
+
+def test_event_inference_is_a_config_choice():
+    with pytest.raises(ValueError, match="model.inference"):
+        SpikingBody(inference="sparse")

@@ -25,10 +25,13 @@ def model_cfg(name: str):
     return type("ModelCfg", (), {"name": name})()
 
 
-def actions_per_second(name: str, batch: int, seconds: float, compiled: bool = False) -> tuple[float, float]:
+def actions_per_second(name: str, batch: int, seconds: float, compiled: bool = False,
+                       kernel: str = "auto") -> tuple[float, float]:
     """(actions/s, one-time compile seconds) of the deterministic actor at a batch size."""
     torch.manual_seed(0)
-    actor = make_actor(model_cfg(name))
+    cfg = model_cfg(name)
+    cfg.kernel = kernel
+    actor = make_actor(cfg)
     body = actor.module[0].module.body
     compile_s = 0.0
     if compiled:
@@ -67,7 +70,11 @@ def train_frames_per_second(name: str, frames: int) -> float:
     return summary["frames"] / summary["wall_time_s"]
 
 
-def paper_seconds_per_episode(episodes: int) -> float:
+def paper_protocol(episodes: int) -> dict[str, float]:
+    """The paper protocol's first ``episodes`` episodes: seconds per episode (after the first, which holds
+    the one-time compile of the env step), the first episode's seconds, steps per episode."""
+    import csv
+
     from hydra import compose, initialize_config_dir
 
     from uav_snn_rl.train import CONF_DIR
@@ -75,10 +82,15 @@ def paper_seconds_per_episode(episodes: int) -> float:
 
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
         cfg = compose(config_name="config", overrides=[
-            f"train.episodes={episodes}", "logger=none", "train.progress=false", "train.report=false"])
+            f"train.episodes={episodes}", "logger=none", "train.progress=false", "train.report=false",
+            "train.final_eval=false"])
     with tempfile.TemporaryDirectory() as d:
         summary = Trainer(cfg, d).run()
-    return summary["wall_time_s"] / summary["episodes"]
+        with open(f"{d}/episodes.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+    wall = [float(r["wall_time"]) for r in rows]
+    return {"paper_s_per_episode": (wall[-1] - wall[0]) / (len(wall) - 1), "paper_first_episode_s": wall[0],
+            "paper_steps_per_episode": summary["frames"] / summary["episodes"]}
 
 
 def main() -> None:
@@ -96,6 +108,8 @@ def main() -> None:
         for b in (1, 256, 4096):
             rate, _ = actions_per_second(name, b, secs)
             out[f"{name}_actions_per_s_b{b}"] = rate
+            if name == "snn":  # the pure-torch LIF loop, for comparison with the native kernels
+                out[f"snn_actions_per_s_b{b}_torch_kernel"], _ = actions_per_second(name, b, secs, kernel="torch")
             if args.compile:
                 rate_c, comp = actions_per_second(name, b, secs, compiled=True)
                 out[f"{name}_actions_per_s_b{b}_compiled"] = rate_c
@@ -105,7 +119,7 @@ def main() -> None:
     for name in ("snn", "ann"):
         out[f"{name}_fast_train_frames_per_s"] = train_frames_per_second(name, frames)
     n_ep = 5 if args.quick else 100
-    out["paper_s_per_episode"] = paper_seconds_per_episode(n_ep)
+    out.update(paper_protocol(n_ep))
     out["paper_episodes_measured"] = n_ep
     if args.json:
         print(json.dumps({k: round(v, 4) for k, v in out.items()}))

@@ -20,6 +20,7 @@ from uav_snn_rl.models.lif import compilable_spike_fn, lif_final_membrane, lif_o
 
 BACKENDS = ("fused", "snntorch")
 KERNELS = ("auto", "native", "torch")
+INFERENCE_MODES = ("dense", "event")
 
 
 def init_linear(layer: nn.Linear, std: float, bias: float) -> nn.Linear:
@@ -49,6 +50,7 @@ class SpikingBody(nn.Module):
         init_bias: float = 0.05,
         backend: str = "fused",
         kernel: str = "auto",
+        inference: str = "dense",
     ):
         super().__init__()
         if backend not in BACKENDS:
@@ -59,6 +61,9 @@ class SpikingBody(nn.Module):
             raise RuntimeError(f"model.kernel=native but the native LIF kernels are unavailable: "
                                f"{native.unavailable_reason()}")
         self.kernel = kernel
+        if inference not in INFERENCE_MODES:
+            raise ValueError(f"model.inference must be one of {INFERENCE_MODES}, got {inference!r}")
+        self.inference = inference
         if num_steps < 1:
             raise ValueError(f"model.num_steps must be >= 1, got {num_steps!r}")
         if not 0 < beta <= 1:
@@ -99,6 +104,10 @@ class SpikingBody(nn.Module):
     def _forward_native(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         # the same schedule as _forward_fused, each layer's T-step loop in one native call
         beta, thr, grad = min(max(self.beta, 0.0), 1.0), self.threshold, torch.is_grad_enabled()
+        if (self.inference == "event" and not grad and not self.record_trains and len(self.hidden) == 2
+                and obs.ndim == 2):
+            return native.snn_event_forward(self.hidden[0](obs), self.hidden[1].weight, self.hidden[1].bias,
+                                            *self._head_weights(), self.num_steps, beta, thr)
         counts, trains, spikes, constant = [], [], obs, True
         for layer in self.hidden:
             cur = layer(spikes)

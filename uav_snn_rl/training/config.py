@@ -62,6 +62,7 @@ class ModelConfig:
     max_std: float = 1.0
     backend: str = "fused"  # fused (layer-by-layer LIF) | snntorch (step-by-step snntorch.Leaky)
     kernel: str = "auto"  # fused LIF loop: native (C, one call per layer) | torch | auto (native if it builds)
+    inference: str = "dense"  # no-grad forward: dense (bit-equal to snnTorch) | event (native, synaptic events)
     compile: bool = False  # torch.compile the network bodies (large speed-up after a one-time compile)
 
 
@@ -160,6 +161,7 @@ def validate(cfg) -> None:
     _check(m.threshold > 0, "model.threshold", m.threshold, "> 0")
     _check(m.backend in ("fused", "snntorch"), "model.backend", m.backend, "one of fused, snntorch")
     _check(m.kernel in ("auto", "native", "torch"), "model.kernel", m.kernel, "one of auto, native, torch")
+    _check(m.inference in ("dense", "event"), "model.inference", m.inference, "one of dense, event")
     _check(len(m.hidden) >= 1 and all(h >= 1 for h in m.hidden), "model.hidden", list(m.hidden),
            "a non-empty list of positive sizes")
     _check(0 < m.min_std <= m.max_std, "model.min_std", m.min_std, f"in (0, model.max_std={m.max_std}]")

@@ -32,7 +32,7 @@ from uav_snn_rl.training.logging import EpisodeLog, MetricsLogger
 
 TASK_FIELDS = {f for f in TaskParams.__dataclass_fields__}
 # how a run executes, not what it computes: a resumed run may change them
-EXECUTION_OPTIONS = {"lean", "compile_dynamics", "compile", "kernel"}
+EXECUTION_OPTIONS = {"lean", "compile_dynamics", "compile", "kernel", "inference"}
 
 
 def task_params(env_cfg) -> TaskParams:

@@ -25,6 +25,7 @@ import torch
 
 _SOURCE = Path(__file__).with_name("lif_kernels.c")
 _FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math"]
+_OPENMP = ["-fopenmp"]  # tried first; without it the event kernel runs on one thread
 _lib = None
 _failed: str | None = None
 
@@ -42,7 +43,7 @@ def _compiler() -> str | None:
 
 def _build() -> Path:
     src = _SOURCE.read_bytes()
-    key = hashlib.sha256(src + " ".join(_FLAGS).encode() + sys.platform.encode()).hexdigest()[:16]
+    key = hashlib.sha256(src + " ".join(_FLAGS + _OPENMP).encode() + sys.platform.encode()).hexdigest()[:16]
     out = cache_dir() / f"lif_kernels_{key}.so"
     if out.exists():
         return out
@@ -53,7 +54,11 @@ def _build() -> Path:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
     try:
-        proc = subprocess.run([cc, *_FLAGS, str(_SOURCE), "-o", tmp, "-lm"], capture_output=True, text=True)
+        for extra in (_OPENMP, []):
+            proc = subprocess.run([cc, *_FLAGS, *extra, str(_SOURCE), "-o", tmp, "-lm"], capture_output=True,
+                                  text=True)
+            if proc.returncode == 0:
+                break
         if proc.returncode != 0:
             raise RuntimeError(f"{cc} failed: {proc.stderr.strip()[:500]}")
         os.replace(tmp, out)  # atomic: a parallel job sees the old state or the whole file
@@ -81,7 +86,9 @@ def _load():
     lib.lif_backward.argtypes = [p, p, i32, i64, i64, f, f, f, p]
     lib.lif_final_forward.argtypes = [p, i64, i64, f, f, p]
     lib.lif_final_backward.argtypes = [p, i64, i64, f, p]
-    for fn in (lib.lif_forward, lib.lif_backward, lib.lif_final_forward, lib.lif_final_backward):
+    lib.snn_event_forward.argtypes = [p, i64, i64, i64, i64, i64, p, p, p, p, f, f, p, p, i32]
+    for fn in (lib.lif_forward, lib.lif_backward, lib.lif_final_forward, lib.lif_final_backward,
+               lib.snn_event_forward):
         fn.restype = None
     _lib = lib
     return lib
@@ -144,6 +151,23 @@ def lif_final_backward(grad_mem: torch.Tensor, num_steps: int, beta: float) -> t
     g = torch.empty((num_steps, *grad_mem.shape), dtype=torch.float32)
     _lib.lif_final_backward(_ptr(grad_mem), num_steps, grad_mem.numel(), beta, _ptr(g))
     return g
+
+
+def snn_event_forward(current1: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor, w_head: torch.Tensor,
+                      b_head: torch.Tensor, num_steps: int, beta: float, threshold: float):
+    """Event-driven inference of a two-hidden-layer spiking body from its layer-1 current ``[B, N1]``:
+    ``(head final membranes [B, H], hidden spike counts [B, 2])``. Weights in ``nn.Linear`` layout."""
+    current1 = _c(current1)
+    B, N1 = current1.shape
+    threads = max(1, min(torch.get_num_threads(), B // 64))  # torch's thread count; small batches: one
+    N2, H = w2.shape[0], w_head.shape[0]
+    w2t, wht = w2.detach().t().contiguous(), w_head.detach().t().contiguous()
+    b2, b_head = _c(b2.detach()), _c(b_head.detach())
+    out = torch.empty((B, H), dtype=torch.float32)
+    counts = torch.empty((B, 2), dtype=torch.float32)
+    _lib.snn_event_forward(_ptr(current1), B, N1, N2, H, num_steps, _ptr(w2t), _ptr(b2), _ptr(wht), _ptr(b_head),
+                           beta, threshold, _ptr(out), _ptr(counts), threads)
+    return out, counts
 
 
 class LIFLayer(torch.autograd.Function):

@@ -79,3 +79,84 @@ void lif_final_backward(const float *restrict g_mem, int64_t T, int64_t M, float
     for (int64_t t = T - 2; t >= 0; --t)
         for (int64_t m = 0; m < M; ++m) g_cur[t * M + m] = beta * g_cur[(t + 1) * M + m];
 }
+
+/* Event-driven inference of a whole spiking body (no gradient): layer-1 current c1 [B, N1] (constant over
+ * the T steps, computed by torch) -> LIF -> synaptic events into N2 -> LIF -> events into H heads -> LIF,
+ * read out as the heads' final membranes out [B, H]; counts [B, 2] = spikes of the two hidden layers.
+ * Only the presynaptic neurons that spiked add their weight row (w2t [N1, N2], wht [N2, H]: transposed),
+ * as neuromorphic hardware does -- with ~5% firing that is ~20x fewer operations than a dense matmul.
+ * The neuron arithmetic is the same as lif_forward; the synaptic sums run in another order than a BLAS
+ * matmul, so results agree with the dense path to float rounding (not bit for bit). */
+void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T,
+                       const float *restrict w2t, const float *restrict b2, const float *restrict wht,
+                       const float *restrict bh, float beta, float thr, float *restrict out,
+                       float *restrict counts, int nthreads) {
+    /* rows are independent: split them over threads (OpenMP when built with it), scratch per thread */
+#pragma omp parallel num_threads(nthreads)
+    {
+    float *restrict u1 = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict r1 = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict u2 = (float *)malloc((size_t)N2 * sizeof(float));
+    float *restrict r2 = (float *)malloc((size_t)N2 * sizeof(float));
+    float *restrict i2 = (float *)malloc((size_t)N2 * sizeof(float));
+    float *restrict rh = (float *)malloc((size_t)H * sizeof(float));
+    float *restrict ih = (float *)malloc((size_t)H * sizeof(float));
+    int64_t *restrict act1 = (int64_t *)malloc((size_t)N1 * sizeof(int64_t));
+    int64_t *restrict act2 = (int64_t *)malloc((size_t)N2 * sizeof(int64_t));
+#pragma omp for schedule(static)
+    for (int64_t b = 0; b < B; ++b) {
+        const float *restrict c = c1 + b * N1;
+        float *restrict uh = out + b * H;
+        memset(u1, 0, (size_t)N1 * sizeof(float)); memset(r1, 0, (size_t)N1 * sizeof(float));
+        memset(u2, 0, (size_t)N2 * sizeof(float)); memset(r2, 0, (size_t)N2 * sizeof(float));
+        memset(uh, 0, (size_t)H * sizeof(float)); memset(rh, 0, (size_t)H * sizeof(float));
+        float n1 = 0.0f, n2 = 0.0f;
+        for (int64_t t = 0; t < T; ++t) {
+            /* neurons: a vectorisable pass, then the list of those that fired (the events) */
+            for (int64_t k = 0; k < N1; ++k) {
+                float v = beta * u1[k] + c[k];
+                v = v - r1[k] * thr;
+                u1[k] = v;
+                r1[k] = (v - thr > 0.0f) ? 1.0f : 0.0f;
+            }
+            int64_t na = 0;
+            for (int64_t k = 0; k < N1; ++k) {
+                act1[na] = k;
+                na += (r1[k] != 0.0f);
+            }
+            n1 += (float)na;
+            for (int64_t j = 0; j < N2; ++j) i2[j] = b2[j];
+            for (int64_t a = 0; a < na; ++a) {
+                const float *restrict w = w2t + act1[a] * N2;
+                for (int64_t j = 0; j < N2; ++j) i2[j] += w[j];
+            }
+            for (int64_t j = 0; j < N2; ++j) {
+                float v = beta * u2[j] + i2[j];
+                v = v - r2[j] * thr;
+                u2[j] = v;
+                r2[j] = (v - thr > 0.0f) ? 1.0f : 0.0f;
+            }
+            int64_t nb = 0;
+            for (int64_t j = 0; j < N2; ++j) {
+                act2[nb] = j;
+                nb += (r2[j] != 0.0f);
+            }
+            n2 += (float)nb;
+            for (int64_t h = 0; h < H; ++h) ih[h] = bh[h];
+            for (int64_t a = 0; a < nb; ++a) {
+                const float *restrict w = wht + act2[a] * H;
+                for (int64_t h = 0; h < H; ++h) ih[h] += w[h];
+            }
+            for (int64_t h = 0; h < H; ++h) {
+                float v = beta * uh[h] + ih[h];
+                v = v - rh[h] * thr;
+                rh[h] = (v - thr > 0.0f) ? 1.0f : 0.0f;
+                uh[h] = v;
+            }
+        }
+        counts[2 * b] = n1;
+        counts[2 * b + 1] = n2;
+    }
+    free(u1); free(r1); free(u2); free(r2); free(i2); free(rh); free(ih); free(act1); free(act2);
+    }
+}
