@@ -138,3 +138,15 @@ def test_fast_preset_is_deterministic_with_fixed_threads(compose, tmp_path):
         rows = (tmp_path / name / "episodes.csv").read_text().splitlines()
         outs.append([",".join(r.split(",")[:-1]) for r in rows])
     assert len(outs[0]) > 1 and outs[0] == outs[1]
+
+
+def test_linear_lr_schedule_decays_over_the_frame_budget(compose, tmp_path):
+    cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
+                  "algorithm.minibatch_size=32", "algorithm.lr_schedule=linear", "train.max_frames=256",
+                  "train.eval_every=0", "logger=csv", "train.progress=false", "train.report=false",
+                  "train.final_eval=false")
+    run(cfg, str(tmp_path))
+    with open(tmp_path / "metrics.csv", newline="") as f:
+        lrs = [float(r["value"]) for r in csv.DictReader(f) if r["key"] == "train/lr_actor"]
+    # updates after 64, 128, 192, 256 frames: lr = 1e-3 * (1 - frames / 256)
+    assert lrs == pytest.approx([1e-3 * 0.75, 1e-3 * 0.5, 1e-3 * 0.25, 0.0])

@@ -74,6 +74,7 @@ class AlgorithmConfig:
     clip_epsilon: float = 0.2  # PPO ratio clip
     epochs: int = 10  # PPO epochs per update
     minibatch_size: int = 0  # 0: the whole batch each epoch (the paper)
+    lr_schedule: str = "constant"  # constant | linear: both lrs decay to 0 over the budget (CleanRL's anneal_lr)
     entropy_coeff: float = 0.0005  # entropy bonus
     critic_coeff: float = 0.5  # value-loss weight (squared error)
     max_grad_norm: float = 1.0  # grad-norm clip, per network
@@ -162,6 +163,8 @@ def validate(cfg) -> None:
     _check(m.backend in ("fused", "snntorch"), "model.backend", m.backend, "one of fused, snntorch")
     _check(m.kernel in ("auto", "native", "torch"), "model.kernel", m.kernel, "one of auto, native, torch")
     _check(m.inference in ("dense", "event"), "model.inference", m.inference, "one of dense, event")
+    _check(cfg.algorithm.lr_schedule in ("constant", "linear"), "algorithm.lr_schedule", cfg.algorithm.lr_schedule,
+           "one of constant, linear")
     _check(len(m.hidden) >= 1 and all(h >= 1 for h in m.hidden), "model.hidden", list(m.hidden),
            "a non-empty list of positive sizes")
     _check(0 < m.min_std <= m.max_std, "model.min_std", m.min_std, f"in (0, model.max_std={m.max_std}]")

@@ -234,6 +234,11 @@ class Trainer:
                         window_size=self.cfg.env.window_size, seed=10_000 + self.updates, actor=self.parts.actor,
                         trajectories=0)
 
+    def progress(self) -> float:
+        """Fraction of the run's budget used: frames when ``train.max_frames`` is set, else episodes."""
+        t = self.cfg.train
+        return self.frames / t.max_frames if t.max_frames > 0 else self.episode / t.episodes
+
     def final_evaluation(self) -> dict:
         """``uav-snn-eval checkpoint=RUN/checkpoints/final.pt`` into ``RUN/eval.json`` (deterministic policy,
         ``train.eval_episodes`` episodes, PD and random baselines beside it)."""
@@ -255,6 +260,11 @@ class Trainer:
         if n < a.min_update_steps:  # e.g. batch_cut=drop left nothing complete
             return {}
         mb = a.minibatch_size if 0 < a.minibatch_size < n else n
+        if a.lr_schedule == "linear":
+            left = max(0.0, 1.0 - self.progress())
+            for opt, lr in ((p.opt_actor, a.actor_lr), (p.opt_critic, a.critic_lr)):
+                for group in opt.param_groups:
+                    group["lr"] = lr * left
         stats = []
         for _ in range(a.epochs):
             order = torch.randperm(n) if mb < n else torch.arange(n)
@@ -276,7 +286,7 @@ class Trainer:
                                           gn_a.detach(), gn_c.detach()]))
         s = torch.stack(stats).mean(0).tolist()
         self.updates += 1
-        return {"loss/objective": s[0], "loss/critic": s[1], "loss/entropy": s[2], "train/approx_kl": s[3],
+        return {"train/lr_actor": p.opt_actor.param_groups[0]["lr"], "loss/objective": s[0], "loss/critic": s[1], "loss/entropy": s[2], "train/approx_kl": s[3],
                 "train/clipfrac": s[4], "train/explained_variance": s[5], "train/entropy": s[6],
                 "train/grad_norm_actor": s[7], "train/grad_norm_critic": s[8]}
 
@@ -329,6 +339,7 @@ class Trainer:
                                     "train/window_size": last["window_size"], "train/frames": self.frames,
                                     "time/collect": t_collect, "time/update": t_update,
                                     "time/elapsed": self.elapsed})
+                if metrics:  # every update's losses, even one in which no episode ended
                     logger.log(metrics, step=self.episode)
                 if bar is not None:
                     bar.update(steps if cfg.train.max_frames > 0 else len(rows))
