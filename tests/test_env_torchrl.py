@@ -384,3 +384,25 @@ def re_val(v):
 def test_bad_num_envs():
     with pytest.raises(ValueError, match="num_envs"):
         UAVWindowEnv(num_envs=0)
+
+
+def test_compiled_transition_and_reset_match_eager():
+    from uav_snn_rl.envs import make_env
+
+    gen = torch.Generator().manual_seed(0)
+    actions = [torch.randn(4, 3, generator=gen) * 3 for _ in range(60)]
+    out = []
+    for compiled in (False, True):
+        env = make_env(num_envs=4, window_size=8.0, seed=1, compile_transition=compiled)
+        td = env.reset()
+        rows = []
+        for a in actions:  # big random actions: episodes end and rows reset along the way
+            td["action"] = a
+            step, td = env.step_and_maybe_reset(td)
+            rows.append(step["next"].select("state", "reward", "done", "event", "passed_windows").clone())
+        out.append(torch.stack(rows))
+    assert bool(out[0]["done"].any())
+    for key in ("done", "event", "passed_windows"):
+        assert torch.equal(out[0][key], out[1][key]), key
+    for key in ("state", "reward"):
+        torch.testing.assert_close(out[0][key], out[1][key], rtol=1e-5, atol=1e-5)

@@ -7,6 +7,7 @@ automatic partial resets, as a collector drives the env.
     python tools/bench_env.py                 # table
     python tools/bench_env.py --json          # one JSON object
     python tools/bench_env.py --sizes 1 8192 --seconds 3
+    python tools/bench_env.py --compile       # also with the compiled transition and reset (compile time shown)
 """
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ import uav_snn_rl  # noqa: F401  (registers UAVWindow-v0)
 from uav_snn_rl.envs import make_env
 
 
-def bench_torchrl(num_envs: int, seconds: float) -> float:
-    env = make_env(num_envs=num_envs, seed=0)
+def bench_torchrl(num_envs: int, seconds: float, compiled: bool = False) -> float:
+    env = make_env(num_envs=num_envs, seed=0, compile_transition=compiled)
     td = env.reset()
     gen = torch.Generator().manual_seed(0)
 
@@ -62,9 +63,12 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=2.0, help="measuring time per configuration")
     ap.add_argument("--threads", type=int, default=2, help="torch threads")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    ap.add_argument("--compile", action="store_true", help="also measure the compiled transition and reset")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     results = {f"torchrl_num_envs_{n}": bench_torchrl(n, args.seconds) for n in args.sizes}
+    if args.compile:  # the first steps (warm-up) hold the one-time compile, excluded from the rate
+        results.update({f"torchrl_num_envs_{n}_compiled": bench_torchrl(n, args.seconds, True) for n in args.sizes})
     results["gym_adapter"] = bench_gym(args.seconds)
     if args.json:
         print(json.dumps({k: round(v) for k, v in results.items()}))

@@ -132,9 +132,14 @@ class StepOutcome(NamedTuple):
 
 def reset_state(window: torch.Tensor, params: TaskParams, generator: torch.Generator | None = None) -> TaskState:
     """Fresh episodes, one per row of ``window`` ([B, 2]), with the spec's start distribution."""
+    noise = torch.randn((window.shape[0], 5), generator=generator, device=window.device, dtype=torch.float32)
+    return start_state(window, noise, params)
+
+
+def start_state(window: torch.Tensor, noise: torch.Tensor, params: TaskParams) -> TaskState:
+    """:func:`reset_state` from given standard-normal ``noise`` ([B, 5]): a pure function (compilable)."""
     batch = window.shape[0]
     device = window.device
-    noise = torch.randn((batch, 5), generator=generator, device=device, dtype=torch.float32)
     pos = torch.empty((batch, 3), device=device, dtype=torch.float32)
     pos[:, 0] = max(0.0, params.entry_x - params.start_offset)
     pos[:, 1] = (params.window_center_y + params.start_pos_std * noise[:, 0]).clamp(0.0, params.box)

@@ -27,6 +27,8 @@ class UAVWindowEnv(EnvBase):
         seed: seeds the env's own ``torch.Generator`` (``None``: draw one from torch's global RNG).
         params: a :class:`~uav_snn_rl.envs.dynamics.TaskParams`; ``**overrides`` replace its fields.
         validate_actions: check every action's shape and finiteness (a ``ValueError`` otherwise).
+        compile_transition: ``torch.compile`` the transition and the partial reset for this batch size (static shapes;
+            a one-time compile of tens of seconds, then far fewer kernel launches per step).
 
     Observations (all ``[num_envs, k]``): ``state`` (raw ``[x, y, z, vx, vy, vz]``), ``target_x`` (plane of
     the next window), ``window_size`` (w, h), ``passed_windows``, ``step_count``, ``event`` (a
@@ -43,6 +45,7 @@ class UAVWindowEnv(EnvBase):
         seed: int | None = None,
         params: D.TaskParams | None = None,
         validate_actions: bool = True,
+        compile_transition: bool = False,
         **overrides,
     ):
         if int(num_envs) != num_envs or num_envs < 1:
@@ -54,6 +57,8 @@ class UAVWindowEnv(EnvBase):
         self.params = params
         self.validate_actions = validate_actions
         self.num_envs = int(num_envs)
+        self._transition = torch.compile(transition, dynamic=False) if compile_transition else transition
+        self._reset_rows = torch.compile(reset_rows, dynamic=False) if compile_transition else reset_rows
         params.check_window_size(window_size)
         # window used by the *next* episode of each row (the curriculum writes it between episodes)
         self._next_window = torch.full((self.num_envs, 2), float(window_size), device=self.device)
@@ -141,17 +146,12 @@ class UAVWindowEnv(EnvBase):
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.batch_size)
-        fresh = D.reset_state(self._next_window, self.params, self.rng)
-        if mask is None or bool(mask.all()):
-            self._state = fresh
-            self._episode_reward = torch.zeros_like(self._episode_reward)
-        else:
-            # partial reset: only the masked rows start a new episode
-            m2 = mask.unsqueeze(-1)
-            self._state = D.TaskState(*(
-                torch.where(m2 if old.ndim == 2 else mask, new, old) for old, new in zip(self._state, fresh)
-            ))
-            self._episode_reward = torch.where(mask, 0.0, self._episode_reward)
+        noise = torch.randn((self.num_envs, 5), generator=self.rng, device=self.device, dtype=torch.float32)
+        if mask is None:
+            mask = torch.ones(self.batch_size, dtype=torch.bool, device=self.device)
+        # only the masked rows start a new episode
+        self._state, self._episode_reward = self._reset_rows(self._state, self._episode_reward, mask,
+                                                             self._next_window, noise, self.params)
         return TensorDict(self._reset_outputs(), batch_size=self.batch_size, device=self.device)
 
     def _reset_outputs(self) -> dict:
@@ -177,7 +177,7 @@ class UAVWindowEnv(EnvBase):
         possibly adding outputs)."""
         if self.validate_actions:
             D.check_action(action, self.num_envs)
-        self._state, self._episode_reward, outputs = (transition_fn or transition)(
+        self._state, self._episode_reward, outputs = (transition_fn or self._transition)(
             self._state, self._episode_reward, action, self.params)
         return outputs
 
@@ -195,6 +195,15 @@ def observation_outputs(state: D.TaskState, episode_reward: torch.Tensor, event:
         "success": success.unsqueeze(-1),
         "episode_reward": episode_reward.unsqueeze(-1),
     }
+
+
+def reset_rows(state: D.TaskState, episode_reward: torch.Tensor, mask: torch.Tensor, window: torch.Tensor,
+               noise: torch.Tensor, params: D.TaskParams) -> tuple[D.TaskState, torch.Tensor]:
+    """New episodes (from ``noise``, as :func:`dynamics.reset_state`) in the rows where ``mask`` is set."""
+    fresh = D.start_state(window, noise, params)
+    m2 = mask.unsqueeze(-1)
+    merged = D.TaskState(*(torch.where(m2 if old.ndim == 2 else mask, new, old) for old, new in zip(state, fresh)))
+    return merged, torch.where(mask, 0.0, episode_reward)
 
 
 def transition(state: D.TaskState, episode_reward: torch.Tensor, action: torch.Tensor,
