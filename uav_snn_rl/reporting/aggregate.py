@@ -327,7 +327,7 @@ def write_markdown(sweep_dir: Path, groups: Sequence[Group], shared: Sequence[st
         f"* **Train success, last block**: the success rate of training episodes {first}–{last} (the paper's "
         f"convergence block) when a run has reached them, else of the last {LAST_FRACTION:.0%} of its episodes; "
         "the *Train block used* column gives the episodes of each run.",
-        "* **Eval success**: `success_rate` of `RUN/eval.json` (written by `uav-snn-eval`), when present.",
+        "* **Eval success**: `success_rate` of `RUN/eval.json` (written at the end of training by `train.final_eval`, or by `uav-snn-eval`), when present.",
         f"* **Episodes to 90% rolling success**: the first episode e ≥ {ROLLING_WINDOW} at which training episodes "
         f"e−{ROLLING_WINDOW - 1}…e succeeded ≥ {SUCCESS_THRESHOLD:.0%} of the time; averaged over the seeds that "
         "reached it (the others have no value).",
