@@ -2,6 +2,8 @@
 
 import csv
 import json
+import platform
+import sys
 
 import pytest
 import torch
@@ -150,3 +152,11 @@ def test_linear_lr_schedule_decays_over_the_frame_budget(compose, tmp_path):
         lrs = [float(r["value"]) for r in csv.DictReader(f) if r["key"] == "train/lr_actor"]
     # updates after 64, 128, 192, 256 frames: lr = 1e-3 * (1 - frames / 256)
     assert lrs == pytest.approx([1e-3 * 0.75, 1e-3 * 0.5, 1e-3 * 0.25, 0.0])
+
+
+def test_malloc_tuning_is_accepted_or_a_clean_no_op():
+    from uav_snn_rl.training.memory import tune_malloc
+
+    assert tune_malloc() in (True, False)  # never raises; True on glibc
+    if sys.platform.startswith("linux") and "glibc" in platform.libc_ver()[0]:
+        assert tune_malloc() is True

@@ -103,6 +103,7 @@ class TrainConfig:
     eval_episodes: int = 1000  # episodes per periodic evaluation (and per final evaluation)
     final_eval: bool = True  # evaluate final.pt deterministically at the end into RUN/eval.json (as uav-snn-eval)
     threads: int = 0  # torch threads (0: leave torch's default)
+    tune_malloc: bool = True  # keep large blocks in glibc's heap (big-batch SNN passes ~30% faster; Linux only)
     progress: bool = True  # show a progress bar
     report: bool = True  # write the report when training ends
 

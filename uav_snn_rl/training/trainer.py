@@ -29,6 +29,7 @@ from uav_snn_rl.reporting.report import read_episodes, write_report
 from uav_snn_rl.training import checkpoint as ckpt
 from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
 from uav_snn_rl.training.logging import EpisodeLog, MetricsLogger
+from uav_snn_rl.training.memory import tune_malloc
 
 TASK_FIELDS = {f for f in TaskParams.__dataclass_fields__}
 # how a run executes, not what it computes: a resumed run may change them
@@ -141,6 +142,8 @@ class Trainer:
         (self.run_dir / "checkpoints").mkdir(exist_ok=True)
         if cfg.train.threads:
             torch.set_num_threads(cfg.train.threads)
+        if cfg.train.tune_malloc:
+            tune_malloc()
         seed_everything(cfg.seed)
         self.parts = build(cfg)
         self.episode = 0  # finished episodes
