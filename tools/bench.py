@@ -99,7 +99,12 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="short measurements (CI smoke run)")
     ap.add_argument("--compile", action="store_true", help="also measure torch.compile'd inference")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--no-tune-malloc", action="store_true", help="leave glibc's mmap threshold (the trainer tunes it)")
     args = ap.parse_args()
+    if not args.no_tune_malloc:
+        from uav_snn_rl.training.memory import tune_malloc
+
+        tune_malloc()
     if args.threads:
         torch.set_num_threads(args.threads)
     secs = 0.5 if args.quick else 2.0

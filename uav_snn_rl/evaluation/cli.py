@@ -88,6 +88,9 @@ def run_eval(cfg, run_dir: str) -> dict:
         raise ValueError(f"episodes={cfg.episodes!r} is invalid: must be >= 1")
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
+    from uav_snn_rl.training.memory import tune_malloc
+
+    tune_malloc()  # the batched evaluation's large activations (see training/memory.py)
     actor, params = None, TaskParams()
     if cfg.policy == "learned":
         if not cfg.checkpoint:
