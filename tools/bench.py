@@ -63,7 +63,7 @@ def train_frames_per_second(name: str, frames: int) -> float:
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
         cfg = compose(config_name="config", overrides=[
             "experiment=fast", f"model={name}", f"train.max_frames={frames}", "train.eval_every=0",
-            "logger=none", "train.progress=false", "train.report=false"])
+            "logger=none", "train.progress=false", "train.report=false", "train.final_eval=false"])
     with tempfile.TemporaryDirectory() as d:
         trainer = Trainer(cfg, d)
         summary = trainer.run()
