@@ -80,6 +80,33 @@ void lif_final_backward(const float *restrict g_mem, int64_t T, int64_t M, float
         for (int64_t m = 0; m < M; ++m) g_cur[t * M + m] = beta * g_cur[(t + 1) * M + m];
 }
 
+/* One LIF step of n neurons (a vectorisable pass), then the list of those that fired (the events). */
+static inline int64_t lif_step_events(float *restrict u, float *restrict r, const float *restrict cur, int64_t n,
+                                      float beta, float thr, int64_t *restrict events) {
+    for (int64_t k = 0; k < n; ++k) {
+        float v = beta * u[k] + cur[k];
+        v = v - r[k] * thr;
+        u[k] = v;
+        r[k] = (v - thr > 0.0f) ? 1.0f : 0.0f;
+    }
+    int64_t count = 0;
+    for (int64_t k = 0; k < n; ++k) {
+        events[count] = k;
+        count += (r[k] != 0.0f);
+    }
+    return count;
+}
+
+/* Postsynaptic currents: bias plus the weight row (w_t [pre, n_post]) of every presynaptic event. */
+static inline void synaptic_events(float *restrict cur, const float *restrict bias, const float *restrict w_t,
+                                   const int64_t *restrict events, int64_t n_events, int64_t n_post) {
+    for (int64_t j = 0; j < n_post; ++j) cur[j] = bias[j];
+    for (int64_t a = 0; a < n_events; ++a) {
+        const float *restrict w = w_t + events[a] * n_post;
+        for (int64_t j = 0; j < n_post; ++j) cur[j] += w[j];
+    }
+}
+
 /* Event-driven inference of a whole spiking body (no gradient): layer-1 current c1 [B, N1] (constant over
  * the T steps, computed by torch) -> LIF -> synaptic events into N2 -> LIF -> events into H heads -> LIF,
  * read out as the heads' final membranes out [B, H]; counts [B, 2] = spikes of the two hidden layers.
@@ -112,41 +139,12 @@ void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t 
         memset(uh, 0, (size_t)H * sizeof(float)); memset(rh, 0, (size_t)H * sizeof(float));
         float n1 = 0.0f, n2 = 0.0f;
         for (int64_t t = 0; t < T; ++t) {
-            /* neurons: a vectorisable pass, then the list of those that fired (the events) */
-            for (int64_t k = 0; k < N1; ++k) {
-                float v = beta * u1[k] + c[k];
-                v = v - r1[k] * thr;
-                u1[k] = v;
-                r1[k] = (v - thr > 0.0f) ? 1.0f : 0.0f;
-            }
-            int64_t na = 0;
-            for (int64_t k = 0; k < N1; ++k) {
-                act1[na] = k;
-                na += (r1[k] != 0.0f);
-            }
+            int64_t na = lif_step_events(u1, r1, c, N1, beta, thr, act1);
             n1 += (float)na;
-            for (int64_t j = 0; j < N2; ++j) i2[j] = b2[j];
-            for (int64_t a = 0; a < na; ++a) {
-                const float *restrict w = w2t + act1[a] * N2;
-                for (int64_t j = 0; j < N2; ++j) i2[j] += w[j];
-            }
-            for (int64_t j = 0; j < N2; ++j) {
-                float v = beta * u2[j] + i2[j];
-                v = v - r2[j] * thr;
-                u2[j] = v;
-                r2[j] = (v - thr > 0.0f) ? 1.0f : 0.0f;
-            }
-            int64_t nb = 0;
-            for (int64_t j = 0; j < N2; ++j) {
-                act2[nb] = j;
-                nb += (r2[j] != 0.0f);
-            }
+            synaptic_events(i2, b2, w2t, act1, na, N2);
+            int64_t nb = lif_step_events(u2, r2, i2, N2, beta, thr, act2);
             n2 += (float)nb;
-            for (int64_t h = 0; h < H; ++h) ih[h] = bh[h];
-            for (int64_t a = 0; a < nb; ++a) {
-                const float *restrict w = wht + act2[a] * H;
-                for (int64_t h = 0; h < H; ++h) ih[h] += w[h];
-            }
+            synaptic_events(ih, bh, wht, act2, nb, H);
             for (int64_t h = 0; h < H; ++h) {
                 float v = beta * uh[h] + ih[h];
                 v = v - rh[h] * thr;
