@@ -160,3 +160,15 @@ def test_malloc_tuning_is_accepted_or_a_clean_no_op():
     assert tune_malloc() in (True, False)  # never raises; True on glibc
     if sys.platform.startswith("linux") and "glibc" in platform.libc_ver()[0]:
         assert tune_malloc() is True
+
+
+@pytest.mark.parametrize("target_kl,epochs", [(0.0, 4), (1e-12, 1)])
+def test_target_kl_stops_the_epochs_early(compose, tmp_path, target_kl, epochs):
+    cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
+                  "algorithm.minibatch_size=32", f"algorithm.target_kl={target_kl}", "train.max_frames=128",
+                  "train.eval_every=0", "logger=csv", "train.progress=false", "train.report=false",
+                  "train.final_eval=false")
+    run(cfg, str(tmp_path))
+    with open(tmp_path / "metrics.csv", newline="") as f:
+        ran = [float(r["value"]) for r in csv.DictReader(f) if r["key"] == "train/epochs"]
+    assert ran == [epochs, epochs]  # any update moves the policy by more than 1e-12 in its first epoch

@@ -74,6 +74,7 @@ class AlgorithmConfig:
     clip_epsilon: float = 0.2  # PPO ratio clip
     epochs: int = 10  # PPO epochs per update
     minibatch_size: int = 0  # 0: the whole batch each epoch (the paper)
+    target_kl: float = 0.0  # stop an update's epochs once one ends with mean k3 KL (approx_kl_k3) above this (0: off)
     lr_schedule: str = "constant"  # constant | linear: both lrs decay to 0 over the budget (CleanRL's anneal_lr)
     entropy_coeff: float = 0.0005  # entropy bonus
     critic_coeff: float = 0.5  # value-loss weight (squared error)
@@ -164,6 +165,7 @@ def validate(cfg) -> None:
     _check(m.backend in ("fused", "snntorch"), "model.backend", m.backend, "one of fused, snntorch")
     _check(m.kernel in ("auto", "native", "torch"), "model.kernel", m.kernel, "one of auto, native, torch")
     _check(m.inference in ("dense", "event"), "model.inference", m.inference, "one of dense, event")
+    _check(cfg.algorithm.target_kl >= 0, "algorithm.target_kl", cfg.algorithm.target_kl, ">= 0")
     _check(cfg.algorithm.lr_schedule in ("constant", "linear"), "algorithm.lr_schedule", cfg.algorithm.lr_schedule,
            "one of constant, linear")
     _check(len(m.hidden) >= 1 and all(h >= 1 for h in m.hidden), "model.hidden", list(m.hidden),

@@ -269,7 +269,14 @@ class Trainer:
                 for group in opt.param_groups:
                     group["lr"] = lr * left
         stats = []
+        per_epoch = len(range(0, n - mb + 1, mb))  # minibatches per epoch
+        epochs_run = 0
         for _ in range(a.epochs):
+            # k3 = mean(r - 1 - log r) >= 0 (CleanRL's approx_kl), from the loss's mean ratio and k1 = -mean(log r)
+            last_kl = torch.stack([x[9] for x in stats[-per_epoch:]]).mean() if stats else None
+            if a.target_kl > 0 and last_kl is not None and float(last_kl) > a.target_kl:
+                break  # the last epoch moved the policy too far (CleanRL's target_kl early stop)
+            epochs_run += 1
             order = torch.randperm(n) if mb < n else torch.arange(n)
             for start in range(0, n - mb + 1, mb):
                 out = p.loss(flat[order[start:start + mb]])
@@ -286,12 +293,14 @@ class Trainer:
                                           out["kl_approx"].detach(), out["clip_fraction"].detach(),
                                           out["explained_variance"].detach().reshape(()),
                                           out["entropy"].detach() if "entropy" in out.keys() else torch.zeros(()),
-                                          gn_a.detach(), gn_c.detach()]))
+                                          gn_a.detach(), gn_c.detach(),
+                                          (out["mean_ratio"] - 1 + out["kl_approx"]).detach()]))
         s = torch.stack(stats).mean(0).tolist()
         self.updates += 1
-        return {"train/lr_actor": p.opt_actor.param_groups[0]["lr"], "loss/objective": s[0], "loss/critic": s[1], "loss/entropy": s[2], "train/approx_kl": s[3],
+        return {"train/lr_actor": p.opt_actor.param_groups[0]["lr"], "train/epochs": epochs_run,
+                "loss/objective": s[0], "loss/critic": s[1], "loss/entropy": s[2], "train/approx_kl": s[3],
                 "train/clipfrac": s[4], "train/explained_variance": s[5], "train/entropy": s[6],
-                "train/grad_norm_actor": s[7], "train/grad_norm_critic": s[8]}
+                "train/grad_norm_actor": s[7], "train/grad_norm_critic": s[8], "train/approx_kl_k3": s[9]}
 
     # ---------------------------------------------------------------------------------------- loop
     def run(self) -> dict:
