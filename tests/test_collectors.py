@@ -47,3 +47,14 @@ def test_other_policies_fall_back_to_env_rollout():
     assert not collector.lean
     data = collector.collect_one()
     assert bool(data["next", "done"][0, -1])
+
+
+def test_deterministic_interaction_uses_the_mean_as_env_rollout_does():
+    from tensordict.nn import InteractionType, set_interaction_type
+
+    torch.manual_seed(0)
+    actor = make_actor(OmegaConf.create({"name": "ann"}))
+    collector = EpisodeCollector(make_env(seed=3), actor, lean=True)
+    with set_interaction_type(InteractionType.DETERMINISTIC):
+        data = collector.collect_one()
+    assert torch.equal(data["action"], data["loc"])

@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterator
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import InteractionType, interaction_type
 from torchrl.envs import EnvBase
 
 from uav_snn_rl.envs import dynamics as D
@@ -57,7 +58,7 @@ class EpisodeCollector:
         base = self.env.base_env if hasattr(self.env, "base_env") else self.env
         if self.window_size_fn is not None:
             base.set_window_size(self.window_size_fn(self.episode))
-        if self.lean:
+        if self.lean and interaction_type() in (None, InteractionType.RANDOM):  # the lean loop samples
             data = self._lean_rollout(base)
         else:
             data = self.env.rollout(self.max_steps + 1, self.policy, break_when_any_done=True, auto_reset=True)
