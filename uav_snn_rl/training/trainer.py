@@ -272,10 +272,11 @@ class Trainer:
         per_epoch = len(range(0, n - mb + 1, mb))  # minibatches per epoch
         epochs_run = 0
         for _ in range(a.epochs):
-            # k3 = mean(r - 1 - log r) >= 0 (CleanRL's approx_kl), from the loss's mean ratio and k1 = -mean(log r)
-            last_kl = torch.stack([x[9] for x in stats[-per_epoch:]]).mean() if stats else None
-            if a.target_kl > 0 and last_kl is not None and float(last_kl) > a.target_kl:
-                break  # the last epoch moved the policy too far (CleanRL's target_kl early stop)
+            if a.target_kl > 0 and stats:
+                # k3 = mean(r - 1 - log r) >= 0 (CleanRL's approx_kl) of the last epoch, from the loss's mean
+                # ratio and k1 = -mean(log r); above the target, that epoch moved the policy too far: stop
+                if float(torch.stack([x[9] for x in stats[-per_epoch:]]).mean()) > a.target_kl:
+                    break
             epochs_run += 1
             order = torch.randperm(n) if mb < n else torch.arange(n)
             for start in range(0, n - mb + 1, mb):
