@@ -32,7 +32,9 @@ def make_env(
 ) -> TransformedEnv:
     """The agent's view of the task: ``"observation"`` is the normalised 6-D observation and ``"action"``
     the raw (unbounded) action ``u``; the env receives ``action_bound * tanh(u)``.
-    ``**overrides`` are :class:`TaskParams` fields (``dt``, ``v_max``, ``max_steps``, reward coefficients...).
+    ``**overrides`` are :class:`TaskParams` fields (``dt``, ``v_max``, ``max_steps``, reward coefficients...) or
+    :class:`UAVWindowEnv` options; ``compile_transition=True`` also compiles the observation normalisation.
     """
     base = UAVWindowEnv(num_envs=num_envs, device=device, window_size=window_size, seed=seed, **overrides)
-    return TransformedEnv(base, Compose(TaskObservationNorm(base.params), TanhActionScaling(base.params.action_bound)))
+    norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))
+    return TransformedEnv(base, Compose(norm, TanhActionScaling(base.params.action_bound)))

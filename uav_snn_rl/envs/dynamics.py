@@ -244,19 +244,15 @@ def normalized_observation(state: TaskState, params: TaskParams) -> torch.Tensor
 
 def observation_from_raw(raw: torch.Tensor, plane: torch.Tensor, params: TaskParams) -> torch.Tensor:
     """Same as :func:`normalized_observation`, from a raw state ``[..., 6]`` and target plane ``[...]``."""
-    x, y, z = raw[..., 0], raw[..., 1], raw[..., 2]
-    obs = torch.stack(
-        [
-            (plane - x) / params.box,
-            (y - params.window_center_y) / params.box,
-            (z - params.window_center_z) / params.box,
-            raw[..., 3] / params.v_max,
-            raw[..., 4] / params.v_max,
-            raw[..., 5] / params.v_max,
-        ],
-        dim=-1,
-    )
-    return torch.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).clamp(-5.0, 5.0)
+    # One vectorised pass over the 6 columns (a handful of kernels instead of one per column).
+    # -(x - xt) is bit-equal to (xt - x), and (v - 0) to v, so this is exactly the per-column formula.
+    center = torch.tensor([0.0, params.window_center_y, params.window_center_z, 0.0, 0.0, 0.0],
+                          dtype=raw.dtype, device=raw.device)
+    center = torch.cat([plane.unsqueeze(-1).to(raw.dtype), center[1:].expand(*plane.shape, 5)], dim=-1)
+    sign = torch.tensor([-1.0, 1.0, 1.0, 1.0, 1.0, 1.0], dtype=raw.dtype, device=raw.device)
+    scale = torch.tensor([params.box] * 3 + [params.v_max] * 3, dtype=raw.dtype, device=raw.device)
+    obs = (raw - center).mul_(sign).div_(scale)
+    return obs.nan_to_num_(nan=0.0, posinf=0.0, neginf=0.0).clamp_(-5.0, 5.0)
 
 
 def check_action(action: torch.Tensor, batch: int) -> None:

@@ -58,7 +58,7 @@ class UAVWindowEnv(EnvBase):
         self.validate_actions = validate_actions
         self.num_envs = int(num_envs)
         self._transition = torch.compile(transition, dynamic=False) if compile_transition else transition
-        self._reset_rows = torch.compile(reset_rows, dynamic=False) if compile_transition else reset_rows
+        self._reset_transition = torch.compile(reset_transition, dynamic=False) if compile_transition else reset_transition
         params.check_window_size(window_size)
         # window used by the *next* episode of each row (the curriculum writes it between episodes)
         self._next_window = torch.full((self.num_envs, 2), float(window_size), device=self.device)
@@ -150,15 +150,12 @@ class UAVWindowEnv(EnvBase):
         if mask is None:
             mask = torch.ones(self.batch_size, dtype=torch.bool, device=self.device)
         # only the masked rows start a new episode
-        self._state, self._episode_reward = self._reset_rows(self._state, self._episode_reward, mask,
-                                                             self._next_window, noise, self.params)
-        return TensorDict(self._reset_outputs(), batch_size=self.batch_size, device=self.device)
+        self._state, self._episode_reward, outputs = self._reset_transition(
+            self._state, self._episode_reward, mask, self._next_window, noise, self.params)
+        return TensorDict(outputs, batch_size=self.batch_size, device=self.device)
 
     def _reset_outputs(self) -> dict:
-        zeros = torch.zeros(self.batch_size, dtype=torch.int64, device=self.device)
-        obs = self._observation(zeros, zeros.bool())
-        done = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
-        return {**obs, "done": done, "terminated": done.clone(), "truncated": done.clone()}
+        return reset_outputs(self._state, self._episode_reward, self.params)
 
     def reset_all(self) -> dict:
         """Start a new episode in every row; returns the reset outputs as plain tensors (what ``reset()``
@@ -197,13 +194,23 @@ def observation_outputs(state: D.TaskState, episode_reward: torch.Tensor, event:
     }
 
 
-def reset_rows(state: D.TaskState, episode_reward: torch.Tensor, mask: torch.Tensor, window: torch.Tensor,
-               noise: torch.Tensor, params: D.TaskParams) -> tuple[D.TaskState, torch.Tensor]:
-    """New episodes (from ``noise``, as :func:`dynamics.reset_state`) in the rows where ``mask`` is set."""
+def reset_outputs(state: D.TaskState, episode_reward: torch.Tensor, params: D.TaskParams) -> dict:
+    """What a reset reports for a state: its observation entries, no event, not done."""
+    zeros = torch.zeros(state.steps.shape, dtype=torch.int64, device=state.steps.device)
+    done = torch.zeros((*state.steps.shape, 1), dtype=torch.bool, device=state.steps.device)
+    return {**observation_outputs(state, episode_reward, zeros, zeros.bool(), params),
+            "done": done, "terminated": done.clone(), "truncated": done.clone()}
+
+
+def reset_transition(state: D.TaskState, episode_reward: torch.Tensor, mask: torch.Tensor, window: torch.Tensor,
+                     noise: torch.Tensor, params: D.TaskParams) -> tuple[D.TaskState, torch.Tensor, dict]:
+    """New episodes (from ``noise``, as :func:`dynamics.reset_state`) in the rows where ``mask`` is set;
+    returns ``(new state, new episode reward, reset outputs)``, the other rows' entries unchanged."""
     fresh = D.start_state(window, noise, params)
     m2 = mask.unsqueeze(-1)
     merged = D.TaskState(*(torch.where(m2 if old.ndim == 2 else mask, new, old) for old, new in zip(state, fresh)))
-    return merged, torch.where(mask, 0.0, episode_reward)
+    episode_reward = torch.where(mask, 0.0, episode_reward)
+    return merged, episode_reward, reset_outputs(merged, episode_reward, params)
 
 
 def transition(state: D.TaskState, episode_reward: torch.Tensor, action: torch.Tensor,

@@ -15,17 +15,20 @@ class TaskObservationNorm(Transform):
 
     ``[(xt - x)/box, (y - cy)/box, (z - cz)/box, vx/v_max, vy/v_max, vz/v_max]``, clipped to [-5, 5], NaN/inf -> 0.
     The raw keys are kept, so reward, events and plots still see the physical state.
+    ``compile=True`` runs the formula as one ``torch.compile``d kernel (for large batches; a one-time compile).
     """
 
-    def __init__(self, params: D.TaskParams | None = None, in_keys=("state", "target_x"), out_key="observation"):
+    def __init__(self, params: D.TaskParams | None = None, in_keys=("state", "target_x"), out_key="observation",
+                 compile: bool = False):
         super().__init__(in_keys=list(in_keys), out_keys=[out_key])
         self.params = params or D.TaskParams()
+        self._normalize = torch.compile(D.observation_from_raw, dynamic=False) if compile else D.observation_from_raw
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         state_key, plane_key = self.in_keys
         raw = next_tensordict.get(state_key)
         plane = next_tensordict.get(plane_key).squeeze(-1)
-        next_tensordict.set(self.out_keys[0], D.observation_from_raw(raw, plane, self.params))
+        next_tensordict.set(self.out_keys[0], self._normalize(raw, plane, self.params))
         return next_tensordict
 
     forward = _call
