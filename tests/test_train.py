@@ -79,6 +79,8 @@ def test_same_seed_same_episodes(compose, tmp_path):
     ("model.beta=0", "model.beta=0.0 is invalid"),
     ("train.episodes=0", "train.episodes=0 is invalid"),
     ("algorithm.actor_lr=-1", "algorithm.actor_lr=-1.0 is invalid"),
+    ("algorithm.lr_schedule=cosine", "algorithm.lr_schedule='cosine' is invalid"),
+    ("algorithm.kl_target=0", "algorithm.kl_target=0.0 is invalid"),
 ])
 def test_bad_values_are_rejected_with_their_key(compose, override, needle):
     with pytest.raises(ConfigError, match=needle.replace(".", r"\.").replace("=", "=")):
@@ -172,3 +174,19 @@ def test_target_kl_stops_the_epochs_early(compose, tmp_path, target_kl, epochs):
     with open(tmp_path / "metrics.csv", newline="") as f:
         ran = [float(r["value"]) for r in csv.DictReader(f) if r["key"] == "train/epochs"]
     assert ran == [epochs, epochs]  # any update moves the policy by more than 1e-12 in its first epoch
+
+
+@pytest.mark.parametrize("kl_target", [1e9, 1e-12])
+def test_adaptive_lr_follows_the_kl(compose, tmp_path, kl_target):
+    cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
+                  "algorithm.minibatch_size=32", "algorithm.lr_schedule=adaptive",
+                  f"algorithm.kl_target={kl_target}", "train.max_frames=128", "train.eval_every=0", "logger=csv",
+                  "train.progress=false", "train.report=false", "train.final_eval=false")
+    run(cfg, str(tmp_path))
+    with open(tmp_path / "metrics.csv", newline="") as f:
+        lrs = [float(r["value"]) for r in csv.DictReader(f) if r["key"] == "train/lr_actor"]
+    if kl_target > 1:  # every KL is below half the target: the lr stays at the set 1e-3
+        assert lrs == pytest.approx([1e-3, 1e-3])
+    else:  # 8 steps per update; every step after the first moves the policy by more than 2e-12
+        assert lrs[0] <= 1e-3 / 1.5 ** 6 and lrs[1] < lrs[0]
+

@@ -75,7 +75,8 @@ class AlgorithmConfig:
     epochs: int = 10  # PPO epochs per update
     minibatch_size: int = 0  # 0: the whole batch each epoch (the paper)
     target_kl: float = 0.0  # stop an update's epochs once one ends with mean k3 KL (approx_kl_k3) above this (0: off)
-    lr_schedule: str = "constant"  # constant | linear: both lrs decay to 0 over the budget (CleanRL's anneal_lr)
+    lr_schedule: str = "constant"  # constant | linear (to 0 over the budget, CleanRL) | adaptive (rl_games: KL-steered)
+    kl_target: float = 0.01  # adaptive: lrs /1.5 when a minibatch's k3 KL > 2x this, x1.5 (up to the set lr) when < 1/2
     entropy_coeff: float = 0.0005  # entropy bonus
     critic_coeff: float = 0.5  # value-loss weight (squared error)
     max_grad_norm: float = 1.0  # grad-norm clip, per network
@@ -166,8 +167,9 @@ def validate(cfg) -> None:
     _check(m.kernel in ("auto", "native", "torch"), "model.kernel", m.kernel, "one of auto, native, torch")
     _check(m.inference in ("dense", "event"), "model.inference", m.inference, "one of dense, event")
     _check(cfg.algorithm.target_kl >= 0, "algorithm.target_kl", cfg.algorithm.target_kl, ">= 0")
-    _check(cfg.algorithm.lr_schedule in ("constant", "linear"), "algorithm.lr_schedule", cfg.algorithm.lr_schedule,
-           "one of constant, linear")
+    _check(cfg.algorithm.kl_target > 0, "algorithm.kl_target", cfg.algorithm.kl_target, "> 0")
+    _check(cfg.algorithm.lr_schedule in ("constant", "linear", "adaptive"), "algorithm.lr_schedule",
+           cfg.algorithm.lr_schedule, "one of constant, linear, adaptive")
     _check(len(m.hidden) >= 1 and all(h >= 1 for h in m.hidden), "model.hidden", list(m.hidden),
            "a non-empty list of positive sizes")
     _check(0 < m.min_std <= m.max_std, "model.min_std", m.min_std, f"in (0, model.max_std={m.max_std}]")

@@ -282,6 +282,8 @@ class Trainer:
             for start in range(0, n - mb + 1, mb):
                 out = p.loss(flat[order[start:start + mb]])
                 total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+                if a.lr_schedule == "adaptive":
+                    self._steer_lr(float(out["mean_ratio"] - 1 + out["kl_approx"]))
                 p.opt_actor.zero_grad(set_to_none=True)
                 p.opt_critic.zero_grad(set_to_none=True)
                 total.backward()
@@ -302,6 +304,20 @@ class Trainer:
                 "loss/objective": s[0], "loss/critic": s[1], "loss/entropy": s[2], "train/approx_kl": s[3],
                 "train/clipfrac": s[4], "train/explained_variance": s[5], "train/entropy": s[6],
                 "train/grad_norm_actor": s[7], "train/grad_norm_critic": s[8], "train/approx_kl_k3": s[9]}
+
+    def _steer_lr(self, kl: float) -> None:
+        """rl_games' adaptive schedule: this minibatch's k3 KL (policy before this step vs the one that
+        collected the batch) above 2x ``kl_target`` divides both lrs by 1.5 (down to 1% of the set lr); below
+        half of it multiplies them by 1.5 (up to the set lr). The lr lives in the optimisers, so it resumes."""
+        p, a = self.parts, self.cfg.algorithm
+        scale = p.opt_actor.param_groups[0]["lr"] / a.actor_lr
+        if kl > 2 * a.kl_target:
+            scale = max(scale / 1.5, 0.01)
+        elif kl < a.kl_target / 2:
+            scale = min(scale * 1.5, 1.0)
+        for opt, lr in ((p.opt_actor, a.actor_lr), (p.opt_critic, a.critic_lr)):
+            for group in opt.param_groups:
+                group["lr"] = lr * scale
 
     # ---------------------------------------------------------------------------------------- loop
     def run(self) -> dict:
