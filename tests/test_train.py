@@ -190,3 +190,24 @@ def test_adaptive_lr_follows_the_kl(compose, tmp_path, kl_target):
     else:  # 8 steps per update; every step after the first moves the policy by more than 2e-12
         assert lrs[0] <= 1e-3 / 1.5 ** 6 and lrs[1] < lrs[0]
 
+
+
+def test_reward_scale_scales_the_critics_targets(compose, tmp_path):
+    targets = {}
+    for scale in (1.0, 0.01):
+        cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=512",
+                      "algorithm.minibatch_size=256", f"algorithm.reward_scale={scale}", "logger=none",
+                      "train.progress=false")
+        trainer = Trainer(cfg, tmp_path / str(scale))
+        batch = trainer.make_collector().collect_one()
+        raw = batch.get(("next", "reward")).clone()
+        trainer.update(batch)
+        assert torch.allclose(batch.get(("next", "reward")), raw * scale)
+        targets[scale] = batch.get("value_target")
+    # same seed, same batch; the bootstrap at the cut is the (untrained, same) critic's own value, unscaled
+    done_rows = batch.get(("next", "done")).any(-2).squeeze(-1)
+    assert done_rows.any()  # 128 steps per row: first episodes end inside the batch
+    ends = batch.get(("next", "done"))[done_rows].squeeze(-1)
+    first_done = ends.int().argmax(-1)
+    for row, t_end in zip(done_rows.nonzero().squeeze(-1), first_done):
+        assert torch.allclose(targets[0.01][row, :t_end + 1], 0.01 * targets[1.0][row, :t_end + 1], rtol=1e-4, atol=1e-5)

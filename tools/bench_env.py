@@ -7,7 +7,12 @@ automatic partial resets, as a collector drives the env.
     python tools/bench_env.py                 # table
     python tools/bench_env.py --json          # one JSON object
     python tools/bench_env.py --sizes 1 8192 --seconds 3
-    python tools/bench_env.py --compile       # also with the compiled transition and reset (compile time shown)
+    python tools/bench_env.py --compile       # also with the compiled transition, reset and observation transform
+    python tools/bench_env.py --floor         # also TorchRL's own cost: a do-nothing env with the same specs
+
+``--floor`` replaces the env's work by handing back stored outputs (same keys, shapes and transforms, the same
+share of rows ending each step), so its rate is the ceiling any env with these specs reaches through
+``step_and_maybe_reset`` on this machine.
 """
 
 from __future__ import annotations
@@ -21,11 +26,37 @@ import numpy as np
 import torch
 
 import uav_snn_rl  # noqa: F401  (registers UAVWindow-v0)
+from tensordict import TensorDict
+
 from uav_snn_rl.envs import make_env
 
 
-def bench_torchrl(num_envs: int, seconds: float, compiled: bool = False) -> float:
-    env = make_env(num_envs=num_envs, seed=0, compile_transition=compiled)
+def _null_env(num_envs: int):
+    """The transformed env with its base's ``_step``/``_reset`` replaced by stored outputs of real ones.
+
+    1 row in 54 (the episode length of a random policy, about) is done on each step, so partial resets run as
+    often as in the real env."""
+    env = make_env(num_envs=num_envs, seed=0)
+    base = env.base_env
+    reset_out = base._reset(None)
+    step_out = base._step(TensorDict({"action": torch.zeros(num_envs, 3)}, batch_size=[num_envs]))
+    phase = [0]
+
+    def _step(td):
+        done = torch.zeros(num_envs, 1, dtype=torch.bool)
+        done[phase[0] % 54::54] = True
+        phase[0] += 1
+        out = step_out.clone(False)
+        out.update({"done": done, "terminated": done, "truncated": torch.zeros_like(done)})
+        return out
+
+    base._step = _step
+    base._reset = lambda td=None, **kw: reset_out.clone(False)
+    return env
+
+
+def bench_torchrl(num_envs: int, seconds: float, compiled: bool = False, null: bool = False) -> float:
+    env = _null_env(num_envs) if null else make_env(num_envs=num_envs, seed=0, compile_transition=compiled)
     td = env.reset()
     gen = torch.Generator().manual_seed(0)
 
@@ -64,11 +95,14 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2, help="torch threads")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     ap.add_argument("--compile", action="store_true", help="also measure the compiled transition and reset")
+    ap.add_argument("--floor", action="store_true", help="also measure a do-nothing env with the same specs")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     results = {f"torchrl_num_envs_{n}": bench_torchrl(n, args.seconds) for n in args.sizes}
     if args.compile:  # the first steps (warm-up) hold the one-time compile, excluded from the rate
         results.update({f"torchrl_num_envs_{n}_compiled": bench_torchrl(n, args.seconds, True) for n in args.sizes})
+    if args.floor:
+        results.update({f"torchrl_num_envs_{n}_floor": bench_torchrl(n, args.seconds, null=True) for n in args.sizes})
     results["gym_adapter"] = bench_gym(args.seconds)
     if args.json:
         print(json.dumps({k: round(v) for k, v in results.items()}))

@@ -134,8 +134,9 @@ class VectorCollector:
         from torchrl.collectors import Collector
 
         self.env, self.window_size_fn, self.episode = env, window_size_fn, int(start_episode)
+        # the spiking policy starts every decision from rest (no state across env steps): nothing to register
         self.collector = Collector(env, policy, frames_per_batch=frames_per_batch, total_frames=-1,
-                                   trust_policy=True)
+                                   trust_policy=True, auto_register_policy_transforms=False)
         self._iter = iter(self.collector)
 
     def collect_one(self) -> TensorDictBase:

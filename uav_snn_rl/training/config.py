@@ -69,6 +69,7 @@ class ModelConfig:
 @dataclass
 class AlgorithmConfig:
     gamma: float = 0.99  # discount
+    reward_scale: float = 1.0  # rewards x this before returns: the critic learns values in these units (paper: 1)
     actor_lr: float = 3e-4  # Adam, actor
     critic_lr: float = 1e-3  # Adam, critic
     clip_epsilon: float = 0.2  # PPO ratio clip
@@ -167,6 +168,7 @@ def validate(cfg) -> None:
     _check(m.kernel in ("auto", "native", "torch"), "model.kernel", m.kernel, "one of auto, native, torch")
     _check(m.inference in ("dense", "event"), "model.inference", m.inference, "one of dense, event")
     _check(cfg.algorithm.target_kl >= 0, "algorithm.target_kl", cfg.algorithm.target_kl, ">= 0")
+    _check(cfg.algorithm.reward_scale > 0, "algorithm.reward_scale", cfg.algorithm.reward_scale, "> 0")
     _check(cfg.algorithm.kl_target > 0, "algorithm.kl_target", cfg.algorithm.kl_target, "> 0")
     _check(cfg.algorithm.lr_schedule in ("constant", "linear", "adaptive"), "algorithm.lr_schedule",
            cfg.algorithm.lr_schedule, "one of constant, linear, adaptive")

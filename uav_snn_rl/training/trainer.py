@@ -255,6 +255,8 @@ class Trainer:
     # ------------------------------------------------------------------------------------ update
     def update(self, batch) -> dict:
         p, a = self.parts, self.cfg.algorithm
+        if a.reward_scale != 1.0:  # returns, advantages and the critic's targets in scaled units
+            batch.set(("next", "reward"), batch.get(("next", "reward")) * a.reward_scale)
         p.returns(batch)
         flat = batch.reshape(-1)
         if "mc_valid" in flat.keys():
