@@ -47,7 +47,7 @@ def test_short_training_run_end_to_end(compose, tmp_path):
     assert summary["eval_success_rate"] == ev["success_rate"]
     metrics = (tmp_path / "metrics.csv").read_text()
     for key in ("train/reward", "train/episode_length", "train/approx_kl", "train/clipfrac",
-                "train/explained_variance", "loss/critic", "time/update"):
+                "train/explained_variance", "train/action_std", "loss/critic", "time/update"):
         assert key in metrics
 
 

@@ -302,7 +302,10 @@ class Trainer:
                                           (out["mean_ratio"] - 1 + out["kl_approx"]).detach()]))
         s = torch.stack(stats).mean(0).tolist()
         self.updates += 1
+        # the policy's exploration noise over the batch (std of the raw action, as sampled)
+        action_std = float(flat.get("scale").mean()) if "scale" in flat.keys() else float("nan")
         return {"train/lr_actor": p.opt_actor.param_groups[0]["lr"], "train/epochs": epochs_run,
+                "train/action_std": action_std,
                 "loss/objective": s[0], "loss/critic": s[1], "loss/entropy": s[2], "train/approx_kl": s[3],
                 "train/clipfrac": s[4], "train/explained_variance": s[5], "train/entropy": s[6],
                 "train/grad_norm_actor": s[7], "train/grad_norm_critic": s[8], "train/approx_kl_k3": s[9]}
