@@ -6,6 +6,9 @@ defaults:
   - override /curriculum: none
 experiment_name: fast
 seed: 0
+model:
+  squash_mean: false       # the paper's actor caps its mean at 0.7*tanh(0.7) = 0.42 per axis, so only noise reaches full
+                           # thrust: the SNN pushed its std to the 1.0 cap and its deterministic policy drifted (README)
 collector:
   num_envs: 256            # enough parallel episodes to fill big minibatches with diverse starts
   frames_per_batch: 16384  # 64 steps per env per update: longer than an episode (~40 steps)
@@ -21,6 +24,6 @@ algorithm:
 train:
   episodes: 1000000        # the frame budget below ends the run
   max_frames: 600000
-  eval_every: 2            # updates between deterministic evaluations (eval/success_rate)
+  eval_every: 1            # updates between deterministic evaluations (eval/success_rate; ~0.4 s each for the SNN)
   eval_episodes: 1000
   checkpoint_every: 2000
