@@ -1,0 +1,35 @@
+"""tools/time_to_target.py reads a run's own eval log: first hits of 90/95/99%, the lowest after 99%."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+TOOL = Path(__file__).resolve().parents[1] / "tools" / "time_to_target.py"
+
+
+def write_run(path: Path, rates, with_eval=True) -> Path:
+    path.mkdir()
+    lines = ["updates,frames,train_time_s,success_rate,mean_steps_success"]
+    lines += [f"{i + 1},{(i + 1) * 1000},{(i + 1) * 2.5},{r},40.0" for i, r in enumerate(rates)]
+    (path / "eval_history.csv").write_text("\n".join(lines) + "\n")
+    if with_eval:
+        (path / "eval.json").write_text(json.dumps({"success_rate": 0.997, "mean_steps_success": 38.04}))
+    return path
+
+
+def test_first_hits_lowest_after_99_and_final_eval(tmp_path):
+    a = write_run(tmp_path / "a", [0.5, 0.93, 0.991, 0.985, 0.999])
+    b = write_run(tmp_path / "b", [0.2, 0.91], with_eval=False)
+    out = subprocess.run([sys.executable, str(TOOL), str(a), str(b), "--plot", str(tmp_path / "c.png")],
+                         capture_output=True, text=True, check=True).stdout
+    row_a = next(line for line in out.splitlines() if line.startswith("| a |"))
+    assert row_a == ("| a | 2k / 5.0 s | 3k / 7.5 s | 3k / 7.5 s | 98.5% | 99.9% (5k, 12 s) | 99.7% | 38.0 steps |")
+    row_b = next(line for line in out.splitlines() if line.startswith("| b |"))
+    assert "not reached | not reached | - |" in row_b and row_b.endswith("| - | - |")
+    assert (tmp_path / "c.png").stat().st_size > 0
+
+
+def test_missing_history_is_a_clear_error(tmp_path):
+    bad = subprocess.run([sys.executable, str(TOOL), str(tmp_path)], capture_output=True, text=True)
+    assert bad.returncode != 0 and "eval_history.csv not found" in bad.stderr and "Traceback" not in bad.stderr
