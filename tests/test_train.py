@@ -144,6 +144,20 @@ def test_fast_preset_is_deterministic_with_fixed_threads(compose, tmp_path):
     assert len(outs[0]) > 1 and outs[0] == outs[1]
 
 
+def test_periodic_evaluation_does_not_change_training(compose, tmp_path):
+    outs = []
+    for every in (0, 1):
+        cfg = compose("experiment=fast", "model=ann", "collector.num_envs=8", "collector.frames_per_batch=256",
+                      "algorithm.minibatch_size=128", "train.max_frames=768", f"train.eval_every={every}",
+                      "train.eval_episodes=16", "train.threads=1", "logger=none", "train.progress=false",
+                      "train.report=false", "train.final_eval=false")
+        run(cfg, str(tmp_path / str(every)))
+        rows = (tmp_path / str(every) / "episodes.csv").read_text().splitlines()
+        outs.append([",".join(r.split(",")[:-1]) for r in rows])  # all but wall_time
+    assert (tmp_path / "1" / "eval_history.csv").is_file() and not (tmp_path / "0" / "eval_history.csv").exists()
+    assert len(outs[0]) > 1 and outs[0] == outs[1]
+
+
 def test_linear_lr_schedule_decays_over_the_frame_budget(compose, tmp_path):
     cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
                   "algorithm.minibatch_size=32", "algorithm.lr_schedule=linear", "train.max_frames=256",

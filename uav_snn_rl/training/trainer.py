@@ -233,9 +233,12 @@ class Trainer:
         from uav_snn_rl.evaluation.evaluate import evaluate
 
         t = self.cfg.train
-        return evaluate("learned", self.parts.env.base_env.params, episodes=t.eval_episodes,
-                        window_size=self.cfg.env.window_size, seed=10_000 + self.updates, actor=self.parts.actor,
-                        trajectories=0)
+        # the evaluation env draws from torch's global RNG, which also samples the training actions:
+        # restore it afterwards, so how often a run evaluates does not change what it learns
+        with torch.random.fork_rng(devices=[]):
+            return evaluate("learned", self.parts.env.base_env.params, episodes=t.eval_episodes,
+                            window_size=self.cfg.env.window_size, seed=10_000 + self.updates,
+                            actor=self.parts.actor, trajectories=0)
 
     def progress(self) -> float:
         """Fraction of the run's budget used: frames when ``train.max_frames`` is set, else episodes."""
