@@ -35,8 +35,8 @@ def _null_env(num_envs: int):
     """The transformed env with its base's ``_step``/``_reset`` replaced by stored outputs of real ones.
 
     1 row in 54 (the episode length of a random policy, about) is done on each step, so partial resets run as
-    often as in the real env."""
-    env = make_env(num_envs=num_envs, seed=0)
+    often as in the real env. The observation transform is the compiled one, its cheapest form."""
+    env = make_env(num_envs=num_envs, seed=0, compile_transition=True)
     base = env.base_env
     reset_out = base._reset(None)
     step_out = base._step(TensorDict({"action": torch.zeros(num_envs, 3)}, batch_size=[num_envs]))

@@ -7,8 +7,8 @@ defaults:
 experiment_name: fast
 seed: 0
 model:
-  squash_mean: false       # the paper's actor caps its mean at 0.7*tanh(0.7) = 0.42 per axis, so only noise reaches full
-                           # thrust: the SNN pushed its std to the 1.0 cap and its deterministic policy drifted (README)
+  squash_mean: false       # with the paper's 0.7*tanh mean the SNN's deterministic policy never held 99% (best 98.4%);
+                           # unsquashed, 3 of 3 seeds reach 99% and stay (README, "Fast preset")
 collector:
   num_envs: 256            # enough parallel episodes to fill big minibatches with diverse starts
   frames_per_batch: 16384  # 64 steps per env per update: longer than an episode (~40 steps)
