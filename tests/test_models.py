@@ -13,10 +13,11 @@ from uav_snn_rl.models.lif import compilable_spike_fn
 from uav_snn_rl.models.spiking import SpikingBody
 
 
-def snntorch_loop(body: SpikingBody, obs: torch.Tensor):
+def snntorch_loop(body: SpikingBody, obs: torch.Tensor, head_reset: str = "subtract"):
     """An independent step-by-step snnTorch implementation, as the paper's reference code writes it."""
     grad = surrogate.fast_sigmoid(slope=25)
-    leaky = [snn.Leaky(beta=body.beta, threshold=body.threshold, spike_grad=grad) for _ in range(4)]
+    leaky = [snn.Leaky(beta=body.beta, threshold=body.threshold, spike_grad=grad,
+                       reset_mechanism="subtract" if i < 2 else head_reset) for i in range(4)]
     mems = [lk.init_leaky() for lk in leaky]
     counts = [torch.zeros(obs.shape[0]), torch.zeros(obs.shape[0])]
     for _ in range(body.num_steps):
@@ -49,6 +50,33 @@ def test_fused_lif_equals_snntorch_leaky(beta, threshold, steps, kernel):
     for a, b in zip(g, g_ref):
         assert b.abs().max() > 0
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_leaky_integrator_heads_equal_snntorch_without_reset(kernel):
+    """model.head_reset=none: the output heads are snnTorch Leaky(reset_mechanism="none"), in value and gradient,
+    and their read-out is no longer held near the threshold."""
+    torch.manual_seed(1)
+    body = SpikingBody(head_sizes=(3, 3), kernel=kernel, head_reset="none")
+    obs = torch.randn(64, 6) * 3
+    out, counts = body(obs)
+    ref_out, ref_counts = snntorch_loop(body, obs, head_reset="none")
+    torch.testing.assert_close(counts, ref_counts, rtol=0, atol=0)
+    torch.testing.assert_close(out, ref_out, rtol=1e-6, atol=1e-6)
+    g = torch.autograd.grad(out.square().sum(), list(body.parameters()))
+    g_ref = torch.autograd.grad(ref_out.square().sum(), list(body.parameters()))
+    for a, b in zip(g, g_ref):
+        assert b.abs().max() > 0
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
+    paper_out, _ = snntorch_loop(body, obs)  # the same weights with the paper's firing heads
+    assert out.max() > paper_out.max() + 1.0
+    with torch.no_grad():
+        torch.testing.assert_close(body(obs)[0], out.detach(), rtol=0, atol=0)  # the no-grad path too
+    body.inference = "event"  # the event kernel has firing heads only: it must not be used here
+    with torch.no_grad():
+        torch.testing.assert_close(body(obs)[0], out.detach(), rtol=0, atol=0)
+    with pytest.raises(ValueError, match="model.head_reset must be one of"):
+        SpikingBody(head_reset="zero")
 
 
 @pytest.mark.parametrize("kernel", KERNELS)

@@ -176,6 +176,43 @@ def test_exact_form_runs_the_trained_dynamics(actor_obs, tmp_path):
     torch.testing.assert_close(std, scale, atol=1e-5, rtol=0)
 
 
+def test_leaky_integrator_readout_round_trips_in_both_forms(tmp_path):
+    """model.head_reset=none: the output layer never fires. form=lif writes it as a LIF snnTorch imports (a
+    threshold it cannot reach); form=exact as an LI with nothing after it. Both give the actor's mean and std."""
+    import nirtorch
+    from omegaconf import OmegaConf
+
+    torch.manual_seed(0)
+    actor = make_actor(OmegaConf.create({"name": "snn", "head_reset": "none", "squash_mean": False})).eval()
+    obs = 3.0 * torch.randn(64, 6)
+    loc, scale, mem, _ = reference(actor, obs)
+    # the read-out exceeds the threshold, where a firing head would have reset: the two heads really differ
+    assert mem.max() > 2.0
+    subtract = make_actor(OmegaConf.create({"name": "snn", "squash_mean": False})).eval()
+    subtract.load_state_dict(actor.state_dict())
+    assert (reference(subtract, obs)[2] - mem).abs().max() > 0.5
+
+    nir.write(tmp_path / "lif.nir", export_actor_to_nir(actor))
+    graph = nir.read(tmp_path / "lif.nir")
+    assert graph.metadata["head_reset"] == "none" and not bool(graph.metadata["squash_mean"])
+    assert np.all(graph.nodes["lif_out"].v_threshold > 1e30) and np.all(graph.nodes["lif1"].v_threshold == 1.0)
+    mean, std = action_from_membrane(run_snntorch(to_snntorch(graph), obs, T), graph.metadata)
+    torch.testing.assert_close(mean, loc, atol=1e-5, rtol=0)
+    torch.testing.assert_close(std, scale, atol=1e-5, rtol=0)
+
+    nir.write(tmp_path / "exact.nir", export_actor_to_nir(actor, form="exact"))
+    graph = nir.read(tmp_path / "exact.nir")
+    assert "spk_out" not in graph.nodes and "reset_out" not in graph.nodes
+    assert ("mem_out", "output") in graph.edges and ("reset2", "mem2") in graph.edges
+    with warnings_quiet():
+        net = nirtorch.nir_to_torch(graph, {nir.LI: _LI, nir.Threshold: _Threshold, nir.Affine: _affine})
+    state = None
+    with torch.no_grad():
+        for _ in range(T):
+            m, state = net(obs, state)
+    torch.testing.assert_close(m, mem, atol=1e-5, rtol=0)
+
+
 def test_ann_actor_is_refused(tmp_path, capsys):
     from omegaconf import OmegaConf
 

@@ -81,6 +81,7 @@ def test_same_seed_same_episodes(compose, tmp_path):
     ("algorithm.actor_lr=-1", "algorithm.actor_lr=-1.0 is invalid"),
     ("algorithm.lr_schedule=cosine", "algorithm.lr_schedule='cosine' is invalid"),
     ("algorithm.kl_target=0", "algorithm.kl_target=0.0 is invalid"),
+    ("model.head_reset=zero", "model.head_reset='zero' is invalid"),
 ])
 def test_bad_values_are_rejected_with_their_key(compose, override, needle):
     with pytest.raises(ConfigError, match=needle.replace(".", r"\.").replace("=", "=")):

@@ -12,6 +12,10 @@ T steps the output layer's *membrane* ``m`` is the read-out. The neurons are snn
     v_t     = beta * v_{t-1} + I_t - thr * reset_t
     s_t     = H(v_t - thr)
 
+With ``model.head_reset=none`` the output layer is a leaky integrator instead (``v_t = beta * v_{t-1} + I_t``,
+it never fires): ``form=lif`` writes it as a LIF whose ``v_threshold`` is float32's largest value (snnTorch imports that), ``form=exact`` as an ``LI`` node
+with no ``Threshold`` after it, and the metadata's ``head_reset`` says which.
+
 Two forms of graph (``form=``):
 
 ``lif`` (default)
@@ -44,6 +48,7 @@ import numpy as np
 import torch
 
 FORMS = ("lif", "exact")
+NEVER_FIRES = float(np.finfo(np.float32).max)  # threshold of a form=lif output layer with head_reset=none
 DT = 1e-4  # the time step snnTorch's NIR exporter/importer assume: tau = DT / (1 - beta)
 USAGE = "usage: uav-snn-export-nir checkpoint=PATH [out=policy.nir] [form=lif|exact]"
 
@@ -97,6 +102,9 @@ def readout_metadata(head, form: str) -> dict:
         "dt": DT,
         "reset_mechanism": "subtract",
         "reset_delay": True,
+        # "none": the output layer is a leaky integrator (it never fires; written with v_threshold=NEVER_FIRES in
+        # form=lif, as an LI node without Threshold in form=exact)
+        "head_reset": str(getattr(body, "head_reset", "subtract")),
         "neuron_model": ("snntorch.Leaky per step: reset_t = H(v_{t-1} - thr); v_t = beta*v_{t-1} + I_t - thr*reset_t;"
                          " s_t = H(v_t - thr); membranes start at 0"),
     }
@@ -109,6 +117,10 @@ def _leaky_params(n: int, beta: float) -> tuple[np.ndarray, np.ndarray]:
     return np.full(n, tau), np.full(n, tau / DT)
 
 
+def _leaky_readout(body) -> bool:
+    return getattr(body, "head_reset", "subtract") == "none"
+
+
 def _lif_graph(body, layers) -> nir.NIRGraph:
     """snnTorch's exporter on the equivalent one-step Sequential; then readable names and float64 tau/r."""
     import snntorch as snn
@@ -118,9 +130,12 @@ def _lif_graph(body, layers) -> nir.NIRGraph:
     for i, (w, b) in enumerate(layers):
         lin = torch.nn.Linear(w.shape[1], w.shape[0])
         lin.weight.data, lin.bias.data = torch.from_numpy(w.copy()), torch.from_numpy(b.copy())
-        n = w.shape[0]
-        mods += [lin, snn.Leaky(beta=torch.full((n,), body.beta), threshold=torch.full((n,), body.threshold),
-                                init_hidden=True, output=i == len(layers) - 1)]
+        n, last = w.shape[0], i == len(layers) - 1
+        # a leaky-integrator read-out as a LIF that never fires: the largest float32 threshold (inf would make
+        # snnTorch's reset term 0 * inf = NaN)
+        thr = NEVER_FIRES if last and _leaky_readout(body) else body.threshold
+        mods += [lin, snn.Leaky(beta=torch.full((n,), body.beta), threshold=torch.full((n,), thr),
+                                init_hidden=True, output=last)]
     seq = torch.nn.Sequential(*mods)
     with warnings_quiet():
         raw = export_to_nir(seq, torch.zeros(1, layers[0][0].shape[1]), ignore_dims=[0])
@@ -149,10 +164,13 @@ def _exact_graph(body, layers) -> nir.NIRGraph:
         thr = np.full(n, body.threshold, dtype=np.float32)
         nodes[f"fc{s}"] = nir.Affine(weight=w, bias=b)
         nodes[f"mem{s}"] = nir.LI(tau=tau, r=r, v_leak=np.zeros(n))
+        edges.append((prev, f"fc{s}"))
+        edges.append((f"fc{s}", f"mem{s}"))
+        if i == len(layers) - 1 and _leaky_readout(body):
+            break  # a leaky-integrator read-out: no threshold, no reset
         nodes[f"spk{s}"] = nir.Threshold(threshold=thr)
         nodes[f"reset{s}"] = nir.Linear(weight=np.diag(-thr))
-        edges += [(prev, f"fc{s}"), (f"fc{s}", f"mem{s}"), (f"mem{s}", f"spk{s}"), (f"spk{s}", f"reset{s}"),
-                  (f"reset{s}", f"mem{s}")]
+        edges += [(f"mem{s}", f"spk{s}"), (f"spk{s}", f"reset{s}"), (f"reset{s}", f"mem{s}")]
         prev = f"spk{s}"
     nodes["output"] = nir.Output(output_type=np.array([layers[-1][0].shape[0]]))
     edges.append(("mem_out", "output"))

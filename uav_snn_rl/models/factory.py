@@ -41,6 +41,7 @@ def make_body(cfg: Any, head_sizes, in_features: int = 6):
         backend=_get(cfg, "backend", "fused"),
         kernel=_get(cfg, "kernel", "auto"),
         inference=_get(cfg, "inference", "dense"),
+        head_reset=_get(cfg, "head_reset", "subtract"),
     )
 
 

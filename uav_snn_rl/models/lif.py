@@ -83,15 +83,19 @@ def lif_over_time(
     return torch.stack(spikes, dim=0), mem
 
 
-def lif_final_membrane(current: torch.Tensor, beta: float, threshold: float) -> torch.Tensor:
+def lif_final_membrane(current: torch.Tensor, beta: float, threshold: float, reset: bool = True) -> torch.Tensor:
     """Output-head LIF: only its final membrane is read, so its spikes are never formed.
 
-    The reset still acts (it is part of the membrane's dynamics) and carries no gradient, as in snnTorch.
+    With ``reset`` (the paper's heads) the reset still acts (it is part of the membrane's dynamics) and carries
+    no gradient, as in snnTorch. Without it the head is a leaky integrator (snnTorch's
+    ``reset_mechanism="none"``): ``U_t = beta*U_{t-1} + I_t``, a membrane that is linear in its input and not
+    held near the threshold.
     """
     beta = min(max(float(beta), 0.0), 1.0)
     mem = torch.zeros_like(current[0])
-    reset = None
+    spiked = None
     for t in range(current.shape[0]):
-        mem = _membrane_step(mem, current[t], reset, beta, threshold)
-        reset = (mem.detach() - threshold > 0).to(mem.dtype)
+        mem = _membrane_step(mem, current[t], spiked, beta, threshold)
+        if reset:
+            spiked = (mem.detach() - threshold > 0).to(mem.dtype)
     return mem

@@ -21,6 +21,7 @@ from uav_snn_rl.models.lif import compilable_spike_fn, lif_final_membrane, lif_o
 BACKENDS = ("fused", "snntorch")
 KERNELS = ("auto", "native", "torch")
 INFERENCE_MODES = ("dense", "event")
+HEAD_RESETS = ("subtract", "none")
 
 
 def init_linear(layer: nn.Linear, std: float, bias: float) -> nn.Linear:
@@ -51,8 +52,14 @@ class SpikingBody(nn.Module):
         backend: str = "fused",
         kernel: str = "auto",
         inference: str = "dense",
+        head_reset: str = "subtract",
     ):
         super().__init__()
+        if head_reset not in HEAD_RESETS:
+            raise ValueError(f"model.head_reset must be one of {HEAD_RESETS}, got {head_reset!r}")
+        # the paper's output neurons fire and reset like the hidden ones, which holds their final membrane
+        # (the read-out) near the threshold; "none" makes them leaky integrators (they never fire)
+        self.head_reset = head_reset
         if backend not in BACKENDS:
             raise ValueError(f"model.backend must be one of {BACKENDS}, got {backend!r}")
         if kernel not in KERNELS:
@@ -80,8 +87,9 @@ class SpikingBody(nn.Module):
         self.spike_fn = snntorch_spike_fn(surrogate_slope)
         # snnTorch neurons for the reference backend (stateless use: membranes are passed explicitly)
         self._leaky = nn.ModuleList(
-            snn.Leaky(beta=beta, threshold=threshold, spike_grad=snntorch_spike_fn(surrogate_slope), init_hidden=False)
-            for _ in range(len(self.hidden) + len(self.heads))
+            snn.Leaky(beta=beta, threshold=threshold, spike_grad=snntorch_spike_fn(surrogate_slope), init_hidden=False,
+                      reset_mechanism="subtract" if i < len(self.hidden) else head_reset)
+            for i in range(len(self.hidden) + len(self.heads))
         )
 
     @property
@@ -105,7 +113,7 @@ class SpikingBody(nn.Module):
         # the same schedule as _forward_fused, each layer's T-step loop in one native call
         beta, thr, grad = min(max(self.beta, 0.0), 1.0), self.threshold, torch.is_grad_enabled()
         if (self.inference == "event" and not grad and not self.record_trains and len(self.hidden) == 2
-                and obs.ndim == 2):
+                and obs.ndim == 2 and self.head_reset == "subtract"):
             return native.snn_event_forward(self.hidden[0](obs), self.hidden[1].weight, self.hidden[1].bias,
                                             *self._head_weights(), self.num_steps, beta, thr)
         counts, trains, spikes, constant = [], [], obs, True
@@ -121,8 +129,11 @@ class SpikingBody(nn.Module):
         if self.record_trains:
             self.last_trains = [t.detach() for t in trains]
         head_current = F.linear(spikes, *self._head_weights())
-        out = (native.LIFFinal.apply(head_current, beta, thr) if grad
-               else native.lif_final_forward(head_current, beta, thr))
+        if self.head_reset == "none":  # no reset, no kernel needed: T adds of a [..., 6] tensor
+            out = lif_final_membrane(head_current, beta, thr, reset=False)
+        else:
+            out = (native.LIFFinal.apply(head_current, beta, thr) if grad
+                   else native.lif_final_forward(head_current, beta, thr))
         return out, torch.stack(counts, dim=-1)
 
     def _head_weights(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -145,7 +156,8 @@ class SpikingBody(nn.Module):
             self.last_trains = [t.detach() for t in trains]
         # all output heads read the same spikes: one matmul and one membrane loop for all their neurons
         head_current = F.linear(spikes, *self._head_weights())
-        return lif_final_membrane(head_current, self.beta, self.threshold), torch.stack(counts, dim=-1)
+        out = lif_final_membrane(head_current, self.beta, self.threshold, reset=self.head_reset == "subtract")
+        return out, torch.stack(counts, dim=-1)
 
     def _forward_snntorch(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         n_hidden = len(self.hidden)

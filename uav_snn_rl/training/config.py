@@ -57,6 +57,7 @@ class ModelConfig:
     hidden: List[int] = field(default_factory=lambda: [256, 64])  # hidden layer sizes
     init_std: float = 0.08  # weights ~ N(0, init_std)
     init_bias: float = 0.05  # biases = init_bias
+    head_reset: str = "subtract"  # output heads' LIF: subtract (paper: they fire and reset) | none (leaky integrator)
     squash_mean: bool = True  # mean = bound * tanh(m) as the paper (then squashed again by the env transform)
     min_std: float = 0.03  # std = softplus(m) + min_std, clamped to [min_std, max_std]
     max_std: float = 1.0
@@ -167,6 +168,7 @@ def validate(cfg) -> None:
     _check(m.backend in ("fused", "snntorch"), "model.backend", m.backend, "one of fused, snntorch")
     _check(m.kernel in ("auto", "native", "torch"), "model.kernel", m.kernel, "one of auto, native, torch")
     _check(m.inference in ("dense", "event"), "model.inference", m.inference, "one of dense, event")
+    _check(m.head_reset in ("subtract", "none"), "model.head_reset", m.head_reset, "one of subtract, none")
     _check(cfg.algorithm.target_kl >= 0, "algorithm.target_kl", cfg.algorithm.target_kl, ">= 0")
     _check(cfg.algorithm.reward_scale > 0, "algorithm.reward_scale", cfg.algorithm.reward_scale, "> 0")
     _check(cfg.algorithm.kl_target > 0, "algorithm.kl_target", cfg.algorithm.kl_target, "> 0")
