@@ -120,7 +120,7 @@ def test_paper_initialisation():
     torch.manual_seed(0)
     body = SpikingBody(head_sizes=(3, 3))
     w = body.hidden[0].weight
-    assert abs(float(w.std()) - 0.08) < 0.01 and torch.all(body.hidden[1].bias == 0.05)
+    assert abs(float(w.detach().std()) - 0.08) < 0.01 and torch.all(body.hidden[1].bias == 0.05)
     assert [lay.out_features for lay in body.hidden] == [256, 64]
 
 

@@ -31,6 +31,29 @@ def test_hidden_layer_forward_is_bit_equal_and_gradient_matches(constant):
     torch.testing.assert_close(g, g_ref, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("constant", [True, False])
+def test_hidden_layer_kernels_are_bit_equal_on_any_thread_count(constant):
+    """The kernels split values over threads in chunks: 1 or 2 threads, a last chunk that is not full, the same
+    bits (each value's arithmetic does not depend on the split)."""
+    torch.manual_seed(3)
+    n = 3 * 65536 + 77  # above the one-thread cut-off, not a multiple of the chunk
+    cur = torch.randn(n if constant else (4, n)) * 1.5 + 0.6
+    grad = torch.randn(4, n)
+    results = []
+    before = torch.get_num_threads()
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            spk, mem, cnt = native.lif_forward(cur, 4, 0.9, 1.0, constant, keep_membrane=True)
+            results.append((spk, mem, cnt, native.lif_backward(grad, mem, 0.9, 1.0, 25.0, constant)))
+    finally:
+        torch.set_num_threads(before)
+    ref_spk, ref_mem = lif_over_time(cur, 4, 0.9, 1.0, snntorch_spike_fn(25.0), constant_input=constant)
+    assert torch.equal(results[0][0], ref_spk) and torch.equal(results[0][1][-1], ref_mem)
+    for a, b in zip(*results):
+        assert torch.equal(a, b)
+
+
 def test_output_head_final_membrane_is_bit_equal_and_gradient_matches():
     torch.manual_seed(1)
     cur = (torch.randn(20, 5, 6) + 0.8).requires_grad_()

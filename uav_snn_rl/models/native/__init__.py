@@ -25,7 +25,7 @@ import torch
 
 _SOURCE = Path(__file__).with_name("lif_kernels.c")
 _FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math"]
-_OPENMP = ["-fopenmp"]  # tried first; without it the event kernel runs on one thread
+_OPENMP = ["-fopenmp"]  # tried first; without it the kernels run on one thread
 _lib = None
 _failed: str | None = None
 
@@ -82,8 +82,8 @@ def _load():
         warnings.warn(f"native LIF kernels unavailable ({exc}); using the pure-torch LIF loop", stacklevel=3)
         return None
     f, i64, i32, p = ctypes.c_float, ctypes.c_int64, ctypes.c_int, ctypes.c_void_p
-    lib.lif_forward.argtypes = [p, i32, i64, i64, f, f, p, p, p]
-    lib.lif_backward.argtypes = [p, p, i32, i64, i64, f, f, f, p]
+    lib.lif_forward.argtypes = [p, i32, i64, i64, f, f, p, p, p, i32]
+    lib.lif_backward.argtypes = [p, p, i32, i64, i64, f, f, f, p, i32]
     lib.lif_final_forward.argtypes = [p, i64, i64, f, f, p]
     lib.lif_final_backward.argtypes = [p, i64, i64, f, p]
     lib.snn_event_forward.argtypes = [p, i64, i64, i64, i64, i64, p, p, p, p, f, f, p, p, i32]
@@ -116,6 +116,12 @@ def _c(t: torch.Tensor) -> torch.Tensor:
     return t if t.is_contiguous() else t.contiguous()
 
 
+def _threads(values: int) -> int:
+    """torch's thread count for the elementwise kernels; one thread below ~64k values (a thread's start-up
+    costs more than it saves there)."""
+    return max(1, min(torch.get_num_threads(), values // 65536))
+
+
 def lif_forward(current: torch.Tensor, num_steps: int, beta: float, threshold: float, constant: bool,
                 keep_membrane: bool):
     """Spikes ``[T, *shape]``, membranes ``[T, *shape]`` (or None) and per-value counts ``[*shape]``."""
@@ -125,7 +131,7 @@ def lif_forward(current: torch.Tensor, num_steps: int, beta: float, threshold: f
     mem = torch.empty_like(spikes) if keep_membrane else None
     counts = torch.empty(shape, dtype=torch.float32)
     _lib.lif_forward(_ptr(current), int(constant), num_steps, counts.numel(), beta, threshold, _ptr(spikes),
-                     _ptr(mem), _ptr(counts))
+                     _ptr(mem), _ptr(counts), _threads(spikes.numel()))
     return spikes, mem, counts
 
 
@@ -135,7 +141,7 @@ def lif_backward(grad_spikes: torch.Tensor, mem: torch.Tensor, beta: float, thre
     T = mem.shape[0]
     g = torch.empty(mem.shape[1:] if constant else mem.shape, dtype=torch.float32)
     _lib.lif_backward(_ptr(grad_spikes), _ptr(mem), int(constant), T, mem[0].numel(), beta, threshold, slope,
-                      _ptr(g))
+                      _ptr(g), _threads(mem.numel()))
     return g
 
 

@@ -11,49 +11,61 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* Values are independent, so the kernels walk M in chunks that stay in L1 for all T steps (membrane, reset and
+ * counts live in a small local array instead of being streamed through memory every step) and split the chunks
+ * over threads. Each value sees the same operations in the same order as in a plain step-by-step loop. */
+#define CHUNK 512
+
+static inline int64_t min64(int64_t a, int64_t b) { return a < b ? a : b; }
+
 /* Hidden layer forward. cur: [T, M], or [M] when constant (the same current every step).
  * spk_out: [T, M] spikes (0/1). mem_out: [T, M] membranes after each step (for the backward), or NULL.
  * cnt_out: [M] spike count per value summed over steps, or NULL. */
 void lif_forward(const float *restrict cur, int constant, int64_t T, int64_t M, float beta, float thr,
-                 float *restrict spk_out, float *restrict mem_out, float *restrict cnt_out) {
-    float *restrict u = (float *)calloc((size_t)M, sizeof(float));
-    float *restrict r = (float *)calloc((size_t)M, sizeof(float));
-    if (cnt_out) memset(cnt_out, 0, (size_t)M * sizeof(float));
-    for (int64_t t = 0; t < T; ++t) {
-        const float *restrict I = constant ? cur : cur + t * M;
-        float *restrict s = spk_out + t * M;
-        for (int64_t m = 0; m < M; ++m) {
-            float v = beta * u[m] + I[m];
-            v = v - r[m] * thr;
-            float fire = (v - thr > 0.0f) ? 1.0f : 0.0f;
-            u[m] = v;
-            r[m] = fire;
-            s[m] = fire;
+                 float *restrict spk_out, float *restrict mem_out, float *restrict cnt_out, int nthreads) {
+#pragma omp parallel for num_threads(nthreads) schedule(static)
+    for (int64_t c0 = 0; c0 < M; c0 += CHUNK) {
+        const int64_t n = min64(CHUNK, M - c0);
+        float u[CHUNK], r[CHUNK], cnt[CHUNK];
+        for (int64_t k = 0; k < n; ++k) u[k] = r[k] = cnt[k] = 0.0f;
+        for (int64_t t = 0; t < T; ++t) {
+            const float *restrict I = (constant ? cur : cur + t * M) + c0;
+            float *restrict s = spk_out + t * M + c0;
+            for (int64_t k = 0; k < n; ++k) {
+                float v = beta * u[k] + I[k];
+                v = v - r[k] * thr;
+                float fire = (v - thr > 0.0f) ? 1.0f : 0.0f;
+                u[k] = v;
+                r[k] = fire;
+                s[k] = fire;
+                cnt[k] += fire;
+            }
+            if (mem_out) memcpy(mem_out + t * M + c0, u, (size_t)n * sizeof(float));
         }
-        if (mem_out) memcpy(mem_out + t * M, u, (size_t)M * sizeof(float));
-        if (cnt_out)
-            for (int64_t m = 0; m < M; ++m) cnt_out[m] += s[m];
+        if (cnt_out) memcpy(cnt_out + c0, cnt, (size_t)n * sizeof(float));
     }
-    free(u);
-    free(r);
 }
 
 /* Hidden layer backward. g_spk, mem: [T, M]. g_cur: [T, M], or [M] (summed over steps) when constant. */
 void lif_backward(const float *restrict g_spk, const float *restrict mem, int constant, int64_t T, int64_t M,
-                  float beta, float thr, float slope, float *restrict g_cur) {
-    float *restrict gu = (float *)calloc((size_t)M, sizeof(float));
-    if (constant) memset(g_cur, 0, (size_t)M * sizeof(float));
-    for (int64_t t = T - 1; t >= 0; --t) {
-        const float *restrict g = g_spk + t * M, *restrict v = mem + t * M;
-        float *restrict out = constant ? g_cur : g_cur + t * M;
-        for (int64_t m = 0; m < M; ++m) {
-            float d = slope * fabsf(v[m] - thr) + 1.0f;
-            float val = g[m] / (d * d) + beta * gu[m];
-            gu[m] = val;
-            if (constant) out[m] += val; else out[m] = val;
+                  float beta, float thr, float slope, float *restrict g_cur, int nthreads) {
+#pragma omp parallel for num_threads(nthreads) schedule(static)
+    for (int64_t c0 = 0; c0 < M; c0 += CHUNK) {
+        const int64_t n = min64(CHUNK, M - c0);
+        float gu[CHUNK], acc[CHUNK];
+        for (int64_t k = 0; k < n; ++k) gu[k] = acc[k] = 0.0f;
+        for (int64_t t = T - 1; t >= 0; --t) {
+            const float *restrict g = g_spk + t * M + c0, *restrict v = mem + t * M + c0;
+            float *restrict out = g_cur + t * M + c0;
+            for (int64_t k = 0; k < n; ++k) {
+                float d = slope * fabsf(v[k] - thr) + 1.0f;
+                float val = g[k] / (d * d) + beta * gu[k];
+                gu[k] = val;
+                if (constant) acc[k] += val; else out[k] = val;
+            }
         }
+        if (constant) memcpy(g_cur + c0, acc, (size_t)n * sizeof(float));
     }
-    free(gu);
 }
 
 /* Output-head forward: only the final membrane [M] is read; the reset still acts each step. */
