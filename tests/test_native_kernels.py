@@ -54,12 +54,17 @@ def test_hidden_layer_kernels_are_bit_equal_on_any_thread_count(constant):
         assert torch.equal(a, b)
 
 
-def test_output_head_final_membrane_is_bit_equal_and_gradient_matches():
+@pytest.mark.parametrize("reset", [True, False])
+def test_output_head_final_membrane_is_bit_equal_and_gradient_matches(reset):
     torch.manual_seed(1)
     cur = (torch.randn(20, 5, 6) + 0.8).requires_grad_()
-    ref = lif_final_membrane(cur, 0.9, 1.0)
-    out = native.LIFFinal.apply(cur, 0.9, 1.0)
+    ref = lif_final_membrane(cur, 0.9, 1.0, reset=reset)
+    out = native.LIFFinal.apply(cur, 0.9, 1.0, reset)
     assert torch.equal(out, ref)
+    with torch.no_grad():
+        assert torch.equal(native.lif_final_forward(cur, 0.9, 1.0, reset), ref)
+    # the input makes the heads cross the threshold, so the flag matters
+    assert (lif_final_membrane(cur, 0.9, 1.0, reset=not reset) - ref).abs().max() > 1.0
     g_ref, = torch.autograd.grad(ref.sum(), cur)
     g, = torch.autograd.grad(out.sum(), cur)
     torch.testing.assert_close(g, g_ref, rtol=1e-6, atol=1e-7)

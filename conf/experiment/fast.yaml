@@ -7,6 +7,8 @@ defaults:
 experiment_name: fast
 seed: 0
 model:
+  head_reset: none         # output heads as leaky integrators: the paper's firing heads hold the read-out near the
+                           # threshold, so the mean thrust stays ~0.46 of 0.7 and the SNN flew 41-42 steps (README)
   squash_mean: false       # with the paper's 0.7*tanh mean the SNN's deterministic policy never held 99% (best 98.4%);
                            # unsquashed, 3 of 3 seeds reach 99% and stay (README, "Fast preset")
 collector:

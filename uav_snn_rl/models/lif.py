@@ -94,8 +94,8 @@ def lif_final_membrane(current: torch.Tensor, beta: float, threshold: float, res
     beta = min(max(float(beta), 0.0), 1.0)
     mem = torch.zeros_like(current[0])
     spiked = None
-    for t in range(current.shape[0]):
-        mem = _membrane_step(mem, current[t], spiked, beta, threshold)
+    for cur in current.unbind(0):  # one backward node for all steps (indexing makes one zero-filled grad each)
+        mem = _membrane_step(mem, cur, spiked, beta, threshold)
         if reset:
             spiked = (mem.detach() - threshold > 0).to(mem.dtype)
     return mem

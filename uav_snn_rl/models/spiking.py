@@ -129,11 +129,9 @@ class SpikingBody(nn.Module):
         if self.record_trains:
             self.last_trains = [t.detach() for t in trains]
         head_current = F.linear(spikes, *self._head_weights())
-        if self.head_reset == "none":  # no reset, no kernel needed: T adds of a [..., 6] tensor
-            out = lif_final_membrane(head_current, beta, thr, reset=False)
-        else:
-            out = (native.LIFFinal.apply(head_current, beta, thr) if grad
-                   else native.lif_final_forward(head_current, beta, thr))
+        reset = self.head_reset == "subtract"
+        out = (native.LIFFinal.apply(head_current, beta, thr, reset) if grad
+               else native.lif_final_forward(head_current, beta, thr, reset))
         return out, torch.stack(counts, dim=-1)
 
     def _head_weights(self) -> tuple[torch.Tensor, torch.Tensor]:

@@ -84,7 +84,7 @@ def _load():
     f, i64, i32, p = ctypes.c_float, ctypes.c_int64, ctypes.c_int, ctypes.c_void_p
     lib.lif_forward.argtypes = [p, i32, i64, i64, f, f, p, p, p, i32]
     lib.lif_backward.argtypes = [p, p, i32, i64, i64, f, f, f, p, i32]
-    lib.lif_final_forward.argtypes = [p, i64, i64, f, f, p]
+    lib.lif_final_forward.argtypes = [p, i64, i64, f, f, i32, p]
     lib.lif_final_backward.argtypes = [p, i64, i64, f, p]
     lib.snn_event_forward.argtypes = [p, i64, i64, i64, i64, i64, p, p, p, p, f, f, p, p, i32]
     for fn in (lib.lif_forward, lib.lif_backward, lib.lif_final_forward, lib.lif_final_backward,
@@ -145,10 +145,11 @@ def lif_backward(grad_spikes: torch.Tensor, mem: torch.Tensor, beta: float, thre
     return g
 
 
-def lif_final_forward(current: torch.Tensor, beta: float, threshold: float) -> torch.Tensor:
+def lif_final_forward(current: torch.Tensor, beta: float, threshold: float, reset: bool = True) -> torch.Tensor:
+    """Final membrane of output heads that fire and reset, or (``reset=False``) of leaky integrators."""
     current = _c(current)
     out = torch.empty(current.shape[1:], dtype=torch.float32)
-    _lib.lif_final_forward(_ptr(current), current.shape[0], out.numel(), beta, threshold, _ptr(out))
+    _lib.lif_final_forward(_ptr(current), current.shape[0], out.numel(), beta, threshold, int(reset), _ptr(out))
     return out
 
 
@@ -197,14 +198,15 @@ class LIFLayer(torch.autograd.Function):
 
 
 class LIFFinal(torch.autograd.Function):
-    """An output-head LIF layer read out as its final membrane."""
+    """An output-head LIF layer read out as its final membrane (``reset=False``: a leaky integrator)."""
 
     @staticmethod
-    def forward(ctx, current, beta, threshold):
+    def forward(ctx, current, beta, threshold, reset=True):
         ctx.consts = (current.shape[0], beta)
-        return lif_final_forward(current, beta, threshold)
+        return lif_final_forward(current, beta, threshold, reset)
 
     @staticmethod
     def backward(ctx, grad_mem):
+        # the same with or without reset: the reset carries no gradient
         num_steps, beta = ctx.consts
-        return lif_final_backward(grad_mem, num_steps, beta), None, None
+        return lif_final_backward(grad_mem, num_steps, beta), None, None, None

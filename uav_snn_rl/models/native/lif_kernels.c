@@ -68,17 +68,19 @@ void lif_backward(const float *restrict g_spk, const float *restrict mem, int co
     }
 }
 
-/* Output-head forward: only the final membrane [M] is read; the reset still acts each step. */
-void lif_final_forward(const float *restrict cur, int64_t T, int64_t M, float beta, float thr,
+/* Output-head forward: only the final membrane [M] is read; the reset still acts each step (reset = 1), or the
+ * heads are leaky integrators that never reset (reset = 0; r stays 0, and v - 0 * thr is v exactly). */
+void lif_final_forward(const float *restrict cur, int64_t T, int64_t M, float beta, float thr, int reset,
                        float *restrict mem_final) {
     float *restrict r = (float *)calloc((size_t)M, sizeof(float));
     memset(mem_final, 0, (size_t)M * sizeof(float));
+    const float fire_to = reset ? 1.0f : 0.0f;
     for (int64_t t = 0; t < T; ++t) {
         const float *restrict I = cur + t * M;
         for (int64_t m = 0; m < M; ++m) {
             float v = beta * mem_final[m] + I[m];
             v = v - r[m] * thr;
-            r[m] = (v - thr > 0.0f) ? 1.0f : 0.0f;
+            r[m] = (v - thr > 0.0f) ? fire_to : 0.0f;
             mem_final[m] = v;
         }
     }
