@@ -36,7 +36,7 @@ def test_hidden_layer_kernels_are_bit_equal_on_any_thread_count(constant):
     """The kernels split values over threads in chunks: 1 or 2 threads, a last chunk that is not full, the same
     bits (each value's arithmetic does not depend on the split)."""
     torch.manual_seed(3)
-    n = 3 * 65536 + 77  # above the one-thread cut-off, not a multiple of the chunk
+    n = 3 * 65536 + 77  # above the one-thread cut-off, not a multiple of the chunk (4096)
     cur = torch.randn(n if constant else (4, n)) * 1.5 + 0.6
     grad = torch.randn(4, n)
     results = []

@@ -133,6 +133,19 @@ def test_ann_fast_preset_learns_the_task(compose, tmp_path):
     assert max(rates) >= 0.95
 
 
+@pytest.mark.slow
+def test_snn_fast_preset_learns_the_task_near_the_thrust_bound(compose, tmp_path):
+    """Learning check (several minutes): the spiking actor-critic on the fast preset reaches >= 99%
+    deterministic success, and its successful flights then average <= 40.5 steps (full-thrust bound ~37.7)."""
+    cfg = compose("experiment=fast", "train.max_frames=294912", "logger=none", "train.progress=false",
+                  "train.report=false", "train.final_eval=false")
+    run(cfg, str(tmp_path))
+    rows = [line.split(",") for line in (tmp_path / "eval_history.csv").read_text().splitlines()[1:]]
+    best = max(rows, key=lambda r: float(r[3]))
+    assert float(best[3]) >= 0.99, [r[3] for r in rows]
+    assert float(best[4]) <= 40.5, best
+
+
 def test_fast_preset_is_deterministic_with_fixed_threads(compose, tmp_path):
     outs = []
     for name in ("a", "b"):

@@ -14,7 +14,7 @@
 /* Values are independent, so the kernels walk M in chunks that stay in L1 for all T steps (membrane, reset and
  * counts live in a small local array instead of being streamed through memory every step) and split the chunks
  * over threads. Each value sees the same operations in the same order as in a plain step-by-step loop. */
-#define CHUNK 512
+#define CHUNK 4096  /* floats: membrane, reset and count of a chunk take 48 KB; 512 or 16384 measured slower */
 
 static inline int64_t min64(int64_t a, int64_t b) { return a < b ? a : b; }
 
