@@ -175,6 +175,7 @@ def test_periodic_evaluation_does_not_change_training(compose, tmp_path):
 def test_linear_lr_schedule_decays_over_the_frame_budget(compose, tmp_path):
     cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
                   "algorithm.minibatch_size=32", "algorithm.lr_schedule=linear", "train.max_frames=256",
+                  "algorithm.actor_lr=1e-3",
                   "train.eval_every=0", "logger=csv", "train.progress=false", "train.report=false",
                   "train.final_eval=false")
     run(cfg, str(tmp_path))
@@ -207,7 +208,7 @@ def test_target_kl_stops_the_epochs_early(compose, tmp_path, target_kl, epochs):
 @pytest.mark.parametrize("kl_target", [1e9, 1e-12])
 def test_adaptive_lr_follows_the_kl(compose, tmp_path, kl_target):
     cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
-                  "algorithm.minibatch_size=32", "algorithm.lr_schedule=adaptive",
+                  "algorithm.minibatch_size=32", "algorithm.lr_schedule=adaptive", "algorithm.actor_lr=1e-3",
                   f"algorithm.kl_target={kl_target}", "train.max_frames=128", "train.eval_every=0", "logger=csv",
                   "train.progress=false", "train.report=false", "train.final_eval=false")
     run(cfg, str(tmp_path))
