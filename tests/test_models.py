@@ -39,9 +39,13 @@ KERNELS = ["torch", pytest.param("native", marks=pytest.mark.skipif(not native.a
 def test_fused_lif_equals_snntorch_leaky(beta, threshold, steps, kernel):
     torch.manual_seed(1)
     body = SpikingBody(head_sizes=(3, 3), num_steps=steps, beta=beta, threshold=threshold, kernel=kernel)
-    obs = torch.randn(64, 6) * 3
+    assert_matches_snntorch(body, torch.randn(64, 6) * 3)
+
+
+def assert_matches_snntorch(body: SpikingBody, obs: torch.Tensor, head_reset: str = "subtract") -> torch.Tensor:
+    """Spike counts exactly, outputs and every parameter's gradient to float rounding; returns the output."""
     out, counts = body(obs)
-    ref_out, ref_counts = snntorch_loop(body, obs)
+    ref_out, ref_counts = snntorch_loop(body, obs, head_reset=head_reset)
     assert counts.sum() > 0, "the test input must make neurons spike"
     torch.testing.assert_close(counts, ref_counts, rtol=0, atol=0)
     torch.testing.assert_close(out, ref_out, rtol=1e-6, atol=1e-6)
@@ -50,6 +54,7 @@ def test_fused_lif_equals_snntorch_leaky(beta, threshold, steps, kernel):
     for a, b in zip(g, g_ref):
         assert b.abs().max() > 0
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
+    return out
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
@@ -59,15 +64,7 @@ def test_leaky_integrator_heads_equal_snntorch_without_reset(kernel):
     torch.manual_seed(1)
     body = SpikingBody(head_sizes=(3, 3), kernel=kernel, head_reset="none")
     obs = torch.randn(64, 6) * 3
-    out, counts = body(obs)
-    ref_out, ref_counts = snntorch_loop(body, obs, head_reset="none")
-    torch.testing.assert_close(counts, ref_counts, rtol=0, atol=0)
-    torch.testing.assert_close(out, ref_out, rtol=1e-6, atol=1e-6)
-    g = torch.autograd.grad(out.square().sum(), list(body.parameters()))
-    g_ref = torch.autograd.grad(ref_out.square().sum(), list(body.parameters()))
-    for a, b in zip(g, g_ref):
-        assert b.abs().max() > 0
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
+    out = assert_matches_snntorch(body, obs, head_reset="none")
     paper_out, _ = snntorch_loop(body, obs)  # the same weights with the paper's firing heads
     assert out.max() > paper_out.max() + 1.0
     with torch.no_grad():
