@@ -13,8 +13,9 @@ T steps the output layer's *membrane* ``m`` is the read-out. The neurons are snn
     s_t     = H(v_t - thr)
 
 With ``model.head_reset=none`` the output layer is a leaky integrator instead (``v_t = beta * v_{t-1} + I_t``,
-it never fires): ``form=lif`` writes it as a LIF whose ``v_threshold`` is float32's largest value (snnTorch imports that), ``form=exact`` as an ``LI`` node
-with no ``Threshold`` after it, and the metadata's ``head_reset`` says which.
+it never fires): ``form=lif`` writes it as a LIF whose ``v_threshold`` is float32's largest value (snnTorch
+imports that), ``form=exact`` as an ``LI`` node with no ``Threshold`` after it, and the metadata's
+``head_reset`` says which.
 
 Two forms of graph (``form=``):
 
@@ -166,7 +167,7 @@ def _exact_graph(body, layers) -> nir.NIRGraph:
         nodes[f"mem{s}"] = nir.LI(tau=tau, r=r, v_leak=np.zeros(n))
         edges.append((prev, f"fc{s}"))
         edges.append((f"fc{s}", f"mem{s}"))
-        if i == len(layers) - 1 and _leaky_readout(body):
+        if s == "_out" and _leaky_readout(body):
             break  # a leaky-integrator read-out: no threshold, no reset
         nodes[f"spk{s}"] = nir.Threshold(threshold=thr)
         nodes[f"reset{s}"] = nir.Linear(weight=np.diag(-thr))
