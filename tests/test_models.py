@@ -69,7 +69,7 @@ def test_leaky_integrator_heads_equal_snntorch_without_reset(kernel):
     assert out.max() > paper_out.max() + 1.0
     with torch.no_grad():
         torch.testing.assert_close(body(obs)[0], out.detach(), rtol=0, atol=0)  # the no-grad path too
-    body.inference = "event"  # the event kernel has firing heads only: it must not be used here
+    body.inference = "dense"  # layer by layer (the default is row by row): the same bits
     with torch.no_grad():
         torch.testing.assert_close(body(obs)[0], out.detach(), rtol=0, atol=0)
     with pytest.raises(ValueError, match="model.head_reset must be one of"):

@@ -90,22 +90,54 @@ def test_disabled_native_kernels_fall_back_to_torch(tmp_path):
     assert strict.returncode != 0 and "native LIF kernels are unavailable" in strict.stderr
 
 
-def test_event_driven_inference_agrees_with_the_dense_forward():
+def test_spike_linear_is_a_linear_layer_on_any_thread_count():
+    """Only the weight rows of the inputs that spiked are summed: F.linear's values to float rounding and
+    its gradients, the same bits on 1 or 2 threads."""
+    torch.manual_seed(4)
+    spikes = (torch.rand(5, 301, 64) < 0.2).float()
+    spikes[0, 0] = 0.0  # a row without any spike is the bias
+    w, b = (torch.randn(7, 64) * 0.3).requires_grad_(), torch.randn(7).requires_grad_()
+    before = torch.get_num_threads()
+    try:
+        outs = []
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            outs.append(native.SpikeLinear.apply(spikes, w, b))
+    finally:
+        torch.set_num_threads(before)
+    assert torch.equal(outs[0], outs[1])
+    ref = torch.nn.functional.linear(spikes, w, b)
+    torch.testing.assert_close(outs[0], ref, rtol=1e-6, atol=1e-6)
+    assert torch.equal(outs[0][0, 0], b.detach())
+    spk = spikes.clone().requires_grad_()
+    g_out = torch.randn_like(ref)
+    g_ref = torch.autograd.grad(torch.nn.functional.linear(spk, w, b), (spk, w, b), g_out)
+    g = torch.autograd.grad(native.SpikeLinear.apply(spk, w, b), (spk, w, b), g_out)
+    for a, r in zip(g, g_ref):
+        torch.testing.assert_close(a, r, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("head_reset", ["subtract", "none"])
+def test_event_driven_inference_is_bit_equal_to_the_layer_by_layer_forward(head_reset):
+    """Row by row (event) or layer by layer, without or with gradient: the same neurons and the same synaptic
+    sums, so the same bits; and the values agree with snnTorch's loop."""
     torch.manual_seed(3)
-    event = SpikingBody(head_sizes=(3, 3), inference="event")
-    dense = SpikingBody(head_sizes=(3, 3))
+    event = SpikingBody(head_sizes=(3, 3), inference="event", head_reset=head_reset)
+    dense = SpikingBody(head_sizes=(3, 3), inference="dense", head_reset=head_reset)
+    loop = SpikingBody(head_sizes=(3, 3), head_reset=head_reset, backend="snntorch")
     dense.load_state_dict(event.state_dict())
+    loop.load_state_dict(event.state_dict())
     obs = torch.randn(300, 6) * 2
     with torch.no_grad():
         out_e, cnt_e = event(obs)
         out_d, cnt_d = dense(obs)
+        ref, ref_cnt = loop(obs)
     assert cnt_d.sum() > 0
-    # the same neurons; only the synaptic sums' float order differs from the BLAS matmul
-    torch.testing.assert_close(out_e, out_d, rtol=1e-5, atol=1e-5)
-    assert (cnt_e == cnt_d).all(-1).float().mean() > 0.99
-    # with gradient (training) the dense path runs
-    out_g, _ = event(obs)
-    assert torch.equal(out_g.detach(), out_d)
+    assert torch.equal(out_e, out_d) and torch.equal(cnt_e, cnt_d)
+    torch.testing.assert_close(out_e, ref, rtol=1e-5, atol=1e-5)
+    assert torch.equal(cnt_e, ref_cnt)
+    out_g, cnt_g = event(obs)  # with gradient (training) the layer-by-layer path runs
+    assert out_g.requires_grad and torch.equal(out_g.detach(), out_d) and torch.equal(cnt_g, cnt_d)
 
 
 def test_event_inference_is_a_config_choice():

@@ -26,11 +26,13 @@ def model_cfg(name: str):
 
 
 def actions_per_second(name: str, batch: int, seconds: float, compiled: bool = False,
-                       kernel: str = "auto", inference: str = "dense") -> tuple[float, float]:
+                       kernel: str = "auto", inference: str | None = None) -> tuple[float, float]:
     """(actions/s, one-time compile seconds) of the deterministic actor at a batch size."""
     torch.manual_seed(0)
     cfg = model_cfg(name)
-    cfg.kernel, cfg.inference = kernel, inference
+    cfg.kernel = kernel
+    if inference is not None:  # else the model's default (row-by-row "event")
+        cfg.inference = inference
     actor = make_actor(cfg)
     body = actor.module[0].module.body
     compile_s = 0.0
@@ -113,15 +115,15 @@ def main() -> None:
         for b in (1, 256, 4096):
             rate, _ = actions_per_second(name, b, secs)
             out[f"{name}_actions_per_s_b{b}"] = rate
-            if name == "snn":  # event-driven inference; the pure-torch LIF loop for comparison
-                out[f"snn_actions_per_s_b{b}_event"], _ = actions_per_second(name, b, secs, inference="event")
+            if name == "snn":  # layer-by-layer inference (the same bits); the pure-torch LIF loop for comparison
+                out[f"snn_actions_per_s_b{b}_dense"], _ = actions_per_second(name, b, secs, inference="dense")
                 out[f"snn_actions_per_s_b{b}_torch_kernel"], _ = actions_per_second(name, b, secs, kernel="torch")
             if args.compile:
                 rate_c, comp = actions_per_second(name, b, secs, compiled=True)
                 out[f"{name}_actions_per_s_b{b}_compiled"] = rate_c
                 out[f"{name}_compile_s_b{b}"] = comp
         out[f"{name}_ms_per_action_b1"] = 1e3 / out[f"{name}_actions_per_s_b1"]
-    out["snn_ms_per_action_b1_event"] = 1e3 / out["snn_actions_per_s_b1_event"]
+    out["snn_ms_per_action_b1_dense"] = 1e3 / out["snn_actions_per_s_b1_dense"]
     frames = 16384 if args.quick else 65536
     for name in ("snn", "ann"):
         out[f"{name}_fast_train_frames_per_s"] = train_frames_per_second(name, frames)

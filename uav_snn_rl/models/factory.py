@@ -40,7 +40,7 @@ def make_body(cfg: Any, head_sizes, in_features: int = 6):
         surrogate_slope=_get(cfg, "surrogate_slope", 25.0),
         backend=_get(cfg, "backend", "fused"),
         kernel=_get(cfg, "kernel", "auto"),
-        inference=_get(cfg, "inference", "dense"),
+        inference=_get(cfg, "inference", "event"),
         head_reset=_get(cfg, "head_reset", "subtract"),
     )
 

@@ -20,7 +20,7 @@ from uav_snn_rl.models.lif import compilable_spike_fn, lif_final_membrane, lif_o
 
 BACKENDS = ("fused", "snntorch")
 KERNELS = ("auto", "native", "torch")
-INFERENCE_MODES = ("dense", "event")
+INFERENCE_MODES = ("event", "dense")
 HEAD_RESETS = ("subtract", "none")
 
 
@@ -51,7 +51,7 @@ class SpikingBody(nn.Module):
         init_bias: float = 0.05,
         backend: str = "fused",
         kernel: str = "auto",
-        inference: str = "dense",
+        inference: str = "event",
         head_reset: str = "subtract",
     ):
         super().__init__()
@@ -110,15 +110,18 @@ class SpikingBody(nn.Module):
         return self._forward_fused(obs)
 
     def _forward_native(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        # the same schedule as _forward_fused, each layer's T-step loop in one native call
+        # the same schedule as _forward_fused, each layer's T-step loop in one native call; spike-fed layers
+        # add only the weight rows of the inputs that spiked (native.spike_linear)
         beta, thr, grad = min(max(self.beta, 0.0), 1.0), self.threshold, torch.is_grad_enabled()
+        reset = self.head_reset == "subtract"
         if (self.inference == "event" and not grad and not self.record_trains and len(self.hidden) == 2
-                and obs.ndim == 2 and self.head_reset == "subtract"):
+                and obs.ndim == 2):
             return native.snn_event_forward(self.hidden[0](obs), self.hidden[1].weight, self.hidden[1].bias,
-                                            *self._head_weights(), self.num_steps, beta, thr)
+                                            *self._head_weights(), self.num_steps, beta, thr, reset)
+        linear = native.SpikeLinear.apply if grad else native.spike_linear
         counts, trains, spikes, constant = [], [], obs, True
         for layer in self.hidden:
-            cur = layer(spikes)
+            cur = layer(spikes) if constant else linear(spikes, layer.weight, layer.bias)
             if grad:
                 spikes, cnt = native.LIFLayer.apply(cur, self.num_steps, beta, thr, self.surrogate_slope, constant)
             else:
@@ -128,8 +131,7 @@ class SpikingBody(nn.Module):
             constant = False
         if self.record_trains:
             self.last_trains = [t.detach() for t in trains]
-        head_current = F.linear(spikes, *self._head_weights())
-        reset = self.head_reset == "subtract"
+        head_current = linear(spikes, *self._head_weights())
         out = (native.LIFFinal.apply(head_current, beta, thr, reset) if grad
                else native.lif_final_forward(head_current, beta, thr, reset))
         return out, torch.stack(counts, dim=-1)

@@ -63,7 +63,7 @@ class ModelConfig:
     max_std: float = 1.0
     backend: str = "fused"  # fused (layer-by-layer LIF) | snntorch (step-by-step snntorch.Leaky)
     kernel: str = "auto"  # fused LIF loop: native (C, one call per layer) | torch | auto (native if it builds)
-    inference: str = "dense"  # no-grad forward: dense (bit-equal to snnTorch) | event (native, synaptic events)
+    inference: str = "event"  # no-grad forward: event (native, row by row) | dense (layer by layer); the same bits
     compile: bool = False  # torch.compile the network bodies (large speed-up after a one-time compile)
 
 
@@ -167,7 +167,7 @@ def validate(cfg) -> None:
     _check(m.threshold > 0, "model.threshold", m.threshold, "> 0")
     _check(m.backend in ("fused", "snntorch"), "model.backend", m.backend, "one of fused, snntorch")
     _check(m.kernel in ("auto", "native", "torch"), "model.kernel", m.kernel, "one of auto, native, torch")
-    _check(m.inference in ("dense", "event"), "model.inference", m.inference, "one of dense, event")
+    _check(m.inference in ("dense", "event"), "model.inference", m.inference, "one of event, dense")
     _check(m.head_reset in ("subtract", "none"), "model.head_reset", m.head_reset, "one of subtract, none")
     _check(cfg.algorithm.target_kl >= 0, "algorithm.target_kl", cfg.algorithm.target_kl, ">= 0")
     _check(cfg.algorithm.reward_scale > 0, "algorithm.reward_scale", cfg.algorithm.reward_scale, "> 0")

@@ -2,10 +2,13 @@
 
 Why: an eager 20-step LIF layer is ~80 small torch ops, and on a CPU each costs microseconds of dispatch
 -- far more than its arithmetic. The C loops do a whole layer's T steps in one call with exactly
-snnTorch's float32 arithmetic (tests check bit-equality of spikes and membranes). The matmuls stay in torch.
+snnTorch's float32 arithmetic (tests check bit-equality of spikes and membranes). A layer fed by spikes
+adds only the weight rows of the inputs that spiked (:func:`spike_linear`), in one fixed order, so the
+layer-by-layer path and the row-by-row inference kernel give the same bits; the other matmuls (the first
+layer, all of the backward) stay in torch.
 
 The library is built on first use into ``$UAV_SNN_RL_CACHE`` (default ``~/.cache/uav_snn_rl``), keyed by the
-source's hash, written to a temporary name and renamed so parallel sweep jobs never see a half-written
+source's hash, the flags and the CPU (it is built with ``-march=native``), written to a temporary name and renamed so parallel sweep jobs never see a half-written
 file. No compiler, or ``UAV_SNN_RL_NATIVE=0``: :func:`available` is False and the pure-torch path runs.
 """
 
@@ -14,6 +17,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -26,6 +30,9 @@ import torch
 _SOURCE = Path(__file__).with_name("lif_kernels.c")
 _FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math"]
 _OPENMP = ["-fopenmp"]  # tried first; without it the kernels run on one thread
+# this CPU's vector width (AVX-512 where it has it); without contraction or fast-math, vector and scalar code
+# round identically, so the results do not depend on it. Tried first, then dropped if the compiler refuses.
+_NATIVE = ["-march=native"]
 _lib = None
 _failed: str | None = None
 
@@ -41,9 +48,21 @@ def _compiler() -> str | None:
     return None
 
 
+def _cpu_id() -> str:
+    """What -march=native depends on: the CPU's model and feature flags (Linux), else what platform knows."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            lines = [ln for ln in f if ln.startswith(("model name", "flags", "Features", "CPU part"))]
+        return "".join(dict.fromkeys(lines))  # the first core's lines (the others repeat them)
+    except OSError:
+        return f"{platform.machine()} {platform.processor()}"
+
+
 def _build() -> Path:
     src = _SOURCE.read_bytes()
-    key = hashlib.sha256(src + " ".join(_FLAGS + _OPENMP).encode() + sys.platform.encode()).hexdigest()[:16]
+    # the CPU is part of the key: a cache shared between machines never hands one the other's -march=native build
+    key = hashlib.sha256(src + " ".join(_FLAGS + _OPENMP + _NATIVE).encode() + sys.platform.encode()
+                         + _cpu_id().encode()).hexdigest()[:16]
     out = cache_dir() / f"lif_kernels_{key}.so"
     if out.exists():
         return out
@@ -54,7 +73,7 @@ def _build() -> Path:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
     try:
-        for extra in (_OPENMP, []):
+        for extra in (_OPENMP + _NATIVE, _OPENMP, _NATIVE, []):
             proc = subprocess.run([cc, *_FLAGS, *extra, str(_SOURCE), "-o", tmp, "-lm"], capture_output=True,
                                   text=True)
             if proc.returncode == 0:
@@ -86,9 +105,10 @@ def _load():
     lib.lif_backward.argtypes = [p, p, i32, i64, i64, f, f, f, p, i32]
     lib.lif_final_forward.argtypes = [p, i64, i64, f, f, i32, p]
     lib.lif_final_backward.argtypes = [p, i64, i64, f, p]
-    lib.snn_event_forward.argtypes = [p, i64, i64, i64, i64, i64, p, p, p, p, f, f, p, p, i32]
+    lib.spike_linear.argtypes = [p, i64, i64, p, p, i64, p, i32]
+    lib.snn_event_forward.argtypes = [p, i64, i64, i64, i64, i64, p, p, p, p, f, f, i32, p, p, i32]
     for fn in (lib.lif_forward, lib.lif_backward, lib.lif_final_forward, lib.lif_final_backward,
-               lib.snn_event_forward):
+               lib.spike_linear, lib.snn_event_forward):
         fn.restype = None
     _lib = lib
     return lib
@@ -160,10 +180,24 @@ def lif_final_backward(grad_mem: torch.Tensor, num_steps: int, beta: float) -> t
     return g
 
 
+def spike_linear(spikes: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """``F.linear(spikes, weight, bias)`` for 0/1 inputs, summing only the weight rows of the inputs that
+    spiked (bias first, then ascending input order: the same sum as :func:`snn_event_forward`)."""
+    spikes = _c(spikes)
+    K, N = spikes.shape[-1], weight.shape[0]
+    M = spikes.numel() // K
+    w_t, bias = weight.detach().t().contiguous(), _c(bias.detach())  # named: they must outlive the call
+    out = torch.empty((*spikes.shape[:-1], N), dtype=torch.float32)
+    _lib.spike_linear(_ptr(spikes), M, K, _ptr(w_t), _ptr(bias), N, _ptr(out),
+                      max(1, min(torch.get_num_threads(), M // 256)))
+    return out
+
+
 def snn_event_forward(current1: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor, w_head: torch.Tensor,
-                      b_head: torch.Tensor, num_steps: int, beta: float, threshold: float):
-    """Event-driven inference of a two-hidden-layer spiking body from its layer-1 current ``[B, N1]``:
-    ``(head final membranes [B, H], hidden spike counts [B, 2])``. Weights in ``nn.Linear`` layout."""
+                      b_head: torch.Tensor, num_steps: int, beta: float, threshold: float, head_reset: bool = True):
+    """Row-by-row inference of a two-hidden-layer spiking body from its layer-1 current ``[B, N1]``:
+    ``(head final membranes [B, H], hidden spike counts [B, 2])``, bit-equal to the layer-by-layer kernels.
+    Weights in ``nn.Linear`` layout; ``head_reset=False``: leaky-integrator heads."""
     current1 = _c(current1)
     B, N1 = current1.shape
     threads = max(1, min(torch.get_num_threads(), B // 64))  # torch's thread count; small batches: one
@@ -173,8 +207,26 @@ def snn_event_forward(current1: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor
     out = torch.empty((B, H), dtype=torch.float32)
     counts = torch.empty((B, 2), dtype=torch.float32)
     _lib.snn_event_forward(_ptr(current1), B, N1, N2, H, num_steps, _ptr(w2t), _ptr(b2), _ptr(wht), _ptr(b_head),
-                           beta, threshold, _ptr(out), _ptr(counts), threads)
+                           beta, threshold, int(head_reset), _ptr(out), _ptr(counts), threads)
     return out, counts
+
+
+class SpikeLinear(torch.autograd.Function):
+    """:func:`spike_linear` with the gradient of a linear layer (the backward is dense: torch's matmuls)."""
+
+    @staticmethod
+    def forward(ctx, spikes, weight, bias):
+        ctx.save_for_backward(spikes, weight)
+        return spike_linear(spikes, weight, bias)
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        spikes, weight = ctx.saved_tensors
+        g = grad_out.reshape(-1, grad_out.shape[-1])
+        grad_spikes = (grad_out @ weight) if ctx.needs_input_grad[0] else None
+        grad_weight = g.t() @ spikes.reshape(-1, spikes.shape[-1]) if ctx.needs_input_grad[1] else None
+        grad_bias = g.sum(0) if ctx.needs_input_grad[2] else None
+        return grad_spikes, grad_weight, grad_bias
 
 
 class LIFLayer(torch.autograd.Function):

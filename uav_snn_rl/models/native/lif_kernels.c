@@ -111,7 +111,10 @@ static inline int64_t lif_step_events(float *restrict u, float *restrict r, cons
     return count;
 }
 
-/* Postsynaptic currents: bias plus the weight row (w_t [pre, n_post]) of every presynaptic event. */
+/* Postsynaptic currents: bias plus the weight row (w_t [pre, n_post]) of every presynaptic event, in
+ * ascending presynaptic order. Every synaptic current in this file is this sum, so the layer-by-layer
+ * kernels and the row-by-row inference below give the same bits (a spike is 0 or 1: s*w is w or an exact 0,
+ * and adding 0 changes nothing, so this is also the dense sum of s*w taken in that order). */
 static inline void synaptic_events(float *restrict cur, const float *restrict bias, const float *restrict w_t,
                                    const int64_t *restrict events, int64_t n_events, int64_t n_post) {
     for (int64_t j = 0; j < n_post; ++j) cur[j] = bias[j];
@@ -121,17 +124,40 @@ static inline void synaptic_events(float *restrict cur, const float *restrict bi
     }
 }
 
-/* Event-driven inference of a whole spiking body (no gradient): layer-1 current c1 [B, N1] (constant over
- * the T steps, computed by torch) -> LIF -> synaptic events into N2 -> LIF -> events into H heads -> LIF,
- * read out as the heads' final membranes out [B, H]; counts [B, 2] = spikes of the two hidden layers.
- * Only the presynaptic neurons that spiked add their weight row (w2t [N1, N2], wht [N2, H]: transposed),
- * as neuromorphic hardware does -- with ~5% firing that is ~20x fewer operations than a dense matmul.
- * The neuron arithmetic is the same as lif_forward; the synaptic sums run in another order than a BLAS
- * matmul, so results agree with the dense path to float rounding (not bit for bit). */
+/* A linear layer fed by spikes: s [M, K] (each 0 or 1), w_t [K, N] (transposed), bias [N] -> out [M, N].
+ * Only the weight rows of the inputs that spiked are added (with ~10% firing, a tenth of a dense matmul's
+ * work). Rows are independent and each is summed in a fixed order, so the result does not depend on the
+ * number of threads. */
+void spike_linear(const float *restrict s, int64_t M, int64_t K, const float *restrict w_t,
+                  const float *restrict bias, int64_t N, float *restrict out, int nthreads) {
+#pragma omp parallel num_threads(nthreads)
+    {
+    int64_t *restrict events = (int64_t *)malloc((size_t)K * sizeof(int64_t));
+#pragma omp for schedule(static)
+    for (int64_t m = 0; m < M; ++m) {
+        const float *restrict row = s + m * K;
+        int64_t count = 0;
+        for (int64_t k = 0; k < K; ++k) {
+            events[count] = k;
+            count += (row[k] != 0.0f);
+        }
+        synaptic_events(out + m * N, bias, w_t, events, count, N);
+    }
+    free(events);
+    }
+}
+
+/* Row-by-row inference of a whole spiking body (no gradient): layer-1 current c1 [B, N1] (constant over the
+ * T steps, computed by torch) -> LIF -> synaptic events into N2 -> LIF -> events into H heads -> LIF (firing
+ * and resetting when head_reset, else leaky integrators), read out as the heads' final membranes out [B, H];
+ * counts [B, 2] = spikes of the two hidden layers. One row's whole state stays in cache over its T steps, as
+ * on neuromorphic hardware. Neurons and synapses do the same arithmetic in the same order as lif_forward,
+ * spike_linear and lif_final_forward layer by layer, so the output is bit-equal to that path. */
 void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T,
                        const float *restrict w2t, const float *restrict b2, const float *restrict wht,
-                       const float *restrict bh, float beta, float thr, float *restrict out,
+                       const float *restrict bh, float beta, float thr, int head_reset, float *restrict out,
                        float *restrict counts, int nthreads) {
+    const float fire_to = head_reset ? 1.0f : 0.0f;
     /* rows are independent: split them over threads (OpenMP when built with it), scratch per thread */
 #pragma omp parallel num_threads(nthreads)
     {
@@ -162,7 +188,7 @@ void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t 
             for (int64_t h = 0; h < H; ++h) {
                 float v = beta * uh[h] + ih[h];
                 v = v - rh[h] * thr;
-                rh[h] = (v - thr > 0.0f) ? 1.0f : 0.0f;
+                rh[h] = (v - thr > 0.0f) ? fire_to : 0.0f;
                 uh[h] = v;
             }
         }
