@@ -8,7 +8,7 @@ and the policy's exploration std on x (what a sample would add). Then the mean s
 reached 95% of ``v_max`` and the mean successful flight length. It shows where a slow flight loses time:
 too little thrust while accelerating, or cruising below the speed limit.
 
-    python tools/flight_profile.py runs/fast8_snn_seed0/checkpoints/final.pt
+    python tools/flight_profile.py runs/fast_snn_seed0/checkpoints/final.pt
     python tools/flight_profile.py A.pt B.pt --episodes 500 --every 4
 """
 
