@@ -143,3 +143,34 @@ def test_event_driven_inference_is_bit_equal_to_the_layer_by_layer_forward(head_
 def test_event_inference_is_a_config_choice():
     with pytest.raises(ValueError, match="model.inference"):
         SpikingBody(inference="sparse")
+
+
+def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_thread_count():
+    """Training's fused layer 1 + synapses (spikes and membranes recomputed in the backward): the same
+    layer-2 currents and counts as LIFLayer then SpikeLinear, bit for bit; the input gradient bit for bit;
+    weight and bias gradients to float rounding; and the same bits on 1 or 2 threads."""
+    torch.manual_seed(5)
+    B, N1, N2, T = 200, 48, 10, 12
+    cur = (torch.randn(B, N1) * 1.5 + 0.6).requires_grad_()
+    w, b = (torch.randn(N2, N1) * 0.3).requires_grad_(), (torch.randn(N2) * 0.1).requires_grad_()
+    g_out = torch.randn(T, B, N2)
+    spk, cnt = native.LIFLayer.apply(cur, T, 0.9, 1.0, 25.0, True)
+    ref = native.SpikeLinear.apply(spk, w, b)
+    g_ref = torch.autograd.grad(ref, (cur, w, b), g_out)
+    assert 0 < spk.mean() < 1
+    before = torch.get_num_threads()
+    results = []
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            out, counts = native.LIFSpikeLinear.apply(cur, w, b, T, 0.9, 1.0, 25.0)
+            results.append((out, counts, *torch.autograd.grad(out, (cur, w, b), g_out)))
+    finally:
+        torch.set_num_threads(before)
+    out, counts, g_cur, g_w, g_b = results[0]
+    assert torch.equal(out, ref) and torch.equal(counts, cnt.sum(-1))
+    assert torch.equal(g_cur, g_ref[0])
+    torch.testing.assert_close(g_w, g_ref[1], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(g_b, g_ref[2], rtol=1e-5, atol=1e-5)
+    for x, y in zip(*results):
+        assert torch.equal(x, y)

@@ -120,8 +120,17 @@ class SpikingBody(nn.Module):
                                             *self._head_weights(), self.num_steps, beta, thr, reset)
         linear = native.SpikeLinear.apply if grad else native.spike_linear
         counts, trains, spikes, constant = [], [], obs, True
-        for layer in self.hidden:
-            cur = layer(spikes) if constant else linear(spikes, layer.weight, layer.bias)
+        hidden = list(self.hidden)
+        if grad and len(hidden) >= 2 and obs.ndim == 2 and not self.record_trains:
+            # training: layer 1 and its synapses in one kernel that never stores layer 1's [T, B, N1] spike
+            # train or membranes (the backward recomputes them from the constant input current)
+            cur, cnt = native.LIFSpikeLinear.apply(hidden[0](obs), hidden[1].weight, hidden[1].bias,
+                                                   self.num_steps, beta, thr, self.surrogate_slope)
+            counts.append(cnt)
+            spikes, constant, hidden = None, False, hidden[1:]
+        for layer in hidden:
+            if spikes is not None:  # else the fused first layer above gave this layer's current
+                cur = layer(spikes) if constant else linear(spikes, layer.weight, layer.bias)
             if grad:
                 spikes, cnt = native.LIFLayer.apply(cur, self.num_steps, beta, thr, self.surrogate_slope, constant)
             else:

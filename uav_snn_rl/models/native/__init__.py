@@ -107,8 +107,11 @@ def _load():
     lib.lif_final_backward.argtypes = [p, i64, i64, f, p]
     lib.spike_linear.argtypes = [p, i64, i64, p, p, i64, p, i32]
     lib.snn_event_forward.argtypes = [p, i64, i64, i64, i64, i64, p, p, p, p, f, f, i32, p, p, i32]
+    lib.lif_spike_linear_forward.argtypes = [p, i64, i64, i64, f, f, p, p, i64, p, p, i32]
+    lib.lif_spike_linear_backward.argtypes = [p, p, p, i64, i64, i64, i64, f, f, f, p, p, p, i32]
     for fn in (lib.lif_forward, lib.lif_backward, lib.lif_final_forward, lib.lif_final_backward,
-               lib.spike_linear, lib.snn_event_forward):
+               lib.spike_linear, lib.snn_event_forward, lib.lif_spike_linear_forward,
+               lib.lif_spike_linear_backward):
         fn.restype = None
     _lib = lib
     return lib
@@ -227,6 +230,47 @@ class SpikeLinear(torch.autograd.Function):
         grad_weight = g.t() @ spikes.reshape(-1, spikes.shape[-1]) if ctx.needs_input_grad[1] else None
         grad_bias = g.sum(0) if ctx.needs_input_grad[2] else None
         return grad_spikes, grad_weight, grad_bias
+
+
+GRAD_BLOCKS = 16  # lif_kernels.c: the weight gradient's fixed split of the rows
+
+
+class LIFSpikeLinear(torch.autograd.Function):
+    """The first hidden layer (constant input current ``[B, N1]``) and the synapses it feeds, fused:
+    ``(layer-2 currents [T, B, N2], spikes per row [B])``, the same bits as :class:`LIFLayer` then
+    :func:`spike_linear`. Layer 1's spikes and membranes ([T, B, N1] each) are never stored: the backward
+    recomputes them from the current, row by row."""
+
+    @staticmethod
+    def forward(ctx, current, weight, bias, num_steps, beta, threshold, slope):
+        current = _c(current)
+        B, N1 = current.shape
+        N2 = weight.shape[0]
+        w_t, b = weight.detach().t().contiguous(), _c(bias.detach())
+        out = torch.empty((num_steps, B, N2), dtype=torch.float32)
+        counts = torch.empty(B, dtype=torch.float32)
+        _lib.lif_spike_linear_forward(_ptr(current), B, N1, num_steps, beta, threshold, _ptr(w_t), _ptr(b), N2,
+                                      _ptr(out), _ptr(counts), max(1, min(torch.get_num_threads(), B // 64)))
+        ctx.save_for_backward(current, weight)
+        ctx.consts = (num_steps, beta, threshold, slope)
+        ctx.mark_non_differentiable(counts)
+        return out, counts
+
+    @staticmethod
+    def backward(ctx, grad_out, _grad_counts):
+        current, weight = ctx.saved_tensors
+        num_steps, beta, threshold, slope = ctx.consts
+        B, N1 = current.shape
+        N2 = weight.shape[0]
+        grad_out = _c(grad_out)
+        grad_spikes = grad_out @ weight.detach()  # [T, B, N1], torch's matmul as in SpikeLinear's backward
+        grad_current = torch.empty((B, N1), dtype=torch.float32)
+        grad_w_t = torch.empty((N1, N2), dtype=torch.float32)
+        partials = torch.empty((GRAD_BLOCKS, N1, N2), dtype=torch.float32)
+        _lib.lif_spike_linear_backward(_ptr(current), _ptr(grad_spikes), _ptr(grad_out), B, N1, N2, num_steps, beta,
+                                       threshold, slope, _ptr(grad_current), _ptr(grad_w_t), _ptr(partials),
+                                       max(1, min(torch.get_num_threads(), GRAD_BLOCKS)))
+        return grad_current, grad_w_t.t(), grad_out.sum((0, 1)), None, None, None, None
 
 
 class LIFLayer(torch.autograd.Function):

@@ -198,3 +198,107 @@ void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t 
     free(u1); free(r1); free(u2); free(r2); free(i2); free(rh); free(ih); free(act1); free(act2);
     }
 }
+
+/* The first hidden layer and the synapses it feeds, fused for training: the layer's input current c1 [B, N1]
+ * is constant over the T steps, so its spikes and membranes are recomputed from c1 (cheap) rather than
+ * written to memory ([T, B, N1] each) and read back. Forward: c2 [T, B, N2] = the synaptic currents of layer
+ * 2, cnt [B] = spikes per row over neurons and steps; the same arithmetic as lif_forward then spike_linear
+ * (same bits). */
+void lif_spike_linear_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t T, float beta, float thr,
+                              const float *restrict w2t, const float *restrict b2, int64_t N2,
+                              float *restrict c2, float *restrict cnt, int nthreads) {
+#pragma omp parallel num_threads(nthreads)
+    {
+    float *restrict u = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict r = (float *)malloc((size_t)N1 * sizeof(float));
+    int64_t *restrict events = (int64_t *)malloc((size_t)N1 * sizeof(int64_t));
+#pragma omp for schedule(static)
+    for (int64_t b = 0; b < B; ++b) {
+        memset(u, 0, (size_t)N1 * sizeof(float)); memset(r, 0, (size_t)N1 * sizeof(float));
+        float n = 0.0f;
+        for (int64_t t = 0; t < T; ++t) {
+            int64_t na = lif_step_events(u, r, c1 + b * N1, N1, beta, thr, events);
+            n += (float)na;
+            synaptic_events(c2 + (t * B + b) * N2, b2, w2t, events, na, N2);
+        }
+        cnt[b] = n;
+    }
+    free(u); free(r); free(events);
+    }
+}
+
+#define GRAD_BLOCKS 16  /* row blocks of the weight gradient: a fixed split, so any thread count gives the same sum */
+
+/* Backward of lif_spike_linear_forward. g_s1 [T, B, N1]: the gradient reaching layer 1's spikes (g_c2 @ W2,
+ * computed by torch); g_c2 [T, B, N2]. Out: g_c1 [B, N1] (the same arithmetic as lif_backward with a
+ * constant input), gw2t [N1, N2] = sum over every spike (t, b, k) of g_c2[t, b, :] into row k, summed per
+ * block of rows in row order, then over the blocks in block order. partials: scratch [GRAD_BLOCKS, N1, N2]. */
+void lif_spike_linear_backward(const float *restrict c1, const float *restrict g_s1, const float *restrict g_c2,
+                               int64_t B, int64_t N1, int64_t N2, int64_t T, float beta, float thr, float slope,
+                               float *restrict g_c1, float *restrict gw2t, float *restrict partials,
+                               int nthreads) {
+    const int64_t per = (B + GRAD_BLOCKS - 1) / GRAD_BLOCKS;
+#pragma omp parallel num_threads(nthreads)
+    {
+    float *restrict mem = (float *)malloc((size_t)(T * N1) * sizeof(float));
+    float *restrict spk = (float *)malloc((size_t)(T * N1) * sizeof(float));
+    float *restrict u = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict gu = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict acc = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict zero = (float *)calloc((size_t)N1, sizeof(float));
+    int64_t *restrict events = (int64_t *)malloc((size_t)N1 * sizeof(int64_t));
+#pragma omp for schedule(static)
+    for (int64_t blk = 0; blk < GRAD_BLOCKS; ++blk) {
+        float *restrict part = partials + blk * N1 * N2;
+        memset(part, 0, (size_t)(N1 * N2) * sizeof(float));
+        for (int64_t b = blk * per; b < min64(B, (blk + 1) * per); ++b) {
+            const float *restrict c = c1 + b * N1;
+            /* recompute the layer over T steps (lif_forward's arithmetic), keeping membranes and spikes */
+            memset(u, 0, (size_t)N1 * sizeof(float));
+            const float *prev = zero;  /* the previous step's spikes (the reset); none before the first */
+            for (int64_t t = 0; t < T; ++t) {
+                float *restrict s = spk + t * N1, *restrict m = mem + t * N1;
+                for (int64_t k = 0; k < N1; ++k) {
+                    float v = beta * u[k] + c[k];
+                    v = v - prev[k] * thr;
+                    u[k] = v;
+                    m[k] = v;
+                    s[k] = (v - thr > 0.0f) ? 1.0f : 0.0f;
+                }
+                prev = s;
+                /* the weight gradient: every spike adds its step's postsynaptic gradient to its row */
+                int64_t count = 0;
+                for (int64_t k = 0; k < N1; ++k) {
+                    events[count] = k;
+                    count += (s[k] != 0.0f);
+                }
+                const float *restrict g = g_c2 + (t * B + b) * N2;
+                for (int64_t a = 0; a < count; ++a) {
+                    float *restrict row = part + events[a] * N2;
+                    for (int64_t j = 0; j < N2; ++j) row[j] += g[j];
+                }
+            }
+            /* surrogate backward through the steps (lif_backward's arithmetic, constant input) */
+            for (int64_t k = 0; k < N1; ++k) gu[k] = acc[k] = 0.0f;
+            for (int64_t t = T - 1; t >= 0; --t) {
+                const float *restrict g = g_s1 + (t * B + b) * N1, *restrict v = mem + t * N1;
+                for (int64_t k = 0; k < N1; ++k) {
+                    float d = slope * fabsf(v[k] - thr) + 1.0f;
+                    float val = g[k] / (d * d) + beta * gu[k];
+                    gu[k] = val;
+                    acc[k] += val;
+                }
+            }
+            memcpy(g_c1 + b * N1, acc, (size_t)N1 * sizeof(float));
+        }
+    }
+    free(mem); free(spk); free(u); free(gu); free(acc); free(zero); free(events);
+    }
+    /* the blocks' sums, in block order (each element on its own: any split over threads gives the same bits) */
+#pragma omp parallel for num_threads(nthreads) schedule(static)
+    for (int64_t e = 0; e < N1 * N2; ++e) {
+        float s = 0.0f;
+        for (int64_t blk = 0; blk < GRAD_BLOCKS; ++blk) s += partials[blk * N1 * N2 + e];
+        gw2t[e] = s;
+    }
+}
