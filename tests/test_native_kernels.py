@@ -145,12 +145,14 @@ def test_event_inference_is_a_config_choice():
         SpikingBody(inference="sparse")
 
 
-def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_thread_count():
+@pytest.mark.parametrize("B", [30, 200, 4096])
+def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_thread_count(B):
     """Training's fused layer 1 + synapses (spikes and membranes recomputed in the backward): the same
     layer-2 currents and counts as LIFLayer then SpikeLinear, bit for bit; the input gradient bit for bit;
-    weight and bias gradients to float rounding; and the same bits on 1 or 2 threads."""
+    weight and bias gradients to float rounding; and the same bits on 1 or 2 threads (the weight gradient's
+    rows in 1, 7 or 16 blocks)."""
     torch.manual_seed(5)
-    B, N1, N2, T = 200, 48, 10, 12
+    N1, N2, T = 48, 10, 12
     cur = (torch.randn(B, N1) * 1.5 + 0.6).requires_grad_()
     w, b = (torch.randn(N2, N1) * 0.3).requires_grad_(), (torch.randn(N2) * 0.1).requires_grad_()
     g_out = torch.randn(T, B, N2)
@@ -170,7 +172,12 @@ def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_t
     out, counts, g_cur, g_w, g_b = results[0]
     assert torch.equal(out, ref) and torch.equal(counts, cnt.sum(-1))
     assert torch.equal(g_cur, g_ref[0])
-    torch.testing.assert_close(g_w, g_ref[1], rtol=1e-5, atol=1e-5)
+    # the weight gradient is a sum over T*B terms in another order than the matmul's: both lie within the
+    # worst-case bound of float32 summation, (n - 1) * 2^-24 * sum|terms|, of the exact (float64) sum
+    s64, g64 = spk.detach().double().reshape(-1, N1), g_out.double().reshape(-1, N2)
+    exact, bound = g64.t() @ s64, (T * B - 1) * 2.0 ** -24 * (g64.abs().t() @ s64)
+    for g_w_any in (g_w, g_ref[1]):
+        assert ((g_w_any.double() - exact).abs() <= bound).all()
     torch.testing.assert_close(g_b, g_ref[2], rtol=1e-5, atol=1e-5)
     for x, y in zip(*results):
         assert torch.equal(x, y)

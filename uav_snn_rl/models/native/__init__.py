@@ -232,7 +232,11 @@ class SpikeLinear(torch.autograd.Function):
         return grad_spikes, grad_weight, grad_bias
 
 
-GRAD_BLOCKS = 16  # lif_kernels.c: the weight gradient's fixed split of the rows
+GRAD_BLOCKS = 16  # lif_kernels.c: the weight gradient's split of the rows, fixed by the batch size
+
+
+def _grad_blocks(batch: int) -> int:
+    return min(GRAD_BLOCKS, (batch + 31) // 32)
 
 
 class LIFSpikeLinear(torch.autograd.Function):
@@ -250,7 +254,7 @@ class LIFSpikeLinear(torch.autograd.Function):
         out = torch.empty((num_steps, B, N2), dtype=torch.float32)
         counts = torch.empty(B, dtype=torch.float32)
         _lib.lif_spike_linear_forward(_ptr(current), B, N1, num_steps, beta, threshold, _ptr(w_t), _ptr(b), N2,
-                                      _ptr(out), _ptr(counts), max(1, min(torch.get_num_threads(), B // 64)))
+                                      _ptr(out), _ptr(counts), max(1, min(torch.get_num_threads(), B // 8)))
         ctx.save_for_backward(current, weight)
         ctx.consts = (num_steps, beta, threshold, slope)
         ctx.mark_non_differentiable(counts)
@@ -269,7 +273,7 @@ class LIFSpikeLinear(torch.autograd.Function):
         partials = torch.empty((GRAD_BLOCKS, N1, N2), dtype=torch.float32)
         _lib.lif_spike_linear_backward(_ptr(current), _ptr(grad_spikes), _ptr(grad_out), B, N1, N2, num_steps, beta,
                                        threshold, slope, _ptr(grad_current), _ptr(grad_w_t), _ptr(partials),
-                                       max(1, min(torch.get_num_threads(), GRAD_BLOCKS)))
+                                       max(1, min(torch.get_num_threads(), _grad_blocks(B))))
         return grad_current, grad_w_t.t(), grad_out.sum((0, 1)), None, None, None, None
 
 

@@ -10,6 +10,9 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
 
 /* Values are independent, so the kernels walk M in chunks that stay in L1 for all T steps (membrane, reset and
  * counts live in a small local array instead of being streamed through memory every step) and split the chunks
@@ -94,6 +97,28 @@ void lif_final_backward(const float *restrict g_mem, int64_t T, int64_t M, float
         for (int64_t m = 0; m < M; ++m) g_cur[t * M + m] = beta * g_cur[(t + 1) * M + m];
 }
 
+/* The indices k < n with x[k] != 0, ascending (the events of a spike vector). With AVX-512, 16 compares give
+ * one bit mask and the set bits are walked; elsewhere a branch-free scalar pass. Integers only: no float
+ * result depends on which path ran. */
+static inline int64_t spike_events(const float *restrict x, int64_t n, int64_t *restrict events) {
+    int64_t count = 0, k = 0;
+#if defined(__AVX512F__)
+    const __m512 zero = _mm512_setzero_ps();
+    for (; k + 16 <= n; k += 16) {
+        unsigned mask = (unsigned)_mm512_cmp_ps_mask(_mm512_loadu_ps(x + k), zero, _CMP_NEQ_UQ);
+        while (mask) {
+            events[count++] = k + __builtin_ctz(mask);
+            mask &= mask - 1;
+        }
+    }
+#endif
+    for (; k < n; ++k) {
+        events[count] = k;
+        count += (x[k] != 0.0f);
+    }
+    return count;
+}
+
 /* One LIF step of n neurons (a vectorisable pass), then the list of those that fired (the events). */
 static inline int64_t lif_step_events(float *restrict u, float *restrict r, const float *restrict cur, int64_t n,
                                       float beta, float thr, int64_t *restrict events) {
@@ -103,12 +128,7 @@ static inline int64_t lif_step_events(float *restrict u, float *restrict r, cons
         u[k] = v;
         r[k] = (v - thr > 0.0f) ? 1.0f : 0.0f;
     }
-    int64_t count = 0;
-    for (int64_t k = 0; k < n; ++k) {
-        events[count] = k;
-        count += (r[k] != 0.0f);
-    }
-    return count;
+    return spike_events(r, n, events);
 }
 
 /* Postsynaptic currents: bias plus the weight row (w_t [pre, n_post]) of every presynaptic event, in
@@ -135,12 +155,7 @@ void spike_linear(const float *restrict s, int64_t M, int64_t K, const float *re
     int64_t *restrict events = (int64_t *)malloc((size_t)K * sizeof(int64_t));
 #pragma omp for schedule(static)
     for (int64_t m = 0; m < M; ++m) {
-        const float *restrict row = s + m * K;
-        int64_t count = 0;
-        for (int64_t k = 0; k < K; ++k) {
-            events[count] = k;
-            count += (row[k] != 0.0f);
-        }
+        int64_t count = spike_events(s + m * K, K, events);
         synaptic_events(out + m * N, bias, w_t, events, count, N);
     }
     free(events);
@@ -227,7 +242,10 @@ void lif_spike_linear_forward(const float *restrict c1, int64_t B, int64_t N1, i
     }
 }
 
-#define GRAD_BLOCKS 16  /* row blocks of the weight gradient: a fixed split, so any thread count gives the same sum */
+/* Row blocks of the weight gradient: up to 16 blocks of at least 32 rows, a split fixed by B alone, so any
+ * thread count gives the same sum (up to 32 rows are one block: no partial sums to clear and add). */
+#define GRAD_BLOCKS 16
+static inline int64_t grad_blocks(int64_t B) { return min64(GRAD_BLOCKS, (B + 31) / 32); }
 
 /* Backward of lif_spike_linear_forward. g_s1 [T, B, N1]: the gradient reaching layer 1's spikes (g_c2 @ W2,
  * computed by torch); g_c2 [T, B, N2]. Out: g_c1 [B, N1] (the same arithmetic as lif_backward with a
@@ -235,9 +253,10 @@ void lif_spike_linear_forward(const float *restrict c1, int64_t B, int64_t N1, i
  * block of rows in row order, then over the blocks in block order. partials: scratch [GRAD_BLOCKS, N1, N2]. */
 void lif_spike_linear_backward(const float *restrict c1, const float *restrict g_s1, const float *restrict g_c2,
                                int64_t B, int64_t N1, int64_t N2, int64_t T, float beta, float thr, float slope,
-                               float *restrict g_c1, float *restrict gw2t, float *restrict partials,
+                               float *restrict g_c1, float *gw2t, float *partials,
                                int nthreads) {
-    const int64_t per = (B + GRAD_BLOCKS - 1) / GRAD_BLOCKS;
+    const int64_t nblocks = grad_blocks(B), per = (B + nblocks - 1) / nblocks;
+    if (nblocks == 1) partials = gw2t;  /* one block: its sum is the gradient */
 #pragma omp parallel num_threads(nthreads)
     {
     float *restrict mem = (float *)malloc((size_t)(T * N1) * sizeof(float));
@@ -248,7 +267,7 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
     float *restrict zero = (float *)calloc((size_t)N1, sizeof(float));
     int64_t *restrict events = (int64_t *)malloc((size_t)N1 * sizeof(int64_t));
 #pragma omp for schedule(static)
-    for (int64_t blk = 0; blk < GRAD_BLOCKS; ++blk) {
+    for (int64_t blk = 0; blk < nblocks; ++blk) {
         float *restrict part = partials + blk * N1 * N2;
         memset(part, 0, (size_t)(N1 * N2) * sizeof(float));
         for (int64_t b = blk * per; b < min64(B, (blk + 1) * per); ++b) {
@@ -267,11 +286,7 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
                 }
                 prev = s;
                 /* the weight gradient: every spike adds its step's postsynaptic gradient to its row */
-                int64_t count = 0;
-                for (int64_t k = 0; k < N1; ++k) {
-                    events[count] = k;
-                    count += (s[k] != 0.0f);
-                }
+                int64_t count = spike_events(s, N1, events);
                 const float *restrict g = g_c2 + (t * B + b) * N2;
                 for (int64_t a = 0; a < count; ++a) {
                     float *restrict row = part + events[a] * N2;
@@ -294,11 +309,12 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
     }
     free(mem); free(spk); free(u); free(gu); free(acc); free(zero); free(events);
     }
+    if (nblocks == 1) return;
     /* the blocks' sums, in block order (each element on its own: any split over threads gives the same bits) */
 #pragma omp parallel for num_threads(nthreads) schedule(static)
     for (int64_t e = 0; e < N1 * N2; ++e) {
         float s = 0.0f;
-        for (int64_t blk = 0; blk < GRAD_BLOCKS; ++blk) s += partials[blk * N1 * N2 + e];
+        for (int64_t blk = 0; blk < nblocks; ++blk) s += partials[blk * N1 * N2 + e];
         gw2t[e] = s;
     }
 }
