@@ -183,13 +183,19 @@ def lif_final_backward(grad_mem: torch.Tensor, num_steps: int, beta: float) -> t
     return g
 
 
+def _synapses(weight: torch.Tensor, bias: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A linear layer's weights as the kernels read them: ``w_t [in, out]`` and the bias, contiguous. The
+    caller keeps them in names: they must outlive the native call."""
+    return weight.detach().t().contiguous(), _c(bias.detach())
+
+
 def spike_linear(spikes: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
     """``F.linear(spikes, weight, bias)`` for 0/1 inputs, summing only the weight rows of the inputs that
     spiked (bias first, then ascending input order: the same sum as :func:`snn_event_forward`)."""
     spikes = _c(spikes)
     K, N = spikes.shape[-1], weight.shape[0]
     M = spikes.numel() // K
-    w_t, bias = weight.detach().t().contiguous(), _c(bias.detach())  # named: they must outlive the call
+    w_t, bias = _synapses(weight, bias)
     out = torch.empty((*spikes.shape[:-1], N), dtype=torch.float32)
     _lib.spike_linear(_ptr(spikes), M, K, _ptr(w_t), _ptr(bias), N, _ptr(out),
                       max(1, min(torch.get_num_threads(), M // 256)))
@@ -205,8 +211,7 @@ def snn_event_forward(current1: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor
     B, N1 = current1.shape
     threads = max(1, min(torch.get_num_threads(), B // 64))  # torch's thread count; small batches: one
     N2, H = w2.shape[0], w_head.shape[0]
-    w2t, wht = w2.detach().t().contiguous(), w_head.detach().t().contiguous()
-    b2, b_head = _c(b2.detach()), _c(b_head.detach())
+    (w2t, b2), (wht, b_head) = _synapses(w2, b2), _synapses(w_head, b_head)
     out = torch.empty((B, H), dtype=torch.float32)
     counts = torch.empty((B, 2), dtype=torch.float32)
     _lib.snn_event_forward(_ptr(current1), B, N1, N2, H, num_steps, _ptr(w2t), _ptr(b2), _ptr(wht), _ptr(b_head),
@@ -250,7 +255,7 @@ class LIFSpikeLinear(torch.autograd.Function):
         current = _c(current)
         B, N1 = current.shape
         N2 = weight.shape[0]
-        w_t, b = weight.detach().t().contiguous(), _c(bias.detach())
+        w_t, b = _synapses(weight, bias)
         out = torch.empty((num_steps, B, N2), dtype=torch.float32)
         counts = torch.empty(B, dtype=torch.float32)
         _lib.lif_spike_linear_forward(_ptr(current), B, N1, num_steps, beta, threshold, _ptr(w_t), _ptr(b), N2,

@@ -49,6 +49,13 @@ void lif_forward(const float *restrict cur, int constant, int64_t T, int64_t M, 
     }
 }
 
+/* One step of the surrogate backward: the gradient reaching the membrane at this step, from the spike's
+ * gradient g, the membrane v, and the next step's value gu (snnTorch's fast sigmoid, reset detached). */
+static inline float surrogate_step(float g, float v, float gu, float beta, float thr, float slope) {
+    float d = slope * fabsf(v - thr) + 1.0f;
+    return g / (d * d) + beta * gu;
+}
+
 /* Hidden layer backward. g_spk, mem: [T, M]. g_cur: [T, M], or [M] (summed over steps) when constant. */
 void lif_backward(const float *restrict g_spk, const float *restrict mem, int constant, int64_t T, int64_t M,
                   float beta, float thr, float slope, float *restrict g_cur, int nthreads) {
@@ -61,8 +68,7 @@ void lif_backward(const float *restrict g_spk, const float *restrict mem, int co
             const float *restrict g = g_spk + t * M + c0, *restrict v = mem + t * M + c0;
             float *restrict out = g_cur + t * M + c0;
             for (int64_t k = 0; k < n; ++k) {
-                float d = slope * fabsf(v[k] - thr) + 1.0f;
-                float val = g[k] / (d * d) + beta * gu[k];
+                float val = surrogate_step(g[k], v[k], gu[k], beta, thr, slope);
                 gu[k] = val;
                 if (constant) acc[k] += val; else out[k] = val;
             }
@@ -260,11 +266,10 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
 #pragma omp parallel num_threads(nthreads)
     {
     float *restrict mem = (float *)malloc((size_t)(T * N1) * sizeof(float));
-    float *restrict spk = (float *)malloc((size_t)(T * N1) * sizeof(float));
     float *restrict u = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict r = (float *)malloc((size_t)N1 * sizeof(float));
     float *restrict gu = (float *)malloc((size_t)N1 * sizeof(float));
     float *restrict acc = (float *)malloc((size_t)N1 * sizeof(float));
-    float *restrict zero = (float *)calloc((size_t)N1, sizeof(float));
     int64_t *restrict events = (int64_t *)malloc((size_t)N1 * sizeof(int64_t));
 #pragma omp for schedule(static)
     for (int64_t blk = 0; blk < nblocks; ++blk) {
@@ -272,21 +277,12 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
         memset(part, 0, (size_t)(N1 * N2) * sizeof(float));
         for (int64_t b = blk * per; b < min64(B, (blk + 1) * per); ++b) {
             const float *restrict c = c1 + b * N1;
-            /* recompute the layer over T steps (lif_forward's arithmetic), keeping membranes and spikes */
-            memset(u, 0, (size_t)N1 * sizeof(float));
-            const float *prev = zero;  /* the previous step's spikes (the reset); none before the first */
+            /* recompute the layer over T steps (the forward's own step), keeping each step's membranes */
+            memset(u, 0, (size_t)N1 * sizeof(float)); memset(r, 0, (size_t)N1 * sizeof(float));
             for (int64_t t = 0; t < T; ++t) {
-                float *restrict s = spk + t * N1, *restrict m = mem + t * N1;
-                for (int64_t k = 0; k < N1; ++k) {
-                    float v = beta * u[k] + c[k];
-                    v = v - prev[k] * thr;
-                    u[k] = v;
-                    m[k] = v;
-                    s[k] = (v - thr > 0.0f) ? 1.0f : 0.0f;
-                }
-                prev = s;
+                int64_t count = lif_step_events(u, r, c, N1, beta, thr, events);
+                memcpy(mem + t * N1, u, (size_t)N1 * sizeof(float));
                 /* the weight gradient: every spike adds its step's postsynaptic gradient to its row */
-                int64_t count = spike_events(s, N1, events);
                 const float *restrict g = g_c2 + (t * B + b) * N2;
                 for (int64_t a = 0; a < count; ++a) {
                     float *restrict row = part + events[a] * N2;
@@ -298,8 +294,7 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
             for (int64_t t = T - 1; t >= 0; --t) {
                 const float *restrict g = g_s1 + (t * B + b) * N1, *restrict v = mem + t * N1;
                 for (int64_t k = 0; k < N1; ++k) {
-                    float d = slope * fabsf(v[k] - thr) + 1.0f;
-                    float val = g[k] / (d * d) + beta * gu[k];
+                    float val = surrogate_step(g[k], v[k], gu[k], beta, thr, slope);
                     gu[k] = val;
                     acc[k] += val;
                 }
@@ -307,7 +302,7 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
             memcpy(g_c1 + b * N1, acc, (size_t)N1 * sizeof(float));
         }
     }
-    free(mem); free(spk); free(u); free(gu); free(acc); free(zero); free(events);
+    free(mem); free(u); free(r); free(gu); free(acc); free(events);
     }
     if (nblocks == 1) return;
     /* the blocks' sums, in block order (each element on its own: any split over threads gives the same bits) */
