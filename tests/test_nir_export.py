@@ -28,7 +28,7 @@ from uav_snn_rl.export.nir_export import (
     warnings_quiet,
 )
 from uav_snn_rl.models import make_actor
-from uav_snn_rl.training.checkpoint import save_checkpoint
+from uav_snn_rl.checkpoint import save_checkpoint
 
 T = 20
 ONE_THREAD = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -243,7 +243,7 @@ def test_cli_missing_checkpoint_is_one_line_error(tmp_path, capsys):
 
 
 def test_cli_exports_a_training_checkpoint(tmp_path, capsys):
-    from uav_snn_rl.evaluation.cli import load_actor
+    from uav_snn_rl.policy import load_actor
 
     run_dir = tmp_path / "run"
     train = subprocess.run(

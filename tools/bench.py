@@ -18,7 +18,7 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import InteractionType, set_interaction_type
 
-from uav_snn_rl.models import make_actor
+from uav_snn_rl.models import make_actor, network_body
 
 
 def model_cfg(name: str):
@@ -34,7 +34,7 @@ def actions_per_second(name: str, batch: int, seconds: float, compiled: bool = F
     if inference is not None:  # else the model's default (row-by-row "event")
         cfg.inference = inference
     actor = make_actor(cfg)
-    body = actor.module[0].module.body
+    body = network_body(actor)
     compile_s = 0.0
     if compiled:
         if hasattr(body, "use_compilable_surrogate"):

@@ -50,7 +50,7 @@ def print_summary(s: dict, run_dir: str) -> None:
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
 def _main(cfg: DictConfig) -> None:
-    from uav_snn_rl.training.checkpoint import CheckpointError
+    from uav_snn_rl.checkpoint import CheckpointError
 
     try:
         run(cfg, HydraConfig.get().runtime.output_dir)

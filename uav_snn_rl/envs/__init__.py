@@ -20,7 +20,19 @@ __all__ = [
     "WindowCurriculum",
     "dynamics",
     "make_env",
+    "task_params",
 ]
+
+
+def task_params(env_cfg) -> TaskParams:
+    """The :class:`TaskParams` of an env config (a mapping, a dataclass or an OmegaConf node); keys that are
+    not task parameters (``window_size``, ``device``) are left out."""
+    if not isinstance(env_cfg, dict):
+        from omegaconf import OmegaConf
+
+        env_cfg = OmegaConf.to_container(OmegaConf.structured(env_cfg), resolve=True)
+    fields = TaskParams.__dataclass_fields__
+    return TaskParams(**{k: v for k, v in env_cfg.items() if k in fields})
 
 
 def make_env(

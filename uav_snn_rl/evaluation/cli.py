@@ -38,20 +38,6 @@ class EvalConfig:
 ConfigStore.instance().store(name="eval_schema", node=EvalConfig)
 
 
-def load_actor(path: str):
-    """Rebuild the actor and the task of a training checkpoint."""
-    from uav_snn_rl.models import make_actor
-    from uav_snn_rl.training.checkpoint import load_checkpoint, load_state_checked
-    from uav_snn_rl.training.trainer import task_params
-
-    data = load_checkpoint(path)
-    params = task_params(OmegaConf.create(data["env_config"]))
-    actor = make_actor(OmegaConf.create(data["model_config"]), action_bound=params.action_bound)
-    load_state_checked(actor, data["actor"], "actor", path)
-    actor.eval()
-    return actor, params, data
-
-
 def print_table(results: dict) -> None:
     rows = [results] + list(results.get("baselines", {}).values())
     print(f"\n{'policy':<10}{'success':>9}{'95% CI':>17}{'reward':>9}{'windows':>9}{'steps':>8}{'steps(succ)':>12}")
@@ -79,6 +65,7 @@ def print_table(results: dict) -> None:
 
 
 def run_eval(cfg, run_dir: str) -> dict:
+    from uav_snn_rl.policy import load_actor
     from uav_snn_rl.evaluation.evaluate import POLICIES, evaluate
     from uav_snn_rl.envs.dynamics import TaskParams
 
@@ -113,7 +100,7 @@ def run_eval(cfg, run_dir: str) -> dict:
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="eval")
 def _main(cfg) -> None:
-    from uav_snn_rl.training.checkpoint import CheckpointError
+    from uav_snn_rl.checkpoint import CheckpointError
 
     try:
         run_eval(cfg, HydraConfig.get().runtime.output_dir)

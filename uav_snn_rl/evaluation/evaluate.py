@@ -15,7 +15,7 @@ from uav_snn_rl.envs import make_env
 from uav_snn_rl.envs.dynamics import ENDING_EVENTS, EVENT_NAMES, TaskParams
 from uav_snn_rl.evaluation.baselines import PDController, RandomController, time_optimal_steps
 from uav_snn_rl.evaluation.spikes import SpikeRecorder, energy_per_decision
-from uav_snn_rl.models.spiking import SpikingBody
+from uav_snn_rl.models import SpikingBody, network_body
 from uav_snn_rl.reporting.stats import wilson_interval
 
 POLICIES = ("learned", "pd", "random")
@@ -33,7 +33,7 @@ def evaluate(policy: str, params: TaskParams, episodes: int = 1000, window_size:
     if policy == "learned":
         if actor is None:
             raise ValueError("policy=learned needs an actor (a checkpoint)")
-        body = actor.module[0].module.body
+        body = network_body(actor)
         act_kind = InteractionType.DETERMINISTIC if deterministic else InteractionType.RANDOM
 
         def act(td):

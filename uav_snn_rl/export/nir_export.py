@@ -279,21 +279,21 @@ def _parse(argv: list[str]) -> dict:
 
 def export_checkpoint(checkpoint: str, out: str = "policy.nir", form: str = "lif") -> Path:
     """Load a training checkpoint's actor and write it to ``out``; ValueError/CheckpointError on bad input."""
-    from uav_snn_rl.training.checkpoint import load_checkpoint
+    from uav_snn_rl.checkpoint import load_checkpoint
 
     if form not in FORMS:
         raise ValueError(f"form={form!r} is invalid: must be one of {', '.join(FORMS)}")
     name = (load_checkpoint(checkpoint).get("model_config") or {}).get("name", "snn")
     if name != "snn":
         raise ValueError(f"only spiking actors can be exported: checkpoint {checkpoint!r} has model {name!r}")
-    from uav_snn_rl.evaluation.cli import load_actor  # after the checks: it imports the training stack
+    from uav_snn_rl.policy import load_actor
 
     actor, _, _ = load_actor(checkpoint)
     return write_nir(actor, out, form)
 
 
 def main(argv: list[str] | None = None) -> None:
-    from uav_snn_rl.training.checkpoint import CheckpointError
+    from uav_snn_rl.checkpoint import CheckpointError
 
     argv = sys.argv[1:] if argv is None else argv
     if any(a in ("-h", "--help", "help") for a in argv):

@@ -1,8 +1,15 @@
-"""Build the actor (``ProbabilisticActor``) and critic (``ValueOperator``) from a model config."""
+"""Build the actor (``ProbabilisticActor``) and critic (``ValueOperator``) from a model config.
+
+:func:`make_agent` returns both with their parts by name (:class:`Agent`); :func:`policy_head` and
+:func:`network_body` find a part of any actor or critic built here by its type, never by its position.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
+
+from torch import nn
 
 from tensordict.nn import InteractionType, TensorDictModule
 from torchrl.data import Unbounded
@@ -69,6 +76,42 @@ def make_actor(cfg: Any = None, action_dim: int = 3, action_bound: float = 0.7, 
 def make_critic(cfg: Any = None, in_features: int = 6, obs_key: str = "observation") -> ValueOperator:
     """State-value critic writing ``"state_value"`` (the value head's final membrane for the SNN)."""
     return ValueOperator(ValueHead(make_body(cfg, (1,), in_features)), in_keys=[obs_key])
+
+
+@dataclass
+class Agent:
+    """The actor-critic of one config, with its parts by name."""
+
+    actor: ProbabilisticActor  # writes loc, scale, action, action_log_prob (and actor_spikes for an SNN)
+    critic: ValueOperator  # writes state_value
+    head: GaussianPolicyHead  # the actor's network: observation -> (loc, scale, spike counts)
+    actor_body: nn.Module  # SpikingBody or AnnBody
+    critic_body: nn.Module
+
+
+def make_agent(cfg: Any = None, action_bound: float = 0.7, action_dim: int = 3, in_features: int = 6) -> Agent:
+    """The actor and the critic of ``cfg`` (a model config; None: the paper's defaults)."""
+    actor = make_actor(cfg, action_dim, action_bound, in_features)
+    critic = make_critic(cfg, in_features)
+    head = policy_head(actor)
+    return Agent(actor, critic, head, head.body, network_body(critic))
+
+
+def policy_head(actor: nn.Module) -> GaussianPolicyHead:
+    """The :class:`GaussianPolicyHead` inside an actor (found by type; ValueError if there is none)."""
+    return _find(actor, GaussianPolicyHead, "a GaussianPolicyHead (an actor from make_actor)")
+
+
+def network_body(module: nn.Module) -> nn.Module:
+    """The spiking or ANN body inside an actor, a critic or a head (found by type)."""
+    return _find(module, (SpikingBody, AnnBody), "a SpikingBody or AnnBody")
+
+
+def _find(module: nn.Module, kind, what: str):
+    for m in module.modules():
+        if isinstance(m, kind):
+            return m
+    raise ValueError(f"{type(module).__name__} holds no {what}")
 
 
 class _DropSpikes(GaussianPolicyHead.__base__):  # nn.Module

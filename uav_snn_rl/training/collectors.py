@@ -18,7 +18,7 @@ from torchrl.envs import EnvBase
 from uav_snn_rl.envs import dynamics as D
 from uav_snn_rl.envs.torchrl_env import transition
 from uav_snn_rl.envs.transforms import TanhActionScaling, TaskObservationNorm
-from uav_snn_rl.models.spiking import GaussianPolicyHead
+from uav_snn_rl.models import GaussianPolicyHead, policy_head
 
 
 class EpisodeCollector:
@@ -106,10 +106,9 @@ _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # as torch.distributions.Norma
 def _gaussian_head(policy) -> GaussianPolicyHead | None:
     """The actor's :class:`GaussianPolicyHead` when ``policy`` is :func:`make_actor`'s, else None."""
     try:
-        module = policy.module[0].module
-    except (AttributeError, IndexError, TypeError):
+        module = policy_head(policy)
+    except ValueError:
         return None
-    module = getattr(module, "head", module)  # the ANN adapter wraps the head
     ok = (isinstance(module, GaussianPolicyHead) and list(policy.in_keys) == ["observation"]
           and policy.out_keys[:2] == ["loc", "scale"])
     return module if ok else None

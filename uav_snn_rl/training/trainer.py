@@ -19,26 +19,20 @@ from omegaconf import OmegaConf
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from uav_snn_rl.envs import WindowCurriculum, make_env
-from uav_snn_rl.envs.dynamics import EVENT_NAMES, TaskParams
-from uav_snn_rl.models import make_actor, make_critic
+from uav_snn_rl.envs import WindowCurriculum, make_env, task_params
+from uav_snn_rl.envs.dynamics import EVENT_NAMES
+from uav_snn_rl.models import make_agent
 from uav_snn_rl.objectives import MonteCarloReturn
 from uav_snn_rl.reporting.blocks import block_table
 from uav_snn_rl.reporting.blocks import summary as block_summary
 from uav_snn_rl.reporting.report import read_episodes, write_report
-from uav_snn_rl.training import checkpoint as ckpt
+from uav_snn_rl import checkpoint as ckpt
 from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
 from uav_snn_rl.training.logging import EpisodeLog, MetricsLogger
 from uav_snn_rl.training.memory import tune_malloc
 
-TASK_FIELDS = {f for f in TaskParams.__dataclass_fields__}
 # how a run executes, not what it computes: a resumed run may change them
 EXECUTION_OPTIONS = {"lean", "compile_dynamics", "compile", "kernel", "inference"}
-
-
-def task_params(env_cfg) -> TaskParams:
-    values = {k: v for k, v in OmegaConf.to_container(env_cfg, resolve=True).items() if k in TASK_FIELDS}
-    return TaskParams(**values)
 
 
 def curriculum_of(cfg) -> WindowCurriculum:
@@ -86,14 +80,14 @@ class Parts:
 
 
 def build(cfg) -> Parts:
-    params = task_params(cfg.env)
+    params = task_params(OmegaConf.to_container(cfg.env, resolve=True))
     curriculum = curriculum_of(cfg)
     env = make_env(num_envs=cfg.collector.num_envs, window_size=curriculum.size(0), seed=cfg.seed,
                    device=cfg.env.device, params=params)
-    actor = make_actor(cfg.model, action_bound=params.action_bound)
-    critic = make_critic(cfg.model)
-    maybe_compile(actor.module[0].module.body, cfg.model.compile)
-    maybe_compile(critic.module.body, cfg.model.compile)
+    agent = make_agent(cfg.model, action_bound=params.action_bound)
+    actor, critic = agent.actor, agent.critic
+    maybe_compile(agent.actor_body, cfg.model.compile)
+    maybe_compile(agent.critic_body, cfg.model.compile)
     a = cfg.algorithm
     if a.advantage == "gae":
         # TorchRL's GAE; vmap off because snnTorch-style surrogates do not support it
