@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 ARGS ?=
 
-.PHONY: install train test test-slow bench bench-env sweep clean
+.PHONY: install train paper test test-slow lint bench bench-env sweep clean
 
 install: $(STAMP)
 
@@ -15,11 +15,21 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -e ".[dev]"
 	touch $(STAMP)
 
+# The main job: the spiking actor-critic on the fast preset (256 envs, minibatch PPO), ending with a
+# deterministic evaluation on 1000 episodes, flights.gif and the report; it prints where they are.
 train: $(STAMP)
-	$(PY) -m uav_snn_rl.train $(ARGS)
+	$(PY) -m uav_snn_rl.cli.train experiment=fast $(ARGS)
+
+# The paper's protocol: one env, one PPO update per episode, 3000 episodes, seed 7; its report sets the
+# block table beside the paper's Table 2 and the reference log
+paper: $(STAMP)
+	$(PY) -m uav_snn_rl.cli.train experiment=paper $(ARGS)
 
 test: $(STAMP)
 	$(PY) -m pytest $(ARGS)
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow $(ARGS)
@@ -33,7 +43,7 @@ bench-env: $(STAMP)
 # A multi-seed Hydra sweep of conf/sweep/$(SWEEP).yaml (joblib, 2 jobs at a time); then uav-snn-aggregate DIR
 SWEEP ?= default
 sweep: $(STAMP)
-	$(PY) -m uav_snn_rl.train -m +sweep=$(SWEEP) $(ARGS)
+	$(PY) -m uav_snn_rl.cli.train -m +sweep=$(SWEEP) $(ARGS)
 
 clean:
 	rm -rf $(VENV) outputs multirun .pytest_cache

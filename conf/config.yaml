@@ -8,6 +8,7 @@ defaults:
   - algorithm: ppo
   - collector: episode
   - logger: wandb
+  - runtime: default
   - experiment: paper
   - _self_
 

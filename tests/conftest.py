@@ -13,7 +13,7 @@ def _short_run_defaults(overrides):
     """Tests train for a few episodes: a small final evaluation, and no compile of the env step (its
     one-time cost would dominate; tests/test_collectors.py checks the compiled path) unless a test sets them."""
     overrides = list(overrides)
-    for key, value in (("train.eval_episodes", "32"), ("collector.compile_dynamics", "false")):
+    for key, value in (("train.eval_episodes", "32"), ("runtime.compile_dynamics", "false")):
         if not any(str(o).startswith(key + "=") for o in overrides):
             overrides.append(f"{key}={value}")
     return overrides
@@ -25,7 +25,7 @@ def compose():
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
-    from uav_snn_rl.train import CONF_DIR
+    from uav_snn_rl.conf import CONF_DIR
 
     def _compose(*overrides):
         # short runs: a small final evaluation unless a test sets its own
@@ -41,5 +41,5 @@ def run_cli(args, cwd, timeout=300):
 
     args = _short_run_defaults(args)
 
-    return subprocess.run([sys.executable, "-m", "uav_snn_rl.train", *args], cwd=cwd, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "uav_snn_rl.cli.train", *args], cwd=cwd, capture_output=True,
                           text=True, timeout=timeout)

@@ -141,7 +141,7 @@ def test_event_driven_inference_is_bit_equal_to_the_layer_by_layer_forward(head_
 
 
 def test_event_inference_is_a_config_choice():
-    with pytest.raises(ValueError, match="model.inference"):
+    with pytest.raises(ValueError, match="runtime.inference"):
         SpikingBody(inference="sparse")
 
 

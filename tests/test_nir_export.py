@@ -19,6 +19,7 @@ import torch
 from snntorch.import_nir import import_from_nir
 
 from tests.conftest import ROOT
+from uav_snn_rl.checkpoint import save_checkpoint
 from uav_snn_rl.export.nir_export import (
     action_from_membrane,
     export_actor_to_nir,
@@ -27,8 +28,7 @@ from uav_snn_rl.export.nir_export import (
     to_snntorch,
     warnings_quiet,
 )
-from uav_snn_rl.models import make_actor
-from uav_snn_rl.checkpoint import save_checkpoint
+from uav_snn_rl.models import make_actor, policy_head
 
 T = 20
 ONE_THREAD = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -43,14 +43,11 @@ def actor_obs():
 
 
 def reference(actor, obs):
-    head = actor.module[0].module
+    head = policy_head(actor)
     with torch.no_grad():
         loc, scale, _ = head(obs)
-        mem, _ = head.body(obs)
-        head.body.record_trains = True
-        head.body(obs)
-        head.body.record_trains = False
-    return loc, scale, mem, [t.mean().item() for t in head.body.last_trains]
+        mem, _, trains = head.body(obs, return_trains=True)
+    return loc, scale, mem, [t.mean().item() for t in trains]
 
 
 def run_stock(net, obs, steps):
@@ -247,7 +244,7 @@ def test_cli_exports_a_training_checkpoint(tmp_path, capsys):
 
     run_dir = tmp_path / "run"
     train = subprocess.run(
-        [sys.executable, "-m", "uav_snn_rl.train", "train.episodes=1", "logger=none", "train.progress=false",
+        [sys.executable, "-m", "uav_snn_rl.cli.train", "train.episodes=1", "logger=none", "train.progress=false",
          "train.report=false", f"hydra.run.dir={run_dir}"],
         cwd=ROOT, capture_output=True, text=True, timeout=300, env=ONE_THREAD)
     assert train.returncode == 0, train.stderr[-2000:]

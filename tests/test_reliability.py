@@ -1,7 +1,6 @@
 """Reliability: kill-and-resume gives the same episodes, bad checkpoints and bad input fail clearly."""
 
 import csv
-import os
 import signal
 import subprocess
 import sys
@@ -25,7 +24,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_episodes(tmp_path):
     ref = run_cli([*COMMON, f"hydra.run.dir={tmp_path}/ref"], ROOT)
     assert ref.returncode == 0, ref.stderr
     run_dir = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.train", *COMMON, f"hydra.run.dir={run_dir}"],
+    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", *COMMON, f"hydra.run.dir={run_dir}"],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     log = run_dir / "episodes.csv"
     deadline = time.time() + 240
@@ -43,7 +42,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_episodes(tmp_path):
 
 def test_sigterm_checkpoints_and_stops(tmp_path):
     run_dir = tmp_path / "term"
-    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.train", "train.episodes=500", "logger=none",
+    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", "train.episodes=500", "logger=none",
                              "train.progress=false", "train.checkpoint_every=1000", f"hydra.run.dir={run_dir}"],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     log = run_dir / "episodes.csv"
@@ -88,6 +87,6 @@ def test_resume_true_without_checkpoint(tmp_path):
     (["policy=pilot"], "policy='pilot' is invalid"),
 ])
 def test_eval_bad_paths(tmp_path, args, needle):
-    out = subprocess.run([sys.executable, "-m", "uav_snn_rl.evaluation.cli", *args, "episodes=4",
+    out = subprocess.run([sys.executable, "-m", "uav_snn_rl.cli.evaluate", *args, "episodes=4",
                           f"hydra.run.dir={tmp_path}/e"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and needle in out.stderr and "Traceback" not in out.stderr

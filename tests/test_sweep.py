@@ -12,8 +12,8 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from tests.conftest import ROOT, run_cli
+from uav_snn_rl.conf import CONF_DIR
 from uav_snn_rl.reporting import aggregate as agg
-from uav_snn_rl.train import CONF_DIR
 from uav_snn_rl.training.config import validate
 
 SWEEPS = sorted(p.stem for p in (ROOT / "conf" / "sweep").glob("*.yaml"))

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from tests.conftest import ROOT, run_cli
-from uav_snn_rl.train import run
+from uav_snn_rl.cli.train import run
 from uav_snn_rl.training.config import ConfigError, validate
 from uav_snn_rl.training.trainer import Trainer
 
@@ -151,7 +151,7 @@ def test_fast_preset_is_deterministic_with_fixed_threads(compose, tmp_path):
     for name in ("a", "b"):
         cfg = compose("experiment=fast", "collector.num_envs=8", "collector.frames_per_batch=128",
                       "algorithm.minibatch_size=64", "train.max_frames=384", "train.eval_every=0",
-                      "train.threads=1", "logger=none", "train.progress=false", "train.report=false")
+                      "runtime.threads=1", "logger=none", "train.progress=false", "train.report=false")
         run(cfg, str(tmp_path / name))
         rows = (tmp_path / name / "episodes.csv").read_text().splitlines()
         outs.append([",".join(r.split(",")[:-1]) for r in rows])
@@ -163,7 +163,7 @@ def test_periodic_evaluation_does_not_change_training(compose, tmp_path):
     for every in (0, 1):
         cfg = compose("experiment=fast", "model=ann", "collector.num_envs=8", "collector.frames_per_batch=256",
                       "algorithm.minibatch_size=128", "train.max_frames=768", f"train.eval_every={every}",
-                      "train.eval_episodes=16", "train.threads=1", "logger=none", "train.progress=false",
+                      "train.eval_episodes=16", "runtime.threads=1", "logger=none", "train.progress=false",
                       "train.report=false", "train.final_eval=false")
         run(cfg, str(tmp_path / str(every)))
         rows = (tmp_path / str(every) / "episodes.csv").read_text().splitlines()
@@ -186,7 +186,7 @@ def test_linear_lr_schedule_decays_over_the_frame_budget(compose, tmp_path):
 
 
 def test_malloc_tuning_is_accepted_or_a_clean_no_op():
-    from uav_snn_rl.training.memory import tune_malloc
+    from uav_snn_rl.runtime import tune_malloc
 
     assert tune_malloc() in (True, False)  # never raises; True on glibc
     if sys.platform.startswith("linux") and "glibc" in platform.libc_ver()[0]:
@@ -239,4 +239,5 @@ def test_reward_scale_scales_the_critics_targets(compose, tmp_path):
     ends = batch.get(("next", "done"))[done_rows].squeeze(-1)
     first_done = ends.int().argmax(-1)
     for row, t_end in zip(done_rows.nonzero().squeeze(-1), first_done):
-        assert torch.allclose(targets[0.01][row, :t_end + 1], 0.01 * targets[1.0][row, :t_end + 1], rtol=1e-4, atol=1e-5)
+        assert torch.allclose(targets[0.01][row, :t_end + 1], 0.01 * targets[1.0][row, :t_end + 1],
+                              rtol=1e-4, atol=1e-5)

@@ -59,7 +59,7 @@ def train_frames_per_second(name: str, frames: int) -> float:
     """Frames/s of the fast preset's training loop (collection + update, no evaluation)."""
     from hydra import compose, initialize_config_dir
 
-    from uav_snn_rl.train import CONF_DIR
+    from uav_snn_rl.conf import CONF_DIR
     from uav_snn_rl.training.trainer import Trainer
 
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
@@ -79,7 +79,7 @@ def paper_protocol(episodes: int) -> dict[str, float]:
 
     from hydra import compose, initialize_config_dir
 
-    from uav_snn_rl.train import CONF_DIR
+    from uav_snn_rl.conf import CONF_DIR
     from uav_snn_rl.training.trainer import Trainer
 
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
@@ -104,7 +104,7 @@ def main() -> None:
     ap.add_argument("--no-tune-malloc", action="store_true", help="leave glibc's mmap threshold (the trainer tunes it)")
     args = ap.parse_args()
     if not args.no_tune_malloc:
-        from uav_snn_rl.training.memory import tune_malloc
+        from uav_snn_rl.runtime import tune_malloc
 
         tune_malloc()
     if args.threads:

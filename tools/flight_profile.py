@@ -75,8 +75,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     if args.every < 1 or args.steps < 1:
         ap.error("--every and --steps must be >= 1")
-    from uav_snn_rl.policy import load_actor
     from uav_snn_rl.checkpoint import CheckpointError
+    from uav_snn_rl.policy import load_actor
 
     for path in args.checkpoints:
         try:

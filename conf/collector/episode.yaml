@@ -1,3 +1,2 @@
-# One complete episode per update with the current policy (the paper protocol)
+# One complete episode per update with the current policy (the paper protocol; one env)
 kind: episode
-num_envs: 1

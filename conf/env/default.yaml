@@ -1,5 +1,2 @@
-# The task's numbers (spec/environment.md); every value is documented in uav_snn_rl/training/config.py
-window_size: 20.0
-dt: 0.5
-v_max: 3.0
-max_steps: 220
+# The task's numbers (spec/environment.md) are the schema's defaults: TaskParams in uav_snn_rl/envs/dynamics.py,
+# one line of documentation per field (plus env.window_size and env.device, uav_snn_rl/envs/config.py).

@@ -14,10 +14,8 @@ model:
 collector:
   num_envs: 256            # enough parallel episodes to fill big minibatches with diverse starts
   frames_per_batch: 16384  # 64 steps per env per update: longer than an episode (~40 steps)
-algorithm:
-  advantage: mc            # Monte Carlo returns, bootstrapped at the batch cut: reached 99% in fewer
-  batch_cut: bootstrap     # frames than GAE(0.95) on 3 of 3 ANN seeds (98-131k vs 131-197k, see README)
-  gae_lambda: 0.95         # used with algorithm.advantage=gae
+algorithm:                 # advantage stays mc (Monte Carlo returns, bootstrapped at the batch cut): it reached 99%
+                           # in fewer frames than GAE(0.95) on 3 of 3 ANN seeds (98-131k vs 131-197k, docs/results.md)
   epochs: 4                # fewer passes over larger batches
   minibatch_size: 4096     # big minibatches amortise the per-op cost of the SNN's time loop
   actor_lr: 2.0e-3         # larger steps: the batch gradient is far less noisy than one episode's; the SNN
@@ -27,5 +25,4 @@ train:
   episodes: 1000000        # the frame budget below ends the run
   max_frames: 600000
   eval_every: 1            # updates between deterministic evaluations (eval/success_rate; ~0.4 s each for the SNN)
-  eval_episodes: 1000
   checkpoint_every: 2000

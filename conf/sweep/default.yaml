@@ -9,8 +9,9 @@ defaults:
 logger:
   group: default  # W&B group = the sweep's name
 train:
-  progress: false  # no progress bars from parallel jobs
-  threads: 1  # one torch thread per job: jobs run side by side (train.threads=0: torch's default)
+  progress: false  # no progress bars from parallel jobs: one line per tenth of the run instead
+runtime:
+  threads: 1  # one torch thread per job: jobs run side by side (runtime.threads=0: torch's default)
 
 hydra:
   sweep:

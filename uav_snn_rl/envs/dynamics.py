@@ -67,7 +67,7 @@ class TaskParams:
             value = getattr(self, f.name)
             values = value if isinstance(value, tuple) else (value,)
             if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
-                raise ValueError(f"env.{f.name} must be a finite number, got {value!r}")
+                _require(False, f.name, value, "a finite number")
         if len(self.window_rewards) != NUM_WINDOWS:
             raise ValueError(f"env.window_rewards needs {NUM_WINDOWS} values, got {self.window_rewards!r}")
         _require(self.box > 0, "box", self.box, "> 0")
@@ -108,7 +108,7 @@ class TaskParams:
 
 def _require(ok: bool, name: str, value, rule: str) -> None:
     if not ok:
-        raise ValueError(f"env.{name} must be {rule}, got {value!r}")
+        raise ValueError(f"env.{name}={value!r} is invalid: must be {rule}")  # the config validator's words
 
 
 class TaskState(NamedTuple):

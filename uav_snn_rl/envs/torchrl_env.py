@@ -57,8 +57,8 @@ class UAVWindowEnv(EnvBase):
         self.params = params
         self.validate_actions = validate_actions
         self.num_envs = int(num_envs)
-        self._transition = torch.compile(transition, dynamic=False) if compile_transition else transition
-        self._reset_transition = torch.compile(reset_transition, dynamic=False) if compile_transition else reset_transition
+        compiled = (lambda fn: torch.compile(fn, dynamic=False)) if compile_transition else (lambda fn: fn)
+        self._transition, self._reset_transition = compiled(transition), compiled(reset_transition)
         params.check_window_size(window_size)
         # window used by the *next* episode of each row (the curriculum writes it between episodes)
         self._next_window = torch.full((self.num_envs, 2), float(window_size), device=self.device)

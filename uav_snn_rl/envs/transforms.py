@@ -61,8 +61,12 @@ class TanhActionScaling(Transform):
                          in_keys_inv=list(in_keys_inv), out_keys_inv=list(in_keys_inv))
         self.bound = float(bound)
 
-    def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
+    def squash(self, action: torch.Tensor) -> torch.Tensor:
+        """Raw action -> env action, ``bound * tanh(u)`` (the inverse path; lean loops call it directly)."""
         return self.bound * torch.tanh(action)
+
+    def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
+        return self.squash(action)
 
     def _apply_transform(self, action: torch.Tensor) -> torch.Tensor:
         eps = torch.finfo(action.dtype).eps

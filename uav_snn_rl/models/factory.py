@@ -9,73 +9,77 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from torch import nn
-
 from tensordict.nn import InteractionType, TensorDictModule
+from torch import nn
 from torchrl.data import Unbounded
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
+from uav_snn_rl.models.config import INFERENCE_MODES, KERNELS, model_config
 from uav_snn_rl.models.spiking import AnnBody, GaussianPolicyHead, SpikingBody, ValueHead
 
-MODELS = ("snn", "ann")
-SPIKES_KEY = "actor_spikes"
+# the actor's distribution over the raw action u (the env's transform squashes it): ProbabilisticActor builds it
+# from (loc, scale), and the paper collector's lean loop samples the same class the same way
+ACTION_DISTRIBUTION = (IndependentNormal, {"tanh_loc": False})
+SPIKES_KEY = "actor_spikes"  # per-layer spike counts of each decision, [..., L]
+TRAINS_KEY = "spike_trains"  # with_spike_trains: the hidden layers' trains, ("spike_trains", "layerL") [..., T, N]
 
 
-def _get(cfg: Any, name: str, default):
-    return getattr(cfg, name, default) if cfg is not None else default
-
-
-def make_body(cfg: Any, head_sizes, in_features: int = 6):
-    """A spiking (``cfg.name == "snn"``) or ANN body of the paper's shape; ``cfg`` may be None (paper defaults)."""
-    name = _get(cfg, "name", "snn")
-    if name not in MODELS:
-        raise ValueError(f"model must be one of {MODELS}, got {name!r}")
-    common = dict(
-        in_features=in_features,
-        hidden=tuple(_get(cfg, "hidden", (256, 64))),
-        head_sizes=head_sizes,
-        init_std=_get(cfg, "init_std", 0.08),
-        init_bias=_get(cfg, "init_bias", 0.05),
-    )
-    if name == "ann":
+def make_body(cfg: Any, head_sizes, in_features: int = 6, kernel: str = KERNELS[0],
+              inference: str = INFERENCE_MODES[0]):
+    """A spiking (``name: snn``) or ANN body of the paper's shape; ``cfg``: see :func:`model_config` (None: the
+    defaults). ``kernel`` and ``inference`` are the runtime group's: how an SNN computes, not what."""
+    m = model_config(cfg)
+    common = dict(in_features=in_features, hidden=tuple(m.hidden), head_sizes=head_sizes, init_std=m.init_std,
+                  init_bias=m.init_bias)
+    if m.name == "ann":
         return AnnBody(**common)
-    return SpikingBody(
-        **common,
-        num_steps=_get(cfg, "num_steps", 20),
-        beta=_get(cfg, "beta", 0.9),
-        threshold=_get(cfg, "threshold", 1.0),
-        surrogate_slope=_get(cfg, "surrogate_slope", 25.0),
-        backend=_get(cfg, "backend", "fused"),
-        kernel=_get(cfg, "kernel", "auto"),
-        inference=_get(cfg, "inference", "event"),
-        head_reset=_get(cfg, "head_reset", "subtract"),
-    )
+    return SpikingBody(**common, num_steps=m.num_steps, beta=m.beta, threshold=m.threshold,
+                       surrogate_slope=m.surrogate_slope, backend=m.backend, kernel=kernel, inference=inference,
+                       head_reset=m.head_reset)
 
 
 def make_actor(cfg: Any = None, action_dim: int = 3, action_bound: float = 0.7, in_features: int = 6,
-               obs_key: str = "observation") -> ProbabilisticActor:
+               obs_key: str = "observation", **runtime) -> ProbabilisticActor:
     """Gaussian policy over the raw action u ~ Normal(loc, scale); the sampled u's log-prob is stored as
-    ``"action_log_prob"``. A spiking actor also writes its per-layer spike counts to ``"actor_spikes"``."""
-    body = make_body(cfg, (action_dim, action_dim), in_features)
-    head = GaussianPolicyHead(body, action_dim, action_bound, squash_mean=_get(cfg, "squash_mean", True),
-                              min_std=_get(cfg, "min_std", 0.03), max_std=_get(cfg, "max_std", 1.0))
+    ``"action_log_prob"``. A spiking actor also writes its per-layer spike counts to ``"actor_spikes"``.
+    ``**runtime``: ``kernel``, ``inference`` (see :func:`make_body`)."""
+    m = model_config(cfg)
+    body = make_body(m, (action_dim, action_dim), in_features, **runtime)
+    head = GaussianPolicyHead(body, action_dim, action_bound, squash_mean=m.squash_mean, min_std=m.min_std,
+                              max_std=m.max_std)
     spiking = isinstance(body, SpikingBody)
     out_keys = ["loc", "scale", SPIKES_KEY] if spiking else ["loc", "scale"]
     module = TensorDictModule(_DropSpikes(head) if not spiking else head, in_keys=[obs_key], out_keys=out_keys)
+    return _probabilistic(module, action_dim)
+
+
+def with_spike_trains(actor: ProbabilisticActor) -> ProbabilisticActor:
+    """The same spiking actor (shared weights) that also writes each hidden layer's spike trains, as
+    ``("spike_trains", "layer1")`` ... entries of shape ``[..., T, N_l]`` (for spike statistics)."""
+    head = policy_head(actor)
+    if not isinstance(head.body, SpikingBody):
+        raise ValueError("with_spike_trains needs a spiking actor")
+    layers = [(TRAINS_KEY, f"layer{i + 1}") for i in range(len(head.body.hidden))]
+    module = TensorDictModule(_WithTrains(head), in_keys=list(actor.in_keys),
+                              out_keys=["loc", "scale", SPIKES_KEY, *layers])
+    return _probabilistic(module, head.action_dim)
+
+
+def _probabilistic(module: TensorDictModule, action_dim: int) -> ProbabilisticActor:
     return ProbabilisticActor(
         module,
         in_keys=["loc", "scale"],
         spec=Unbounded(shape=(action_dim,)),
-        distribution_class=IndependentNormal,
-        distribution_kwargs={"tanh_loc": False},
+        distribution_class=ACTION_DISTRIBUTION[0],
+        distribution_kwargs=dict(ACTION_DISTRIBUTION[1]),
         return_log_prob=True,
         default_interaction_type=InteractionType.RANDOM,
     )
 
 
-def make_critic(cfg: Any = None, in_features: int = 6, obs_key: str = "observation") -> ValueOperator:
+def make_critic(cfg: Any = None, in_features: int = 6, obs_key: str = "observation", **runtime) -> ValueOperator:
     """State-value critic writing ``"state_value"`` (the value head's final membrane for the SNN)."""
-    return ValueOperator(ValueHead(make_body(cfg, (1,), in_features)), in_keys=[obs_key])
+    return ValueOperator(ValueHead(make_body(cfg, (1,), in_features, **runtime)), in_keys=[obs_key])
 
 
 @dataclass
@@ -89,10 +93,12 @@ class Agent:
     critic_body: nn.Module
 
 
-def make_agent(cfg: Any = None, action_bound: float = 0.7, action_dim: int = 3, in_features: int = 6) -> Agent:
-    """The actor and the critic of ``cfg`` (a model config; None: the paper's defaults)."""
-    actor = make_actor(cfg, action_dim, action_bound, in_features)
-    critic = make_critic(cfg, in_features)
+def make_agent(cfg: Any = None, action_bound: float = 0.7, action_dim: int = 3, in_features: int = 6,
+               **runtime) -> Agent:
+    """The actor and the critic of ``cfg`` (a model config; None: the paper's defaults); ``**runtime``:
+    ``kernel``, ``inference`` (see :func:`make_body`)."""
+    actor = make_actor(cfg, action_dim, action_bound, in_features, **runtime)
+    critic = make_critic(cfg, in_features, **runtime)
     head = policy_head(actor)
     return Agent(actor, critic, head, head.body, network_body(critic))
 
@@ -128,3 +134,15 @@ class _DropSpikes(GaussianPolicyHead.__base__):  # nn.Module
     def forward(self, obs):
         loc, scale, _ = self.head(obs)
         return loc, scale
+
+
+class _WithTrains(nn.Module):
+    """A policy head that also returns its hidden spike trains, batch first (``[..., T, N]``)."""
+
+    def __init__(self, head: GaussianPolicyHead):
+        super().__init__()
+        self.head = head
+
+    def forward(self, obs):
+        loc, scale, spikes, trains = self.head(obs, return_trains=True)
+        return (loc, scale, spikes, *(t.movedim(0, -2) for t in trains))

@@ -13,7 +13,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.objectives.value import ValueEstimatorBase
 
-BATCH_CUTS = ("bootstrap", "drop")
+BATCH_CUTS = ("bootstrap", "drop")  # where a batch cuts an episode: bootstrap from the critic | drop the tail
+ADVANTAGES = ("mc", "gae")  # Monte Carlo return (MonteCarloReturn) | TorchRL's GAE
 
 
 def discounted_returns(reward: torch.Tensor, done: torch.Tensor, gamma: float,

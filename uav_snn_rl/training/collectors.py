@@ -7,7 +7,6 @@ sets the curriculum's window size before each episode.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterator
 
 import torch
@@ -19,6 +18,7 @@ from uav_snn_rl.envs import dynamics as D
 from uav_snn_rl.envs.torchrl_env import transition
 from uav_snn_rl.envs.transforms import TanhActionScaling, TaskObservationNorm
 from uav_snn_rl.models import GaussianPolicyHead, policy_head
+from uav_snn_rl.models.factory import ACTION_DISTRIBUTION, SPIKES_KEY
 
 
 class EpisodeCollector:
@@ -34,6 +34,15 @@ class EpisodeCollector:
             makes the same calls in the same order, so it returns the same tensordict bit for bit (a test
             checks it) -- without the per-step tensordict work, which costs more than the step itself.
         compile_dynamics: ``torch.compile`` the env's step function for the lean loop (batch 1, static).
+
+    What the lean loop relies on (and checks before it is used, else ``env.rollout`` runs):
+      * the env's own pieces: :meth:`UAVWindowEnv.reset_all` and :meth:`UAVWindowEnv.step_outputs` (the same
+        pure :func:`~uav_snn_rl.envs.torchrl_env.transition` that ``env.step`` runs);
+      * the transforms' own functions: :func:`~uav_snn_rl.envs.dynamics.observation_from_raw` (what
+        :class:`TaskObservationNorm` computes) and :meth:`TanhActionScaling.squash`;
+      * the actor's own pieces: its :class:`GaussianPolicyHead` and its distribution
+        (:data:`~uav_snn_rl.models.factory.ACTION_DISTRIBUTION`), sampled and scored as ``ProbabilisticActor``
+        does (``rsample`` then ``log_prob``).
     """
 
     def __init__(self, env: EnvBase, policy, window_size_fn: Callable[[int], float] | None = None,
@@ -46,8 +55,10 @@ class EpisodeCollector:
         self.total_episodes = total_episodes
         self.max_steps = env.base_env.params.max_steps if hasattr(env, "base_env") else 10_000
         self._head = _gaussian_head(policy)
-        self.lean = bool(lean) and self._head is not None and _is_task_env(env)
-        self._transition = torch.compile(_observed_transition, dynamic=False) if compile_dynamics else _observed_transition
+        self._scaling = _task_action_scaling(env)
+        self.lean = bool(lean) and self._head is not None and self._scaling is not None
+        transition_fn = _observed_transition
+        self._transition = torch.compile(transition_fn, dynamic=False) if compile_dynamics else transition_fn
 
     def __iter__(self) -> Iterator[TensorDictBase]:
         while self.total_episodes is None or self.episode < self.total_episodes:
@@ -66,23 +77,22 @@ class EpisodeCollector:
         return data
 
     def _lean_rollout(self, base) -> TensorDictBase:
-        """``env.rollout(policy)`` for one episode, as plain tensor code (see ``lean``)."""
-        params, head, bound = base.params, self._head, self.env.transform[1].bound
-        with_spikes = "actor_spikes" in self.policy.out_keys
+        """``env.rollout(policy)`` for one episode, as plain tensor code (see the class docstring)."""
+        params, head = base.params, self._head
+        dist_class, dist_kwargs = ACTION_DISTRIBUTION
+        with_spikes = SPIKES_KEY in self.policy.out_keys
         cur = base.reset_all()
         cur["observation"] = D.observation_from_raw(cur["state"], cur["target_x"].squeeze(-1), params)
         roots, nexts = [], []
         for _ in range(self.max_steps + 1):
             loc, scale, spikes = head(cur["observation"])
-            # IndependentNormal's rsample and log_prob, the same ops in the same order
-            action = loc + torch.empty_like(loc).normal_() * scale
-            var = scale ** 2
-            log_prob = (-((action - loc) ** 2) / (2 * var) - scale.log() - _LOG_SQRT_2PI).sum(-1)
-            step = {"loc": loc, "scale": scale, "action": action, "action_log_prob": log_prob}
+            dist = dist_class(loc, scale, **dist_kwargs)
+            action = dist.rsample()
+            step = {"loc": loc, "scale": scale, "action": action, "action_log_prob": dist.log_prob(action)}
             if with_spikes:
-                step["actor_spikes"] = spikes
+                step[SPIKES_KEY] = spikes
             roots.append({**cur, **step})
-            nxt = base.step_outputs(bound * torch.tanh(action), self._transition)
+            nxt = base.step_outputs(self._scaling.squash(action), self._transition)
             nexts.append(nxt)
             if bool(nxt["done"].any()):
                 break
@@ -100,24 +110,25 @@ def _observed_transition(state, episode_reward, action, params):
     return state, episode_reward, out
 
 
-_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # as torch.distributions.Normal.log_prob
-
-
 def _gaussian_head(policy) -> GaussianPolicyHead | None:
     """The actor's :class:`GaussianPolicyHead` when ``policy`` is :func:`make_actor`'s, else None."""
     try:
         module = policy_head(policy)
     except ValueError:
         return None
-    ok = (isinstance(module, GaussianPolicyHead) and list(policy.in_keys) == ["observation"]
-          and policy.out_keys[:2] == ["loc", "scale"])
+    ok = list(policy.in_keys) == ["observation"] and policy.out_keys[:2] == ["loc", "scale"]
     return module if ok else None
 
 
-def _is_task_env(env) -> bool:
+def _task_action_scaling(env) -> TanhActionScaling | None:
+    """The env's :class:`TanhActionScaling` when ``env`` is :func:`make_env`'s (observation norm, then tanh
+    scaling, nothing else), else None."""
     transform = getattr(env, "transform", None)
-    return (transform is not None and len(transform) == 2 and isinstance(transform[0], TaskObservationNorm)
-            and isinstance(transform[1], TanhActionScaling))
+    parts = list(transform) if transform is not None else []
+    kinds = [type(t) for t in parts]
+    if kinds != [TaskObservationNorm, TanhActionScaling]:
+        return None
+    return next(t for t in parts if isinstance(t, TanhActionScaling))
 
 
 class VectorCollector:

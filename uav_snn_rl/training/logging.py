@@ -37,6 +37,23 @@ class EpisodeLog:
         self._file.close()
 
 
+class EvalHistory:
+    """``eval_history.csv``: one row per periodic evaluation, appended and flushed as it goes."""
+
+    COLUMNS = ("updates", "frames", "train_time_s", "success_rate", "mean_steps_success")
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self.rows: list[dict] = []
+
+    def append(self, row: dict) -> None:
+        self.rows.append(row)
+        with open(self.path, "a") as f:
+            if f.tell() == 0:
+                f.write(",".join(self.COLUMNS) + "\n")
+            f.write(",".join(str(row[k]) for k in self.COLUMNS) + "\n")
+
+
 class MetricsLogger:
     """A thin front over TorchRL-style scalar logging: ``log(dict, step)``.
 

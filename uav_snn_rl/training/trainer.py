@@ -1,14 +1,15 @@
 """The training loop, the TorchRL way: collector -> returns -> ClipPPOLoss -> two optimisers.
 
-Read it top to bottom: :func:`build` makes the pieces from a config, :class:`Trainer.run` is the loop.
+Read it top to bottom: :func:`build` makes the pieces from a config, :class:`Trainer.run` is the loop, one
+:meth:`Trainer.iteration` per collected batch; the PPO update itself is :mod:`uav_snn_rl.training.ppo`.
 """
 
 from __future__ import annotations
 
-import math
 import random
 import signal
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,20 +20,22 @@ from omegaconf import OmegaConf
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from uav_snn_rl import checkpoint as ckpt
 from uav_snn_rl.envs import WindowCurriculum, make_env, task_params
 from uav_snn_rl.envs.dynamics import EVENT_NAMES
-from uav_snn_rl.models import make_agent
+from uav_snn_rl.models import Agent, make_agent
 from uav_snn_rl.objectives import MonteCarloReturn
 from uav_snn_rl.reporting.blocks import block_table
 from uav_snn_rl.reporting.blocks import summary as block_summary
 from uav_snn_rl.reporting.report import read_episodes, write_report
-from uav_snn_rl import checkpoint as ckpt
+from uav_snn_rl.runtime import apply_runtime
 from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
-from uav_snn_rl.training.logging import EpisodeLog, MetricsLogger
-from uav_snn_rl.training.memory import tune_malloc
+from uav_snn_rl.training.logging import EpisodeLog, EvalHistory, MetricsLogger
+from uav_snn_rl.training.ppo import PPOUpdate
+from uav_snn_rl.training.progress import TrainProgress
 
-# how a run executes, not what it computes: a resumed run may change them
-EXECUTION_OPTIONS = {"lean", "compile_dynamics", "compile", "kernel", "inference"}
+# the config sections a resumed run must share with its checkpoint (runtime, train, logger may change)
+SCIENCE_SECTIONS = ("model", "env", "algorithm", "collector", "curriculum")
 
 
 def curriculum_of(cfg) -> WindowCurriculum:
@@ -59,10 +62,10 @@ def maybe_compile(module: torch.nn.Module, enabled: bool) -> None:
     eager = module.forward
     compiled = torch.compile(eager, dynamic=False)
 
-    def forward(obs):
-        if not torch.is_grad_enabled() and obs.shape[:-1] == (1,):
+    def forward(obs, return_trains: bool = False):
+        if not return_trains and not torch.is_grad_enabled() and obs.shape[:-1] == (1,):
             return compiled(obs)
-        return eager(obs)
+        return eager(obs, return_trains=True) if return_trains else eager(obs)
 
     module.forward = forward
 
@@ -70,13 +73,30 @@ def maybe_compile(module: torch.nn.Module, enabled: bool) -> None:
 @dataclass
 class Parts:
     env: object
-    actor: object
-    critic: object
+    agent: Agent
     returns: object  # MonteCarloReturn or GAE
     loss: ClipPPOLoss
     opt_actor: torch.optim.Optimizer
     opt_critic: torch.optim.Optimizer
     curriculum: WindowCurriculum
+
+    @property
+    def actor(self):
+        return self.agent.actor
+
+    @property
+    def critic(self):
+        return self.agent.critic
+
+
+def make_returns(a, critic):
+    """The advantage module of ``algorithm.advantage``: our Monte Carlo return (the paper) or TorchRL's GAE."""
+    if a.advantage == "gae":
+        # vmap off because snnTorch-style surrogates do not support it
+        return GAE(gamma=a.gamma, lmbda=a.gae_lambda, value_network=critic, average_gae=a.normalize_advantage,
+                   deactivate_vmap=True)
+    return MonteCarloReturn(gamma=a.gamma, value_network=critic, batch_cut=a.batch_cut,
+                            average_adv=a.normalize_advantage)
 
 
 def build(cfg) -> Parts:
@@ -84,27 +104,20 @@ def build(cfg) -> Parts:
     curriculum = curriculum_of(cfg)
     env = make_env(num_envs=cfg.collector.num_envs, window_size=curriculum.size(0), seed=cfg.seed,
                    device=cfg.env.device, params=params)
-    agent = make_agent(cfg.model, action_bound=params.action_bound)
-    actor, critic = agent.actor, agent.critic
-    maybe_compile(agent.actor_body, cfg.model.compile)
-    maybe_compile(agent.critic_body, cfg.model.compile)
+    r = cfg.runtime
+    agent = make_agent(cfg.model, action_bound=params.action_bound, kernel=r.kernel, inference=r.inference)
+    maybe_compile(agent.actor_body, r.compile)
+    maybe_compile(agent.critic_body, r.compile)
     a = cfg.algorithm
-    if a.advantage == "gae":
-        # TorchRL's GAE; vmap off because snnTorch-style surrogates do not support it
-        returns = GAE(gamma=a.gamma, lmbda=a.gae_lambda, value_network=critic, average_gae=a.normalize_advantage,
-                      deactivate_vmap=True)
-    else:
-        returns = MonteCarloReturn(gamma=a.gamma, value_network=critic, batch_cut=a.batch_cut,
-                                   average_adv=a.normalize_advantage)
-    loss = ClipPPOLoss(actor, critic, clip_epsilon=a.clip_epsilon, entropy_bonus=a.entropy_coeff > 0,
+    loss = ClipPPOLoss(agent.actor, agent.critic, clip_epsilon=a.clip_epsilon, entropy_bonus=a.entropy_coeff > 0,
                        entropy_coeff=a.entropy_coeff, critic_coeff=a.critic_coeff, loss_critic_type="l2",
                        normalize_advantage=False, functional=False)
     # fused: one kernel per step instead of ~10 ops per parameter tensor (the update's small batches are
     # overhead-bound); the same Adam
     fused = cfg.env.device == "cpu" or str(cfg.env.device).startswith("cuda")
-    opt_actor = torch.optim.Adam(actor.parameters(), lr=a.actor_lr, fused=fused)
-    opt_critic = torch.optim.Adam(critic.parameters(), lr=a.critic_lr, fused=fused)
-    return Parts(env, actor, critic, returns, loss, opt_actor, opt_critic, curriculum)
+    opt_actor = torch.optim.Adam(agent.actor.parameters(), lr=a.actor_lr, fused=fused)
+    opt_critic = torch.optim.Adam(agent.critic.parameters(), lr=a.critic_lr, fused=fused)
+    return Parts(env, agent, make_returns(a, agent.critic), loss, opt_actor, opt_critic, curriculum)
 
 
 def episode_rows(batch, start_episode: int, wall_time: float) -> list[dict]:
@@ -129,23 +142,34 @@ def episode_rows(batch, start_episode: int, wall_time: float) -> list[dict]:
     return rows
 
 
+@dataclass
+class _Session:
+    """What one call of :meth:`Trainer.run` writes to and reads from."""
+
+    logger: MetricsLogger
+    episodes: EpisodeLog
+    evals: EvalHistory
+    collector: object
+    display: TrainProgress
+    recent: deque  # success of the last 100 episodes
+
+
 class Trainer:
     def __init__(self, cfg, run_dir: str | Path):
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         (self.run_dir / "checkpoints").mkdir(exist_ok=True)
-        if cfg.train.threads:
-            torch.set_num_threads(cfg.train.threads)
-        if cfg.train.tune_malloc:
-            tune_malloc()
+        apply_runtime(cfg.runtime.threads, cfg.runtime.tune_malloc)
         seed_everything(cfg.seed)
         self.parts = build(cfg)
+        self.ppo = PPOUpdate(self.parts, cfg.algorithm)
         self.episode = 0  # finished episodes
         self.frames = 0
         self.updates = 0
         self.elapsed = 0.0  # training wall time, summed over resumed segments
         self.run_id = None
-        self.eval_history: list[dict] = []
+        self.final_results: dict | None = None  # the final evaluation (eval.json), once run
+        self._t_segment = 0.0  # perf_counter at which this segment's training time started
         self._stop_signal = None
         self._resume_from = self._resume_path()
         if self._resume_from is not None:
@@ -187,17 +211,19 @@ class Trainer:
         ckpt.save_checkpoint(path, self.state())
         return path
 
-    def _load(self, path: Path) -> None:
-        data = ckpt.load_checkpoint(path)
+    def _check_same_science(self, theirs: dict, path: Path) -> None:
         mine = OmegaConf.to_container(self.cfg, resolve=True)
-        theirs = data.get("config", {})
-        for section in ("model", "env", "algorithm", "collector", "curriculum"):
-            diff = sorted(k for k in set(mine[section]) | set(theirs.get(section, {}))
-                          if k not in EXECUTION_OPTIONS and mine[section].get(k) != theirs.get(section, {}).get(k))
+        for section in SCIENCE_SECTIONS:
+            a, b = mine[section], theirs.get(section, {})
+            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
             if diff:
                 raise ckpt.CheckpointError(
                     f"checkpoint {str(path)!r} was made with another config: {section}.{diff[0]} is "
-                    f"{theirs.get(section, {}).get(diff[0])!r} there, {mine[section].get(diff[0])!r} here")
+                    f"{b.get(diff[0])!r} there, {a.get(diff[0])!r} here")
+
+    def _load(self, path: Path) -> None:
+        data = ckpt.load_checkpoint(path)
+        self._check_same_science(data.get("config", {}), path)
         p = self.parts
         ckpt.load_state_checked(p.actor, data["actor"], "actor", path)
         ckpt.load_state_checked(p.critic, data["critic"], "critic", path)
@@ -214,12 +240,13 @@ class Trainer:
             raise KeyboardInterrupt(f"second signal {signum}: stopping without a final checkpoint")
         self._stop_signal = signum
 
+    # ------------------------------------------------------------------------------------ pieces
     def make_collector(self):
-        c, p = self.cfg.collector, self.parts
+        c, p, r = self.cfg.collector, self.parts, self.cfg.runtime
         if c.kind == "episode":
             return EpisodeCollector(p.env, p.actor, p.curriculum.size, start_episode=self.episode,
-                                    total_episodes=self.cfg.train.episodes, lean=c.lean,
-                                    compile_dynamics=c.compile_dynamics)
+                                    total_episodes=self.cfg.train.episodes, lean=r.lean,
+                                    compile_dynamics=r.compile_dynamics)
         return VectorCollector(p.env, p.actor, c.frames_per_batch, p.curriculum.size, start_episode=self.episode)
 
     def evaluate_now(self) -> dict:
@@ -242,171 +269,104 @@ class Trainer:
     def final_evaluation(self) -> dict:
         """``uav-snn-eval checkpoint=RUN/checkpoints/final.pt`` into ``RUN/eval.json`` (deterministic policy,
         ``train.eval_episodes`` episodes, PD and random baselines beside it)."""
-        from uav_snn_rl.evaluation.cli import EvalConfig, run_eval
+        from uav_snn_rl.evaluation.run import evaluate_run
 
-        ev = OmegaConf.structured(EvalConfig(checkpoint=str(self.run_dir / "checkpoints" / "final.pt"),
-                                             episodes=self.cfg.train.eval_episodes,
-                                             window_size=self.cfg.env.window_size))
-        return run_eval(ev, str(self.run_dir))
+        self.final_results = evaluate_run(self.run_dir, checkpoint=str(self.run_dir / "checkpoints" / "final.pt"),
+                                          episodes=self.cfg.train.eval_episodes,
+                                          window_size=self.cfg.env.window_size)
+        return self.final_results
 
-    # ------------------------------------------------------------------------------------ update
     def update(self, batch) -> dict:
-        p, a = self.parts, self.cfg.algorithm
-        if a.reward_scale != 1.0:  # returns, advantages and the critic's targets in scaled units
-            batch.set(("next", "reward"), batch.get(("next", "reward")) * a.reward_scale)
-        p.returns(batch)
-        flat = batch.reshape(-1)
-        if "mc_valid" in flat.keys():
-            flat = flat[flat.get("mc_valid")]
-        n = flat.shape[0]
-        if n < a.min_update_steps:  # e.g. batch_cut=drop left nothing complete
-            return {}
-        mb = a.minibatch_size if 0 < a.minibatch_size < n else n
-        if a.lr_schedule == "linear":
-            left = max(0.0, 1.0 - self.progress())
-            for opt, lr in ((p.opt_actor, a.actor_lr), (p.opt_critic, a.critic_lr)):
-                for group in opt.param_groups:
-                    group["lr"] = lr * left
-        stats = []
-        per_epoch = len(range(0, n - mb + 1, mb))  # minibatches per epoch
-        epochs_run = 0
-        for _ in range(a.epochs):
-            if a.target_kl > 0 and stats:
-                # k3 = mean(r - 1 - log r) >= 0 (CleanRL's approx_kl) of the last epoch, from the loss's mean
-                # ratio and k1 = -mean(log r); above the target, that epoch moved the policy too far: stop
-                if float(torch.stack([x[9] for x in stats[-per_epoch:]]).mean()) > a.target_kl:
-                    break
-            epochs_run += 1
-            order = torch.randperm(n) if mb < n else torch.arange(n)
-            for start in range(0, n - mb + 1, mb):
-                out = p.loss(flat[order[start:start + mb]])
-                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
-                if a.lr_schedule == "adaptive":
-                    self._steer_lr(float(out["mean_ratio"] - 1 + out["kl_approx"]))
-                p.opt_actor.zero_grad(set_to_none=True)
-                p.opt_critic.zero_grad(set_to_none=True)
-                total.backward()
-                gn_a = torch.nn.utils.clip_grad_norm_(p.actor.parameters(), a.max_grad_norm)
-                gn_c = torch.nn.utils.clip_grad_norm_(p.critic.parameters(), a.max_grad_norm)
-                p.opt_actor.step()
-                p.opt_critic.step()
-                stats.append(torch.stack([out["loss_objective"].detach(), out["loss_critic"].detach(),
-                                          out.get("loss_entropy", torch.zeros(())).detach(),
-                                          out["kl_approx"].detach(), out["clip_fraction"].detach(),
-                                          out["explained_variance"].detach().reshape(()),
-                                          out["entropy"].detach() if "entropy" in out.keys() else torch.zeros(()),
-                                          gn_a.detach(), gn_c.detach(),
-                                          (out["mean_ratio"] - 1 + out["kl_approx"]).detach()]))
-        s = torch.stack(stats).mean(0).tolist()
-        self.updates += 1
-        # the policy's exploration noise over the batch (std of the raw action, as sampled)
-        action_std = float(flat.get("scale").mean()) if "scale" in flat.keys() else float("nan")
-        return {"train/lr_actor": p.opt_actor.param_groups[0]["lr"], "train/epochs": epochs_run,
-                "train/action_std": action_std,
-                "loss/objective": s[0], "loss/critic": s[1], "loss/entropy": s[2], "train/approx_kl": s[3],
-                "train/clipfrac": s[4], "train/explained_variance": s[5], "train/entropy": s[6],
-                "train/grad_norm_actor": s[7], "train/grad_norm_critic": s[8], "train/approx_kl_k3": s[9]}
+        """One PPO update on ``batch``; its statistics by name ({} when the batch was too short)."""
+        stats = self.ppo(batch, self.progress())
+        if stats:
+            self.updates += 1
+        return stats
 
-    def _steer_lr(self, kl: float) -> None:
-        """rl_games' adaptive schedule: this minibatch's k3 KL (policy before this step vs the one that
-        collected the batch) above 2x ``kl_target`` divides both lrs by 1.5 (down to 1% of the set lr); below
-        half of it multiplies them by 1.5 (up to the set lr). The lr lives in the optimisers, so it resumes."""
-        p, a = self.parts, self.cfg.algorithm
-        scale = p.opt_actor.param_groups[0]["lr"] / a.actor_lr
-        if kl > 2 * a.kl_target:
-            scale = max(scale / 1.5, 0.01)
-        elif kl < a.kl_target / 2:
-            scale = min(scale * 1.5, 1.0)
-        for opt, lr in ((p.opt_actor, a.actor_lr), (p.opt_critic, a.critic_lr)):
-            for group in opt.param_groups:
-                group["lr"] = lr * scale
+    def _budget_spent(self) -> bool:
+        t = self.cfg.train
+        return self.episode >= t.episodes or (t.max_frames > 0 and self.frames >= t.max_frames)
 
     # ---------------------------------------------------------------------------------------- loop
     def run(self) -> dict:
-        cfg, p = self.cfg, self.parts
-        total = cfg.train.episodes
+        old_handlers = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        s = self._open_session()
+        self._t_segment = time.perf_counter() - self.elapsed
+        try:
+            while not self._budget_spent():
+                self.iteration(s)
+                if self._stop_signal is not None:
+                    break
+        finally:
+            s.display.close()
+            for sig, handler in old_handlers.items():
+                signal.signal(sig, handler)
+            s.episodes.close()
+            if hasattr(s.collector, "shutdown"):
+                s.collector.shutdown()
+        return self._finish(s.logger)
+
+    def _open_session(self) -> _Session:
+        cfg = self.cfg
         logger = MetricsLogger(cfg.logger.name, self.run_dir, OmegaConf.to_container(cfg, resolve=True),
                                project=cfg.logger.project, mode=cfg.logger.mode, group=cfg.logger.group,
                                run_id=self.run_id)
         self.run_id = logger.run_id
-        log = EpisodeLog(self.run_dir / "episodes.csv", keep_first=self.episode if self._resume_from else None)
-        collector = self.make_collector()
-        old_handlers = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-        recent = deque(maxlen=100)
-        bar = None
-        if cfg.train.progress:
-            from tqdm import tqdm
+        episodes = EpisodeLog(self.run_dir / "episodes.csv", keep_first=self.episode if self._resume_from else None)
+        by_frames = cfg.train.max_frames > 0  # the fast preset's budget is frames
+        display = TrainProgress(cfg.train.progress, cfg.train.max_frames if by_frames else cfg.train.episodes,
+                                self.frames if by_frames else self.episode, "frame" if by_frames else "episode")
+        return _Session(logger, episodes, EvalHistory(self.run_dir / "eval_history.csv"), self.make_collector(),
+                        display, deque(maxlen=100))
 
-            by_frames = cfg.train.max_frames > 0  # the fast preset's budget is frames
-            bar = tqdm(total=cfg.train.max_frames if by_frames else total,
-                       initial=self.frames if by_frames else self.episode, desc="train",
-                       unit="frame" if by_frames else "ep", dynamic_ncols=True)
-        t_segment = time.perf_counter() - self.elapsed
-        try:
-            max_frames = cfg.train.max_frames
-            while self.episode < total and (max_frames == 0 or self.frames < max_frames):
-                episodes_before = self.episode
-                t0 = time.perf_counter()
-                batch = collector.collect_one()
-                t_collect = time.perf_counter() - t0
-                steps = batch.numel()
-                self.frames += steps
-                rows = episode_rows(batch, self.episode, time.perf_counter() - t_segment)
-                metrics = {}
-                t1 = time.perf_counter()
-                if steps >= cfg.algorithm.min_update_steps:
-                    metrics.update(self.update(batch))
-                t_update = time.perf_counter() - t1
-                for row in rows:
-                    log.write(row)
-                    recent.append(row["success"])
-                self.episode += len(rows)
-                self.elapsed = time.perf_counter() - t_segment
-                if rows:
-                    last = rows[-1]
-                    metrics.update({"train/reward": last["reward"], "train/episode_length": last["steps"],
-                                    "train/windows_passed": last["windows_passed"],
-                                    "train/success_rate": sum(recent) / len(recent),
-                                    "train/window_size": last["window_size"], "train/frames": self.frames,
-                                    "time/collect": t_collect, "time/update": t_update,
-                                    "time/elapsed": self.elapsed})
-                if metrics:  # every update's losses, even one in which no episode ended
-                    logger.log(metrics, step=self.episode)
-                if bar is not None:
-                    bar.update(steps if cfg.train.max_frames > 0 else len(rows))
-                    if rows:
-                        bar.set_postfix(success=f"{sum(recent) / len(recent):.0%}", reward=f"{rows[-1]['reward']:.0f}",
-                                        w=f"{rows[-1]['window_size']:.1f}")
-                if cfg.train.eval_every and self.updates % cfg.train.eval_every == 0:
-                    t_eval = time.perf_counter()
-                    ev = self.evaluate_now()
-                    self.eval_history.append({"updates": self.updates, "frames": self.frames,
-                                              "train_time_s": round(self.elapsed, 3),
-                                              "success_rate": ev["success_rate"],
-                                              "mean_steps_success": ev["mean_steps_success"]})
-                    logger.log({"eval/success_rate": ev["success_rate"], "eval/mean_reward": ev["mean_reward"],
-                                "eval/train_time_s": self.elapsed, "eval/frames": self.frames}, step=self.episode)
-                    with open(self.run_dir / "eval_history.csv", "a") as f:
-                        if f.tell() == 0:
-                            f.write("updates,frames,train_time_s,success_rate,mean_steps_success\n")
-                        h = self.eval_history[-1]
-                        f.write(f"{h['updates']},{h['frames']},{h['train_time_s']},{h['success_rate']},"
-                                f"{h['mean_steps_success']}\n")
-                    # evaluation time is not training time
-                    t_segment += time.perf_counter() - t_eval
-                crossed = self.episode // cfg.train.checkpoint_every > episodes_before // cfg.train.checkpoint_every
-                if crossed or self._stop_signal is not None:
-                    self.save()
-                if self._stop_signal is not None:
-                    break
-        finally:
-            if bar is not None:
-                bar.close()
-            for s, h in old_handlers.items():
-                signal.signal(s, h)
-            log.close()
-            if hasattr(collector, "shutdown"):
-                collector.shutdown()
+    def iteration(self, s: _Session) -> None:
+        """Collect one batch, update on it, log its episodes; evaluate and checkpoint when due."""
+        episodes_before = self.episode
+        t0 = time.perf_counter()
+        batch = s.collector.collect_one()
+        t_collect = time.perf_counter() - t0
+        steps = batch.numel()
+        self.frames += steps
+        rows = episode_rows(batch, self.episode, time.perf_counter() - self._t_segment)
+        t1 = time.perf_counter()
+        metrics = self.update(batch) if steps >= self.cfg.algorithm.min_update_steps else {}
+        t_update = time.perf_counter() - t1
+        for row in rows:
+            s.episodes.write(row)
+            s.recent.append(row["success"])
+        self.episode += len(rows)
+        self.elapsed = time.perf_counter() - self._t_segment
+        if rows:
+            metrics.update(self._episode_metrics(rows[-1], s.recent, t_collect, t_update))
+        if metrics:  # every update's losses, even one in which no episode ended
+            s.logger.log(metrics, step=self.episode)
+        last = rows[-1] if rows else None
+        s.display.update(steps if self.cfg.train.max_frames > 0 else len(rows),
+                         *((sum(s.recent) / len(s.recent), last["reward"], last["window_size"]) if last else ()))
+        every = self.cfg.train.eval_every
+        if every and self.updates % every == 0:
+            self._periodic_evaluation(s)
+        crossed = self.episode // self.cfg.train.checkpoint_every > episodes_before // self.cfg.train.checkpoint_every
+        if crossed or self._stop_signal is not None:
+            self.save()
+
+    def _episode_metrics(self, last: dict, recent: deque, t_collect: float, t_update: float) -> dict:
+        return {"train/reward": last["reward"], "train/episode_length": last["steps"],
+                "train/windows_passed": last["windows_passed"], "train/success_rate": sum(recent) / len(recent),
+                "train/window_size": last["window_size"], "train/frames": self.frames,
+                "time/collect": t_collect, "time/update": t_update, "time/elapsed": self.elapsed}
+
+    def _periodic_evaluation(self, s: _Session) -> None:
+        t_eval = time.perf_counter()
+        ev = self.evaluate_now()
+        s.evals.append({"updates": self.updates, "frames": self.frames, "train_time_s": round(self.elapsed, 3),
+                        "success_rate": ev["success_rate"], "mean_steps_success": ev["mean_steps_success"]})
+        s.logger.log({"eval/success_rate": ev["success_rate"], "eval/mean_reward": ev["mean_reward"],
+                      "eval/train_time_s": self.elapsed, "eval/frames": self.frames}, step=self.episode)
+        self._t_segment += time.perf_counter() - t_eval  # evaluation time is not training time
+
+    def _finish(self, logger: MetricsLogger) -> dict:
+        """Checkpoints, the summary, the final evaluation and the report; re-raises an interruption."""
         interrupted = self._stop_signal is not None
         self.save()
         if not interrupted:
@@ -415,15 +375,15 @@ class Trainer:
         summary = block_summary(rows)
         summary["blocks"] = [b for b in block_table(rows) if b["n"]]
         summary.update({"wall_time_s": round(self.elapsed, 2), "frames": self.frames, "interrupted": interrupted})
-        if cfg.train.final_eval and not interrupted:
+        if self.cfg.train.final_eval and not interrupted:
             summary["eval_success_rate"] = self.final_evaluation()["success_rate"]
         logger.summary(summary)
         logger.close()
-        if cfg.train.report and not interrupted:
+        if self.cfg.train.report and not interrupted:
             try:
                 summary["report"] = str(write_report(self.run_dir))
             except Exception as exc:  # a report problem must not lose a finished run
-                print(f"warning: the report could not be written: {exc}")
+                warnings.warn(f"the report could not be written: {exc}", stacklevel=1)
         if interrupted:
             raise KeyboardInterrupt(f"stopped by signal {self._stop_signal}; resume with resume=true")
         return summary

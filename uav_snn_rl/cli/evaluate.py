@@ -3,23 +3,19 @@
     uav-snn-eval checkpoint=outputs/paper/.../checkpoints/final.pt episodes=1000
     uav-snn-eval policy=pd episodes=1000 hydra.run.dir=runs/pd
     uav-snn-eval checkpoint=PATH deterministic=false        # the stochastic policy
+    uav-snn-eval checkpoint=PATH video=8                    # also flights.gif (and .mp4 with ffmpeg) of 8 flights
 """
 
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 import hydra
-import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import OmegaConf
-
-from uav_snn_rl.train import CONF_DIR
 
 
 @dataclass
@@ -32,7 +28,9 @@ class EvalConfig:
     baselines: bool = True  # also evaluate pd and random beside the learned policy
     seed: int = 0  # seeds the evaluation env (start states) and the random baseline
     trajectories: int = 20  # trajectories kept for the 3-D plot
+    video: int = 0  # > 0: write RUN/flights.gif (and flights.mp4 when ffmpeg is present) of this many flights
     threads: int = 0  # torch threads (0: torch's default)
+    progress: bool = True  # show a progress bar with the success rate so far
 
 
 ConfigStore.instance().store(name="eval_schema", node=EvalConfig)
@@ -65,40 +63,60 @@ def print_table(results: dict) -> None:
 
 
 def run_eval(cfg, run_dir: str) -> dict:
-    from uav_snn_rl.policy import load_actor
-    from uav_snn_rl.evaluation.evaluate import POLICIES, evaluate
-    from uav_snn_rl.envs.dynamics import TaskParams
+    from uav_snn_rl.evaluation.run import evaluate_run
+    from uav_snn_rl.runtime import apply_runtime
 
-    if cfg.policy not in POLICIES:
-        raise ValueError(f"policy={cfg.policy!r} is invalid: must be one of {', '.join(POLICIES)}")
-    if cfg.episodes < 1:
-        raise ValueError(f"episodes={cfg.episodes!r} is invalid: must be >= 1")
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    from uav_snn_rl.training.memory import tune_malloc
-
-    tune_malloc()  # the batched evaluation's large activations (see training/memory.py)
-    actor, params = None, TaskParams()
-    if cfg.policy == "learned":
-        if not cfg.checkpoint:
-            raise ValueError("policy=learned needs checkpoint=PATH")
-        actor, params, _ = load_actor(cfg.checkpoint)
-    params.check_window_size(cfg.window_size)
-    kw = dict(params=params, episodes=cfg.episodes, window_size=cfg.window_size, seed=cfg.seed,
-              trajectories=cfg.trajectories)
-    results = evaluate(cfg.policy, actor=actor, deterministic=cfg.deterministic, **kw)
-    results["checkpoint"] = cfg.checkpoint
-    if cfg.policy == "learned" and cfg.baselines:
-        results["baselines"] = {name: evaluate(name, **kw) for name in ("pd", "random")}
-    out = Path(run_dir) / "eval.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=1))
+    if cfg.video < 0:
+        raise ValueError(f"video={cfg.video!r} is invalid: must be >= 0 (flights in the animation)")
+    apply_runtime(cfg.threads)  # and the allocator tuning: the batched evaluation's large activations
+    bar = _EvalBar(cfg.episodes) if cfg.progress else None
+    try:
+        results = evaluate_run(run_dir, policy=cfg.policy, checkpoint=cfg.checkpoint, episodes=cfg.episodes,
+                               window_size=cfg.window_size, deterministic=cfg.deterministic,
+                               baselines=cfg.baselines, seed=cfg.seed, trajectories=max(cfg.trajectories, cfg.video),
+                               progress=bar)
+    finally:
+        if bar is not None:
+            bar.close()
     print_table(results)
-    print(f"\nwrote {out}")
+    print(f"\nwrote {results['path']}")
+    if cfg.video:
+        write_video(results, run_dir, cfg.video)
     return results
 
 
-@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="eval")
+def write_video(results: dict, run_dir: str, flights: int) -> None:
+    """Animate the first ``flights`` evaluated flights into RUN/flights.gif (and .mp4 with ffmpeg)."""
+    from uav_snn_rl.envs import task_params
+    from uav_snn_rl.envs.render import ffmpeg_missing_message, write_flights_animation
+    from uav_snn_rl.policy import load_actor
+
+    params = load_actor(results["checkpoint"])[1] if results.get("checkpoint") else task_params({})
+    paths = write_flights_animation(results["trajectories"][:flights], params, results["window_size"],
+                                    Path(run_dir) / "flights.gif")
+    for path in paths:
+        print(f"wrote {path}")
+    if not any(str(p).endswith(".mp4") for p in paths):
+        print(ffmpeg_missing_message())
+
+
+class _EvalBar:
+    """A progress bar over the episodes that have ended, with the success rate among them."""
+
+    def __init__(self, episodes: int):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=episodes, desc="eval", unit="episode", dynamic_ncols=True)
+
+    def __call__(self, step: int, ended: int, successes: int) -> None:
+        self.bar.update(ended - self.bar.n)
+        self.bar.set_postfix(step=step, success=f"{successes / max(ended, 1):.0%}")
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+@hydra.main(version_base="1.3", config_path="pkg://uav_snn_rl.conf", config_name="eval")
 def _main(cfg) -> None:
     from uav_snn_rl.checkpoint import CheckpointError
 

@@ -1,8 +1,9 @@
-"""``uav-snn-train`` / ``python -m uav_snn_rl.train``: Hydra entry point of the trainer.
+"""``uav-snn-train`` / ``python -m uav_snn_rl.cli.train``: Hydra entry point of the trainer.
 
 Examples::
 
     uav-snn-train                                   # the paper protocol (3000 episodes, seed 7)
+    uav-snn-train experiment=fast                   # the fast preset (what `make train` runs)
     uav-snn-train seed=3 train.episodes=50 logger=csv hydra.run.dir=runs/try
     uav-snn-train hydra.run.dir=runs/try resume=true   # continue a killed run
 """
@@ -10,7 +11,6 @@ Examples::
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -18,16 +18,18 @@ from omegaconf import DictConfig
 
 from uav_snn_rl.training.config import ConfigError, register_configs, validate
 
-CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 register_configs()
 
 
 def run(cfg: DictConfig, run_dir: str) -> dict:
+    from uav_snn_rl.cli.evaluate import print_table
     from uav_snn_rl.training.trainer import Trainer
 
     validate(cfg)
     trainer = Trainer(cfg, run_dir)
     summary = trainer.run()
+    if trainer.final_results is not None:
+        print_table(trainer.final_results)
     print_summary(summary, run_dir)
     return summary
 
@@ -44,11 +46,15 @@ def print_summary(s: dict, run_dir: str) -> None:
     for b in s.get("blocks", []):
         print(f"  episodes {b['first']:>4}-{b['last']:<4} (n={b['n']:>4}): success {b['success_pct']:5.1f}%  "
               f"reward {b['mean_reward']:7.2f}  windows {b['mean_windows']:.2f}  steps {b['mean_steps']:.2f}")
+    if "eval_success_rate" in s:
+        print(f"  final policy        : {100 * s['eval_success_rate']:.1f}% deterministic success "
+              f"(eval.json)")
+    print(f"  checkpoint          : {run_dir}/checkpoints/final.pt")
     if s.get("report"):
         print(f"  report              : {s['report']}")
 
 
-@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
+@hydra.main(version_base="1.3", config_path="pkg://uav_snn_rl.conf", config_name="config")
 def _main(cfg: DictConfig) -> None:
     from uav_snn_rl.checkpoint import CheckpointError
 

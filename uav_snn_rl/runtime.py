@@ -1,4 +1,4 @@
-"""Allocator tuning for large, short-lived tensors.
+"""Process-wide runtime settings: torch threads and allocator tuning for large, short-lived tensors.
 
 A minibatch of 4096 through the SNN makes spike trains of [20, 4096, 256] floats (84 MB) and frees them
 at once. glibc serves blocks that large with mmap and returns them with munmap, so every forward pays a
@@ -29,3 +29,13 @@ def tune_malloc(threshold_bytes: int = 256 * 1024 * 1024) -> bool:
     ok_mmap = mallopt(M_MMAP_THRESHOLD, int(threshold_bytes))
     ok_trim = mallopt(M_TRIM_THRESHOLD, int(2 * threshold_bytes))
     return bool(ok_mmap and ok_trim)
+
+
+def apply_runtime(threads: int = 0, malloc: bool = True) -> None:
+    """The process-wide runtime settings of a run: torch's thread count (0: leave it) and :func:`tune_malloc`."""
+    import torch
+
+    if threads:
+        torch.set_num_threads(int(threads))
+    if malloc:
+        tune_malloc()
