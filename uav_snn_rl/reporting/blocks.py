@@ -34,6 +34,7 @@ METRICS: tuple[tuple[str, str, int, int], ...] = (
 )
 
 OUTSIDE_MARK = "†"
+MISSING = "–"  # a table cell without a value
 
 
 def _mean(values: Sequence[float]) -> float:
@@ -113,7 +114,7 @@ def format_block_markdown(tables: Mapping[str, Sequence[Mapping]],
             for i, b in enumerate(table):
                 value = b[key]
                 if value is None:
-                    cells.append("–")
+                    cells.append(MISSING)
                     continue
                 text = f"{value:.{digits}f}"
                 if paper is not None and outside_paper_range(value, *paper[key][i], digits):

@@ -12,6 +12,8 @@ import re
 from importlib.resources import files
 from pathlib import Path
 
+from uav_snn_rl.runfiles import EPISODE_TYPES
+
 REFERENCE_COLUMNS = ("episode", "steps", "reward", "windows_passed", "success", "window_size")
 
 _EPISODE_LINE = re.compile(
@@ -76,17 +78,7 @@ def load_reference() -> list[dict]:
     """The reference run's 3000 episodes from the CSV shipped inside the package."""
     data = files("uav_snn_rl") / "data" / "reference_training_log.csv"
     with data.open("r", encoding="utf-8", newline="") as f:
-        return [
-            {
-                "episode": int(r["episode"]),
-                "steps": int(r["steps"]),
-                "reward": float(r["reward"]),
-                "windows_passed": int(r["windows_passed"]),
-                "success": int(r["success"]),
-                "window_size": float(r["window_size"]),
-            }
-            for r in csv.DictReader(f)
-        ]
+        return [{c: EPISODE_TYPES[c](r[c]) for c in REFERENCE_COLUMNS} for r in csv.DictReader(f)]
 
 
 def write_reference_csv(rows: list[dict], path: str | os.PathLike) -> None:

@@ -1,4 +1,4 @@
-"""Small statistics for reports: a binomial confidence interval and a trailing rolling mean."""
+"""Small statistics for reports: a binomial confidence interval and a trailing rolling mean, and their constants."""
 
 from __future__ import annotations
 
@@ -7,8 +7,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+Z975 = 1.959963984540054  # the standard normal's 0.975 quantile: two-sided 95% intervals
+ROLLING_WINDOW = 100  # episodes in the rolling means of training curves (and of episodes-to-90%)
 
-def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+
+def wilson_interval(successes: int, n: int, z: float = Z975) -> tuple[float, float]:
     """Wilson score interval for a success rate (95% by default).
 
     Preferred over the normal approximation because it stays inside [0, 1] and is sensible at 0 or n

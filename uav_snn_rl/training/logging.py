@@ -7,7 +7,7 @@ import json
 import os
 from pathlib import Path
 
-EPISODE_COLUMNS = ("episode", "reward", "steps", "windows_passed", "success", "window_size", "event", "wall_time")
+from uav_snn_rl.runfiles import EPISODE_COLUMNS
 
 
 class EpisodeLog:
