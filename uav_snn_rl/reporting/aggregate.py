@@ -31,25 +31,28 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
+from tqdm import tqdm
 
-from uav_snn_rl.reporting.blocks import BLOCKS, block_table
-from uav_snn_rl.reporting.report import read_episodes, read_eval
-from uav_snn_rl.reporting.stats import rolling_mean
+from uav_snn_rl.reporting.blocks import BLOCKS, MISSING, block_table
+from uav_snn_rl.reporting.report import read_episodes, read_eval, save_figure
+from uav_snn_rl.reporting.stats import ROLLING_WINDOW, Z975, rolling_mean
+from uav_snn_rl.runfiles import EPISODES_CSV, EVAL_JSON, FINAL_CHECKPOINT, HYDRA_CONFIG, HYDRA_OVERRIDES, SUMMARY_JSON
 
-ROLLING_WINDOW = 100
 SUCCESS_THRESHOLD = 0.9  # episodes to reach this rolling training success
 LAST_FRACTION = 0.2  # the fallback "last block" of a run that has not reached BLOCKS[-1]
-EXCLUDED_KEYS = ("seed", "resume", "train.progress", "train.report")
-EXCLUDED_PREFIXES = ("logger", "hydra")  # logger, logger.*, hydra.*, hydra/launcher, ...
+# overrides that do not split groups: a key, or with "*" a prefix (logger, logger.*, hydra.*, hydra/launcher, ...)
+EXCLUDED = ("seed", "resume", "logger*", "train.progress", "train.report", "hydra*")
+EXCLUDED_KEYS = tuple(e for e in EXCLUDED if not e.endswith("*"))
+EXCLUDED_PREFIXES = tuple(e[:-1] for e in EXCLUDED if e.endswith("*"))
+EXPECTED_FILES = (EVAL_JSON, FINAL_CHECKPOINT)  # a run without one of them is incomplete (still aggregated)
+OUTPUTS = {"md": "aggregate.md", "csv": "aggregate.csv", "png": "aggregate_curves.png"}  # written into SWEEP_DIR
 
 # Two-sided 95% Student-t quantiles t_{0.975, df} for df = 1..30; larger df use a Cornish-Fisher expansion.
 _T975 = (12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281, 2.2010, 2.1788,
          2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860, 2.0796, 2.0739, 2.0687, 2.0639,
          2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423)
-_Z975 = 1.959963984540054
 
 # (key, markdown header, format of a value in the markdown table, scale from the stored value to the shown one)
 METRICS: tuple[tuple[str, str, str, float], ...] = (
@@ -75,7 +78,7 @@ def t_quantile_975(df: int) -> float:
         raise ValueError(f"degrees of freedom must be >= 1, got {df}")
     if df <= len(_T975):
         return _T975[df - 1]
-    z = _Z975
+    z = Z975
     return (z + (z ** 3 + z) / (4 * df) + (5 * z ** 5 + 16 * z ** 3 + 3 * z) / (96 * df ** 2)
             + (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / (384 * df ** 3))
 
@@ -107,6 +110,7 @@ class Run:
     metrics: dict = field(default_factory=dict)
     train_basis: str = ""
     energy_basis: str = ""
+    missing: tuple[str, ...] = ()  # the EXPECTED_FILES the run does not have
 
 
 def override_key(override: str) -> str:
@@ -134,7 +138,7 @@ def last_block_success(rows: Sequence[dict]) -> tuple[float | None, str]:
     k = max(1, math.ceil(LAST_FRACTION * len(rows)))
     tail = rows[-k:]
     return (100.0 * sum(int(r["success"]) for r in tail) / k,
-            f"last 20%: episodes {tail[0]['episode']}–{tail[-1]['episode']}")
+            f"last {LAST_FRACTION:.0%}: episodes {tail[0]['episode']}–{tail[-1]['episode']}")
 
 
 def episodes_to_threshold(rows: Sequence[dict], window: int = ROLLING_WINDOW,
@@ -168,70 +172,108 @@ def eval_metrics(result: dict) -> tuple[dict, str]:
 
 
 def _warn(message: str) -> None:
-    print(f"warning: {message}", file=sys.stderr)
+    tqdm.write(f"warning: {message}", file=sys.stderr)  # above a progress bar, if one is shown
 
 
 def load_run(path: Path) -> Run | None:
     """One run directory, or None (with a warning) when it cannot be read."""
-    try:
-        overrides = yaml.safe_load((path / ".hydra" / "overrides.yaml").read_text(encoding="utf-8")) or []
-        if not isinstance(overrides, list):
-            raise ValueError("not a list of overrides")
-        overrides = [str(o) for o in overrides]
-    except (OSError, ValueError, yaml.YAMLError) as exc:
-        _warn(f"skipping {path}: unreadable .hydra/overrides.yaml ({exc})")
-        return None
-    if any(override_key(o) in ("checkpoint", "policy") for o in overrides):
-        _warn(f"skipping {path}: .hydra/overrides.yaml is an evaluation's ({', '.join(overrides)}); evaluate into a "
-              "run dir with hydra.output_subdir=.eval_hydra so the training's .hydra stays")
+    overrides = _read_overrides(path)
+    if overrides is None:
         return None
     try:
-        rows = read_episodes(path / "episodes.csv")
+        rows = read_episodes(path / EPISODES_CSV)
     except (OSError, ValueError) as exc:  # e.g. a job still writing its first row
         _warn(f"skipping {path}: {exc}")
         return None
-    seed = None
-    for o in overrides:
-        if override_key(o) == "seed":
-            seed = int(o.split("=", 1)[1])
-    if seed is None and (path / ".hydra" / "config.yaml").is_file():
-        try:
-            seed = (yaml.safe_load((path / ".hydra" / "config.yaml").read_text(encoding="utf-8")) or {}).get("seed")
-        except yaml.YAMLError:
-            pass
     key = tuple(sorted(o for o in overrides if is_grouping_override(o)))
-    run = Run(path=path, overrides=overrides, key=key, seed=seed, rows=rows)
-
+    run = Run(path=path, overrides=overrides, key=key, seed=_run_seed(path, overrides), rows=rows,
+              missing=tuple(name for name in EXPECTED_FILES if not (path / name).is_file()))
     run.metrics["train_success_pct"], run.train_basis = last_block_success(rows)
     run.metrics["episodes_to_90"] = episodes_to_threshold(rows)
-    run.metrics["wall_time_s"] = None
-    summary_path = path / "summary.json"
-    if summary_path.is_file():
-        try:
-            wall = json.loads(summary_path.read_text(encoding="utf-8")).get("wall_time_s")
-            run.metrics["wall_time_s"] = None if wall is None else float(wall)
-        except (ValueError, AttributeError) as exc:
-            _warn(f"{summary_path}: ignored ({exc})")
-    ev = {"eval_success_pct": None, "spikes_per_decision": None, "energy_pj_per_decision": None}
-    eval_path = path / "eval.json"
-    if eval_path.is_file():
-        try:
-            ev, run.energy_basis = eval_metrics(read_eval(eval_path))
-        except ValueError as exc:
-            _warn(f"{eval_path}: ignored ({exc})")
+    run.metrics["wall_time_s"] = _wall_time(path / SUMMARY_JSON)
+    ev, run.energy_basis = _eval_part(path / EVAL_JSON)
     run.metrics.update(ev)
     return run
 
 
-def find_runs(sweep_dir: Path) -> list[Run]:
+def _read_overrides(path: Path) -> list[str] | None:
+    """The run's Hydra overrides, or None (with a warning) when they are unreadable or an evaluation's."""
+    try:
+        overrides = yaml.safe_load((path / HYDRA_OVERRIDES).read_text(encoding="utf-8")) or []
+        if not isinstance(overrides, list):
+            raise ValueError("not a list of overrides")
+        overrides = [str(o) for o in overrides]
+    except (OSError, ValueError, yaml.YAMLError) as exc:
+        _warn(f"skipping {path}: unreadable {HYDRA_OVERRIDES} ({exc})")
+        return None
+    if any(override_key(o) in ("checkpoint", "policy") for o in overrides):
+        _warn(f"skipping {path}: {HYDRA_OVERRIDES} is an evaluation's ({', '.join(overrides)}); evaluate into a "
+              "run dir with hydra.output_subdir=.eval_hydra so the training's .hydra stays")
+        return None
+    return overrides
+
+
+def _run_seed(path: Path, overrides: Sequence[str]) -> int | None:
+    """The ``seed=`` override, else the seed of the run's Hydra config, else None."""
+    seed = None
+    for o in overrides:
+        if override_key(o) == "seed":
+            seed = int(o.split("=", 1)[1])
+    if seed is None and (path / HYDRA_CONFIG).is_file():
+        try:
+            seed = (yaml.safe_load((path / HYDRA_CONFIG).read_text(encoding="utf-8")) or {}).get("seed")
+        except yaml.YAMLError:
+            pass
+    return seed
+
+
+def _wall_time(summary_path: Path) -> float | None:
+    if not summary_path.is_file():
+        return None
+    try:
+        wall = json.loads(summary_path.read_text(encoding="utf-8")).get("wall_time_s")
+        return None if wall is None else float(wall)
+    except (ValueError, AttributeError) as exc:
+        _warn(f"{summary_path}: ignored ({exc})")
+        return None
+
+
+def _eval_part(eval_path: Path) -> tuple[dict, str]:
+    """eval_metrics() of the run's eval.json, all None (with a warning if it is unreadable) without one."""
+    if eval_path.is_file():
+        try:
+            return eval_metrics(read_eval(eval_path))
+        except ValueError as exc:
+            _warn(f"{eval_path}: ignored ({exc})")
+    return {"eval_success_pct": None, "spikes_per_decision": None, "energy_pj_per_decision": None}, ""
+
+
+def find_runs(sweep_dir: Path, progress: bool | None = None) -> list[Run]:
+    """Every readable run under ``sweep_dir``, with a progress bar on stderr (``progress=None``: when stderr is a
+    terminal); then one line per incomplete run."""
+    paths = [p.parent for p in sorted(sweep_dir.rglob(EPISODES_CSV)) if (p.parent / HYDRA_OVERRIDES).is_file()]
     runs = []
-    for csv_path in sorted(sweep_dir.rglob("episodes.csv")):
-        run_dir = csv_path.parent
-        if (run_dir / ".hydra" / "overrides.yaml").is_file():
-            run = load_run(run_dir)
+    with tqdm(paths, desc="reading runs", unit="run", file=sys.stderr, dynamic_ncols=True,
+              disable=None if progress is None else not progress) as bar:
+        for path in bar:
+            run = load_run(path)
             if run is not None:
                 runs.append(run)
+                bar.set_postfix_str(_success_so_far(runs), refresh=False)
+    for run in runs:
+        if run.missing:
+            print(f"incomplete run {run.path}: " + ", ".join(f"no {name}" for name in run.missing), file=sys.stderr)
     return runs
+
+
+def _success_so_far(runs: Sequence[Run]) -> str:
+    """The mean training (last block) and evaluation success of the runs read so far, for the progress bar."""
+    text = []
+    for metric, name in (("train_success_pct", "train"), ("eval_success_pct", "eval")):
+        values = [r.metrics[metric] for r in runs if r.metrics[metric] is not None]
+        if values:
+            text.append(f"{name} {sum(values) / len(values):.1f}%")
+    return "success so far: " + (", ".join(text) if text else MISSING)
 
 
 # ----------------------------------------------------------------------------------------------- groups
@@ -284,7 +326,7 @@ def group_runs(runs: Sequence[Run]) -> tuple[list[Group], list[str]]:
 
 def _cell(stat: dict, spec: str, scale: float, n_runs: int) -> str:
     if stat["mean"] is None:
-        return "–"
+        return MISSING
     text = spec.format(stat["mean"] * scale)
     if stat["n"] > 1:
         text += f" [{spec.format(stat['low'] * scale)}, {spec.format(stat['high'] * scale)}]"
@@ -304,39 +346,57 @@ def sweep_name(sweep_dir: Path) -> str:
 
 
 def write_markdown(sweep_dir: Path, groups: Sequence[Group], shared: Sequence[str], path: Path) -> None:
+    """``aggregate.md``: what was grouped, one row per group, how each column is computed, one row per run."""
+    lines = [*_intro_lines(sweep_dir, groups, shared), *_group_table(groups), "", *_column_notes(), "",
+             f"![Rolling training success per group]({OUTPUTS['png']})\n", *_runs_table(sweep_dir, groups)]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _intro_lines(sweep_dir: Path, groups: Sequence[Group], shared: Sequence[str]) -> list[str]:
     n_runs = sum(len(g.runs) for g in groups)
-    lines = [
+    excluded = ", ".join(f"`{e}`" for e in EXCLUDED[1:])
+    return [
         f"# Sweep aggregate: `{sweep_name(sweep_dir)}`\n",
         f"{n_runs} runs in {len(groups)} group(s) under `{sweep_dir}`. Runs are grouped by their Hydra overrides "
-        "without `seed` (and `resume`, `logger*`, `train.progress`, `train.report`, `hydra*`)."
+        f"without `{EXCLUDED[0]}` (and {excluded})."
         + (f" Shared by every group: `{' '.join(shared)}`." if shared else "") + "\n",
         "Each cell: mean over seeds [95% Student-t interval over seeds, mean ± t₀.₉₇₅,ₙ₋₁·s/√n]; a single seed "
-        "shows its value only. \"(k/n seeds)\": only k of the group's n runs have that value. – : no value.\n",
+        f"shows its value only. \"(k/n seeds)\": only k of the group's n runs have that value. {MISSING} : no "
+        "value.\n",
     ]
+
+
+def _group_table(groups: Sequence[Group]) -> list[str]:
     header = ["Group", "Seeds", *(h for _, h, _, _ in METRICS), "Train block used", "Energy estimate"]
-    lines.append("| " + " | ".join(header) + " |")
-    lines.append("|---|---|" + "---:|" * len(METRICS) + "---|---|")
+    lines = ["| " + " | ".join(header) + " |", "|---|---|" + "---:|" * len(METRICS) + "---|---|"]
     for g in groups:
         cells = [f"`{g.label}`", f"{len(g.runs)} ({_seeds_text(g.seeds)})"]
         cells += [_cell(g.stats[m], spec, scale, len(g.runs)) for m, _, spec, scale in METRICS]
-        cells += [g.basis("train_basis") or "–", g.basis("energy_basis") or "–"]
+        cells += [g.basis("train_basis") or MISSING, g.basis("energy_basis") or MISSING]
         lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _column_notes() -> list[str]:
     first, last = BLOCKS[-1]
-    lines += [
-        "",
+    return [
         f"* **Train success, last block**: the success rate of training episodes {first}–{last} (the paper's "
         f"convergence block) when a run has reached them, else of the last {LAST_FRACTION:.0%} of its episodes; "
         "the *Train block used* column gives the episodes of each run.",
-        "* **Eval success**: `success_rate` of `RUN/eval.json` (written at the end of training by `train.final_eval`, or by `uav-snn-eval`), when present.",
+        f"* **Eval success**: `success_rate` of `RUN/{EVAL_JSON}` (written at the end of training by "
+        "`train.final_eval`, or by `uav-snn-eval`), when present.",
         f"* **Episodes to 90% rolling success**: the first episode e ≥ {ROLLING_WINDOW} at which training episodes "
         f"e−{ROLLING_WINDOW - 1}…e succeeded ≥ {SUCCESS_THRESHOLD:.0%} of the time; averaged over the seeds that "
         "reached it (the others have no value).",
-        "* **Wall time**: `wall_time_s` of `summary.json` (training only).",
-        "* **Spikes / decision**: spikes per decision summed over the hidden layers (`eval.json` `spikes`); "
+        f"* **Wall time**: `wall_time_s` of `{SUMMARY_JSON}` (training only).",
+        f"* **Spikes / decision**: spikes per decision summed over the hidden layers (`{EVAL_JSON}` `spikes`); "
         "**Energy / decision**: the SNN estimate `energy.snn_pj_per_decision` when present, else the ANN "
         "estimate `energy.ann_pj_per_decision` (*Energy estimate* column).",
-        "",
-        "![Rolling training success per group](aggregate_curves.png)\n",
+    ]
+
+
+def _runs_table(sweep_dir: Path, groups: Sequence[Group]) -> list[str]:
+    lines = [
         "## Runs\n",
         "| Group | Seed | Run dir | " + " | ".join(h for _, h, _, _ in METRICS) + " | Train block used |",
         "|---|---:|---|" + "---:|" * len(METRICS) + "---|",
@@ -344,11 +404,11 @@ def write_markdown(sweep_dir: Path, groups: Sequence[Group], shared: Sequence[st
     for g in groups:
         for r in g.runs:
             cells = [f"`{g.label}`", "?" if r.seed is None else str(r.seed), f"`{r.path.relative_to(sweep_dir)}`"]
-            cells += ["–" if r.metrics[m] is None else spec.format(r.metrics[m] * scale)
+            cells += [MISSING if r.metrics[m] is None else spec.format(r.metrics[m] * scale)
                       for m, _, spec, scale in METRICS]
             cells.append(r.train_basis)
             lines.append("| " + " | ".join(cells) + " |")
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return lines
 
 
 def write_csv(groups: Sequence[Group], path: Path) -> None:
@@ -414,22 +474,21 @@ def plot_curves(groups: Sequence[Group], path: Path, title: str) -> None:
     ax.grid(alpha=0.3)
     fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=min(4, len(groups) + 1),
                fontsize=8)
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
 
 
-def aggregate(sweep_dir: str | Path) -> dict[str, Path]:
-    """Write the three aggregate files into ``sweep_dir``; return their paths."""
+def aggregate(sweep_dir: str | Path, progress: bool | None = None) -> dict[str, Path]:
+    """Write the three aggregate files into ``sweep_dir``; return their paths. ``progress``: show a progress bar
+    while reading the runs (None: when stderr is a terminal)."""
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
         raise AggregateError(f"sweep directory {str(sweep_dir)!r} does not exist")
-    runs = find_runs(sweep_dir)
+    runs = find_runs(sweep_dir, progress)
     if not runs:
-        raise AggregateError(f"no runs under {str(sweep_dir)!r} (a run is a directory holding episodes.csv and "
-                             ".hydra/overrides.yaml)")
+        raise AggregateError(f"no runs under {str(sweep_dir)!r} (a run is a directory holding {EPISODES_CSV} and "
+                             f"{HYDRA_OVERRIDES})")
     groups, shared = group_runs(runs)
-    out = {"md": sweep_dir / "aggregate.md", "csv": sweep_dir / "aggregate.csv",
-           "png": sweep_dir / "aggregate_curves.png"}
+    out = {kind: sweep_dir / name for kind, name in OUTPUTS.items()}
     write_markdown(sweep_dir, groups, shared, out["md"])
     write_csv(groups, out["csv"])
     plot_curves(groups, out["png"], f"Rolling training success per configuration: {sweep_name(sweep_dir)}")
@@ -438,12 +497,14 @@ def aggregate(sweep_dir: str | Path) -> dict[str, Path]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="uav-snn-aggregate",
-                                     description="Aggregate a multi-seed sweep: SWEEP_DIR/aggregate.md, "
-                                                 "aggregate.csv and aggregate_curves.png.")
+                                     description="Aggregate a multi-seed sweep: SWEEP_DIR/{}, {} and {}."
+                                                 .format(*OUTPUTS.values()))
     parser.add_argument("sweep_dir", type=Path, help="a Hydra multirun directory (e.g. multirun/default/DATE)")
+    parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                        help="a progress bar on stderr while reading the runs (default: when stderr is a terminal)")
     args = parser.parse_args(argv)
     try:
-        out = aggregate(args.sweep_dir)
+        out = aggregate(args.sweep_dir, args.progress)
     except AggregateError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
