@@ -9,7 +9,10 @@ import pytest
 
 from uav_snn_rl.reporting import (BLOCKS, block_table, format_block_markdown, load_reference, parse_reference_log,
                                   parse_reference_summary, rolling_mean, summary, wilson_interval, write_report)
+from uav_snn_rl.reporting import aggregate as agg
 from uav_snn_rl.reporting import cli
+from uav_snn_rl.reporting import report as rep
+from uav_snn_rl.runfiles import EPISODE_COLUMNS
 
 SHARED_LOG = Path(__file__).resolve().parents[2] / "shared" / "reference" / "reference_training_log.txt"
 
@@ -119,14 +122,11 @@ def test_packaged_csv_matches_the_shared_log():
     assert (claimed["episodes"], claimed["successes"]) == (3000, 1913)
 
 
-EPISODE_HEADER = ["episode", "reward", "steps", "windows_passed", "success", "window_size", "event", "wall_time"]
-
-
 def _write_run(run_dir: Path, n: int = 6) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     with open(run_dir / "episodes.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(EPISODE_HEADER)
+        w.writerow(EPISODE_COLUMNS)
         for e in range(1, n + 1):
             ok = e % 2 == 0
             w.writerow([e, 485.0 if ok else -45.0, 40 + e, 3 if ok else 0, int(ok), 60.0 - 0.05 * e,
@@ -176,6 +176,65 @@ def test_write_report_short_run_with_eval(tmp_path):
                      "learning_curves.png", "window_size.png", "trajectories_3d.png"}
     for f in figures:
         assert (run / f).stat().st_size > 1000
+
+
+def test_report_embeds_flights_gif_only_when_present(tmp_path, monkeypatch):
+    monkeypatch.setattr(rep, "_training_figures", lambda *args: None)  # the figures are checked above
+    run = tmp_path / "run"
+    _write_run(run, n=3)
+    assert "flights.gif" not in write_report(run).read_text(encoding="utf-8")
+    (run / "flights.gif").write_bytes(b"GIF89a")
+    md = write_report(run).read_text(encoding="utf-8")
+    assert "## Evaluation flights\n" in md and "![Evaluation flights](flights.gif)" in md
+
+
+def test_trajectory_geometry_is_the_runs_own(tmp_path, monkeypatch):
+    """The 3-D plot takes planes, centre and box from the run: Hydra config, else checkpoint, else defaults."""
+    from omegaconf import OmegaConf
+
+    from uav_snn_rl.checkpoint import save_checkpoint
+    from uav_snn_rl.envs import TaskParams
+
+    run = tmp_path / "run"
+    run.mkdir()
+    assert rep.run_task_params(run) == TaskParams()
+    save_checkpoint(run / "checkpoints" / "final.pt", {"env_config": {"box": 120.0, "window_size": 20.0}})
+    assert rep.run_task_params(run).box == 120.0
+    (run / ".hydra").mkdir()
+    (run / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml({"seed": 0, "env": {
+        "entry_x": 40.0, "corridor_length": 15.0, "window_center_y": 45.0, "window_center_z": 55.0,
+        "window_size": 20.0}}))
+    params = rep.run_task_params(run)
+    assert (params.planes, params.window_center_y, params.window_center_z, params.box) == \
+        ((40.0, 55.0, 70.0), 45.0, 55.0, 100.0)
+
+    drawn = {}
+    monkeypatch.setattr(rep, "_draw_geometry", lambda ax, p, size: drawn.update(params=p, size=size))
+    monkeypatch.setattr(rep, "_training_figures", lambda *args: None)
+    _write_run(run, n=3)
+    (run / "eval.json").write_text(json.dumps(_eval_json()))
+    write_report(run)
+    assert drawn == {"params": params, "size": 20.0}
+    assert (run / "figures" / "trajectories_3d.png").stat().st_size > 1000
+
+
+def test_aggregate_progress_and_incomplete_runs_on_stderr(tmp_path, capsys):
+    for seed, files in ((0, ("eval.json", "checkpoints/final.pt")), (1, ("eval.json",)), (2, ())):
+        run = tmp_path / f"seed={seed}"
+        _write_run(run, n=10)
+        (run / ".hydra").mkdir()
+        (run / ".hydra" / "overrides.yaml").write_text(f"- seed={seed}\n")
+        for name in files:
+            (run / name).parent.mkdir(exist_ok=True)
+            (run / name).write_text(json.dumps({"success_rate": 0.5}))
+    assert agg.main([str(tmp_path), "--progress"]) == 0
+    err = capsys.readouterr().err
+    assert "reading runs" in err and "3/3" in err and "success so far: train 50.0%, eval 50.0%" in err
+    incomplete = [line for line in err.splitlines() if line.startswith("incomplete run")]
+    assert incomplete == [f"incomplete run {tmp_path / 'seed=1'}: no checkpoints/final.pt",
+                          f"incomplete run {tmp_path / 'seed=2'}: no eval.json, no checkpoints/final.pt"]
+    assert agg.main([str(tmp_path), "--no-progress"]) == 0
+    assert "reading runs" not in capsys.readouterr().err
 
 
 def test_cli_prints_the_report_path(tmp_path, capsys, monkeypatch):
