@@ -27,8 +27,8 @@ from uav_snn_rl.export.nir_export import (
     to_snntorch,
     warnings_quiet,
 )
-from uav_snn_rl.models import make_actor
 from uav_snn_rl.checkpoint import save_checkpoint
+from uav_snn_rl.models import make_actor, network_body, policy_head
 
 T = 20
 ONE_THREAD = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -43,10 +43,11 @@ def actor_obs():
 
 
 def reference(actor, obs):
-    head = actor.module[0].module
+    head = policy_head(actor)
     with torch.no_grad():
         loc, scale, _ = head(obs)
         mem, _ = head.body(obs)
+        # TODO(lead): the explicit body(obs, return_trains=True) -> (out, counts, trains) replaces record_trains
         head.body.record_trains = True
         head.body(obs)
         head.body.record_trains = False
@@ -65,7 +66,7 @@ def run_stock(net, obs, steps):
 
 def zero_reset_membrane(actor, obs, steps):
     """What NIR's LIF (reset to v_reset=0 at once, as snnTorch imports it) computes, written out independently."""
-    body = actor.module[0].module.body
+    body = network_body(actor)
     layers = [*body.hidden, None]
     w = torch.cat([h.weight for h in body.heads]), torch.cat([h.bias for h in body.heads])
     mems = [None] * len(layers)
@@ -91,7 +92,7 @@ def test_lif_form_round_trips_through_snntorch_import(actor_obs, tmp_path):
     # structure, parameters and read-out metadata survive the file
     assert [type(graph.nodes[k]).__name__ for k in ("fc1", "lif1", "fc2", "lif2", "fc_out", "lif_out")] == \
         ["Affine", "LIF", "Affine", "LIF", "Affine", "LIF"]
-    body = actor.module[0].module.body
+    body = network_body(actor)
     np.testing.assert_array_equal(graph.nodes["fc1"].weight, body.hidden[0].weight.detach().numpy())
     np.testing.assert_array_equal(graph.nodes["fc_out"].weight[3:], body.heads[1].weight.detach().numpy())
     np.testing.assert_array_equal(graph.nodes["fc_out"].bias[:3], body.heads[0].bias.detach().numpy())
@@ -119,7 +120,7 @@ def test_lif_form_round_trips_through_snntorch_import(actor_obs, tmp_path):
     _, m = run_stock(net, obs, T)
     torch.testing.assert_close(m, mem, atol=1e-5, rtol=0)
     mean = md["action_bound"] * torch.tanh(m[:, :3])
-    torch.testing.assert_close(mean, actor.module[0].module(obs)[0].detach(), atol=1e-5, rtol=0)
+    torch.testing.assert_close(mean, policy_head(actor)(obs)[0].detach(), atol=1e-5, rtol=0)
     # the helpers give the same
     mean2, std2 = action_from_membrane(run_snntorch(net, obs, int(md["num_steps"])), md)
     torch.testing.assert_close(mean2, loc, atol=1e-5, rtol=0)
@@ -242,6 +243,15 @@ def test_cli_missing_checkpoint_is_one_line_error(tmp_path, capsys):
     assert not (tmp_path / "p.nir").exists()
 
 
+def test_cli_missing_optional_dependency_is_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "nirtorch", None)  # import nirtorch now raises ImportError
+    with pytest.raises(SystemExit) as exc:
+        main([f"checkpoint={tmp_path / 'a.pt'}"])
+    assert exc.value.code == 2
+    assert capsys.readouterr().err.splitlines() == \
+        ['error: the NIR export needs nirtorch, not installed: pip install "uav-snn-rl[nir]"']
+
+
 def test_cli_exports_a_training_checkpoint(tmp_path, capsys):
     from uav_snn_rl.policy import load_actor
 
@@ -263,6 +273,6 @@ def test_cli_exports_a_training_checkpoint(tmp_path, capsys):
     net = to_snntorch(graph)
     mean, std = action_from_membrane(run_snntorch(net, obs, int(graph.metadata["num_steps"])), graph.metadata)
     with torch.no_grad():
-        loc, scale, _ = actor.module[0].module(obs)
+        loc, scale, _ = policy_head(actor)(obs)
     torch.testing.assert_close(mean, loc, atol=1e-5, rtol=0)
     torch.testing.assert_close(std, scale, atol=1e-5, rtol=0)

@@ -40,36 +40,60 @@ Both store the read-out in ``graph.metadata`` (``readout``, ``num_steps``, ``act
 from __future__ import annotations
 
 import contextlib
+import importlib
 import io
 import sys
 from pathlib import Path
 
-import nir
 import numpy as np
 import torch
+
+try:
+    import nir
+except ImportError:  # the CLI says what to install; the functions below need it
+    nir = None
 
 FORMS = ("lif", "exact")
 NEVER_FIRES = float(np.finfo(np.float32).max)  # threshold of a form=lif output layer with head_reset=none
 DT = 1e-4  # the time step snnTorch's NIR exporter/importer assume: tau = DT / (1 - beta)
-USAGE = "usage: uav-snn-export-nir checkpoint=PATH [out=policy.nir] [form=lif|exact]"
+USAGE = f"usage: uav-snn-export-nir checkpoint=PATH [out=policy.nir] [form={'|'.join(FORMS)}]"
+NIR_PACKAGES = ("nir", "nirtorch")  # the export's optional dependencies
+NIR_INSTALL = 'pip install "uav-snn-rl[nir]"'
 
 
 # ---------------------------------------------------------------------------------------------------- graph
 
 
-def _policy_head(actor):
-    """The GaussianPolicyHead of a ProbabilisticActor (or the head itself)."""
-    from uav_snn_rl.models.spiking import GaussianPolicyHead, SpikingBody
+class MissingDependencyError(ImportError):
+    """nir or nirtorch is not installed: one line saying what to install."""
 
-    head = actor
-    if not isinstance(head, GaussianPolicyHead):
+
+def require_nir() -> None:
+    """Raise MissingDependencyError unless every one of NIR_PACKAGES can be imported."""
+    missing = []
+    for name in NIR_PACKAGES:
         try:
-            head = actor.module[0].module
-        except (AttributeError, IndexError, TypeError):
-            head = None
-    head = getattr(head, "head", head)  # the ANN actor wraps its head in _DropSpikes
-    if not isinstance(head, GaussianPolicyHead):
-        raise ValueError(f"expected a policy actor from make_actor, got {type(actor).__name__}")
+            importlib.import_module(name)
+        except ImportError:
+            missing.append(name)
+    if missing:
+        raise MissingDependencyError(f"the NIR export needs {' and '.join(missing)}, not installed: {NIR_INSTALL}")
+
+
+def _check_form(form: str) -> None:
+    if form not in FORMS:
+        raise ValueError(f"form={form!r} is invalid: must be one of {', '.join(FORMS)}")
+
+
+def _policy_head(actor):
+    """The GaussianPolicyHead of a ProbabilisticActor (or the head itself), whose body must be spiking."""
+    from uav_snn_rl.models import policy_head
+    from uav_snn_rl.models.spiking import SpikingBody
+
+    try:
+        head = policy_head(actor)
+    except ValueError:
+        raise ValueError(f"expected a policy actor from make_actor, got {type(actor).__name__}") from None
     if not isinstance(head.body, SpikingBody):
         raise ValueError(f"only spiking actors can be exported (this actor's body is {type(head.body).__name__})")
     return head
@@ -77,7 +101,7 @@ def _policy_head(actor):
 
 def _layers(body) -> list[tuple[np.ndarray, np.ndarray]]:
     """(weight, bias) per layer as float32 arrays; the heads merged into one output layer."""
-    layers = [(l.weight, l.bias) for l in body.hidden]
+    layers = [(layer.weight, layer.bias) for layer in body.hidden]
     layers.append((torch.cat([h.weight for h in body.heads], 0), torch.cat([h.bias for h in body.heads], 0)))
     return [(w.detach().cpu().float().numpy().copy(), b.detach().cpu().float().numpy().copy()) for w, b in layers]
 
@@ -105,7 +129,7 @@ def readout_metadata(head, form: str) -> dict:
         "reset_delay": True,
         # "none": the output layer is a leaky integrator (it never fires; written with v_threshold=NEVER_FIRES in
         # form=lif, as an LI node without Threshold in form=exact)
-        "head_reset": str(getattr(body, "head_reset", "subtract")),
+        "head_reset": _head_reset(body),
         "neuron_model": ("snntorch.Leaky per step: reset_t = H(v_{t-1} - thr); v_t = beta*v_{t-1} + I_t - thr*reset_t;"
                          " s_t = H(v_t - thr); membranes start at 0"),
     }
@@ -118,14 +142,48 @@ def _leaky_params(n: int, beta: float) -> tuple[np.ndarray, np.ndarray]:
     return np.full(n, tau), np.full(n, tau / DT)
 
 
+def _head_reset(body) -> str:
+    return str(getattr(body, "head_reset", "subtract"))
+
+
 def _leaky_readout(body) -> bool:
-    return getattr(body, "head_reset", "subtract") == "none"
+    return _head_reset(body) == "none"
+
+
+def _input_node(layers) -> nir.Input:
+    return nir.Input(input_type=np.array([layers[0][0].shape[1]]))
+
+
+def _output_node(layers) -> nir.Output:
+    return nir.Output(output_type=np.array([layers[-1][0].shape[0]]))
 
 
 def _lif_graph(body, layers) -> nir.NIRGraph:
     """snnTorch's exporter on the equivalent one-step Sequential; then readable names and float64 tau/r."""
-    import snntorch as snn
     from snntorch.export_nir import export_to_nir
+
+    with warnings_quiet():
+        raw = export_to_nir(_snntorch_sequential(body, layers), torch.zeros(1, layers[0][0].shape[1]),
+                            ignore_dims=[0])
+    names = [f"fc{i + 1}" if k % 2 == 0 else f"lif{i + 1}" for i in range(len(layers)) for k in range(2)]
+    names[-2:] = ["fc_out", "lif_out"]
+    if sorted(raw.nodes) != sorted(["input", "output", *map(str, range(len(names)))]):
+        raise RuntimeError(f"unexpected graph from snntorch.export_nir: nodes {sorted(raw.nodes)}")
+    nodes = {"input": _input_node(layers)}
+    for idx, name in enumerate(names):
+        node = raw.nodes[str(idx)]
+        if isinstance(node, nir.LIF):
+            tau, r = _leaky_params(node.v_threshold.shape[0], body.beta)
+            node = nir.LIF(tau=tau, r=r, v_leak=node.v_leak, v_threshold=node.v_threshold, v_reset=node.v_reset)
+        nodes[name] = node
+    nodes["output"] = _output_node(layers)
+    order = ["input", *names, "output"]
+    return nir.NIRGraph(nodes=nodes, edges=list(zip(order, order[1:])))
+
+
+def _snntorch_sequential(body, layers) -> torch.nn.Sequential:
+    """One step of the body as snnTorch modules: Linear + Leaky per layer."""
+    import snntorch as snn
 
     mods = []
     for i, (w, b) in enumerate(layers):
@@ -137,27 +195,11 @@ def _lif_graph(body, layers) -> nir.NIRGraph:
         thr = NEVER_FIRES if last and _leaky_readout(body) else body.threshold
         mods += [lin, snn.Leaky(beta=torch.full((n,), body.beta), threshold=torch.full((n,), thr),
                                 init_hidden=True, output=last)]
-    seq = torch.nn.Sequential(*mods)
-    with warnings_quiet():
-        raw = export_to_nir(seq, torch.zeros(1, layers[0][0].shape[1]), ignore_dims=[0])
-    names = [f"fc{i + 1}" if k % 2 == 0 else f"lif{i + 1}" for i in range(len(layers)) for k in range(2)]
-    names[-2:] = ["fc_out", "lif_out"]
-    if sorted(raw.nodes) != sorted(["input", "output", *map(str, range(len(names)))]):
-        raise RuntimeError(f"unexpected graph from snntorch.export_nir: nodes {sorted(raw.nodes)}")
-    nodes = {"input": nir.Input(input_type=np.array([layers[0][0].shape[1]]))}
-    for idx, name in enumerate(names):
-        node = raw.nodes[str(idx)]
-        if isinstance(node, nir.LIF):
-            tau, r = _leaky_params(node.v_threshold.shape[0], body.beta)
-            node = nir.LIF(tau=tau, r=r, v_leak=node.v_leak, v_threshold=node.v_threshold, v_reset=node.v_reset)
-        nodes[name] = node
-    nodes["output"] = nir.Output(output_type=np.array([layers[-1][0].shape[0]]))
-    order = ["input", *names, "output"]
-    return nir.NIRGraph(nodes=nodes, edges=list(zip(order, order[1:])))
+    return torch.nn.Sequential(*mods)
 
 
 def _exact_graph(body, layers) -> nir.NIRGraph:
-    nodes = {"input": nir.Input(input_type=np.array([layers[0][0].shape[1]]))}
+    nodes = {"input": _input_node(layers)}
     edges, prev = [], "input"
     for i, (w, b) in enumerate(layers):
         n, s = w.shape[0], ("_out" if i == len(layers) - 1 else str(i + 1))
@@ -173,15 +215,15 @@ def _exact_graph(body, layers) -> nir.NIRGraph:
         nodes[f"reset{s}"] = nir.Linear(weight=np.diag(-thr))
         edges += [(f"mem{s}", f"spk{s}"), (f"spk{s}", f"reset{s}"), (f"reset{s}", f"mem{s}")]
         prev = f"spk{s}"
-    nodes["output"] = nir.Output(output_type=np.array([layers[-1][0].shape[0]]))
+    nodes["output"] = _output_node(layers)
     edges.append(("mem_out", "output"))
     return nir.NIRGraph(nodes=nodes, edges=edges)
 
 
 def export_actor_to_nir(actor, form: str = "lif") -> nir.NIRGraph:
     """The spiking actor (from ``make_actor``) as a NIR graph, read-out described in ``graph.metadata``."""
-    if form not in FORMS:
-        raise ValueError(f"form={form!r} is invalid: must be one of {', '.join(FORMS)}")
+    require_nir()
+    _check_form(form)
     head = _policy_head(actor)
     body = head.body
     layers = _layers(body)
@@ -221,6 +263,7 @@ def to_snntorch(graph, restore_reset: bool = True) -> torch.nn.Module:
     reset-to-``v_reset``). With ``restore_reset`` each Leaky is switched to the trained subtract reset with
     ``reset_delay=True``, which reproduces the actor exactly.
     """
+    require_nir()
     import snntorch as snn
     from snntorch.import_nir import import_from_nir
 
@@ -281,8 +324,7 @@ def export_checkpoint(checkpoint: str, out: str = "policy.nir", form: str = "lif
     """Load a training checkpoint's actor and write it to ``out``; ValueError/CheckpointError on bad input."""
     from uav_snn_rl.checkpoint import load_checkpoint
 
-    if form not in FORMS:
-        raise ValueError(f"form={form!r} is invalid: must be one of {', '.join(FORMS)}")
+    _check_form(form)
     name = (load_checkpoint(checkpoint).get("model_config") or {}).get("name", "snn")
     if name != "snn":
         raise ValueError(f"only spiking actors can be exported: checkpoint {checkpoint!r} has model {name!r}")
@@ -300,9 +342,10 @@ def main(argv: list[str] | None = None) -> None:
         print(USAGE)
         return
     try:
+        require_nir()
         args = _parse(argv)
         path = export_checkpoint(args["checkpoint"], args["out"], args["form"])
-    except (ValueError, CheckpointError, OSError) as exc:
+    except (MissingDependencyError, ValueError, CheckpointError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
     print(f"wrote {path}")
