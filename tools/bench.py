@@ -20,6 +20,10 @@ from tensordict.nn import InteractionType, set_interaction_type
 
 from uav_snn_rl.models import make_actor, network_body
 
+BATCHES = (1, 256, 4096)
+# a training run that only trains: no logger, progress bar, report or final evaluation
+QUIET = ["logger=none", "train.progress=false", "train.report=false", "train.final_eval=false"]
+
 
 def model_cfg(name: str):
     return type("ModelCfg", (), {"name": name})()
@@ -55,17 +59,20 @@ def actions_per_second(name: str, batch: int, seconds: float, compiled: bool = F
     return n * batch / dt, compile_s
 
 
-def train_frames_per_second(name: str, frames: int) -> float:
-    """Frames/s of the fast preset's training loop (collection + update, no evaluation)."""
+def compose_config(overrides: list[str]):
     from hydra import compose, initialize_config_dir
 
     from uav_snn_rl.train import CONF_DIR
-    from uav_snn_rl.training.trainer import Trainer
 
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = compose(config_name="config", overrides=[
-            "experiment=fast", f"model={name}", f"train.max_frames={frames}", "train.eval_every=0",
-            "logger=none", "train.progress=false", "train.report=false", "train.final_eval=false"])
+        return compose(config_name="config", overrides=[*overrides, *QUIET])
+
+
+def train_frames_per_second(name: str, frames: int) -> float:
+    """Frames/s of the fast preset's training loop (collection + update, no evaluation)."""
+    from uav_snn_rl.training.trainer import Trainer
+
+    cfg = compose_config(["experiment=fast", f"model={name}", f"train.max_frames={frames}", "train.eval_every=0"])
     with tempfile.TemporaryDirectory() as d:
         trainer = Trainer(cfg, d)
         summary = trainer.run()
@@ -77,22 +84,41 @@ def paper_protocol(episodes: int) -> dict[str, float]:
     the one-time compile of the env step), the first episode's seconds, steps per episode."""
     import csv
 
-    from hydra import compose, initialize_config_dir
-
-    from uav_snn_rl.train import CONF_DIR
+    from uav_snn_rl.runfiles import EPISODES_CSV
     from uav_snn_rl.training.trainer import Trainer
 
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = compose(config_name="config", overrides=[
-            f"train.episodes={episodes}", "logger=none", "train.progress=false", "train.report=false",
-            "train.final_eval=false"])
+    cfg = compose_config([f"train.episodes={episodes}"])
     with tempfile.TemporaryDirectory() as d:
         summary = Trainer(cfg, d).run()
-        with open(f"{d}/episodes.csv", newline="") as f:
+        with open(f"{d}/{EPISODES_CSV}", newline="") as f:
             rows = list(csv.DictReader(f))
     wall = [float(r["wall_time"]) for r in rows]
     return {"paper_s_per_episode": (wall[-1] - wall[0]) / (len(wall) - 1), "paper_first_episode_s": wall[0],
             "paper_steps_per_episode": summary["frames"] / summary["episodes"]}
+
+
+def inference_rates(secs: float, compiled: bool) -> dict[str, float]:
+    """Actions/s per network and batch size (SNN also layer by layer and with the pure-torch LIF loop)."""
+    out: dict[str, float] = {}
+    for name in ("snn", "ann"):
+        for b in BATCHES:
+            out[f"{name}_actions_per_s_b{b}"], _ = actions_per_second(name, b, secs)
+            if name == "snn":  # layer-by-layer inference (the same bits); the pure-torch LIF loop for comparison
+                out[f"snn_actions_per_s_b{b}_dense"], _ = actions_per_second(name, b, secs, inference="dense")
+                out[f"snn_actions_per_s_b{b}_torch_kernel"], _ = actions_per_second(name, b, secs, kernel="torch")
+            if compiled:
+                rate_c, comp = actions_per_second(name, b, secs, compiled=True)
+                out[f"{name}_actions_per_s_b{b}_compiled"] = rate_c
+                out[f"{name}_compile_s_b{b}"] = comp
+        out[f"{name}_ms_per_action_b1"] = 1e3 / out[f"{name}_actions_per_s_b1"]
+    out["snn_ms_per_action_b1_dense"] = 1e3 / out["snn_actions_per_s_b1_dense"]
+    return out
+
+
+def print_table(out: dict[str, float]) -> None:
+    print(f"{'measure':<36}{'value':>16}")
+    for k, v in out.items():
+        print(f"{k:<36}{v:>16,.3f}")
 
 
 def main() -> None:
@@ -109,33 +135,16 @@ def main() -> None:
         tune_malloc()
     if args.threads:
         torch.set_num_threads(args.threads)
-    secs = 0.5 if args.quick else 2.0
-    out: dict[str, float] = {}
+    out = inference_rates(0.5 if args.quick else 2.0, args.compile)
     for name in ("snn", "ann"):
-        for b in (1, 256, 4096):
-            rate, _ = actions_per_second(name, b, secs)
-            out[f"{name}_actions_per_s_b{b}"] = rate
-            if name == "snn":  # layer-by-layer inference (the same bits); the pure-torch LIF loop for comparison
-                out[f"snn_actions_per_s_b{b}_dense"], _ = actions_per_second(name, b, secs, inference="dense")
-                out[f"snn_actions_per_s_b{b}_torch_kernel"], _ = actions_per_second(name, b, secs, kernel="torch")
-            if args.compile:
-                rate_c, comp = actions_per_second(name, b, secs, compiled=True)
-                out[f"{name}_actions_per_s_b{b}_compiled"] = rate_c
-                out[f"{name}_compile_s_b{b}"] = comp
-        out[f"{name}_ms_per_action_b1"] = 1e3 / out[f"{name}_actions_per_s_b1"]
-    out["snn_ms_per_action_b1_dense"] = 1e3 / out["snn_actions_per_s_b1_dense"]
-    frames = 16384 if args.quick else 65536
-    for name in ("snn", "ann"):
-        out[f"{name}_fast_train_frames_per_s"] = train_frames_per_second(name, frames)
+        out[f"{name}_fast_train_frames_per_s"] = train_frames_per_second(name, 16384 if args.quick else 65536)
     n_ep = 5 if args.quick else 100
     out.update(paper_protocol(n_ep))
     out["paper_episodes_measured"] = n_ep
     if args.json:
         print(json.dumps({k: round(v, 4) for k, v in out.items()}))
-        return
-    print(f"{'measure':<36}{'value':>16}")
-    for k, v in out.items():
-        print(f"{k:<36}{v:>16,.3f}")
+    else:
+        print_table(out)
 
 
 if __name__ == "__main__":
