@@ -22,9 +22,11 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+FAST = 0.95  # "fast": v_x at this fraction of v_max
+
 
 def flight_profile(actor, params, episodes: int = 200, seed: int = 0, window_size: float = 20.0) -> dict:
-    """Per-step means (over episodes still flying) of a_x, v_x and the x std; the step v_x first reached 95% of
+    """Per-step means (over episodes still flying) of a_x, v_x and the x std; the step v_x first reached FAST of
     v_max (episodes that never did are left out) and the successful episodes' mean length."""
     import torch
     from tensordict.nn import InteractionType, set_interaction_type
@@ -44,7 +46,7 @@ def flight_profile(actor, params, episodes: int = 200, seed: int = 0, window_siz
             td = actor(td)
             vx = td["state"][:, 3]
             ax = params.action_bound * torch.tanh(td["action"][:, 0])
-            fast = (vx >= 0.95 * params.v_max) & (reached < 0) & active
+            fast = (vx >= FAST * params.v_max) & (reached < 0) & active
             reached[fast] = step
             rows.append({"step": step, "flying": int(active.sum()), "a_x": float(ax[active].mean()),
                          "v_x": float(vx[active].mean()), "std_x": float(td["scale"][active, 0].mean())})
@@ -75,8 +77,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     if args.every < 1 or args.steps < 1:
         ap.error("--every and --steps must be >= 1")
-    from uav_snn_rl.policy import load_actor
     from uav_snn_rl.checkpoint import CheckpointError
+    from uav_snn_rl.policy import load_actor
 
     for path in args.checkpoints:
         try:
@@ -84,17 +86,22 @@ def main(argv: list[str] | None = None) -> None:
             prof = flight_profile(actor, params, args.episodes, args.seed)
         except (CheckpointError, ValueError) as exc:
             raise SystemExit(f"error: {exc}") from None
-        print(f"{path}  (a_x <= {params.action_bound:g}, v_x <= {params.v_max:g})")
-        print("| step | flying | a_x | v_x | std_x |")
-        print("|---:|---:|---:|---:|---:|")
-        for r in prof["rows"][: args.steps: args.every]:
-            print(f"| {r['step']} | {r['flying']} | {r['a_x']:.3f} | {r['v_x']:.2f} | {r['std_x']:.2f} |")
-        reach = prof["steps_to_95pct_vmax"]
-        flight = prof["mean_steps_success"]
-        print(f"v_x reached 95% of v_max at step {reach:.1f} on average" if reach is not None
-              else "v_x never reached 95% of v_max")
-        print(f"success {prof['success_rate']:.1%}, successful flights "
-              + (f"{flight:.1f} steps" if flight is not None else "none") + "\n")
+        print_profile(path, params, prof, args.steps, args.every)
+
+
+def print_profile(path: str, params, prof: dict, steps: int, every: int) -> None:
+    """The per-step table below ``steps`` (every ``every``-th step), then the speed and success lines."""
+    print(f"{path}  (a_x <= {params.action_bound:g}, v_x <= {params.v_max:g})")
+    print("| step | flying | a_x | v_x | std_x |")
+    print("|---:|---:|---:|---:|---:|")
+    for r in prof["rows"][:steps:every]:
+        print(f"| {r['step']} | {r['flying']} | {r['a_x']:.3f} | {r['v_x']:.2f} | {r['std_x']:.2f} |")
+    reach = prof["steps_to_95pct_vmax"]
+    flight = prof["mean_steps_success"]
+    print(f"v_x reached {FAST:.0%} of v_max at step {reach:.1f} on average" if reach is not None
+          else f"v_x never reached {FAST:.0%} of v_max")
+    print(f"success {prof['success_rate']:.1%}, successful flights "
+          + (f"{flight:.1f} steps" if flight is not None else "none") + "\n")
 
 
 if __name__ == "__main__":
