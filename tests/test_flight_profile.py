@@ -7,10 +7,10 @@ import torch
 from omegaconf import OmegaConf
 
 from tests.conftest import ROOT
-from uav_snn_rl.models import make_actor
 from uav_snn_rl.checkpoint import save_checkpoint
-from uav_snn_rl.training.config import EnvConfig
 from uav_snn_rl.envs import task_params
+from uav_snn_rl.models import make_actor
+from uav_snn_rl.training.config import EnvConfig
 
 sys.path.insert(0, str(ROOT / "tools"))
 import flight_profile as fp  # noqa: E402

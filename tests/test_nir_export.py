@@ -19,6 +19,7 @@ import torch
 from snntorch.import_nir import import_from_nir
 
 from tests.conftest import ROOT
+from uav_snn_rl.checkpoint import save_checkpoint
 from uav_snn_rl.export.nir_export import (
     action_from_membrane,
     export_actor_to_nir,
@@ -27,7 +28,6 @@ from uav_snn_rl.export.nir_export import (
     to_snntorch,
     warnings_quiet,
 )
-from uav_snn_rl.checkpoint import save_checkpoint
 from uav_snn_rl.models import make_actor, network_body, policy_head
 
 T = 20

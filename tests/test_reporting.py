@@ -7,10 +7,20 @@ from pathlib import Path
 
 import pytest
 
-from uav_snn_rl.reporting import (BLOCKS, block_table, format_block_markdown, load_reference, parse_reference_log,
-                                  parse_reference_summary, rolling_mean, summary, wilson_interval, write_report)
+from uav_snn_rl.reporting import (
+    BLOCKS,
+    block_table,
+    cli,
+    format_block_markdown,
+    load_reference,
+    parse_reference_log,
+    parse_reference_summary,
+    rolling_mean,
+    summary,
+    wilson_interval,
+    write_report,
+)
 from uav_snn_rl.reporting import aggregate as agg
-from uav_snn_rl.reporting import cli
 from uav_snn_rl.reporting import report as rep
 from uav_snn_rl.runfiles import EPISODE_COLUMNS
 
