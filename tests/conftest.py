@@ -25,6 +25,7 @@ def compose():
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
+    import uav_snn_rl.training.config  # noqa: F401  (registers the schema, conf/config.yaml's base_config)
     from uav_snn_rl.conf import CONF_DIR
 
     def _compose(*overrides):

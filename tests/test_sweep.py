@@ -12,6 +12,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from tests.conftest import ROOT, run_cli
+from uav_snn_rl.cli.aggregate import main as aggregate_main
 from uav_snn_rl.conf import CONF_DIR
 from uav_snn_rl.reporting import aggregate as agg
 from uav_snn_rl.training.config import validate
@@ -169,7 +170,7 @@ def _ci(a, b):
 
 
 def test_aggregate_synthetic_sweep(sweep_dir, capsys):
-    assert agg.main([str(sweep_dir)]) == 0
+    assert aggregate_main([str(sweep_dir)]) == 0
     printed = capsys.readouterr().out.split()
     for name in ("aggregate.md", "aggregate.csv", "aggregate_curves.png"):
         assert str(sweep_dir / name) in printed
@@ -210,11 +211,11 @@ def test_aggregate_synthetic_sweep(sweep_dir, capsys):
 
 
 def test_aggregate_errors(tmp_path, capsys):
-    assert agg.main([str(tmp_path / "missing")]) == 2
+    assert aggregate_main([str(tmp_path / "missing")]) == 2
     assert "does not exist" in capsys.readouterr().err
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "episodes.csv").write_text("episode,reward,steps,windows_passed,success,window_size,event\n")
-    assert agg.main([str(tmp_path)]) == 2  # no .hydra/overrides.yaml: not a run
+    assert aggregate_main([str(tmp_path)]) == 2  # no .hydra/overrides.yaml: not a run
     assert "no runs under" in capsys.readouterr().err
 
 
@@ -223,7 +224,7 @@ def test_aggregate_skips_unreadable_runs(sweep_dir, capsys):
     (bad / ".hydra").mkdir(parents=True)
     (bad / ".hydra" / "overrides.yaml").write_text("- seed=9\n- model=snn\n")
     (bad / "episodes.csv").write_text("episode,reward\n1,2\n")  # missing columns
-    assert agg.main([str(sweep_dir)]) == 0
+    assert aggregate_main([str(sweep_dir)]) == 0
     assert "skipping" in capsys.readouterr().err
     with open(sweep_dir / "aggregate.csv", newline="") as f:
         assert {r["group"]: r["n_runs"] for r in csv.DictReader(f)} == {"model=ann": "2", "model=snn": "2"}
@@ -249,6 +250,6 @@ def test_tiny_real_multirun_and_aggregate(tmp_path):
         cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
         assert cfg.logger.group == "default" and cfg.train.progress is False and cfg.seed == 0
         assert json.loads((run / "summary.json").read_text())["episodes"] == 1
-    assert agg.main([str(out)]) == 0
+    assert aggregate_main([str(out)]) == 0
     with open(out / "aggregate.csv", newline="") as f:
         assert [r["group"] for r in csv.DictReader(f)] == ["model=ann", "model=snn"]

@@ -16,9 +16,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from uav_snn_rl.training.config import ConfigError, register_configs, validate
-
-register_configs()
+from uav_snn_rl.training.config import ConfigError, validate  # importing it registers the schema
 
 
 def run(cfg: DictConfig, run_dir: str) -> dict:

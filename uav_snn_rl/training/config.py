@@ -105,8 +105,12 @@ class Config:
 
 
 def register_configs() -> None:
-    cs = ConfigStore.instance()
-    cs.store(name="base_config", node=Config)
+    """Put the schema in Hydra's ConfigStore as ``base_config`` (conf/config.yaml's first default). Done when
+    this module is imported, so composing ``uav_snn_rl.conf`` with Hydra's own API works after that import."""
+    ConfigStore.instance().store(name="base_config", node=Config)
+
+
+register_configs()
 
 
 class ConfigError(ValueError):
