@@ -10,10 +10,11 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _short_run_defaults(overrides):
-    """Tests train for a few episodes: a small final evaluation, and no compile of the env step (its
-    one-time cost would dominate; tests/test_collectors.py checks the compiled path) unless a test sets them."""
+    """Tests train for a few episodes: a small final evaluation, no compile of the env step (its one-time cost
+    would dominate; tests/test_collectors.py checks the compiled path) and no flights animation (the end-to-end
+    test makes one) unless a test sets them."""
     overrides = list(overrides)
-    for key, value in (("train.eval_episodes", "32"), ("runtime.compile_dynamics", "false")):
+    for key, value in (("train.eval_episodes", "32"), ("runtime.compile_dynamics", "false"), ("train.video", "0")):
         if not any(str(o).startswith(key + "=") for o in overrides):
             overrides.append(f"{key}={value}")
     return overrides

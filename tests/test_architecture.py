@@ -130,3 +130,12 @@ def test_only_the_command_line_layer_prints_tables_or_exits():
                 if called == "print" or (called == "exit" and isinstance(f, ast.Attribute)):
                     offenders.append(f"{name}:{node.lineno} {called}")
     assert offenders == []
+
+
+def test_no_function_in_the_library_is_over_60_lines():
+    long = []
+    for name, path in all_modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno >= 60:
+                long.append(f"{name}.{node.name}: {node.end_lineno - node.lineno + 1} lines")
+    assert long == []

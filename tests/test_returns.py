@@ -83,3 +83,27 @@ def test_bad_options():
         MonteCarloReturn(gamma=0.9, value_network=critic(), batch_cut="maybe")
     with pytest.raises(ValueError, match="gamma"):
         MonteCarloReturn(gamma=1.5, value_network=critic())
+
+
+def test_monte_carlo_return_equals_torchrls_td1_and_reward2go_where_both_apply():
+    # TD(1) is the Monte Carlo return bootstrapped at the batch cut; TorchRL's estimator bootstraps truncated
+    # steps too, where the paper's return stops, so the episodes here end by termination (done == terminated)
+    from torchrl.objectives.value import TD1Estimator
+    from torchrl.objectives.value.functional import reward2go
+
+    torch.manual_seed(3)
+    B, T = 4, 12
+    critic = TensorDictModule(torch.nn.Linear(2, 1), in_keys=["observation"], out_keys=["state_value"])
+    done = torch.zeros(B, T, 1, dtype=torch.bool)
+    done[0, 4] = done[0, 9] = done[1, -1] = done[2, 6] = True  # row 3 never ends: cut by the batch
+    td = TensorDict({"observation": torch.randn(B, T, 2),
+                     "next": {"observation": torch.randn(B, T, 2), "reward": torch.randn(B, T, 1), "done": done,
+                              "terminated": done.clone(), "truncated": torch.zeros_like(done)}}, [B, T])
+    ours = MonteCarloReturn(gamma=0.97, value_network=critic, average_adv=False)(td.clone())
+    theirs = TD1Estimator(gamma=0.97, value_network=critic, deactivate_vmap=True)(td.clone())
+    torch.testing.assert_close(ours["value_target"], theirs["value_target"])
+    torch.testing.assert_close(ours["advantage"], theirs["advantage"])
+    # rows 0-2 end inside the batch: there the return is TorchRL's reward-to-go
+    ends = td[:3]
+    torch.testing.assert_close(ours["value_target"][:3][..., :7, :], reward2go(
+        ends["next", "reward"], ends["next", "done"], 0.97)[..., :7, :])

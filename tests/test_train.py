@@ -28,8 +28,10 @@ def test_default_config_is_the_paper_protocol(compose):
 
 def test_short_training_run_end_to_end(compose, tmp_path):
     cfg = compose("train.episodes=6", "train.checkpoint_every=3", "logger=csv", "train.progress=false",
-                  "curriculum.warmup=4")
+                  "curriculum.warmup=4", "train.video=2")
     summary = run(cfg, str(tmp_path))
+    assert (tmp_path / "flights.gif").stat().st_size > 0  # the final evaluation's first 2 flights, animated
+    assert "flights.gif" in (tmp_path / "report.md").read_text()
     with open(tmp_path / "episodes.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert [int(r["episode"]) for r in rows] == [1, 2, 3, 4, 5, 6]
@@ -82,6 +84,9 @@ def test_same_seed_same_episodes(compose, tmp_path):
     ("algorithm.lr_schedule=cosine", "algorithm.lr_schedule='cosine' is invalid"),
     ("algorithm.kl_target=0", "algorithm.kl_target=0.0 is invalid"),
     ("model.head_reset=zero", "model.head_reset='zero' is invalid"),
+    ("runtime.kernel=gpu", "runtime.kernel='gpu' is invalid: must be one of auto, native, torch"),
+    ("model.backend=loihi", "model.backend='loihi' is invalid: must be one of fused, snntorch"),
+    ("env.max_steps=0", "env.max_steps=0 is invalid: must be >= 1"),
 ])
 def test_bad_values_are_rejected_with_their_key(compose, override, needle):
     with pytest.raises(ConfigError, match=needle.replace(".", r"\.").replace("=", "=")):
@@ -241,3 +246,20 @@ def test_reward_scale_scales_the_critics_targets(compose, tmp_path):
     for row, t_end in zip(done_rows.nonzero().squeeze(-1), first_done):
         assert torch.allclose(targets[0.01][row, :t_end + 1], 0.01 * targets[1.0][row, :t_end + 1],
                               rtol=1e-4, atol=1e-5)
+
+
+def test_a_users_own_experiment_yaml_composes_and_validates(tmp_path):
+    (tmp_path / "experiment").mkdir()
+    (tmp_path / "experiment" / "mine.yaml").write_text(
+        "# @package _global_\nexperiment_name: mine\nseed: 3\nmodel:\n  num_steps: 10\n")
+    out = run_cli(["--cfg", "job", f"hydra.searchpath=[file://{tmp_path}]", "experiment=mine"], ROOT)
+    assert out.returncode == 0, out.stderr
+    assert "experiment_name: mine" in out.stdout and "num_steps: 10" in out.stdout
+
+
+def test_speed_switches_live_in_the_runtime_group_only(compose):
+    cfg = compose()
+    science = {k for section in ("model", "algorithm", "collector", "env", "train") for k in cfg[section]}
+    assert set(cfg.runtime) == {"threads", "tune_malloc", "kernel", "inference", "compile", "lean",
+                                "compile_dynamics"}
+    assert not science & set(cfg.runtime)

@@ -44,20 +44,26 @@ class Policy:
 
     def __call__(self, state):
         as_numpy = not isinstance(state, torch.Tensor)
-        raw = torch.as_tensor(np.asarray(state, dtype=np.float32) if as_numpy else state, dtype=torch.float32)
-        single = raw.ndim == 1
-        raw = raw.reshape(-1, 6) if raw.shape[-1] == 6 else None
-        if raw is None:
-            raise ValueError(f"state must have shape [6] or [B, 6] (x, y, z, vx, vy, vz), got {tuple(np.shape(state))}")
-        planes = torch.tensor(self.params.planes, dtype=torch.float32)
-        target = (raw[:, :1] >= planes).sum(-1)  # windows already behind the UAV
-        obs = D.observation_from_raw(raw, D.target_plane(target, self.params), self.params)
+        single = np.ndim(state) == 1
+        obs = self.observation(state)
         mode = InteractionType.DETERMINISTIC if self.deterministic else InteractionType.RANDOM
         with torch.no_grad(), set_interaction_type(mode):
-            u = self.actor(TensorDict({"observation": obs}, batch_size=raw.shape[:1]))["action"]
+            u = self.actor(TensorDict({"observation": obs}, batch_size=obs.shape[:1]))["action"]
         action = self.params.action_bound * torch.tanh(u)
         action = action[0] if single else action
         return action.numpy() if as_numpy else action
+
+
+    def observation(self, state) -> torch.Tensor:
+        """The agent's ``[B, 6]`` observation of raw states (``[6]`` or ``[B, 6]``), as the env computes it."""
+        raw = torch.as_tensor(np.asarray(state, dtype=np.float32) if not isinstance(state, torch.Tensor) else state,
+                              dtype=torch.float32)
+        if raw.ndim not in (1, 2) or raw.shape[-1] != 6:
+            raise ValueError(f"state must have shape [6] or [B, 6] (x, y, z, vx, vy, vz), got {tuple(raw.shape)}")
+        raw = raw.reshape(-1, 6)
+        planes = torch.tensor(self.params.planes, dtype=torch.float32)
+        target = (raw[:, :1] >= planes).sum(-1)  # windows already behind the UAV
+        return D.observation_from_raw(raw, D.target_plane(target, self.params), self.params)
 
 
 def load_policy(path: str, deterministic: bool = True) -> Policy:

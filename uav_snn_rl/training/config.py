@@ -64,6 +64,7 @@ class TrainConfig:
     eval_every: int = 0  # vector collector: updates between deterministic evaluations (0: none)
     eval_episodes: int = 1000  # episodes per periodic evaluation (and per final evaluation)
     final_eval: bool = True  # evaluate final.pt deterministically at the end into RUN/eval.json (as uav-snn-eval)
+    video: int = 8  # after the final evaluation: RUN/flights.gif of this many of its flights (0: none)
     progress: bool = True  # show a progress bar
     report: bool = True  # write the report when training ends
 
@@ -139,6 +140,7 @@ def validate(cfg) -> None:
     _check(t.max_frames >= 0, "train.max_frames", t.max_frames, ">= 0")
     _check(t.eval_every >= 0, "train.eval_every", t.eval_every, ">= 0")
     _check(t.eval_episodes >= 1, "train.eval_episodes", t.eval_episodes, ">= 1")
+    _check(t.video >= 0, "train.video", t.video, ">= 0 (0: no animation)")
     _choice(r.kernel, "runtime.kernel", KERNELS)
     _choice(r.inference, "runtime.inference", INFERENCE_MODES)
     _check(r.threads >= 0, "runtime.threads", r.threads, ">= 0 (0: torch's default)")

@@ -271,9 +271,16 @@ class Trainer:
         ``train.eval_episodes`` episodes, PD and random baselines beside it)."""
         from uav_snn_rl.evaluation.run import evaluate_run
 
+        t = self.cfg.train
         self.final_results = evaluate_run(self.run_dir, checkpoint=str(self.run_dir / "checkpoints" / "final.pt"),
-                                          episodes=self.cfg.train.eval_episodes,
-                                          window_size=self.cfg.env.window_size)
+                                          episodes=t.eval_episodes, window_size=self.cfg.env.window_size,
+                                          trajectories=max(20, t.video))
+        if t.video:
+            from uav_snn_rl.envs.render import write_flights_animation
+
+            self.final_results["videos"] = [str(p) for p in write_flights_animation(
+                self.final_results["trajectories"][:t.video], self.parts.env.base_env.params,
+                self.cfg.env.window_size, self.run_dir / "flights.gif")]
         return self.final_results
 
     def update(self, batch) -> dict:

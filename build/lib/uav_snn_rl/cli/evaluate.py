@@ -1,0 +1,135 @@
+"""``uav-snn-eval``: evaluate a checkpoint (or a baseline) and write ``eval.json`` into the run dir.
+
+    uav-snn-eval checkpoint=outputs/paper/.../checkpoints/final.pt episodes=1000
+    uav-snn-eval policy=pd episodes=1000 hydra.run.dir=runs/pd
+    uav-snn-eval checkpoint=PATH deterministic=false        # the stochastic policy
+    uav-snn-eval checkpoint=PATH video=8                    # also flights.gif (and .mp4 with ffmpeg) of 8 flights
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import hydra
+from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
+
+
+@dataclass
+class EvalConfig:
+    checkpoint: Optional[str] = None  # a training checkpoint (needed for policy=learned)
+    policy: str = "learned"  # learned | pd | random
+    episodes: int = 1000  # episodes, all run at once in one batched env
+    window_size: float = 20.0  # opening size of the evaluated task
+    deterministic: bool = True  # learned policy: the mean action (true) or a sample (false)
+    baselines: bool = True  # also evaluate pd and random beside the learned policy
+    seed: int = 0  # seeds the evaluation env (start states) and the random baseline
+    trajectories: int = 20  # trajectories kept for the 3-D plot
+    video: int = 0  # > 0: write RUN/flights.gif (and flights.mp4 when ffmpeg is present) of this many flights
+    threads: int = 0  # torch threads (0: torch's default)
+    progress: bool = True  # show a progress bar with the success rate so far
+
+
+ConfigStore.instance().store(name="eval_schema", node=EvalConfig)
+
+
+def print_table(results: dict) -> None:
+    rows = [results] + list(results.get("baselines", {}).values())
+    print(f"\n{'policy':<10}{'success':>9}{'95% CI':>17}{'reward':>9}{'windows':>9}{'steps':>8}{'steps(succ)':>12}")
+    for r in rows:
+        lo, hi = r["success_ci95"]
+        ss = r["mean_steps_success"]
+        print(f"{r['policy']:<10}{100 * r['success_rate']:>8.1f}%{f'[{100 * lo:.1f}, {100 * hi:.1f}]':>17}"
+              f"{r['mean_reward']:>9.1f}{r['mean_windows_passed']:>9.2f}{r['mean_steps']:>8.1f}"
+              f"{(f'{ss:.1f}' if ss is not None else '-'):>12}")
+    for r in rows:
+        print(f"  {r['policy']:<8} events: " + ", ".join(f"{k} {v}" for k, v in r["events"].items()))
+    print(f"  time-optimal flight: {results['time_optimal_steps']} steps at full thrust, "
+          f"{results['time_optimal_steps_paper_mean']} with the paper's doubly squashed mean")
+    if "spikes" in results:
+        print("\nspikes per decision / firing rate per step / temporal sparsity / silent neurons "
+              f"({results['spikes']['time_base']})")
+        for name, s in results["spikes"].items():
+            if isinstance(s, dict):
+                print(f"  {name}: {s['spikes_per_decision']:.1f} / {s['firing_rate_per_step']:.3f} / "
+                      f"{s['temporal_sparsity']:.2f} / {s['silent_fraction']:.2f}")
+    if "energy" in results:
+        e = results["energy"]
+        snn = f"SNN {e['snn_pj_per_decision']:.0f} pJ vs " if "snn_pj_per_decision" in e else ""
+        print(f"\nenergy per decision (estimate): {snn}ANN {e['ann_pj_per_decision']:.0f} pJ\n  {e['formula']}")
+
+
+def run_eval(cfg, run_dir: str) -> dict:
+    from uav_snn_rl.evaluation.run import evaluate_run
+    from uav_snn_rl.runtime import apply_runtime
+
+    if cfg.video < 0:
+        raise ValueError(f"video={cfg.video!r} is invalid: must be >= 0 (flights in the animation)")
+    apply_runtime(cfg.threads)  # and the allocator tuning: the batched evaluation's large activations
+    bar = _EvalBar(cfg.episodes) if cfg.progress else None
+    try:
+        results = evaluate_run(run_dir, policy=cfg.policy, checkpoint=cfg.checkpoint, episodes=cfg.episodes,
+                               window_size=cfg.window_size, deterministic=cfg.deterministic,
+                               baselines=cfg.baselines, seed=cfg.seed, trajectories=max(cfg.trajectories, cfg.video),
+                               progress=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    print_table(results)
+    print(f"\nwrote {results['path']}")
+    if cfg.video:
+        write_video(results, run_dir, cfg.video)
+    return results
+
+
+def write_video(results: dict, run_dir: str, flights: int) -> None:
+    """Animate the first ``flights`` evaluated flights into RUN/flights.gif (and .mp4 with ffmpeg)."""
+    from uav_snn_rl.envs import task_params
+    from uav_snn_rl.envs.render import ffmpeg_missing_message, write_flights_animation
+    from uav_snn_rl.policy import load_actor
+
+    params = load_actor(results["checkpoint"])[1] if results.get("checkpoint") else task_params({})
+    paths = write_flights_animation(results["trajectories"][:flights], params, results["window_size"],
+                                    Path(run_dir) / "flights.gif")
+    for path in paths:
+        print(f"wrote {path}")
+    if not any(str(p).endswith(".mp4") for p in paths):
+        print(ffmpeg_missing_message())
+
+
+class _EvalBar:
+    """A progress bar over the episodes that have ended, with the success rate among them."""
+
+    def __init__(self, episodes: int):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=episodes, desc="eval", unit="episode", dynamic_ncols=True)
+
+    def __call__(self, step: int, ended: int, successes: int) -> None:
+        self.bar.update(ended - self.bar.n)
+        self.bar.set_postfix(step=step, success=f"{successes / max(ended, 1):.0%}")
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+@hydra.main(version_base="1.3", config_path="pkg://uav_snn_rl.conf", config_name="eval")
+def _main(cfg) -> None:
+    from uav_snn_rl.checkpoint import CheckpointError
+
+    try:
+        run_eval(cfg, HydraConfig.get().runtime.output_dir)
+    except (ValueError, CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+def main() -> None:
+    _main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,74 @@
+"""``uav-snn-train`` / ``python -m uav_snn_rl.cli.train``: Hydra entry point of the trainer.
+
+Examples::
+
+    uav-snn-train                                   # the paper protocol (3000 episodes, seed 7)
+    uav-snn-train experiment=fast                   # the fast preset (what `make train` runs)
+    uav-snn-train seed=3 train.episodes=50 logger=csv hydra.run.dir=runs/try
+    uav-snn-train hydra.run.dir=runs/try resume=true   # continue a killed run
+"""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from uav_snn_rl.training.config import ConfigError, validate  # importing it registers the schema
+
+
+def run(cfg: DictConfig, run_dir: str) -> dict:
+    from uav_snn_rl.cli.evaluate import print_table
+    from uav_snn_rl.training.trainer import Trainer
+
+    validate(cfg)
+    trainer = Trainer(cfg, run_dir)
+    summary = trainer.run()
+    if trainer.final_results is not None:
+        print_table(trainer.final_results)
+    print_summary(summary, run_dir)
+    return summary
+
+
+def print_summary(s: dict, run_dir: str) -> None:
+    print(f"\nTraining summary ({run_dir})")
+    print(f"  episodes            : {s['episodes']}")
+    if s.get("episodes"):
+        print(f"  full successes      : {s['successes']}  ({100 * s['success_rate']:.2f}%)")
+        print(f"  mean reward         : {s['mean_reward']:.2f}")
+        print(f"  mean windows passed : {s['mean_windows_passed']:.2f}")
+        print(f"  mean episode length : {s['mean_steps']:.2f} steps")
+    print(f"  wall time           : {s['wall_time_s']:.1f} s")
+    for b in s.get("blocks", []):
+        print(f"  episodes {b['first']:>4}-{b['last']:<4} (n={b['n']:>4}): success {b['success_pct']:5.1f}%  "
+              f"reward {b['mean_reward']:7.2f}  windows {b['mean_windows']:.2f}  steps {b['mean_steps']:.2f}")
+    if "eval_success_rate" in s:
+        print(f"  final policy        : {100 * s['eval_success_rate']:.1f}% deterministic success "
+              f"(eval.json)")
+    print(f"  checkpoint          : {run_dir}/checkpoints/final.pt")
+    if s.get("report"):
+        print(f"  report              : {s['report']}")
+
+
+@hydra.main(version_base="1.3", config_path="pkg://uav_snn_rl.conf", config_name="config")
+def _main(cfg: DictConfig) -> None:
+    from uav_snn_rl.checkpoint import CheckpointError
+
+    try:
+        run(cfg, HydraConfig.get().runtime.output_dir)
+    except (ConfigError, CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt as exc:
+        print(f"interrupted: {exc}", file=sys.stderr)
+        sys.exit(130)
+
+
+def main() -> None:
+    _main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,2 @@
+# One complete episode per update with the current policy (the paper protocol; one env)
+kind: episode

@@ -1,0 +1,25 @@
+# uav-snn-rl training config. Compose with Hydra overrides, e.g.
+#   uav-snn-train seed=3 train.episodes=50 model=ann logger=csv
+defaults:
+  - base_config
+  - env: default
+  - curriculum: paper
+  - model: snn
+  - algorithm: ppo
+  - collector: episode
+  - logger: wandb
+  - runtime: default
+  - experiment: paper
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/${experiment_name}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.override_dirname}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [hydra.run.dir, hydra.sweep.dir, logger, train.progress]

@@ -1,0 +1,2 @@
+# No curriculum: every episode uses env.window_size
+enabled: false

@@ -1,0 +1,3 @@
+# W&B in offline mode: files under the run dir, never the network
+name: wandb
+mode: offline

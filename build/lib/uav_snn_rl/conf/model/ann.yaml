@@ -1,0 +1,2 @@
+# ANN baseline: the same layers, init and heads with ReLU activations
+name: ann

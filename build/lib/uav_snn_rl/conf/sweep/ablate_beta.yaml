@@ -1,0 +1,26 @@
+# @package _global_
+# Ablation of the LIF leak beta (model.beta; the paper uses 0.9), on the paper protocol for seeds 0-4
+# (15 jobs).
+#   make sweep SWEEP=ablate_beta          # = uav-snn-train -m +sweep=ablate_beta
+#   uav-snn-aggregate multirun/ablate_beta/<date>   # table and curves over seeds
+defaults:
+  - override /hydra/launcher: local  # joblib, 2 jobs at a time; hydra/launcher=slurm for a cluster
+
+logger:
+  group: ablate_beta  # W&B group = the sweep's name
+train:
+  progress: false  # no progress bars from parallel jobs: one line per tenth of the run instead
+runtime:
+  threads: 1  # one torch thread per job: jobs run side by side (runtime.threads=0: torch's default)
+
+hydra:
+  sweep:
+    dir: multirun/ablate_beta/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    config:
+      override_dirname:
+        exclude_keys: [hydra.run.dir, hydra.sweep.dir, logger, train.progress, sweep, resume]  # subdir: the swept keys
+  sweeper:
+    params:
+      seed: 0,1,2,3,4
+      model.beta: 0.8,0.9,0.95

@@ -1,0 +1,26 @@
+# @package _global_
+# Ablation of the curriculum: the paper's 60 -> 20 opening over 800 episodes vs the final 20 from
+# the first episode (curriculum=none), on the paper protocol for seeds 0-4 (10 jobs).
+#   make sweep SWEEP=ablate_curriculum          # = uav-snn-train -m +sweep=ablate_curriculum
+#   uav-snn-aggregate multirun/ablate_curriculum/<date>   # table and curves over seeds
+defaults:
+  - override /hydra/launcher: local  # joblib, 2 jobs at a time; hydra/launcher=slurm for a cluster
+
+logger:
+  group: ablate_curriculum  # W&B group = the sweep's name
+train:
+  progress: false  # no progress bars from parallel jobs: one line per tenth of the run instead
+runtime:
+  threads: 1  # one torch thread per job: jobs run side by side (runtime.threads=0: torch's default)
+
+hydra:
+  sweep:
+    dir: multirun/ablate_curriculum/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    config:
+      override_dirname:
+        exclude_keys: [hydra.run.dir, hydra.sweep.dir, logger, train.progress, sweep, resume]  # subdir: the swept keys
+  sweeper:
+    params:
+      seed: 0,1,2,3,4
+      curriculum: paper,none

@@ -1,0 +1,52 @@
+"""The window-flight task: tensor dynamics, the TorchRL env and its transforms, the gymnasium adapter."""
+
+from __future__ import annotations
+
+import torch
+from torchrl.envs import Compose, TransformedEnv
+
+from uav_snn_rl.envs import dynamics
+from uav_snn_rl.envs.curriculum import WindowCurriculum
+from uav_snn_rl.envs.dynamics import EVENT_NAMES, TaskParams
+from uav_snn_rl.envs.torchrl_env import UAVWindowEnv
+from uav_snn_rl.envs.transforms import TanhActionScaling, TaskObservationNorm
+
+__all__ = [
+    "EVENT_NAMES",
+    "TaskParams",
+    "TanhActionScaling",
+    "TaskObservationNorm",
+    "UAVWindowEnv",
+    "WindowCurriculum",
+    "dynamics",
+    "make_env",
+    "task_params",
+]
+
+
+def task_params(env_cfg) -> TaskParams:
+    """The :class:`TaskParams` of an env config (a mapping, a dataclass or an OmegaConf node); keys that are
+    not task parameters (``window_size``, ``device``) are left out."""
+    if not isinstance(env_cfg, dict):
+        from omegaconf import OmegaConf
+
+        env_cfg = OmegaConf.to_container(OmegaConf.structured(env_cfg), resolve=True)
+    fields = TaskParams.__dataclass_fields__
+    return TaskParams(**{k: v for k, v in env_cfg.items() if k in fields})
+
+
+def make_env(
+    num_envs: int = 1,
+    window_size: float = 20.0,
+    seed: int | None = 0,
+    device: torch.device | str = "cpu",
+    **overrides,
+) -> TransformedEnv:
+    """The agent's view of the task: ``"observation"`` is the normalised 6-D observation and ``"action"``
+    the raw (unbounded) action ``u``; the env receives ``action_bound * tanh(u)``.
+    ``**overrides`` are :class:`TaskParams` fields (``dt``, ``v_max``, ``max_steps``, reward coefficients...) or
+    :class:`UAVWindowEnv` options; ``compile_transition=True`` also compiles the observation normalisation.
+    """
+    base = UAVWindowEnv(num_envs=num_envs, device=device, window_size=window_size, seed=seed, **overrides)
+    norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))
+    return TransformedEnv(base, Compose(norm, TanhActionScaling(base.params.action_bound)))

@@ -1,0 +1,92 @@
+"""Transforms between the raw task and what the agent sees: state normalisation and tanh action scaling."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
+from torchrl.envs.transforms import Transform
+
+from uav_snn_rl.envs import dynamics as D
+
+
+class TaskObservationNorm(Transform):
+    """Writes the spec's task-relative 6-D observation from the raw ``state`` and the ``target_x`` plane.
+
+    ``[(xt - x)/box, (y - cy)/box, (z - cz)/box, vx/v_max, vy/v_max, vz/v_max]``, clipped to [-5, 5], NaN/inf -> 0.
+    The raw keys are kept, so reward, events and plots still see the physical state.
+    ``compile=True`` runs the formula as one ``torch.compile``d kernel (for large batches; a one-time compile).
+    """
+
+    def __init__(self, params: D.TaskParams | None = None, in_keys=("state", "target_x"), out_key="observation",
+                 compile: bool = False):
+        super().__init__(in_keys=list(in_keys), out_keys=[out_key])
+        self.params = params or D.TaskParams()
+        self._normalize = torch.compile(D.observation_from_raw, dynamic=False) if compile else D.observation_from_raw
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        state_key, plane_key = self.in_keys
+        raw = next_tensordict.get(state_key)
+        plane = next_tensordict.get(plane_key).squeeze(-1)
+        next_tensordict.set(self.out_keys[0], self._normalize(raw, plane, self.params))
+        return next_tensordict
+
+    forward = _call
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        state_spec = observation_spec[self.in_keys[0]]
+        observation_spec[self.out_keys[0]] = Bounded(
+            -5.0, 5.0, shape=state_spec.shape, dtype=state_spec.dtype, device=state_spec.device
+        )
+        return observation_spec
+
+
+class TanhActionScaling(Transform):
+    """The policy acts in an unbounded space; the env receives ``bound * tanh(u)``.
+
+    On the inverse path (policy -> env) the raw action ``u`` is squashed; the tensordict the policy wrote
+    keeps ``u``, so a log-probability stored with it stays that of ``u`` (never recovered by ``atanh``).
+    The forward path (env action -> raw, e.g. for a replay buffer of env-scale actions) is ``atanh``.
+    """
+
+    invertible = True
+
+    def __init__(self, bound: float = 0.7, in_keys_inv=("action",)):
+        if not bound > 0:
+            raise ValueError(f"bound must be > 0, got {bound!r}")
+        super().__init__(in_keys=list(in_keys_inv), out_keys=list(in_keys_inv),
+                         in_keys_inv=list(in_keys_inv), out_keys_inv=list(in_keys_inv))
+        self.bound = float(bound)
+
+    def squash(self, action: torch.Tensor) -> torch.Tensor:
+        """Raw action -> env action, ``bound * tanh(u)`` (the inverse path; lean loops call it directly)."""
+        return self.bound * torch.tanh(action)
+
+    def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
+        return self.squash(action)
+
+    def _apply_transform(self, action: torch.Tensor) -> torch.Tensor:
+        eps = torch.finfo(action.dtype).eps
+        return torch.atanh((action / self.bound).clamp(-1 + eps, 1 - eps))
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        # env outputs carry no action: nothing to map on the step path
+        return next_tensordict
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """env-scale action -> raw action, for replay buffers or module chains."""
+        for in_key, out_key in zip(self.in_keys, self.out_keys):
+            if in_key in tensordict.keys(True):
+                tensordict.set(out_key, self._apply_transform(tensordict.get(in_key)))
+        return tensordict
+
+    def transform_action_spec(self, action_spec: TensorSpec) -> TensorSpec:
+        if isinstance(action_spec, Composite):
+            action_spec = action_spec.clone()
+            for key in self.in_keys_inv:
+                action_spec[key] = self.transform_action_spec(action_spec[key])
+            return action_spec
+        return Unbounded(shape=action_spec.shape, dtype=action_spec.dtype, device=action_spec.device)

@@ -1,0 +1,145 @@
+"""Evaluate a policy on many episodes at once in one batched env; task, spike and energy metrics.
+
+Each row of the batched env flies one episode; rows that have ended are ignored until the last one ends.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+
+import torch
+from tensordict.nn import InteractionType, set_interaction_type
+from torchrl.envs.utils import step_mdp
+
+from uav_snn_rl.envs import make_env
+from uav_snn_rl.envs.dynamics import ENDING_EVENTS, EVENT_NAMES, TaskParams
+from uav_snn_rl.evaluation.baselines import PDController, RandomController, time_optimal_steps
+from uav_snn_rl.evaluation.spikes import SpikeRecorder, energy_per_decision
+from uav_snn_rl.models import SpikingBody, network_body
+from uav_snn_rl.models.factory import TRAINS_KEY, with_spike_trains
+from uav_snn_rl.reporting.stats import wilson_interval
+
+POLICIES = ("learned", "pd", "random")
+_OUTCOMES = {"reward": "episode_reward", "steps": "step_count", "windows": "passed_windows", "success": "success"}
+
+
+def evaluate(policy: str, params: TaskParams, episodes: int = 1000, window_size: float = 20.0, seed: int = 0,
+             actor=None, deterministic: bool = True, trajectories: int = 20,
+             progress: Callable[[int, int, int], None] | None = None) -> dict:
+    """Run ``episodes`` episodes of ``policy`` ("learned" needs ``actor``) and return the metrics dict.
+
+    ``progress(step, episodes ended, successes so far)`` is called after every env step, if given.
+    """
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes!r}")
+    env = make_env(num_envs=episodes, window_size=window_size, seed=seed, params=params)
+    body = network_body(actor) if policy == "learned" and actor is not None else None
+    act = _learned(actor, deterministic) if policy == "learned" else _baseline(policy, params, seed)
+    recorder = SpikeRecorder(body.num_hidden_neurons, body.num_steps) if isinstance(body, SpikingBody) else None
+    outcome, paths = _fly(env, act, params, episodes, min(trajectories, episodes), recorder, progress)
+    out = _metrics(policy, deterministic, params, episodes, window_size, seed, outcome)
+    succ = outcome["success"].bool()
+    out["trajectories"] = [{"xyz": p, "success": bool(succ[i]), "event": EVENT_NAMES[int(outcome["event"][i])]}
+                           for i, p in enumerate(paths)]
+    if body is not None:
+        out.update(_spike_metrics(body, recorder, out["mean_steps"]))
+    return out
+
+
+def _learned(actor, deterministic: bool):
+    if actor is None:
+        raise ValueError("policy=learned needs an actor (a checkpoint)")
+    kind = InteractionType.DETERMINISTIC if deterministic else InteractionType.RANDOM
+    if isinstance(network_body(actor), SpikingBody):
+        actor = with_spike_trains(actor)  # the same weights; also writes the hidden spike trains
+
+    def act(td):
+        with set_interaction_type(kind):
+            return actor(td)
+
+    return act
+
+
+def _baseline(policy: str, params: TaskParams, seed: int):
+    controller = PDController(params) if policy == "pd" else RandomController(params, seed)
+
+    def act(td):
+        # baselines give env-scale accelerations; the env transform expects raw u with a = b*tanh(u)
+        a = controller(td["state"]) / params.action_bound
+        td["action"] = torch.atanh(a.clamp(-1 + 1e-6, 1 - 1e-6))
+        return td
+
+    return act
+
+
+@torch.no_grad()
+def _fly(env, act, params: TaskParams, episodes: int, n_traj: int, recorder, progress):
+    """Every row flies one episode to its end; returns (per-episode outcomes, the first rows' xyz paths)."""
+    active = torch.ones(episodes, dtype=torch.bool)
+    outcome = {k: torch.zeros(episodes) for k in _OUTCOMES}
+    outcome["event"] = torch.zeros(episodes, dtype=torch.long)
+    td = env.reset()
+    paths = [[p] for p in td["state"][:n_traj, :3].tolist()]
+    for step in range(params.max_steps):
+        td = act(td)
+        if recorder is not None:
+            layers = td.get(TRAINS_KEY)
+            recorder.add([layers.get(f"layer{i + 1}").movedim(-2, 0) for i in range(len(recorder.neurons))], active)
+        td = env.step(td)
+        nxt = td["next"]
+        done = nxt["done"].squeeze(-1)
+        for i in range(n_traj):
+            if active[i]:
+                paths[i].append(nxt["state"][i, :3].tolist())
+        ended = done & active
+        if bool(ended.any()):
+            for name, key in _OUTCOMES.items():
+                outcome[name][ended] = nxt[key].squeeze(-1)[ended].float()
+            outcome["event"][ended] = nxt["event"].squeeze(-1)[ended]
+        active &= ~done
+        if progress is not None:
+            progress(step + 1, int((~active).sum()), int(outcome["success"].sum()))
+        if not bool(active.any()):
+            break
+        td = step_mdp(td)
+    return outcome, paths
+
+
+def _metrics(policy, deterministic, params: TaskParams, episodes, window_size, seed, outcome) -> dict:
+    succ = outcome["success"].bool()
+    n_succ = int(succ.sum())
+    counts = Counter(EVENT_NAMES[int(e)] for e in outcome["event"])
+    steps = outcome["steps"]
+    paper_mean = params.action_bound * float(torch.tanh(torch.tensor(params.action_bound)))
+    return {
+        "policy": policy,
+        "deterministic": bool(deterministic) if policy == "learned" else None,
+        "episodes": episodes,
+        "window_size": window_size,
+        "seed": seed,
+        "success_rate": n_succ / episodes,
+        "success_ci95": list(wilson_interval(n_succ, episodes)),
+        "mean_reward": float(outcome["reward"].mean()),
+        "mean_steps": float(steps.mean()),
+        "mean_steps_success": float(steps[succ].mean()) if n_succ else None,
+        "min_steps_success": int(steps[succ].min()) if n_succ else None,
+        "mean_windows_passed": float(outcome["windows"].mean()),
+        "events": {name: counts.get(name, 0) for name in ENDING_EVENTS},
+        "time_optimal_steps": time_optimal_steps(params),
+        "time_optimal_steps_paper_mean": time_optimal_steps(params, paper_mean),
+    }
+
+
+def _spike_metrics(body, recorder, mean_steps: float) -> dict:
+    hidden = list(body.num_hidden_neurons)
+    out, spikes = {}, None
+    if recorder is not None:
+        out["spikes"] = recorder.summary()
+        spikes = [out["spikes"][f"layer{i + 1}"]["spikes_per_decision"] for i in range(len(hidden))]
+        for i in range(len(hidden)):
+            out["spikes"][f"layer{i + 1}"]["spikes_per_episode"] = spikes[i] * mean_steps
+    out["energy"] = energy_per_decision(spikes, 6, hidden, sum(body.head_sizes))
+    return out

@@ -1,0 +1,148 @@
+"""Build the actor (``ProbabilisticActor``) and critic (``ValueOperator``) from a model config.
+
+:func:`make_agent` returns both with their parts by name (:class:`Agent`); :func:`policy_head` and
+:func:`network_body` find a part of any actor or critic built here by its type, never by its position.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from tensordict.nn import InteractionType, TensorDictModule
+from torch import nn
+from torchrl.data import Unbounded
+from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
+
+from uav_snn_rl.models.config import INFERENCE_MODES, KERNELS, model_config
+from uav_snn_rl.models.spiking import AnnBody, GaussianPolicyHead, SpikingBody, ValueHead
+
+# the actor's distribution over the raw action u (the env's transform squashes it): ProbabilisticActor builds it
+# from (loc, scale), and the paper collector's lean loop samples the same class the same way
+ACTION_DISTRIBUTION = (IndependentNormal, {"tanh_loc": False})
+SPIKES_KEY = "actor_spikes"  # per-layer spike counts of each decision, [..., L]
+TRAINS_KEY = "spike_trains"  # with_spike_trains: the hidden layers' trains, ("spike_trains", "layerL") [..., T, N]
+
+
+def make_body(cfg: Any, head_sizes, in_features: int = 6, kernel: str = KERNELS[0],
+              inference: str = INFERENCE_MODES[0]):
+    """A spiking (``name: snn``) or ANN body of the paper's shape; ``cfg``: see :func:`model_config` (None: the
+    defaults). ``kernel`` and ``inference`` are the runtime group's: how an SNN computes, not what."""
+    m = model_config(cfg)
+    common = dict(in_features=in_features, hidden=tuple(m.hidden), head_sizes=head_sizes, init_std=m.init_std,
+                  init_bias=m.init_bias)
+    if m.name == "ann":
+        return AnnBody(**common)
+    return SpikingBody(**common, num_steps=m.num_steps, beta=m.beta, threshold=m.threshold,
+                       surrogate_slope=m.surrogate_slope, backend=m.backend, kernel=kernel, inference=inference,
+                       head_reset=m.head_reset)
+
+
+def make_actor(cfg: Any = None, action_dim: int = 3, action_bound: float = 0.7, in_features: int = 6,
+               obs_key: str = "observation", **runtime) -> ProbabilisticActor:
+    """Gaussian policy over the raw action u ~ Normal(loc, scale); the sampled u's log-prob is stored as
+    ``"action_log_prob"``. A spiking actor also writes its per-layer spike counts to ``"actor_spikes"``.
+    ``**runtime``: ``kernel``, ``inference`` (see :func:`make_body`)."""
+    m = model_config(cfg)
+    body = make_body(m, (action_dim, action_dim), in_features, **runtime)
+    head = GaussianPolicyHead(body, action_dim, action_bound, squash_mean=m.squash_mean, min_std=m.min_std,
+                              max_std=m.max_std)
+    spiking = isinstance(body, SpikingBody)
+    out_keys = ["loc", "scale", SPIKES_KEY] if spiking else ["loc", "scale"]
+    module = TensorDictModule(_DropSpikes(head) if not spiking else head, in_keys=[obs_key], out_keys=out_keys)
+    return _probabilistic(module, action_dim)
+
+
+def with_spike_trains(actor: ProbabilisticActor) -> ProbabilisticActor:
+    """The same spiking actor (shared weights) that also writes each hidden layer's spike trains, as
+    ``("spike_trains", "layer1")`` ... entries of shape ``[..., T, N_l]`` (for spike statistics)."""
+    head = policy_head(actor)
+    if not isinstance(head.body, SpikingBody):
+        raise ValueError("with_spike_trains needs a spiking actor")
+    layers = [(TRAINS_KEY, f"layer{i + 1}") for i in range(len(head.body.hidden))]
+    module = TensorDictModule(_WithTrains(head), in_keys=list(actor.in_keys),
+                              out_keys=["loc", "scale", SPIKES_KEY, *layers])
+    return _probabilistic(module, head.action_dim)
+
+
+def _probabilistic(module: TensorDictModule, action_dim: int) -> ProbabilisticActor:
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        spec=Unbounded(shape=(action_dim,)),
+        distribution_class=ACTION_DISTRIBUTION[0],
+        distribution_kwargs=dict(ACTION_DISTRIBUTION[1]),
+        return_log_prob=True,
+        default_interaction_type=InteractionType.RANDOM,
+    )
+
+
+def make_critic(cfg: Any = None, in_features: int = 6, obs_key: str = "observation", **runtime) -> ValueOperator:
+    """State-value critic writing ``"state_value"`` (the value head's final membrane for the SNN)."""
+    return ValueOperator(ValueHead(make_body(cfg, (1,), in_features, **runtime)), in_keys=[obs_key])
+
+
+@dataclass
+class Agent:
+    """The actor-critic of one config, with its parts by name."""
+
+    actor: ProbabilisticActor  # writes loc, scale, action, action_log_prob (and actor_spikes for an SNN)
+    critic: ValueOperator  # writes state_value
+    head: GaussianPolicyHead  # the actor's network: observation -> (loc, scale, spike counts)
+    actor_body: nn.Module  # SpikingBody or AnnBody
+    critic_body: nn.Module
+
+
+def make_agent(cfg: Any = None, action_bound: float = 0.7, action_dim: int = 3, in_features: int = 6,
+               **runtime) -> Agent:
+    """The actor and the critic of ``cfg`` (a model config; None: the paper's defaults); ``**runtime``:
+    ``kernel``, ``inference`` (see :func:`make_body`)."""
+    actor = make_actor(cfg, action_dim, action_bound, in_features, **runtime)
+    critic = make_critic(cfg, in_features, **runtime)
+    head = policy_head(actor)
+    return Agent(actor, critic, head, head.body, network_body(critic))
+
+
+def policy_head(actor: nn.Module) -> GaussianPolicyHead:
+    """The :class:`GaussianPolicyHead` inside an actor (found by type; ValueError if there is none)."""
+    return _find(actor, GaussianPolicyHead, "a GaussianPolicyHead (an actor from make_actor)")
+
+
+def network_body(module: nn.Module) -> nn.Module:
+    """The spiking or ANN body inside an actor, a critic or a head (found by type)."""
+    return _find(module, (SpikingBody, AnnBody), "a SpikingBody or AnnBody")
+
+
+def _find(module: nn.Module, kind, what: str):
+    for m in module.modules():
+        if isinstance(m, kind):
+            return m
+    raise ValueError(f"{type(module).__name__} holds no {what}")
+
+
+class _DropSpikes(GaussianPolicyHead.__base__):  # nn.Module
+    """Adapter for bodies without spikes: returns (loc, scale) only."""
+
+    def __init__(self, head):
+        super().__init__()
+        self.head = head
+
+    @property
+    def body(self):
+        return self.head.body
+
+    def forward(self, obs):
+        loc, scale, _ = self.head(obs)
+        return loc, scale
+
+
+class _WithTrains(nn.Module):
+    """A policy head that also returns its hidden spike trains, batch first (``[..., T, N]``)."""
+
+    def __init__(self, head: GaussianPolicyHead):
+        super().__init__()
+        self.head = head
+
+    def forward(self, obs):
+        loc, scale, spikes, trains = self.head(obs, return_trains=True)
+        return (loc, scale, spikes, *(t.movedim(0, -2) for t in trains))

@@ -1,0 +1,315 @@
+/* Fused leaky integrate-and-fire time loops (float32, CPU), the same arithmetic as snntorch.Leaky.
+ *
+ * Layout: a layer's T steps of M = batch*neurons values are [T, M] row-major. Per value and step:
+ *     u = beta * u + I_t;   u = u - r * thr;   s = (u - thr > 0)      (r = previous step's spike)
+ * in exactly this order (compiled with -ffp-contract=off, so no fused multiply-add changes the rounding).
+ * The backward passes implement snnTorch's fast-sigmoid surrogate 1 / (slope*|u - thr| + 1)^2 with the
+ * reset detached, as snnTorch does.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
+/* Values are independent, so the kernels walk M in chunks that stay in L1 for all T steps (membrane, reset and
+ * counts live in a small local array instead of being streamed through memory every step) and split the chunks
+ * over threads. Each value sees the same operations in the same order as in a plain step-by-step loop. */
+#define CHUNK 4096  /* floats: membrane, reset and count of a chunk take 48 KB; 512 or 16384 measured slower */
+
+static inline int64_t min64(int64_t a, int64_t b) { return a < b ? a : b; }
+
+/* Hidden layer forward. cur: [T, M], or [M] when constant (the same current every step).
+ * spk_out: [T, M] spikes (0/1). mem_out: [T, M] membranes after each step (for the backward), or NULL.
+ * cnt_out: [M] spike count per value summed over steps, or NULL. */
+void lif_forward(const float *restrict cur, int constant, int64_t T, int64_t M, float beta, float thr,
+                 float *restrict spk_out, float *restrict mem_out, float *restrict cnt_out, int nthreads) {
+#pragma omp parallel for num_threads(nthreads) schedule(static)
+    for (int64_t c0 = 0; c0 < M; c0 += CHUNK) {
+        const int64_t n = min64(CHUNK, M - c0);
+        float u[CHUNK], r[CHUNK], cnt[CHUNK];
+        for (int64_t k = 0; k < n; ++k) u[k] = r[k] = cnt[k] = 0.0f;
+        for (int64_t t = 0; t < T; ++t) {
+            const float *restrict I = (constant ? cur : cur + t * M) + c0;
+            float *restrict s = spk_out + t * M + c0;
+            for (int64_t k = 0; k < n; ++k) {
+                float v = beta * u[k] + I[k];
+                v = v - r[k] * thr;
+                float fire = (v - thr > 0.0f) ? 1.0f : 0.0f;
+                u[k] = v;
+                r[k] = fire;
+                s[k] = fire;
+                cnt[k] += fire;
+            }
+            if (mem_out) memcpy(mem_out + t * M + c0, u, (size_t)n * sizeof(float));
+        }
+        if (cnt_out) memcpy(cnt_out + c0, cnt, (size_t)n * sizeof(float));
+    }
+}
+
+/* One step of the surrogate backward: the gradient reaching the membrane at this step, from the spike's
+ * gradient g, the membrane v, and the next step's value gu (snnTorch's fast sigmoid, reset detached). */
+static inline float surrogate_step(float g, float v, float gu, float beta, float thr, float slope) {
+    float d = slope * fabsf(v - thr) + 1.0f;
+    return g / (d * d) + beta * gu;
+}
+
+/* Hidden layer backward. g_spk, mem: [T, M]. g_cur: [T, M], or [M] (summed over steps) when constant. */
+void lif_backward(const float *restrict g_spk, const float *restrict mem, int constant, int64_t T, int64_t M,
+                  float beta, float thr, float slope, float *restrict g_cur, int nthreads) {
+#pragma omp parallel for num_threads(nthreads) schedule(static)
+    for (int64_t c0 = 0; c0 < M; c0 += CHUNK) {
+        const int64_t n = min64(CHUNK, M - c0);
+        float gu[CHUNK], acc[CHUNK];
+        for (int64_t k = 0; k < n; ++k) gu[k] = acc[k] = 0.0f;
+        for (int64_t t = T - 1; t >= 0; --t) {
+            const float *restrict g = g_spk + t * M + c0, *restrict v = mem + t * M + c0;
+            float *restrict out = g_cur + t * M + c0;
+            for (int64_t k = 0; k < n; ++k) {
+                float val = surrogate_step(g[k], v[k], gu[k], beta, thr, slope);
+                gu[k] = val;
+                if (constant) acc[k] += val; else out[k] = val;
+            }
+        }
+        if (constant) memcpy(g_cur + c0, acc, (size_t)n * sizeof(float));
+    }
+}
+
+/* Output-head forward: only the final membrane [M] is read; the reset still acts each step (reset = 1), or the
+ * heads are leaky integrators that never reset (reset = 0; r stays 0, and v - 0 * thr is v exactly). */
+void lif_final_forward(const float *restrict cur, int64_t T, int64_t M, float beta, float thr, int reset,
+                       float *restrict mem_final) {
+    float *restrict r = (float *)calloc((size_t)M, sizeof(float));
+    memset(mem_final, 0, (size_t)M * sizeof(float));
+    const float fire_to = reset ? 1.0f : 0.0f;
+    for (int64_t t = 0; t < T; ++t) {
+        const float *restrict I = cur + t * M;
+        for (int64_t m = 0; m < M; ++m) {
+            float v = beta * mem_final[m] + I[m];
+            v = v - r[m] * thr;
+            r[m] = (v - thr > 0.0f) ? fire_to : 0.0f;
+            mem_final[m] = v;
+        }
+    }
+    free(r);
+}
+
+/* Output-head backward: dU_T/dI_t = beta^(T-1-t) (the reset carries no gradient). */
+void lif_final_backward(const float *restrict g_mem, int64_t T, int64_t M, float beta, float *restrict g_cur) {
+    for (int64_t m = 0; m < M; ++m) g_cur[(T - 1) * M + m] = g_mem[m];
+    for (int64_t t = T - 2; t >= 0; --t)
+        for (int64_t m = 0; m < M; ++m) g_cur[t * M + m] = beta * g_cur[(t + 1) * M + m];
+}
+
+/* The indices k < n with x[k] != 0, ascending (the events of a spike vector). With AVX-512, 16 compares give
+ * one bit mask and the set bits are walked; elsewhere a branch-free scalar pass. Integers only: no float
+ * result depends on which path ran. */
+static inline int64_t spike_events(const float *restrict x, int64_t n, int64_t *restrict events) {
+    int64_t count = 0, k = 0;
+#if defined(__AVX512F__)
+    const __m512 zero = _mm512_setzero_ps();
+    for (; k + 16 <= n; k += 16) {
+        unsigned mask = (unsigned)_mm512_cmp_ps_mask(_mm512_loadu_ps(x + k), zero, _CMP_NEQ_UQ);
+        while (mask) {
+            events[count++] = k + __builtin_ctz(mask);
+            mask &= mask - 1;
+        }
+    }
+#endif
+    for (; k < n; ++k) {
+        events[count] = k;
+        count += (x[k] != 0.0f);
+    }
+    return count;
+}
+
+/* One LIF step of n neurons (a vectorisable pass), then the list of those that fired (the events). */
+static inline int64_t lif_step_events(float *restrict u, float *restrict r, const float *restrict cur, int64_t n,
+                                      float beta, float thr, int64_t *restrict events) {
+    for (int64_t k = 0; k < n; ++k) {
+        float v = beta * u[k] + cur[k];
+        v = v - r[k] * thr;
+        u[k] = v;
+        r[k] = (v - thr > 0.0f) ? 1.0f : 0.0f;
+    }
+    return spike_events(r, n, events);
+}
+
+/* Postsynaptic currents: bias plus the weight row (w_t [pre, n_post]) of every presynaptic event, in
+ * ascending presynaptic order. Every synaptic current in this file is this sum, so the layer-by-layer
+ * kernels and the row-by-row inference below give the same bits (a spike is 0 or 1: s*w is w or an exact 0,
+ * and adding 0 changes nothing, so this is also the dense sum of s*w taken in that order). */
+static inline void synaptic_events(float *restrict cur, const float *restrict bias, const float *restrict w_t,
+                                   const int64_t *restrict events, int64_t n_events, int64_t n_post) {
+    for (int64_t j = 0; j < n_post; ++j) cur[j] = bias[j];
+    for (int64_t a = 0; a < n_events; ++a) {
+        const float *restrict w = w_t + events[a] * n_post;
+        for (int64_t j = 0; j < n_post; ++j) cur[j] += w[j];
+    }
+}
+
+/* A linear layer fed by spikes: s [M, K] (each 0 or 1), w_t [K, N] (transposed), bias [N] -> out [M, N].
+ * Only the weight rows of the inputs that spiked are added (with ~10% firing, a tenth of a dense matmul's
+ * work). Rows are independent and each is summed in a fixed order, so the result does not depend on the
+ * number of threads. */
+void spike_linear(const float *restrict s, int64_t M, int64_t K, const float *restrict w_t,
+                  const float *restrict bias, int64_t N, float *restrict out, int nthreads) {
+#pragma omp parallel num_threads(nthreads)
+    {
+    int64_t *restrict events = (int64_t *)malloc((size_t)K * sizeof(int64_t));
+#pragma omp for schedule(static)
+    for (int64_t m = 0; m < M; ++m) {
+        int64_t count = spike_events(s + m * K, K, events);
+        synaptic_events(out + m * N, bias, w_t, events, count, N);
+    }
+    free(events);
+    }
+}
+
+/* Row-by-row inference of a whole spiking body (no gradient): layer-1 current c1 [B, N1] (constant over the
+ * T steps, computed by torch) -> LIF -> synaptic events into N2 -> LIF -> events into H heads -> LIF (firing
+ * and resetting when head_reset, else leaky integrators), read out as the heads' final membranes out [B, H];
+ * counts [B, 2] = spikes of the two hidden layers. One row's whole state stays in cache over its T steps, as
+ * on neuromorphic hardware. Neurons and synapses do the same arithmetic in the same order as lif_forward,
+ * spike_linear and lif_final_forward layer by layer, so the output is bit-equal to that path. */
+void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T,
+                       const float *restrict w2t, const float *restrict b2, const float *restrict wht,
+                       const float *restrict bh, float beta, float thr, int head_reset, float *restrict out,
+                       float *restrict counts, int nthreads) {
+    const float fire_to = head_reset ? 1.0f : 0.0f;
+    /* rows are independent: split them over threads (OpenMP when built with it), scratch per thread */
+#pragma omp parallel num_threads(nthreads)
+    {
+    float *restrict u1 = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict r1 = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict u2 = (float *)malloc((size_t)N2 * sizeof(float));
+    float *restrict r2 = (float *)malloc((size_t)N2 * sizeof(float));
+    float *restrict i2 = (float *)malloc((size_t)N2 * sizeof(float));
+    float *restrict rh = (float *)malloc((size_t)H * sizeof(float));
+    float *restrict ih = (float *)malloc((size_t)H * sizeof(float));
+    int64_t *restrict act1 = (int64_t *)malloc((size_t)N1 * sizeof(int64_t));
+    int64_t *restrict act2 = (int64_t *)malloc((size_t)N2 * sizeof(int64_t));
+#pragma omp for schedule(static)
+    for (int64_t b = 0; b < B; ++b) {
+        const float *restrict c = c1 + b * N1;
+        float *restrict uh = out + b * H;
+        memset(u1, 0, (size_t)N1 * sizeof(float)); memset(r1, 0, (size_t)N1 * sizeof(float));
+        memset(u2, 0, (size_t)N2 * sizeof(float)); memset(r2, 0, (size_t)N2 * sizeof(float));
+        memset(uh, 0, (size_t)H * sizeof(float)); memset(rh, 0, (size_t)H * sizeof(float));
+        float n1 = 0.0f, n2 = 0.0f;
+        for (int64_t t = 0; t < T; ++t) {
+            int64_t na = lif_step_events(u1, r1, c, N1, beta, thr, act1);
+            n1 += (float)na;
+            synaptic_events(i2, b2, w2t, act1, na, N2);
+            int64_t nb = lif_step_events(u2, r2, i2, N2, beta, thr, act2);
+            n2 += (float)nb;
+            synaptic_events(ih, bh, wht, act2, nb, H);
+            for (int64_t h = 0; h < H; ++h) {
+                float v = beta * uh[h] + ih[h];
+                v = v - rh[h] * thr;
+                rh[h] = (v - thr > 0.0f) ? fire_to : 0.0f;
+                uh[h] = v;
+            }
+        }
+        counts[2 * b] = n1;
+        counts[2 * b + 1] = n2;
+    }
+    free(u1); free(r1); free(u2); free(r2); free(i2); free(rh); free(ih); free(act1); free(act2);
+    }
+}
+
+/* The first hidden layer and the synapses it feeds, fused for training: the layer's input current c1 [B, N1]
+ * is constant over the T steps, so its spikes and membranes are recomputed from c1 (cheap) rather than
+ * written to memory ([T, B, N1] each) and read back. Forward: c2 [T, B, N2] = the synaptic currents of layer
+ * 2, cnt [B] = spikes per row over neurons and steps; the same arithmetic as lif_forward then spike_linear
+ * (same bits). */
+void lif_spike_linear_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t T, float beta, float thr,
+                              const float *restrict w2t, const float *restrict b2, int64_t N2,
+                              float *restrict c2, float *restrict cnt, int nthreads) {
+#pragma omp parallel num_threads(nthreads)
+    {
+    float *restrict u = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict r = (float *)malloc((size_t)N1 * sizeof(float));
+    int64_t *restrict events = (int64_t *)malloc((size_t)N1 * sizeof(int64_t));
+#pragma omp for schedule(static)
+    for (int64_t b = 0; b < B; ++b) {
+        memset(u, 0, (size_t)N1 * sizeof(float)); memset(r, 0, (size_t)N1 * sizeof(float));
+        float n = 0.0f;
+        for (int64_t t = 0; t < T; ++t) {
+            int64_t na = lif_step_events(u, r, c1 + b * N1, N1, beta, thr, events);
+            n += (float)na;
+            synaptic_events(c2 + (t * B + b) * N2, b2, w2t, events, na, N2);
+        }
+        cnt[b] = n;
+    }
+    free(u); free(r); free(events);
+    }
+}
+
+/* Row blocks of the weight gradient: up to 16 blocks of at least 32 rows, a split fixed by B alone, so any
+ * thread count gives the same sum (up to 32 rows are one block: no partial sums to clear and add). */
+#define GRAD_BLOCKS 16
+static inline int64_t grad_blocks(int64_t B) { return min64(GRAD_BLOCKS, (B + 31) / 32); }
+
+/* Backward of lif_spike_linear_forward. g_s1 [T, B, N1]: the gradient reaching layer 1's spikes (g_c2 @ W2,
+ * computed by torch); g_c2 [T, B, N2]. Out: g_c1 [B, N1] (the same arithmetic as lif_backward with a
+ * constant input), gw2t [N1, N2] = sum over every spike (t, b, k) of g_c2[t, b, :] into row k, summed per
+ * block of rows in row order, then over the blocks in block order. partials: scratch [GRAD_BLOCKS, N1, N2]. */
+void lif_spike_linear_backward(const float *restrict c1, const float *restrict g_s1, const float *restrict g_c2,
+                               int64_t B, int64_t N1, int64_t N2, int64_t T, float beta, float thr, float slope,
+                               float *restrict g_c1, float *gw2t, float *partials,
+                               int nthreads) {
+    const int64_t nblocks = grad_blocks(B), per = (B + nblocks - 1) / nblocks;
+    if (nblocks == 1) partials = gw2t;  /* one block: its sum is the gradient */
+#pragma omp parallel num_threads(nthreads)
+    {
+    float *restrict mem = (float *)malloc((size_t)(T * N1) * sizeof(float));
+    float *restrict u = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict r = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict gu = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict acc = (float *)malloc((size_t)N1 * sizeof(float));
+    int64_t *restrict events = (int64_t *)malloc((size_t)N1 * sizeof(int64_t));
+#pragma omp for schedule(static)
+    for (int64_t blk = 0; blk < nblocks; ++blk) {
+        float *restrict part = partials + blk * N1 * N2;
+        memset(part, 0, (size_t)(N1 * N2) * sizeof(float));
+        for (int64_t b = blk * per; b < min64(B, (blk + 1) * per); ++b) {
+            const float *restrict c = c1 + b * N1;
+            /* recompute the layer over T steps (the forward's own step), keeping each step's membranes */
+            memset(u, 0, (size_t)N1 * sizeof(float)); memset(r, 0, (size_t)N1 * sizeof(float));
+            for (int64_t t = 0; t < T; ++t) {
+                int64_t count = lif_step_events(u, r, c, N1, beta, thr, events);
+                memcpy(mem + t * N1, u, (size_t)N1 * sizeof(float));
+                /* the weight gradient: every spike adds its step's postsynaptic gradient to its row */
+                const float *restrict g = g_c2 + (t * B + b) * N2;
+                for (int64_t a = 0; a < count; ++a) {
+                    float *restrict row = part + events[a] * N2;
+                    for (int64_t j = 0; j < N2; ++j) row[j] += g[j];
+                }
+            }
+            /* surrogate backward through the steps (lif_backward's arithmetic, constant input) */
+            for (int64_t k = 0; k < N1; ++k) gu[k] = acc[k] = 0.0f;
+            for (int64_t t = T - 1; t >= 0; --t) {
+                const float *restrict g = g_s1 + (t * B + b) * N1, *restrict v = mem + t * N1;
+                for (int64_t k = 0; k < N1; ++k) {
+                    float val = surrogate_step(g[k], v[k], gu[k], beta, thr, slope);
+                    gu[k] = val;
+                    acc[k] += val;
+                }
+            }
+            memcpy(g_c1 + b * N1, acc, (size_t)N1 * sizeof(float));
+        }
+    }
+    free(mem); free(u); free(r); free(gu); free(acc); free(events);
+    }
+    if (nblocks == 1) return;
+    /* the blocks' sums, in block order (each element on its own: any split over threads gives the same bits) */
+#pragma omp parallel for num_threads(nthreads) schedule(static)
+    for (int64_t e = 0; e < N1 * N2; ++e) {
+        float s = 0.0f;
+        for (int64_t blk = 0; blk < nblocks; ++blk) s += partials[blk * N1 * N2 + e];
+        gw2t[e] = s;
+    }
+}

@@ -1,0 +1,105 @@
+"""Monte Carlo returns and advantages in TorchRL's value-estimator style (paper sections 3.2.5, 3.4.1).
+
+``R_t = sum_k gamma^k r_{t+k}`` up to the episode's end (a timeout ends it too: the paper's return stops
+there), ``A_t = R_t - V(s_t)`` with the critic evaluated without gradient and without ``vmap`` (snnTorch's
+surrogate does not support it). Where a batch cuts an episode (the last step of a row is not done), the
+``batch_cut`` option decides: ``"bootstrap"`` adds ``gamma * V(s_T)`` for the unfinished tail, ``"drop"``
+marks the tail invalid (``"mc_valid"`` is False there) so the trainer leaves it out of the loss.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.objectives.value import ValueEstimatorBase
+
+BATCH_CUTS = ("bootstrap", "drop")  # where a batch cuts an episode: bootstrap from the critic | drop the tail
+ADVANTAGES = ("mc", "gae")  # Monte Carlo return (MonteCarloReturn) | TorchRL's GAE
+
+
+def discounted_returns(reward: torch.Tensor, done: torch.Tensor, gamma: float,
+                       bootstrap: torch.Tensor | None = None) -> torch.Tensor:
+    """Reward-to-go along the time dim (-2) of ``[*B, T, 1]`` tensors, restarting after every ``done``.
+
+    ``bootstrap`` (``[*B, 1]``) is the value carried in past the last step of each row (0 where it is done).
+    """
+    out = torch.empty_like(reward)
+    running = torch.zeros_like(reward[..., -1, :]) if bootstrap is None else bootstrap.to(reward.dtype)
+    not_done = (~done).to(reward.dtype)
+    for t in range(reward.shape[-2] - 1, -1, -1):
+        running = reward[..., t, :] + gamma * not_done[..., t, :] * running
+        out[..., t, :] = running
+    return out
+
+
+def normalize_advantage(adv: torch.Tensor, mask: torch.Tensor | None = None, eps: float = 1e-8,
+                        min_std: float = 1e-6) -> torch.Tensor:
+    """(A - mean) / (std + eps) with the population std; only centred when std < ``min_std`` (as the paper)."""
+    sel = adv if mask is None else adv[mask]
+    if sel.numel() == 0:
+        return adv
+    mean, std = sel.mean(), sel.std(unbiased=False)
+    if not torch.isfinite(std) or std < min_std:
+        return adv - mean
+    return (adv - mean) / (std + eps)
+
+
+class MonteCarloReturn(ValueEstimatorBase):
+    """Writes ``"value_target"`` (the MC return), ``"advantage"`` and, with ``batch_cut="drop"``, ``"mc_valid"``.
+
+    Args:
+        gamma: discount factor.
+        value_network: the critic (a TensorDict module writing ``"state_value"``).
+        batch_cut: ``"bootstrap"`` or ``"drop"`` (see the module docstring).
+        average_adv: normalise the advantage over the (valid part of the) batch -- with one episode per
+            batch, as in the paper protocol, that is over the episode.
+    """
+
+    def __init__(self, *, gamma: float, value_network, batch_cut: str = "bootstrap", average_adv: bool = True,
+                 device: torch.device | None = None):
+        super().__init__(value_network=value_network, deactivate_vmap=True, device=device)
+        if batch_cut not in BATCH_CUTS:
+            raise ValueError(f"batch_cut must be one of {BATCH_CUTS}, got {batch_cut!r}")
+        if not 0 < gamma <= 1:
+            raise ValueError(f"gamma must lie in (0, 1], got {gamma!r}")
+        self.gamma, self.batch_cut, self.average_adv = float(gamma), batch_cut, bool(average_adv)
+
+    def _value(self, td: TensorDictBase) -> torch.Tensor:
+        out = self.value_network(td.select(*self.value_network.in_keys).copy())
+        return out.get(self.tensor_keys.value)
+
+    @torch.no_grad()
+    def value_estimate(self, tensordict: TensorDictBase, **kwargs) -> torch.Tensor:
+        keys = self.tensor_keys
+        reward = tensordict.get(("next", keys.reward))
+        done = tensordict.get(("next", keys.done))
+        bootstrap = None
+        if self.batch_cut == "bootstrap":
+            cut = ~done[..., -1, :]  # [*B, 1]
+            bootstrap = torch.zeros_like(reward[..., -1, :])
+            if bool(cut.any()):
+                rows = cut.squeeze(-1)
+                last_next = tensordict.get("next")[..., -1]
+                bootstrap[rows] = self._value(last_next[rows]).to(reward.dtype)
+        return discounted_returns(reward, done, self.gamma, bootstrap)
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase, *, params=None, target_params=None) -> TensorDictBase:
+        if tensordict.batch_dims < 1:
+            raise ValueError("MonteCarloReturn needs data with a time dimension ([*B, T])")
+        keys = self.tensor_keys
+        returns = self.value_estimate(tensordict)
+        value = self._value(tensordict)
+        tensordict.set(keys.value, value)
+        advantage = returns - value
+        mask = None
+        if self.batch_cut == "drop":
+            done = tensordict.get(("next", keys.done))
+            # a step is valid if its episode ends inside the batch: some done at or after it in its row
+            mask = done.flip(-2).cumsum(-2).flip(-2) > 0
+            tensordict.set("mc_valid", mask.squeeze(-1))
+        if self.average_adv:
+            advantage = normalize_advantage(advantage, mask)
+        tensordict.set(keys.value_target, returns)
+        tensordict.set(keys.advantage, advantage)
+        return tensordict

@@ -1,0 +1,66 @@
+"""A trained policy outside the trainer: rebuild the actor of a checkpoint, or get a callable in one line.
+
+    policy = uav_snn_rl.load_policy("RUN/checkpoints/final.pt")
+    action = policy(state)      # raw state [x, y, z, vx, vy, vz] (numpy or torch, [6] or [B, 6]) -> env action
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tensordict.nn import InteractionType, set_interaction_type
+
+from uav_snn_rl.checkpoint import load_checkpoint, load_state_checked
+from uav_snn_rl.envs import TaskParams, task_params
+from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.models import make_actor
+
+
+def load_actor(path: str):
+    """``(actor, task params, checkpoint dict)`` of a training checkpoint, the actor in eval mode."""
+    from omegaconf import OmegaConf
+
+    data = load_checkpoint(path)
+    params = task_params(dict(data["env_config"]))
+    actor = make_actor(OmegaConf.create(data["model_config"]), action_bound=params.action_bound)
+    load_state_checked(actor, data["actor"], "actor", path)
+    actor.eval()
+    return actor, params, data
+
+
+class Policy:
+    """Raw state -> env action (``action_bound * tanh(u)``), deterministic (the mean) unless told otherwise.
+
+    Attributes: ``actor`` (the TorchRL actor), ``params`` (the task it was trained on), ``model_config``.
+    The observation is the env's own normalisation. The target plane is the first one the UAV has not yet
+    reached in x (during an episode that is the env's target: a plane crossed outside its opening ends the
+    episode), so ``policy(obs)`` works on what ``gymnasium.make("UAVWindow-v0")`` returns.
+    """
+
+    def __init__(self, actor, params: TaskParams, model_config: dict, deterministic: bool = True):
+        self.actor, self.params, self.model_config = actor, params, dict(model_config)
+        self.deterministic = bool(deterministic)
+
+    def __call__(self, state):
+        as_numpy = not isinstance(state, torch.Tensor)
+        raw = torch.as_tensor(np.asarray(state, dtype=np.float32) if as_numpy else state, dtype=torch.float32)
+        single = raw.ndim == 1
+        raw = raw.reshape(-1, 6) if raw.shape[-1] == 6 else None
+        if raw is None:
+            raise ValueError(f"state must have shape [6] or [B, 6] (x, y, z, vx, vy, vz), got {tuple(np.shape(state))}")
+        planes = torch.tensor(self.params.planes, dtype=torch.float32)
+        target = (raw[:, :1] >= planes).sum(-1)  # windows already behind the UAV
+        obs = D.observation_from_raw(raw, D.target_plane(target, self.params), self.params)
+        mode = InteractionType.DETERMINISTIC if self.deterministic else InteractionType.RANDOM
+        with torch.no_grad(), set_interaction_type(mode):
+            u = self.actor(TensorDict({"observation": obs}, batch_size=raw.shape[:1]))["action"]
+        action = self.params.action_bound * torch.tanh(u)
+        action = action[0] if single else action
+        return action.numpy() if as_numpy else action
+
+
+def load_policy(path: str, deterministic: bool = True) -> Policy:
+    """The policy of a training checkpoint as a callable: raw state -> env action."""
+    actor, params, data = load_actor(path)
+    return Policy(actor, params, data["model_config"], deterministic)

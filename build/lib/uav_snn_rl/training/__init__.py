@@ -1,0 +1,1 @@
+"""Training: typed config, collectors, the PPO loop, checkpoints and run logging."""

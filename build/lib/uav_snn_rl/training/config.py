@@ -1,0 +1,194 @@
+"""Typed config schema (registered in Hydra's ConfigStore) and start-up validation.
+
+A misspelt key or a value of the wrong type is rejected by OmegaConf's struct mode; values with a domain
+(window size, dt, gamma, ...) are checked by :func:`validate`, which names the key, the value and the range.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from hydra.core.config_store import ConfigStore
+
+from uav_snn_rl.envs.config import EnvConfig
+from uav_snn_rl.models.config import BACKENDS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
+from uav_snn_rl.objectives.returns import ADVANTAGES, BATCH_CUTS
+
+COLLECTOR_KINDS = ("episode", "vector")  # one whole episode per update (paper) | TorchRL Collector, many envs
+LR_SCHEDULES = ("constant", "linear", "adaptive")
+LOGGERS = ("wandb", "csv", "none")
+
+
+@dataclass
+class CurriculumConfig:
+    enabled: bool = True  # False: every episode uses env.window_size
+    start: float = 60.0  # opening size of the first episode
+    warmup: int = 800  # episodes over which the size shrinks linearly to env.window_size
+
+
+@dataclass
+class AlgorithmConfig:
+    gamma: float = 0.99  # discount
+    reward_scale: float = 1.0  # rewards x this before returns: the critic learns values in these units (paper: 1)
+    actor_lr: float = 3e-4  # Adam, actor
+    critic_lr: float = 1e-3  # Adam, critic
+    clip_epsilon: float = 0.2  # PPO ratio clip
+    epochs: int = 10  # PPO epochs per update
+    minibatch_size: int = 0  # 0: the whole batch each epoch (the paper)
+    target_kl: float = 0.0  # stop an update's epochs once one ends with mean k3 KL (approx_kl_k3) above this (0: off)
+    lr_schedule: str = "constant"  # constant | linear (to 0 over the budget, CleanRL) | adaptive (rl_games: KL-steered)
+    kl_target: float = 0.01  # adaptive: lrs /1.5 when a minibatch's k3 KL > 2x this, x1.5 (up to the set lr) when < 1/2
+    entropy_coeff: float = 0.0005  # entropy bonus
+    critic_coeff: float = 0.5  # value-loss weight (squared error)
+    max_grad_norm: float = 1.0  # grad-norm clip, per network
+    advantage: str = "mc"  # mc (Monte Carlo return) | gae
+    gae_lambda: float = 0.95  # only for advantage=gae
+    batch_cut: str = "bootstrap"  # where a batch cuts an episode: bootstrap (from the critic) | drop
+    normalize_advantage: bool = True  # over the batch (= the episode in the paper protocol)
+    min_update_steps: int = 2  # batches shorter than this skip the update (the paper)
+
+
+@dataclass
+class CollectorConfig:
+    kind: str = "episode"  # episode: one complete episode per update (paper) | vector: torchrl Collector
+    num_envs: int = 1  # environments in the batched env
+    frames_per_batch: int = 0  # vector collector only: frames per update (num_envs * steps)
+
+
+@dataclass
+class TrainConfig:
+    episodes: int = 3000  # stop after this many finished episodes
+    max_frames: int = 0  # also stop after this many env frames (0: no frame limit)
+    checkpoint_every: int = 100  # episodes between checkpoints (checkpoints/last.pt)
+    eval_every: int = 0  # vector collector: updates between deterministic evaluations (0: none)
+    eval_episodes: int = 1000  # episodes per periodic evaluation (and per final evaluation)
+    final_eval: bool = True  # evaluate final.pt deterministically at the end into RUN/eval.json (as uav-snn-eval)
+    progress: bool = True  # show a progress bar
+    report: bool = True  # write the report when training ends
+
+
+@dataclass
+class RuntimeConfig:
+    """How a run executes, never what it computes: a resumed run may change any of these."""
+
+    threads: int = 0  # torch threads (0: leave torch's default)
+    tune_malloc: bool = True  # keep large blocks in glibc's heap (big-batch SNN passes ~30% faster; Linux only)
+    kernel: str = KERNELS[0]  # SNN LIF loop: native (C, one call per layer) | torch | auto (native if it builds)
+    inference: str = INFERENCE_MODES[0]  # SNN no-grad forward: event (native, row by row) | dense; the same bits
+    compile: bool = False  # torch.compile the network bodies' per-decision inference (after a one-time compile)
+    lean: bool = True  # episode collector: plain tensor loop, bit-equal to env.rollout (false: env.rollout)
+    compile_dynamics: bool = True  # episode collector: torch.compile the env step for the lean loop
+
+
+@dataclass
+class LoggerConfig:
+    name: str = "wandb"  # wandb (offline files) | csv | none
+    project: str = "uav-snn-rl"  # W&B project name
+    mode: str = "offline"  # W&B mode; offline never touches the network
+    group: Optional[str] = None  # W&B group (sweeps set it)
+
+
+@dataclass
+class Config:
+    seed: int = 7  # seeds torch, numpy, python and the env
+    resume: Any = False  # false | true (continue this run dir) | PATH to a checkpoint
+    experiment_name: str = "paper"  # set by the experiment group; names the output folder
+    env: EnvConfig = field(default_factory=EnvConfig)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+
+
+def register_configs() -> None:
+    """Put the schema in Hydra's ConfigStore as ``base_config`` (conf/config.yaml's first default). Done when
+    this module is imported, so composing ``uav_snn_rl.conf`` with Hydra's own API works after that import."""
+    ConfigStore.instance().store(name="base_config", node=Config)
+
+
+register_configs()
+
+
+class ConfigError(ValueError):
+    """A user error in the configuration: reported as one line, no traceback."""
+
+
+def _check(ok: bool, key: str, value, rule: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key}={value!r} is invalid: must be {rule}")
+
+
+def validate(cfg) -> None:
+    """Every value with a domain, checked before any work."""
+    _validate_env(cfg.env, cfg.curriculum)
+    _validate_model(cfg.model)
+    _validate_algorithm(cfg.algorithm)
+    c, t, r = cfg.collector, cfg.train, cfg.runtime
+    _choice(c.kind, "collector.kind", COLLECTOR_KINDS)
+    _check(c.num_envs >= 1, "collector.num_envs", c.num_envs, ">= 1")
+    _check(c.kind != "episode" or c.num_envs == 1, "collector.num_envs", c.num_envs,
+           "1 with collector.kind=episode (one complete episode per update)")
+    _check(c.kind != "vector" or c.frames_per_batch >= c.num_envs, "collector.frames_per_batch",
+           c.frames_per_batch, f">= collector.num_envs={c.num_envs} with collector.kind=vector")
+    _check(t.episodes >= 1, "train.episodes", t.episodes, ">= 1")
+    _check(t.checkpoint_every >= 1, "train.checkpoint_every", t.checkpoint_every, ">= 1")
+    _check(t.max_frames >= 0, "train.max_frames", t.max_frames, ">= 0")
+    _check(t.eval_every >= 0, "train.eval_every", t.eval_every, ">= 0")
+    _check(t.eval_episodes >= 1, "train.eval_episodes", t.eval_episodes, ">= 1")
+    _choice(r.kernel, "runtime.kernel", KERNELS)
+    _choice(r.inference, "runtime.inference", INFERENCE_MODES)
+    _check(r.threads >= 0, "runtime.threads", r.threads, ">= 0 (0: torch's default)")
+    _choice(cfg.logger.name, "logger.name", LOGGERS)
+    name = str(cfg.experiment_name)
+    _check(bool(name) and "/" not in name and name not in (".", ".."), "experiment_name", name,
+           "a non-empty name without '/' (it names the output folder)")
+
+
+def _choice(value, key: str, allowed) -> None:
+    _check(value in allowed, key, value, f"one of {', '.join(allowed)}")
+
+
+def _validate_env(e, cur) -> None:
+    from uav_snn_rl.envs import task_params
+
+    try:  # the task validates its own parameters (one home for each rule)
+        params = task_params(dict(e))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    _check(0 < e.window_size <= params.box, "env.window_size", e.window_size, f"in (0, {params.box}] (the box)")
+    _check(0 < cur.start <= params.box, "curriculum.start", cur.start, f"in (0, {params.box}]")
+    _check(cur.warmup >= 0, "curriculum.warmup", cur.warmup, ">= 0")
+
+
+def _validate_model(m) -> None:
+    for key, allowed in (("name", MODELS), ("backend", BACKENDS), ("head_reset", HEAD_RESETS)):
+        _choice(m[key], f"model.{key}", allowed)
+    _check(m.num_steps >= 1, "model.num_steps", m.num_steps, ">= 1")
+    _check(0 < m.beta <= 1, "model.beta", m.beta, "in (0, 1]")
+    _check(m.threshold > 0, "model.threshold", m.threshold, "> 0")
+    _check(len(m.hidden) >= 1 and all(h >= 1 for h in m.hidden), "model.hidden", list(m.hidden),
+           "a non-empty list of positive sizes")
+    _check(0 < m.min_std <= m.max_std, "model.min_std", m.min_std, f"in (0, model.max_std={m.max_std}]")
+
+
+def _validate_algorithm(a) -> None:
+    _check(0 < a.gamma <= 1, "algorithm.gamma", a.gamma, "in (0, 1]")
+    _check(a.reward_scale > 0, "algorithm.reward_scale", a.reward_scale, "> 0")
+    _check(a.actor_lr > 0, "algorithm.actor_lr", a.actor_lr, "> 0")
+    _check(a.critic_lr > 0, "algorithm.critic_lr", a.critic_lr, "> 0")
+    _check(0 < a.clip_epsilon < 1, "algorithm.clip_epsilon", a.clip_epsilon, "in (0, 1)")
+    _check(a.epochs >= 1, "algorithm.epochs", a.epochs, ">= 1")
+    _check(a.minibatch_size >= 0, "algorithm.minibatch_size", a.minibatch_size, ">= 0 (0: whole batch)")
+    _check(a.target_kl >= 0, "algorithm.target_kl", a.target_kl, ">= 0")
+    _check(a.kl_target > 0, "algorithm.kl_target", a.kl_target, "> 0")
+    _choice(a.lr_schedule, "algorithm.lr_schedule", LR_SCHEDULES)
+    _check(a.entropy_coeff >= 0, "algorithm.entropy_coeff", a.entropy_coeff, ">= 0")
+    _check(a.critic_coeff >= 0, "algorithm.critic_coeff", a.critic_coeff, ">= 0")
+    _check(a.max_grad_norm > 0, "algorithm.max_grad_norm", a.max_grad_norm, "> 0")
+    _choice(a.advantage, "algorithm.advantage", ADVANTAGES)
+    _check(0 <= a.gae_lambda <= 1, "algorithm.gae_lambda", a.gae_lambda, "in [0, 1]")
+    _choice(a.batch_cut, "algorithm.batch_cut", BATCH_CUTS)

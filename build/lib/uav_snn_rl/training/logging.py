@@ -1,0 +1,105 @@
+"""Run outputs: the per-episode CSV (flushed row by row) and the metrics logger (W&B offline, CSV, none)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+from uav_snn_rl.runfiles import EPISODE_COLUMNS
+
+
+class EpisodeLog:
+    """``episodes.csv``: one row per finished episode, flushed as it goes (a killed run loses nothing).
+
+    ``keep_first`` truncates an existing file to its first N episodes (resume: no duplicate, none missing).
+    """
+
+    def __init__(self, path: str | os.PathLike, keep_first: int | None = None):
+        self.path = Path(path)
+        rows = []
+        if keep_first is not None and self.path.exists():
+            with open(self.path, newline="") as f:
+                rows = [r for r in csv.DictReader(f)][:keep_first]
+        self._file = open(self.path, "w", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=EPISODE_COLUMNS)
+        self._writer.writeheader()
+        for r in rows:
+            self._writer.writerow(r)
+        self._file.flush()
+
+    def write(self, row: dict) -> None:
+        self._writer.writerow({k: row[k] for k in EPISODE_COLUMNS})
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class EvalHistory:
+    """``eval_history.csv``: one row per periodic evaluation, appended and flushed as it goes."""
+
+    COLUMNS = ("updates", "frames", "train_time_s", "success_rate", "mean_steps_success")
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self.rows: list[dict] = []
+
+    def append(self, row: dict) -> None:
+        self.rows.append(row)
+        with open(self.path, "a") as f:
+            if f.tell() == 0:
+                f.write(",".join(self.COLUMNS) + "\n")
+            f.write(",".join(str(row[k]) for k in self.COLUMNS) + "\n")
+
+
+class MetricsLogger:
+    """A thin front over TorchRL-style scalar logging: ``log(dict, step)``.
+
+    ``wandb`` runs in offline mode by default (files under ``RUN_DIR/wandb``, resumable by run id), ``csv``
+    writes ``metrics.csv`` lines of JSON-free ``step,key,value``, ``none`` drops everything.
+    """
+
+    def __init__(self, name: str, run_dir: Path, config: dict, project: str = "uav-snn-rl", mode: str = "offline",
+                 group: str | None = None, run_id: str | None = None):
+        self.name, self.run_dir = name, Path(run_dir)
+        self.run_id = run_id
+        self._wandb = None
+        self._csv = None
+        if name == "wandb":
+            os.environ.setdefault("WANDB_SILENT", "true")
+            if mode == "offline":
+                os.environ["WANDB_MODE"] = "offline"
+            import secrets
+
+            import wandb
+
+            self.run_id = run_id or secrets.token_hex(4)
+            self._wandb = wandb.init(project=project, dir=str(self.run_dir), config=config, mode=mode, group=group,
+                                     id=self.run_id, resume="allow", reinit="finish_previous")
+        elif name == "csv":
+            path = self.run_dir / "metrics.csv"
+            new = not path.exists()
+            self._csv = open(path, "a", newline="")
+            if new:
+                self._csv.write("step,key,value\n")
+
+    def log(self, metrics: dict, step: int) -> None:
+        if self._wandb is not None:
+            self._wandb.log(dict(metrics), step=int(step))
+        elif self._csv is not None:
+            for k, v in metrics.items():
+                self._csv.write(f"{int(step)},{k},{float(v)!r}\n")
+            self._csv.flush()
+
+    def summary(self, values: dict) -> None:
+        if self._wandb is not None:
+            self._wandb.summary.update(values)
+        (self.run_dir / "summary.json").write_text(json.dumps(values, indent=2))
+
+    def close(self) -> None:
+        if self._wandb is not None:
+            self._wandb.finish()
+        if self._csv is not None:
+            self._csv.close()

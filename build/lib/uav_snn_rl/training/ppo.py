@@ -1,0 +1,108 @@
+"""One PPO update, top to bottom: returns -> (optional lr schedule) -> epochs of minibatches -> ClipPPOLoss ->
+clipped gradients -> the two Adam optimisers. Statistics come back by name, averaged over the minibatches.
+
+Minibatches are index slices of the flattened batch (a fresh ``torch.randperm`` per epoch) rather than a TorchRL
+``ReplayBuffer`` with ``SamplerWithoutReplacement``: the same sampling, but the buffer draws its permutation
+differently, so every trajectory since the first release would change, and its storage adds a copy of the batch
+per update for nothing here (the whole batch is already one in-memory TensorDict).
+"""
+
+from __future__ import annotations
+
+import torch
+
+# per-minibatch statistics, in the order they are stacked (their mean over an update is what gets logged)
+STAT_KEYS = ("loss/objective", "loss/critic", "loss/entropy", "train/approx_kl", "train/clipfrac",
+             "train/explained_variance", "train/entropy", "train/grad_norm_actor", "train/grad_norm_critic",
+             "train/approx_kl_k3")
+
+
+class PPOUpdate:
+    """``update(batch, progress) -> dict of named statistics`` for the agent's loss and optimisers.
+
+    ``progress`` is the fraction of the run's budget already used (the linear lr schedule reads it).
+    """
+
+    def __init__(self, parts, algorithm):
+        self.p, self.a = parts, algorithm
+
+    def __call__(self, batch, progress: float) -> dict:
+        p, a = self.p, self.a
+        if a.reward_scale != 1.0:  # returns, advantages and the critic's targets in scaled units
+            batch.set(("next", "reward"), batch.get(("next", "reward")) * a.reward_scale)
+        p.returns(batch)
+        flat = batch.reshape(-1)
+        if "mc_valid" in flat.keys():
+            flat = flat[flat.get("mc_valid")]
+        n = flat.shape[0]
+        if n < a.min_update_steps:  # e.g. batch_cut=drop left nothing complete
+            return {}
+        if a.lr_schedule == "linear":
+            self._set_lr_scale(max(0.0, 1.0 - progress))
+        stats, epochs_run = self._epochs(flat, n)
+        means = dict(zip(STAT_KEYS, torch.stack(stats).mean(0).tolist()))
+        # the policy's exploration noise over the batch (std of the raw action, as sampled)
+        action_std = float(flat.get("scale").mean()) if "scale" in flat.keys() else float("nan")
+        return {"train/lr_actor": p.opt_actor.param_groups[0]["lr"], "train/epochs": epochs_run,
+                "train/action_std": action_std, **means}
+
+    def _epochs(self, flat, n: int) -> tuple[list[torch.Tensor], int]:
+        a = self.a
+        mb = a.minibatch_size if 0 < a.minibatch_size < n else n
+        per_epoch = len(range(0, n - mb + 1, mb))  # minibatches per epoch
+        stats: list[torch.Tensor] = []
+        epochs_run = 0
+        for _ in range(a.epochs):
+            if a.target_kl > 0 and stats and self._last_epoch_kl(stats, per_epoch) > a.target_kl:
+                break  # that epoch moved the policy too far from the one that collected the batch
+            epochs_run += 1
+            order = torch.randperm(n) if mb < n else torch.arange(n)
+            for start in range(0, n - mb + 1, mb):
+                stats.append(self._step(flat[order[start:start + mb]]))
+        return stats, epochs_run
+
+    @staticmethod
+    def _last_epoch_kl(stats: list[torch.Tensor], per_epoch: int) -> float:
+        # k3 = mean(r - 1 - log r) >= 0 (CleanRL's approx_kl) of the last epoch's minibatches
+        k3 = STAT_KEYS.index("train/approx_kl_k3")
+        return float(torch.stack([x[k3] for x in stats[-per_epoch:]]).mean())
+
+    def _step(self, minibatch) -> torch.Tensor:
+        """One gradient step on one minibatch; returns its statistics in :data:`STAT_KEYS` order."""
+        p, a = self.p, self.a
+        out = p.loss(minibatch)
+        total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+        # k3 from the loss's mean ratio and k1 = -mean(log r)
+        kl_k3 = out["mean_ratio"] - 1 + out["kl_approx"]
+        if a.lr_schedule == "adaptive":
+            self._steer_lr(float(kl_k3))
+        p.opt_actor.zero_grad(set_to_none=True)
+        p.opt_critic.zero_grad(set_to_none=True)
+        total.backward()
+        gn_a = torch.nn.utils.clip_grad_norm_(p.actor.parameters(), a.max_grad_norm)
+        gn_c = torch.nn.utils.clip_grad_norm_(p.critic.parameters(), a.max_grad_norm)
+        p.opt_actor.step()
+        p.opt_critic.step()
+        zero = torch.zeros(())
+        return torch.stack([out["loss_objective"].detach(), out["loss_critic"].detach(),
+                            out.get("loss_entropy", zero).detach(), out["kl_approx"].detach(),
+                            out["clip_fraction"].detach(), out["explained_variance"].detach().reshape(()),
+                            out["entropy"].detach() if "entropy" in out.keys() else zero,
+                            gn_a.detach(), gn_c.detach(), kl_k3.detach()])
+
+    def _steer_lr(self, kl: float) -> None:
+        """rl_games' adaptive schedule: this minibatch's k3 KL (policy before this step vs the one that
+        collected the batch) above 2x ``kl_target`` divides both lrs by 1.5 (down to 1% of the set lr); below
+        half of it multiplies them by 1.5 (up to the set lr). The lr lives in the optimisers, so it resumes."""
+        a = self.a
+        scale = self.p.opt_actor.param_groups[0]["lr"] / a.actor_lr
+        if kl > 2 * a.kl_target:
+            scale = max(scale / 1.5, 0.01)
+        elif kl < a.kl_target / 2:
+            scale = min(scale * 1.5, 1.0)
+        self._set_lr_scale(scale)
+
+    def _set_lr_scale(self, scale: float) -> None:
+        for opt, lr in ((self.p.opt_actor, self.a.actor_lr), (self.p.opt_critic, self.a.critic_lr)):
+            for group in opt.param_groups:
+                group["lr"] = lr * scale

@@ -1,0 +1,389 @@
+"""The training loop, the TorchRL way: collector -> returns -> ClipPPOLoss -> two optimisers.
+
+Read it top to bottom: :func:`build` makes the pieces from a config, :class:`Trainer.run` is the loop, one
+:meth:`Trainer.iteration` per collected batch; the PPO update itself is :mod:`uav_snn_rl.training.ppo`.
+"""
+
+from __future__ import annotations
+
+import random
+import signal
+import time
+import warnings
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from uav_snn_rl import checkpoint as ckpt
+from uav_snn_rl.envs import WindowCurriculum, make_env, task_params
+from uav_snn_rl.envs.dynamics import EVENT_NAMES
+from uav_snn_rl.models import Agent, make_agent
+from uav_snn_rl.objectives import MonteCarloReturn
+from uav_snn_rl.reporting.blocks import block_table
+from uav_snn_rl.reporting.blocks import summary as block_summary
+from uav_snn_rl.reporting.report import read_episodes, write_report
+from uav_snn_rl.runtime import apply_runtime
+from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
+from uav_snn_rl.training.logging import EpisodeLog, EvalHistory, MetricsLogger
+from uav_snn_rl.training.ppo import PPOUpdate
+from uav_snn_rl.training.progress import TrainProgress
+
+# the config sections a resumed run must share with its checkpoint (runtime, train, logger may change)
+SCIENCE_SECTIONS = ("model", "env", "algorithm", "collector", "curriculum")
+
+
+def curriculum_of(cfg) -> WindowCurriculum:
+    c = cfg.curriculum
+    return WindowCurriculum(start=c.start, end=cfg.env.window_size, warmup=c.warmup, enabled=c.enabled)
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def maybe_compile(module: torch.nn.Module, enabled: bool) -> None:
+    """Compile a network body's per-decision inference (batch 1, no gradient) in place.
+
+    That is the paper protocol's hot path: one decision per env step, where per-op overhead dominates. The
+    shapes there are static, so it compiles once (tens of seconds, cached on disk afterwards). Updates run
+    over batches of varying length; compiling them with dynamic shapes cost minutes here for little gain,
+    so they stay eager (and exact: the no-gradient path never touches the surrogate).
+    """
+    if not enabled:
+        return
+    eager = module.forward
+    compiled = torch.compile(eager, dynamic=False)
+
+    def forward(obs, return_trains: bool = False):
+        if not return_trains and not torch.is_grad_enabled() and obs.shape[:-1] == (1,):
+            return compiled(obs)
+        return eager(obs, return_trains=True) if return_trains else eager(obs)
+
+    module.forward = forward
+
+
+@dataclass
+class Parts:
+    env: object
+    agent: Agent
+    returns: object  # MonteCarloReturn or GAE
+    loss: ClipPPOLoss
+    opt_actor: torch.optim.Optimizer
+    opt_critic: torch.optim.Optimizer
+    curriculum: WindowCurriculum
+
+    @property
+    def actor(self):
+        return self.agent.actor
+
+    @property
+    def critic(self):
+        return self.agent.critic
+
+
+def make_returns(a, critic):
+    """The advantage module of ``algorithm.advantage``: our Monte Carlo return (the paper) or TorchRL's GAE."""
+    if a.advantage == "gae":
+        # vmap off because snnTorch-style surrogates do not support it
+        return GAE(gamma=a.gamma, lmbda=a.gae_lambda, value_network=critic, average_gae=a.normalize_advantage,
+                   deactivate_vmap=True)
+    return MonteCarloReturn(gamma=a.gamma, value_network=critic, batch_cut=a.batch_cut,
+                            average_adv=a.normalize_advantage)
+
+
+def build(cfg) -> Parts:
+    params = task_params(OmegaConf.to_container(cfg.env, resolve=True))
+    curriculum = curriculum_of(cfg)
+    env = make_env(num_envs=cfg.collector.num_envs, window_size=curriculum.size(0), seed=cfg.seed,
+                   device=cfg.env.device, params=params)
+    r = cfg.runtime
+    agent = make_agent(cfg.model, action_bound=params.action_bound, kernel=r.kernel, inference=r.inference)
+    maybe_compile(agent.actor_body, r.compile)
+    maybe_compile(agent.critic_body, r.compile)
+    a = cfg.algorithm
+    loss = ClipPPOLoss(agent.actor, agent.critic, clip_epsilon=a.clip_epsilon, entropy_bonus=a.entropy_coeff > 0,
+                       entropy_coeff=a.entropy_coeff, critic_coeff=a.critic_coeff, loss_critic_type="l2",
+                       normalize_advantage=False, functional=False)
+    # fused: one kernel per step instead of ~10 ops per parameter tensor (the update's small batches are
+    # overhead-bound); the same Adam
+    fused = cfg.env.device == "cpu" or str(cfg.env.device).startswith("cuda")
+    opt_actor = torch.optim.Adam(agent.actor.parameters(), lr=a.actor_lr, fused=fused)
+    opt_critic = torch.optim.Adam(agent.critic.parameters(), lr=a.critic_lr, fused=fused)
+    return Parts(env, agent, make_returns(a, agent.critic), loss, opt_actor, opt_critic, curriculum)
+
+
+def episode_rows(batch, start_episode: int, wall_time: float) -> list[dict]:
+    """The finished episodes of a collected batch, as ``episodes.csv`` rows."""
+    nxt = batch.get("next")
+    done = nxt.get("done").squeeze(-1)
+    if not bool(done.any()):
+        return []
+    ends = nxt[done]
+    rows = []
+    for i in range(ends.shape[0]):
+        rows.append({
+            "episode": start_episode + i + 1,
+            "reward": round(float(ends["episode_reward"][i]), 4),
+            "steps": int(ends["step_count"][i]),
+            "windows_passed": int(ends["passed_windows"][i]),
+            "success": int(bool(ends["success"][i])),
+            "window_size": round(float(ends["window_size"][i, 0]), 4),
+            "event": EVENT_NAMES[int(ends["event"][i])],
+            "wall_time": round(wall_time, 3),
+        })
+    return rows
+
+
+@dataclass
+class _Session:
+    """What one call of :meth:`Trainer.run` writes to and reads from."""
+
+    logger: MetricsLogger
+    episodes: EpisodeLog
+    evals: EvalHistory
+    collector: object
+    display: TrainProgress
+    recent: deque  # success of the last 100 episodes
+
+
+class Trainer:
+    def __init__(self, cfg, run_dir: str | Path):
+        self.cfg, self.run_dir = cfg, Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        (self.run_dir / "checkpoints").mkdir(exist_ok=True)
+        apply_runtime(cfg.runtime.threads, cfg.runtime.tune_malloc)
+        seed_everything(cfg.seed)
+        self.parts = build(cfg)
+        self.ppo = PPOUpdate(self.parts, cfg.algorithm)
+        self.episode = 0  # finished episodes
+        self.frames = 0
+        self.updates = 0
+        self.elapsed = 0.0  # training wall time, summed over resumed segments
+        self.run_id = None
+        self.final_results: dict | None = None  # the final evaluation (eval.json), once run
+        self._t_segment = 0.0  # perf_counter at which this segment's training time started
+        self._stop_signal = None
+        self._resume_from = self._resume_path()
+        if self._resume_from is not None:
+            self._load(self._resume_from)
+
+    # ------------------------------------------------------------------------------ checkpoints
+    def _resume_path(self) -> Path | None:
+        r = self.cfg.resume
+        if r is False or r is None or (isinstance(r, str) and r.lower() in ("false", "")):
+            return None
+        if r is True or (isinstance(r, str) and r.lower() == "true"):
+            path = self.run_dir / "checkpoints" / "last.pt"
+            if not path.exists():
+                raise ckpt.CheckpointError(f"resume=true but there is no checkpoint {str(path)!r} in this run dir")
+            return path
+        return Path(str(r))
+
+    def state(self) -> dict:
+        p = self.parts
+        return {
+            "actor": p.actor.state_dict(),
+            "critic": p.critic.state_dict(),
+            "opt_actor": p.opt_actor.state_dict(),
+            "opt_critic": p.opt_critic.state_dict(),
+            "episode": self.episode,
+            "frames": self.frames,
+            "updates": self.updates,
+            "elapsed": self.elapsed,
+            "env": p.env.base_env.get_task_state(),
+            "rng": ckpt.rng_states(),
+            "run_id": self.run_id,
+            "config": OmegaConf.to_container(self.cfg, resolve=True),
+            "model_config": OmegaConf.to_container(self.cfg.model, resolve=True),
+            "env_config": OmegaConf.to_container(self.cfg.env, resolve=True),
+        }
+
+    def save(self, name: str = "last.pt") -> Path:
+        path = self.run_dir / "checkpoints" / name
+        ckpt.save_checkpoint(path, self.state())
+        return path
+
+    def _check_same_science(self, theirs: dict, path: Path) -> None:
+        mine = OmegaConf.to_container(self.cfg, resolve=True)
+        for section in SCIENCE_SECTIONS:
+            a, b = mine[section], theirs.get(section, {})
+            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+            if diff:
+                raise ckpt.CheckpointError(
+                    f"checkpoint {str(path)!r} was made with another config: {section}.{diff[0]} is "
+                    f"{b.get(diff[0])!r} there, {a.get(diff[0])!r} here")
+
+    def _load(self, path: Path) -> None:
+        data = ckpt.load_checkpoint(path)
+        self._check_same_science(data.get("config", {}), path)
+        p = self.parts
+        ckpt.load_state_checked(p.actor, data["actor"], "actor", path)
+        ckpt.load_state_checked(p.critic, data["critic"], "critic", path)
+        p.opt_actor.load_state_dict(data["opt_actor"])
+        p.opt_critic.load_state_dict(data["opt_critic"])
+        p.env.base_env.set_task_state(data["env"])
+        ckpt.set_rng_states(data["rng"])
+        self.episode, self.frames, self.updates = data["episode"], data["frames"], data["updates"]
+        self.elapsed, self.run_id = data["elapsed"], data.get("run_id")
+
+    def _on_signal(self, signum, frame):
+        # first signal: finish the current update, checkpoint, stop; a second one stops at once
+        if self._stop_signal is not None:
+            raise KeyboardInterrupt(f"second signal {signum}: stopping without a final checkpoint")
+        self._stop_signal = signum
+
+    # ------------------------------------------------------------------------------------ pieces
+    def make_collector(self):
+        c, p, r = self.cfg.collector, self.parts, self.cfg.runtime
+        if c.kind == "episode":
+            return EpisodeCollector(p.env, p.actor, p.curriculum.size, start_episode=self.episode,
+                                    total_episodes=self.cfg.train.episodes, lean=r.lean,
+                                    compile_dynamics=r.compile_dynamics)
+        return VectorCollector(p.env, p.actor, c.frames_per_batch, p.curriculum.size, start_episode=self.episode)
+
+    def evaluate_now(self) -> dict:
+        """Deterministic evaluation on the task proper (window = env.window_size), as ``uav-snn-eval``."""
+        from uav_snn_rl.evaluation.evaluate import evaluate
+
+        t = self.cfg.train
+        # the evaluation env draws from torch's global RNG, which also samples the training actions:
+        # restore it afterwards, so how often a run evaluates does not change what it learns
+        with torch.random.fork_rng(devices=[]):
+            return evaluate("learned", self.parts.env.base_env.params, episodes=t.eval_episodes,
+                            window_size=self.cfg.env.window_size, seed=10_000 + self.updates,
+                            actor=self.parts.actor, trajectories=0)
+
+    def progress(self) -> float:
+        """Fraction of the run's budget used: frames when ``train.max_frames`` is set, else episodes."""
+        t = self.cfg.train
+        return self.frames / t.max_frames if t.max_frames > 0 else self.episode / t.episodes
+
+    def final_evaluation(self) -> dict:
+        """``uav-snn-eval checkpoint=RUN/checkpoints/final.pt`` into ``RUN/eval.json`` (deterministic policy,
+        ``train.eval_episodes`` episodes, PD and random baselines beside it)."""
+        from uav_snn_rl.evaluation.run import evaluate_run
+
+        self.final_results = evaluate_run(self.run_dir, checkpoint=str(self.run_dir / "checkpoints" / "final.pt"),
+                                          episodes=self.cfg.train.eval_episodes,
+                                          window_size=self.cfg.env.window_size)
+        return self.final_results
+
+    def update(self, batch) -> dict:
+        """One PPO update on ``batch``; its statistics by name ({} when the batch was too short)."""
+        stats = self.ppo(batch, self.progress())
+        if stats:
+            self.updates += 1
+        return stats
+
+    def _budget_spent(self) -> bool:
+        t = self.cfg.train
+        return self.episode >= t.episodes or (t.max_frames > 0 and self.frames >= t.max_frames)
+
+    # ---------------------------------------------------------------------------------------- loop
+    def run(self) -> dict:
+        old_handlers = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        s = self._open_session()
+        self._t_segment = time.perf_counter() - self.elapsed
+        try:
+            while not self._budget_spent():
+                self.iteration(s)
+                if self._stop_signal is not None:
+                    break
+        finally:
+            s.display.close()
+            for sig, handler in old_handlers.items():
+                signal.signal(sig, handler)
+            s.episodes.close()
+            if hasattr(s.collector, "shutdown"):
+                s.collector.shutdown()
+        return self._finish(s.logger)
+
+    def _open_session(self) -> _Session:
+        cfg = self.cfg
+        logger = MetricsLogger(cfg.logger.name, self.run_dir, OmegaConf.to_container(cfg, resolve=True),
+                               project=cfg.logger.project, mode=cfg.logger.mode, group=cfg.logger.group,
+                               run_id=self.run_id)
+        self.run_id = logger.run_id
+        episodes = EpisodeLog(self.run_dir / "episodes.csv", keep_first=self.episode if self._resume_from else None)
+        by_frames = cfg.train.max_frames > 0  # the fast preset's budget is frames
+        display = TrainProgress(cfg.train.progress, cfg.train.max_frames if by_frames else cfg.train.episodes,
+                                self.frames if by_frames else self.episode, "frame" if by_frames else "episode")
+        return _Session(logger, episodes, EvalHistory(self.run_dir / "eval_history.csv"), self.make_collector(),
+                        display, deque(maxlen=100))
+
+    def iteration(self, s: _Session) -> None:
+        """Collect one batch, update on it, log its episodes; evaluate and checkpoint when due."""
+        episodes_before = self.episode
+        t0 = time.perf_counter()
+        batch = s.collector.collect_one()
+        t_collect = time.perf_counter() - t0
+        steps = batch.numel()
+        self.frames += steps
+        rows = episode_rows(batch, self.episode, time.perf_counter() - self._t_segment)
+        t1 = time.perf_counter()
+        metrics = self.update(batch) if steps >= self.cfg.algorithm.min_update_steps else {}
+        t_update = time.perf_counter() - t1
+        for row in rows:
+            s.episodes.write(row)
+            s.recent.append(row["success"])
+        self.episode += len(rows)
+        self.elapsed = time.perf_counter() - self._t_segment
+        if rows:
+            metrics.update(self._episode_metrics(rows[-1], s.recent, t_collect, t_update))
+        if metrics:  # every update's losses, even one in which no episode ended
+            s.logger.log(metrics, step=self.episode)
+        last = rows[-1] if rows else None
+        s.display.update(steps if self.cfg.train.max_frames > 0 else len(rows),
+                         *((sum(s.recent) / len(s.recent), last["reward"], last["window_size"]) if last else ()))
+        every = self.cfg.train.eval_every
+        if every and self.updates % every == 0:
+            self._periodic_evaluation(s)
+        crossed = self.episode // self.cfg.train.checkpoint_every > episodes_before // self.cfg.train.checkpoint_every
+        if crossed or self._stop_signal is not None:
+            self.save()
+
+    def _episode_metrics(self, last: dict, recent: deque, t_collect: float, t_update: float) -> dict:
+        return {"train/reward": last["reward"], "train/episode_length": last["steps"],
+                "train/windows_passed": last["windows_passed"], "train/success_rate": sum(recent) / len(recent),
+                "train/window_size": last["window_size"], "train/frames": self.frames,
+                "time/collect": t_collect, "time/update": t_update, "time/elapsed": self.elapsed}
+
+    def _periodic_evaluation(self, s: _Session) -> None:
+        t_eval = time.perf_counter()
+        ev = self.evaluate_now()
+        s.evals.append({"updates": self.updates, "frames": self.frames, "train_time_s": round(self.elapsed, 3),
+                        "success_rate": ev["success_rate"], "mean_steps_success": ev["mean_steps_success"]})
+        s.logger.log({"eval/success_rate": ev["success_rate"], "eval/mean_reward": ev["mean_reward"],
+                      "eval/train_time_s": self.elapsed, "eval/frames": self.frames}, step=self.episode)
+        self._t_segment += time.perf_counter() - t_eval  # evaluation time is not training time
+
+    def _finish(self, logger: MetricsLogger) -> dict:
+        """Checkpoints, the summary, the final evaluation and the report; re-raises an interruption."""
+        interrupted = self._stop_signal is not None
+        self.save()
+        if not interrupted:
+            self.save("final.pt")
+        rows = read_episodes(self.run_dir / "episodes.csv")
+        summary = block_summary(rows)
+        summary["blocks"] = [b for b in block_table(rows) if b["n"]]
+        summary.update({"wall_time_s": round(self.elapsed, 2), "frames": self.frames, "interrupted": interrupted})
+        if self.cfg.train.final_eval and not interrupted:
+            summary["eval_success_rate"] = self.final_evaluation()["success_rate"]
+        logger.summary(summary)
+        logger.close()
+        if self.cfg.train.report and not interrupted:
+            try:
+                summary["report"] = str(write_report(self.run_dir))
+            except Exception as exc:  # a report problem must not lose a finished run
+                warnings.warn(f"the report could not be written: {exc}", stacklevel=1)
+        if interrupted:
+            raise KeyboardInterrupt(f"stopped by signal {self._stop_signal}; resume with resume=true")
+        return summary
