@@ -263,3 +263,15 @@ def test_speed_switches_live_in_the_runtime_group_only(compose):
     assert set(cfg.runtime) == {"threads", "tune_malloc", "kernel", "inference", "compile", "lean",
                                 "compile_dynamics"}
     assert not science & set(cfg.runtime)
+
+
+def test_without_a_bar_progress_is_one_line_per_tenth_with_the_success_rate(capsys):
+    from uav_snn_rl.training.progress import TrainProgress
+
+    p = TrainProgress(bar=False, total=50, initial=0, unit="episode")
+    for i in range(50):
+        p.update(1, success=i / 50, reward=1.0, window=20.0)
+    p.close()
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 10 and lines[0].startswith("[train] 5/50 episodes") and lines[-1].startswith("[train] 50/50")
+    assert lines[-1].endswith("success (last 100 episodes) 98%")

@@ -33,6 +33,8 @@ class UAVWindowEnv(EnvBase):
     Observations (all ``[num_envs, k]``): ``state`` (raw ``[x, y, z, vx, vy, vz]``), ``target_x`` (plane of
     the next window), ``window_size`` (w, h), ``passed_windows``, ``step_count``, ``event`` (a
     ``dynamics.EVENT_*`` code: on a done step, how the episode ended), ``success``, ``episode_reward``.
+    The step count and episode reward are the task's own state (its timeout and events read them inside the
+    step), so TorchRL's ``StepCounter`` / ``RewardSum`` transforms would only count them a second time.
     """
 
     batch_locked = True

@@ -57,6 +57,10 @@ class EvalHistory:
 class MetricsLogger:
     """A thin front over TorchRL-style scalar logging: ``log(dict, step)``.
 
+    Ours rather than ``torchrl.record.loggers``: W&B must resume the same offline run by id after a kill (the
+    checkpoint keeps the id), ``summary.json`` is written beside it for every backend, and ``metrics.csv`` is
+    one ``step,key,value`` file that the tests and tools read (TorchRL's CSV logger writes a file per key).
+
     ``wandb`` runs in offline mode by default (files under ``RUN_DIR/wandb``, resumable by run id), ``csv``
     writes ``metrics.csv`` lines of JSON-free ``step,key,value``, ``none`` drops everything.
     """

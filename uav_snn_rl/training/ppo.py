@@ -3,8 +3,9 @@ clipped gradients -> the two Adam optimisers. Statistics come back by name, aver
 
 Minibatches are index slices of the flattened batch (a fresh ``torch.randperm`` per epoch) rather than a TorchRL
 ``ReplayBuffer`` with ``SamplerWithoutReplacement``: the same sampling, but the buffer draws its permutation
-differently, so every trajectory since the first release would change, and its storage adds a copy of the batch
-per update for nothing here (the whole batch is already one in-memory TensorDict).
+differently (every trajectory since the first release would change) and copies the batch into its storage; one
+fast-preset update's sampling took 15-18 ms our way against 25-33 ms through the buffer on a 2-core host
+(``tools/bench_minibatch.py``, same run, interleaved) -- small beside the update, so the reason is the first.
 """
 
 from __future__ import annotations
