@@ -1,8 +1,10 @@
-"""The window-flight task, written once as tensor functions.
+"""The window-flight task, written once against an array namespace.
 
-Everything the task means -- dynamics, events, every reward term -- lives here, batched over a leading
-dimension. The TorchRL env (:mod:`uav_snn_rl.envs.torchrl_env`) and the gymnasium adapter
-(:mod:`uav_snn_rl.envs.gym_env`) both call these functions, so they cannot drift apart.
+Everything the task means -- dynamics, events, every reward term -- lives here. Each function picks its
+namespace ``xp`` from its input: torch tensors batched over a leading dimension (the TorchRL env,
+:mod:`uav_snn_rl.envs.torchrl_env`) or one episode as numpy float32 scalars (the gymnasium adapter,
+:mod:`uav_snn_rl.envs.gym_env`). Both run the same function bodies, so they cannot drift apart, and
+float32 elementwise IEEE arithmetic makes them bit-equal (a test checks whole episodes).
 The semantics follow ``spec/environment.md`` step by step; the numbered comments below are its steps.
 """
 
@@ -10,8 +12,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
+from types import SimpleNamespace
 from typing import NamedTuple
 
+import numpy as np
 import torch
 
 # Ending events, stored as small integers in tensors; EVENT_NAMES maps them back to the spec's words.
@@ -111,8 +115,227 @@ def _require(ok: bool, name: str, value, rule: str) -> None:
         raise ValueError(f"env.{name} must be {rule}, got {value!r}")
 
 
+# ------------------------------------------------------------------------------------------------
+# Array namespaces: the few primitives the task needs, for torch (batched) and numpy (one episode)
+# ------------------------------------------------------------------------------------------------
+
+
+class _TorchOps:
+    """Batched torch: columns are ``[B]`` tensors, vectors ``[B, k]`` tensors; ``vmap`` applies the elementwise
+    function to the whole tensor, so the kernels are the batched ones."""
+
+    @staticmethod
+    def constants(params: TaskParams) -> TaskParams:
+        return params  # python floats: torch rounds a scalar operand to the tensor's float32
+
+    @staticmethod
+    def scalar(value: float) -> float:
+        return value
+
+    @staticmethod
+    def clip(a, lo, hi):
+        return a.clamp(lo, hi)
+
+    where = staticmethod(torch.where)
+    zeros_like = staticmethod(torch.zeros_like)
+    full_like = staticmethod(torch.full_like)
+
+    @staticmethod
+    def logical_not(a):
+        return ~a
+
+    @staticmethod
+    def vmap(fn, *vectors):
+        return fn(*vectors)
+
+    @staticmethod
+    def any_outside(vector, lo, hi):
+        """Per row: is any component < lo or > hi."""
+        return ((vector < lo) | (vector > hi)).any(dim=-1)
+
+    @staticmethod
+    def unbind(vector):
+        return vector.unbind(-1)
+
+    @staticmethod
+    def stack(columns):
+        return torch.stack(tuple(columns), dim=-1)
+
+    @staticmethod
+    def concat(a, b):
+        return torch.cat([a, b], dim=-1)
+
+    @staticmethod
+    def as_float(a):
+        return a.to(torch.float32)
+
+    @staticmethod
+    def clamp_max(index, top: int):
+        return index.clamp(max=top)
+
+    @staticmethod
+    def take(values: tuple, index):
+        return torch.tensor(values, dtype=torch.float32, device=index.device)[index]
+
+    @staticmethod
+    def finite_or_zero(a):
+        return a.nan_to_num(nan=0.0, posinf=0.0, neginf=0.0)
+
+    @staticmethod
+    def row(first, rest: tuple, like):
+        """``[..., 1 + len(rest)]``: the column ``first`` followed by the constants ``rest``."""
+        consts = torch.tensor((0.0, *rest), dtype=like.dtype, device=like.device)
+        return torch.cat([first.unsqueeze(-1).to(like.dtype), consts[1:].expand(*first.shape, len(rest))], dim=-1)
+
+    @staticmethod
+    def const_row(values: tuple, like):
+        return torch.tensor(values, dtype=like.dtype, device=like.device)
+
+    @staticmethod
+    def int_zeros(like):
+        return torch.zeros(like.shape, dtype=torch.int64, device=like.device)
+
+    @staticmethod
+    def window_copy(window):
+        return window.to(torch.float32).clone()
+
+
+_F32: dict = {}
+
+
+def _f32(value) -> np.float32:
+    """``np.float32(value)``, memoised: for the task's few constants only (the hot path converts them often)."""
+    out = _F32.get(value)
+    if out is None:
+        if len(_F32) > 4096:
+            _F32.clear()
+        out = _F32[value] = np.float32(value)
+    return out
+
+
+_NP_CONSTANTS: dict = {}
+_ZERO32 = np.float32(0.0)
+_ZERO64 = np.int64(0)
+_ROWS: dict = {}
+
+
+class _NumpyOps:
+    """One episode in numpy: columns are ``np.float32`` / ``np.int64`` scalars (flags ``np.bool_``), vectors
+    tuples of them. Scalar float32 arithmetic rounds like torch's float32 kernels (IEEE single precision, one
+    rounding per operation) and every constant is an ``np.float32``, so results are bit-equal to the torch path.
+    """
+
+    @staticmethod
+    def constants(params: TaskParams) -> SimpleNamespace:
+        """The params' fields as ``np.float32`` (ints kept), built once per params object."""
+        entry = _NP_CONSTANTS.get(id(params))
+        if entry is None or entry[0] is not params:
+            if len(_NP_CONSTANTS) > 64:
+                _NP_CONSTANTS.clear()
+            values = {f.name: _np_constant(getattr(params, f.name)) for f in fields(params)}
+            values["corridor_reach"] = _f32(params.corridor_reach)  # as TaskParams' property, in float32
+            entry = _NP_CONSTANTS[id(params)] = (params, SimpleNamespace(**values))
+        return entry[1]
+
+    scalar = staticmethod(_f32)
+
+    @staticmethod
+    def clip(a, lo, hi):
+        return _f32(lo) if a < lo else _f32(hi) if a > hi else a
+
+    @staticmethod
+    def where(cond, a, b):
+        return a if cond else b
+
+    @staticmethod
+    def zeros_like(a):
+        return _ZERO32
+
+    @staticmethod
+    def full_like(a, value):
+        return _f32(value) if isinstance(a, np.float32) else value
+
+    @staticmethod
+    def logical_not(a):
+        return np.False_ if a else np.True_
+
+    @staticmethod
+    def vmap(fn, *vectors):
+        return tuple(map(fn, *vectors))
+
+    @staticmethod
+    def any_outside(vector, lo, hi):
+        return np.True_ if min(vector) < lo or max(vector) > hi else np.False_
+
+    @staticmethod
+    def unbind(vector):
+        return tuple(vector)
+
+    @staticmethod
+    def stack(columns):
+        return tuple(columns)
+
+    @staticmethod
+    def concat(a, b):
+        return tuple(a) + tuple(b)
+
+    @staticmethod
+    def as_float(a):
+        return _f32(a)
+
+    @staticmethod
+    def clamp_max(index, top: int):
+        return index if index <= top else np.int64(top)
+
+    @staticmethod
+    def take(values: tuple, index):
+        return _f32(values[index])
+
+    @staticmethod
+    def finite_or_zero(a):
+        return a if math.isfinite(a) else _ZERO32
+
+    @staticmethod
+    def row(first, rest: tuple, like):
+        return (first, *_NumpyOps.const_row(rest, like))
+
+    @staticmethod
+    def const_row(values: tuple, like):
+        out = _ROWS.get(values)
+        if out is None:
+            if len(_ROWS) > 256:
+                _ROWS.clear()
+            out = _ROWS[values] = tuple(map(_f32, values))
+        return out
+
+    @staticmethod
+    def int_zeros(like):
+        return _ZERO64
+
+    @staticmethod
+    def window_copy(window):
+        return tuple(np.float32(w) for w in window)
+
+
+def _np_constant(value):
+    if isinstance(value, tuple):
+        return tuple(_f32(v) for v in value)
+    return value if isinstance(value, int) else _f32(value)
+
+
+def array_namespace(x):
+    """The namespace for ``x``: batched torch for a tensor, one numpy episode for anything else."""
+    return _TorchOps if isinstance(x, torch.Tensor) else _NumpyOps
+
+
+# ------------------------------------------------------------------------------------------------
+# The task, written once against ``xp``
+# ------------------------------------------------------------------------------------------------
+
+
 class TaskState(NamedTuple):
-    """The full state of a batch of episodes (leading dim = batch)."""
+    """The full state of a batch of episodes (torch: leading dim = batch), or of one episode (numpy: ``pos``,
+    ``vel`` and ``window`` tuples of ``np.float32``, the counters ``np.int64`` scalars)."""
 
     pos: torch.Tensor  # [B, 3] float32
     vel: torch.Tensor  # [B, 3] float32
@@ -136,123 +359,150 @@ def reset_state(window: torch.Tensor, params: TaskParams, generator: torch.Gener
     return start_state(window, noise, params)
 
 
-def start_state(window: torch.Tensor, noise: torch.Tensor, params: TaskParams) -> TaskState:
-    """:func:`reset_state` from given standard-normal ``noise`` ([B, 5]): a pure function (compilable)."""
-    batch = window.shape[0]
-    device = window.device
-    pos = torch.empty((batch, 3), device=device, dtype=torch.float32)
-    pos[:, 0] = max(0.0, params.entry_x - params.start_offset)
-    pos[:, 1] = (params.window_center_y + params.start_pos_std * noise[:, 0]).clamp(0.0, params.box)
-    pos[:, 2] = (params.window_center_z + params.start_pos_std * noise[:, 1]).clamp(0.0, params.box)
-    vel = params.start_vel_std * noise[:, 2:5]
-    zeros = torch.zeros(batch, dtype=torch.int64, device=device)
+def start_state(window, noise, params: TaskParams) -> TaskState:
+    """:func:`reset_state` from given standard-normal ``noise`` ([B, 5]; or 5 ``np.float32`` and ``window`` =
+    (w, h) for one numpy episode): a pure function (compilable)."""
+    xp = array_namespace(noise)
+    k = xp.constants(params)
+    n = xp.unbind(noise)
+    y = xp.clip(k.window_center_y + k.start_pos_std * n[0], 0.0, k.box)
+    z = xp.clip(k.window_center_z + k.start_pos_std * n[1], 0.0, k.box)
+    x = xp.full_like(y, xp.scalar(max(0.0, params.entry_x - params.start_offset)))
+    vel = xp.stack(k.start_vel_std * v for v in n[2:5])
+    zero = xp.int_zeros(y)
     # a copy: the caller's buffer (the env's next-episode window) must not alias the running episodes'
-    return TaskState(pos, vel, zeros, zeros.clone(), zeros.clone(), window.to(torch.float32).clone())
+    return TaskState(xp.stack((x, y, z)), vel, zero, zero + 0, zero + 0, xp.window_copy(window))
 
 
-def state_from_vector(vec: torch.Tensor, window: torch.Tensor) -> TaskState:
-    """Episodes starting from given raw states ``[x, y, z, vx, vy, vz]`` ([B, 6])."""
-    zeros = torch.zeros(vec.shape[0], dtype=torch.int64, device=vec.device)
-    vec = vec.to(torch.float32)
-    return TaskState(vec[:, :3].clone(), vec[:, 3:].clone(), zeros, zeros.clone(), zeros.clone(),
-                     window.to(torch.float32).clone())
+def state_from_vector(vec, window) -> TaskState:
+    """Episodes starting from given raw states ``[x, y, z, vx, vy, vz]`` ([B, 6]; or 6 ``np.float32``)."""
+    xp = array_namespace(vec)
+    cols = xp.unbind(vec.to(torch.float32) if xp is _TorchOps else vec)
+    zero = xp.int_zeros(cols[0])
+    return TaskState(xp.stack(cols[:3]), xp.stack(cols[3:]), zero, zero + 0, zero + 0, xp.window_copy(window))
 
 
-def target_plane(target: torch.Tensor, params: TaskParams) -> torch.Tensor:
+def target_plane(target, params: TaskParams):
     """x of the current target plane, clamped to the last window once all are passed ([B] float32)."""
-    return params.entry_x + params.corridor_length * target.clamp(max=NUM_WINDOWS - 1).to(torch.float32)
+    xp = array_namespace(target)
+    return _plane(xp, xp.constants(params), target)
 
 
-def inside_opening(y: torch.Tensor, z: torch.Tensor, window: torch.Tensor, params: TaskParams) -> torch.Tensor:
-    """Edges count as inside."""
-    return ((y - params.window_center_y).abs() <= 0.5 * window[:, 0]) & (
-        (z - params.window_center_z).abs() <= 0.5 * window[:, 1]
-    )
+def _plane(xp, k, target):
+    return k.entry_x + k.corridor_length * xp.as_float(xp.clamp_max(target, NUM_WINDOWS - 1))
 
 
-def step(state: TaskState, action: torch.Tensor, params: TaskParams) -> StepOutcome:
-    """One step of every episode in the batch, exactly as the spec's "One step, in order"."""
-    p = params
-    x_prev = state.pos[:, 0]
+def inside_opening(y, z, window, params: TaskParams):
+    """Edges count as inside. ``window`` is ``[B, 2]`` (torch) or (w, h)."""
+    xp = array_namespace(y)
+    return _inside(xp, xp.constants(params), y, z, window)
+
+
+def _inside(xp, k, y, z, window):
+    w, h = xp.unbind(window)
+    return (abs(y - k.window_center_y) <= 0.5 * w) & (abs(z - k.window_center_z) <= 0.5 * h)
+
+
+def _integrate(xp, k, state: TaskState, action):
+    """Step 1 of the spec (clip the action, integrate) and step 3's test and clip back into the box."""
+    vel = xp.vmap(lambda v, a: xp.clip(v + xp.clip(a, -k.action_bound, k.action_bound) * k.dt, -k.v_max, k.v_max),
+                  state.vel, action)
+    pos = xp.vmap(lambda q, v: q + v * k.dt, state.pos, vel)
+    oob = xp.any_outside(pos, 0.0, k.box)
+    pos = xp.vmap(lambda q: xp.clip(q, 0.0, k.box), pos)
+    return pos, vel, oob
+
+
+def _shaping(xp, k, x_prev, x, misalign, lateral_speed, in_opening, target):
+    """Step 7 of the spec: progress, alignment, stability and corridor terms (summed in that order by the caller)."""
+    plane_after = _plane(xp, k, target)
+    progress = xp.clip(k.progress_coeff * (abs(plane_after - x_prev) - abs(plane_after - x)),
+                       -k.progress_clip, k.progress_clip)
+    align = xp.clip(k.align_max - k.align_coeff * misalign, -k.align_max, k.align_max)
+    stability = k.stability_coeff * lateral_speed
+    in_corridor = (abs(x - plane_after) <= k.corridor_reach) & in_opening
+    return progress, align, stability, k.corridor_bonus * in_corridor
+
+
+def _ending(xp, steps, truncated, passed_now, missed, success, oob):
+    """The step's event (priority follows the order in which the spec decides them)."""
+    event = xp.full_like(steps, EVENT_NONE)
+    event = xp.where(truncated, EVENT_TIMEOUT, event)
+    event = xp.where(passed_now, EVENT_PASSED_WINDOW, event)
+    event = xp.where(missed, EVENT_MISSED_WINDOW, event)
+    event = xp.where(success, EVENT_SUCCESS, event)
+    return xp.where(oob, EVENT_OUT_OF_BOUNDS, event)
+
+
+def step(state: TaskState, action, params: TaskParams) -> StepOutcome:
+    """One step of every episode in the batch, exactly as the spec's "One step, in order".
+
+    Torch: ``action`` is ``[B, 3]``. Numpy (one episode): 3 ``np.float32``; the outcome's fields are scalars."""
+    xp = array_namespace(state.steps)
+    k = xp.constants(params)
+    x_prev = xp.unbind(state.pos)[0]
     # 1. count, clip, integrate
     steps = state.steps + 1
-    accel = action.to(torch.float32).clamp(-p.action_bound, p.action_bound)
-    vel = (state.vel + accel * p.dt).clamp(-p.v_max, p.v_max)
-    pos = state.pos + vel * p.dt
+    pos, vel, oob = _integrate(xp, k, state, action.to(torch.float32) if xp is _TorchOps else action)
     # 2. base step penalty
-    reward = torch.full_like(x_prev, -p.step_penalty)
-    # 3. out of bounds: penalty, clip back into the box, terminate; no environment terms this step
-    oob = ((pos < 0.0) | (pos > p.box)).any(dim=-1)
-    pos = pos.clamp(0.0, p.box)
-    x, y, z = pos.unbind(-1)
-    reward = reward - p.out_of_bounds_penalty * oob
+    reward = xp.full_like(x_prev, -k.step_penalty)
+    # 3. out of bounds: penalty, clip back into the box (in _integrate), terminate; no environment terms
+    x, y, z = xp.unbind(pos)
+    reward = reward - k.out_of_bounds_penalty * oob
     # 4. environment terms
-    lateral_speed = vel[:, 1].abs() + vel[:, 2].abs()
-    env_terms = p.centering_coeff * ((y - p.window_center_y).abs() + (z - p.window_center_z).abs())
-    env_terms = env_terms + p.lateral_coeff * lateral_speed
-    reward = reward - torch.where(oob, torch.zeros_like(env_terms), env_terms)
+    _, vy, vz = xp.unbind(vel)
+    lateral_speed = abs(vy) + abs(vz)
+    dy, dz = abs(y - k.window_center_y), abs(z - k.window_center_z)
+    env_terms = k.centering_coeff * (dy + dz)
+    env_terms = env_terms + k.lateral_coeff * lateral_speed
+    reward = reward - xp.where(oob, xp.zeros_like(env_terms), env_terms)
     # 5. window logic against the current target plane
-    plane = target_plane(state.target, p)
-    crossed = (x_prev < plane) & (x >= plane) & ~oob
-    inside = inside_opening(y, z, state.window, p)
+    plane = _plane(xp, k, state.target)
+    crossed = (x_prev < plane) & (x >= plane) & xp.logical_not(oob)
+    w, h = xp.unbind(state.window)
+    half_w, half_h = 0.5 * w, 0.5 * h
+    inside = (dy <= half_w) & (dz <= half_h)  # the opening (edges count as inside), also used in step 7
     passed_now = crossed & inside
-    missed = crossed & ~inside
-    stage = torch.tensor(p.window_rewards, dtype=torch.float32, device=pos.device)
-    stage_reward = stage[state.target.clamp(max=NUM_WINDOWS - 1)]
-    passed = state.passed + passed_now.long()
-    target = state.target + passed_now.long()
+    missed = crossed & xp.logical_not(inside)
+    stage_reward = xp.take(k.window_rewards, xp.clamp_max(state.target, NUM_WINDOWS - 1))
+    passed = state.passed + passed_now
+    target = state.target + passed_now
     success = passed_now & (passed >= NUM_WINDOWS)
-    reward = reward + torch.where(passed_now, stage_reward, torch.zeros_like(stage_reward))
-    reward = reward + p.success_reward * success - p.missed_window_penalty * missed
+    reward = reward + xp.where(passed_now, stage_reward, xp.zeros_like(stage_reward))
+    reward = reward + k.success_reward * success - k.missed_window_penalty * missed
     terminated = oob | missed | success
     # 6. timeout: truncated; no penalty when a window was passed on that very step
-    truncated = (steps >= p.max_steps) & ~terminated
-    reward = reward - p.timeout_penalty * (truncated & ~passed_now)
+    truncated = (steps >= k.max_steps) & xp.logical_not(terminated)
+    reward = reward - k.timeout_penalty * (truncated & xp.logical_not(passed_now))
     # 7. shaping terms, on every step, against the target as it is after step 5
-    plane_after = target_plane(target, p)
-    progress = p.progress_coeff * ((plane_after - x_prev).abs() - (plane_after - x).abs())
-    reward = reward + progress.clamp(-p.progress_clip, p.progress_clip)
-    misalign = (y - p.window_center_y).abs() / (0.5 * state.window[:, 0]) + (z - p.window_center_z).abs() / (
-        0.5 * state.window[:, 1]
-    )
-    reward = reward + (p.align_max - p.align_coeff * misalign).clamp(-p.align_max, p.align_max)
-    reward = reward - p.stability_coeff * lateral_speed
-    in_corridor = ((x - plane_after).abs() <= p.corridor_reach) & inside_opening(y, z, state.window, p)
-    reward = reward + p.corridor_bonus * in_corridor
-    # the ending event (priority follows the order in which the spec decides them)
-    event = torch.full_like(steps, EVENT_NONE)
-    event = torch.where(truncated, EVENT_TIMEOUT, event)
-    event = torch.where(passed_now, EVENT_PASSED_WINDOW, event)
-    event = torch.where(missed, EVENT_MISSED_WINDOW, event)
-    event = torch.where(success, EVENT_SUCCESS, event)
-    event = torch.where(oob, EVENT_OUT_OF_BOUNDS, event)
-    new_state = TaskState(pos, vel, target, passed, steps, state.window)
-    return StepOutcome(new_state, reward, terminated, truncated, event)
+    misalign = dy / half_w + dz / half_h
+    progress, align, stability, corridor = _shaping(xp, k, x_prev, x, misalign, lateral_speed, inside, target)
+    reward = reward + progress + align - stability + corridor
+    event = _ending(xp, steps, truncated, passed_now, missed, success, oob)
+    return StepOutcome(TaskState(pos, vel, target, passed, steps, state.window), reward, terminated, truncated, event)
 
 
-def ending_event(event: torch.Tensor, truncated: torch.Tensor) -> torch.Tensor:
+def ending_event(event, truncated):
     """The event an episode *ended* with: a timeout on which a window was passed still ended by timeout."""
-    return torch.where(truncated & (event == EVENT_PASSED_WINDOW), EVENT_TIMEOUT, event)
+    return array_namespace(event).where(truncated & (event == EVENT_PASSED_WINDOW), EVENT_TIMEOUT, event)
 
 
-def normalized_observation(state: TaskState, params: TaskParams) -> torch.Tensor:
-    """The spec's task-relative 6-D observation ([B, 6]), clipped to [-5, 5], non-finite -> 0."""
-    return observation_from_raw(
-        torch.cat([state.pos, state.vel], dim=-1), target_plane(state.target, params), params
-    )
+def normalized_observation(state: TaskState, params: TaskParams):
+    """The spec's task-relative 6-D observation ([B, 6]; or 6 ``np.float32``), clipped to [-5, 5], non-finite -> 0."""
+    xp = array_namespace(state.steps)
+    return observation_from_raw(xp.concat(state.pos, state.vel), _plane(xp, xp.constants(params), state.target),
+                                params)
 
 
-def observation_from_raw(raw: torch.Tensor, plane: torch.Tensor, params: TaskParams) -> torch.Tensor:
+def observation_from_raw(raw, plane, params: TaskParams):
     """Same as :func:`normalized_observation`, from a raw state ``[..., 6]`` and target plane ``[...]``."""
-    # One vectorised pass over the 6 columns (a handful of kernels instead of one per column).
+    # One vectorised pass over the 6 columns in torch (a handful of kernels instead of one per column).
     # -(x - xt) is bit-equal to (xt - x), and (v - 0) to v, so this is exactly the per-column formula.
-    center = torch.tensor([0.0, params.window_center_y, params.window_center_z, 0.0, 0.0, 0.0],
-                          dtype=raw.dtype, device=raw.device)
-    center = torch.cat([plane.unsqueeze(-1).to(raw.dtype), center[1:].expand(*plane.shape, 5)], dim=-1)
-    sign = torch.tensor([-1.0, 1.0, 1.0, 1.0, 1.0, 1.0], dtype=raw.dtype, device=raw.device)
-    scale = torch.tensor([params.box] * 3 + [params.v_max] * 3, dtype=raw.dtype, device=raw.device)
-    obs = (raw - center).mul_(sign).div_(scale)
-    return obs.nan_to_num_(nan=0.0, posinf=0.0, neginf=0.0).clamp_(-5.0, 5.0)
+    xp = array_namespace(raw)
+    center = xp.row(plane, (params.window_center_y, params.window_center_z, 0.0, 0.0, 0.0), raw)
+    sign = xp.const_row((-1.0, 1.0, 1.0, 1.0, 1.0, 1.0), raw)
+    scale = xp.const_row((params.box,) * 3 + (params.v_max,) * 3, raw)
+    return xp.vmap(lambda r, c, s, q: xp.clip(xp.finite_or_zero((r - c) * s / q), -5.0, 5.0), raw, center, sign, scale)
 
 
 def check_action(action: torch.Tensor, batch: int) -> None:

@@ -1,14 +1,22 @@
-"""`UAVWindow-v0`: a thin gymnasium adapter over the same tensor functions (a batch of one)."""
+"""`UAVWindow-v0`: a gymnasium adapter running the task's own functions on one numpy episode.
+
+:mod:`uav_snn_rl.envs.dynamics` is written once against an array namespace; here it runs on numpy float32
+scalars (no tensor dispatch per step), bit-equal to the batched TorchRL env (``tests/test_gym_adapter.py``).
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import math
+from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 from uav_snn_rl.envs import dynamics as D
+
+RESET_OPTIONS = ("state", "window_size")
 
 
 class UAVWindowGymEnv(gym.Env):
@@ -17,13 +25,20 @@ class UAVWindowGymEnv(gym.Env):
     normalised observation instead. ``reset(options={"state": [6 floats], "window_size": w})`` starts from a
     given state / opening size. ``info``: ``passed_windows``, ``event`` (None or the spec's event name),
     ``window_size``, ``steps``, and on the last step ``success``.
+
+    ``render_mode="rgb_array"``: :meth:`render` returns a ``[H, W, 3]`` uint8 frame (``render_size`` = (W, H))
+    of the box, the window planes with their openings and the flight so far (matplotlib, no screen needed).
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, window_size: float = 20.0, normalize_obs: bool = False, render_mode=None, **overrides):
-        if render_mode is not None:
-            raise ValueError(f"UAVWindow-v0 has no render modes, got render_mode={render_mode!r}")
+    def __init__(self, window_size: float = 20.0, normalize_obs: bool = False, render_mode: str | None = None,
+                 render_size: tuple[int, int] = (480, 360), **overrides):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                             f"got {render_mode!r}")
+        self.render_mode = render_mode
+        self.render_size = _check_size(render_size)
         self.params = dataclasses.replace(D.TaskParams(), **overrides) if overrides else D.TaskParams()
         self.params.check_window_size(window_size)
         self.window_size = float(window_size)
@@ -36,66 +51,108 @@ class UAVWindowGymEnv(gym.Env):
             high = np.array([p.box, p.box, p.box, p.v_max, p.v_max, p.v_max], dtype=np.float32)
             self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         self.action_space = gym.spaces.Box(-p.action_bound, p.action_bound, shape=(3,), dtype=np.float32)
-        self._gen = torch.Generator()
+        self._gen = torch.Generator()  # the start noise stream (the same starts per seed as the TorchRL env)
         self._gen.manual_seed(int(np.random.SeedSequence().generate_state(1)[0]))
         self._state: D.TaskState | None = None
         self._done = False
+        self._path: list[tuple[float, float, float]] = []
+        self._renderer = None
 
-    def _obs(self) -> np.ndarray:
-        s = self._state
-        if self.normalize_obs:
-            vec = D.normalized_observation(s, self.params)
-        else:
-            vec = torch.cat([s.pos, s.vel], dim=-1)
-        return vec[0].numpy().astype(np.float32)
-
+    # ------------------------------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:
             self._gen.manual_seed(int(seed))
         options = dict(options or {})
-        unknown = set(options) - {"state", "window_size"}
+        unknown = set(options) - set(RESET_OPTIONS)
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; known: 'state', 'window_size'")
         if "window_size" in options:
             self.params.check_window_size(options["window_size"])
             self.window_size = float(options["window_size"])
-        window = torch.full((1, 2), self.window_size)
+        window = (self.window_size, self.window_size)
         if "state" in options:
-            vec = torch.as_tensor(np.asarray(options["state"], dtype=np.float32)).reshape(-1)
-            if vec.shape != (6,) or not bool(torch.isfinite(vec).all()):
-                raise ValueError(f"options['state'] must be 6 finite floats [x, y, z, vx, vy, vz], got {options['state']!r}")
-            self._state = D.state_from_vector(vec.unsqueeze(0), window)
+            self._state = D.state_from_vector(_start_vector(options["state"]), window)
         else:
-            self._state = D.reset_state(window, self.params, self._gen)
+            noise = torch.randn((1, 5), generator=self._gen, dtype=torch.float32)[0].numpy()
+            self._state = D.start_state(window, tuple(noise), self.params)
         self._done = False
+        self._path = [tuple(map(float, self._state.pos))]
         return self._obs(), self._info(D.EVENT_NONE)
-
-    def _info(self, event: int) -> dict:
-        s = self._state
-        return {
-            "passed_windows": int(s.passed[0]),
-            "event": None if event == D.EVENT_NONE else D.EVENT_NAMES[event],
-            "window_size": self.window_size,
-            "steps": int(s.steps[0]),
-        }
 
     def step(self, action):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode has ended: call reset() before step()")
-        a = torch.as_tensor(np.asarray(action, dtype=np.float32))
-        if a.shape not in ((3,), (1, 3)):
-            raise ValueError(f"action must have shape (3,), got {tuple(a.shape)}")
-        a = a.reshape(1, 3)
-        D.check_action(a, 1)
-        out = D.step(self._state, a, self.params)
+        out = D.step(self._state, _action(action), self.params)
         self._state = out.state
-        terminated, truncated = bool(out.terminated[0]), bool(out.truncated[0])
+        terminated, truncated = bool(out.terminated), bool(out.truncated)
         self._done = terminated or truncated
-        event = int(out.event[0])
-        info = self._info(event)
+        info = self._info(out.event)
         if self._done:
-            info["success"] = event == D.EVENT_SUCCESS
-        return self._obs(), float(out.reward[0]), terminated, truncated, info
+            info["success"] = bool(out.event == D.EVENT_SUCCESS)
+        if self.render_mode is not None:
+            self._path.append(tuple(map(float, out.state.pos)))
+        return self._obs(), float(out.reward), terminated, truncated, info
+
+    def render(self):
+        """The current frame (``render_mode="rgb_array"``), else None as gymnasium expects."""
+        if self.render_mode is None:
+            return None
+        from uav_snn_rl.envs.render import FrameRenderer
+
+        if self._renderer is None or not self._renderer.matches(self.params, self.window_size, self.render_size):
+            self._renderer = FrameRenderer(self.params, self.window_size, self.render_size)
+        return self._renderer.frame(self._path)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ----------------------------------------------------------------------------------------- helpers
+    def _obs(self) -> np.ndarray:
+        s = self._state
+        vec = D.normalized_observation(s, self.params) if self.normalize_obs else s.pos + s.vel
+        return np.array(vec, dtype=np.float32)
+
+    def _info(self, event: int) -> dict:
+        s = self._state
+        return {
+            "passed_windows": int(s.passed),
+            "event": None if event == D.EVENT_NONE else D.EVENT_NAMES[event],
+            "window_size": self.window_size,
+            "steps": int(s.steps),
+        }
+
+
+def _action(action) -> tuple:
+    """The action as 3 ``np.float32``; a wrong shape or a non-finite value is a ValueError naming it."""
+    a = np.asarray(action, dtype=np.float32)
+    if a.shape != (3,):
+        if a.shape != (1, 3):
+            raise ValueError(f"action must have shape (3,), got {a.shape}")
+        a = a[0]
+    a0, a1, a2 = a[0], a[1], a[2]
+    if not (math.isfinite(a0) and math.isfinite(a1) and math.isfinite(a2)):
+        bad = next(v for v in (a0, a1, a2) if not math.isfinite(v))
+        raise ValueError(f"action must be finite, got {float(bad)!r} in {a.tolist()}")
+    return a0, a1, a2
+
+
+def _start_vector(state) -> tuple:
+    vec = np.asarray(state, dtype=np.float32).reshape(-1)
+    if vec.shape != (6,) or not bool(np.isfinite(vec).all()):
+        raise ValueError(f"options['state'] must be 6 finite floats [x, y, z, vx, vy, vz], got {state!r}")
+    return tuple(vec)
+
+
+def _check_size(size) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise ValueError(f"render_size must be (width, height) in pixels, got {size!r}") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise ValueError(f"render_size must be (width, height) within 16..4096 pixels, got {size!r}")
+    return w, h
