@@ -13,7 +13,8 @@ from gymnasium.utils.env_checker import check_env
 from tensordict import TensorDict
 
 import uav_snn_rl  # noqa: F401  (registers UAVWindow-v0)
-from uav_snn_rl.envs import EVENT_NAMES, UAVWindowEnv
+from uav_snn_rl.envs import EVENT_NAMES, TaskParams, UAVWindowEnv, make_env
+from uav_snn_rl.envs import dynamics as D
 
 
 def make(**kwargs):
@@ -31,6 +32,14 @@ def test_check_env(normalize_obs):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the checker's warnings count as failures
         check_env(env, skip_render_check=True)
+
+
+def test_check_env_with_rgb_array_render():
+    env = make(render_mode="rgb_array", render_size=(96, 72))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, skip_render_check=False)
+    assert env.metadata["render_modes"] == ["rgb_array"] and env.metadata["render_fps"] > 0
 
 
 def test_registered_and_spaces():
@@ -77,7 +86,7 @@ def test_normalized_observation_is_spec_formula():
     env = make(normalize_obs=True)
     obs, _ = env.reset(options={"state": [59.5, 45, 58, 1.5, -0.6, 0.9]})
     np.testing.assert_allclose(obs, [0.005, -0.05, 0.08, 0.5, -0.2, 0.3], atol=1e-6)
-    obs, r, term, trunc, info = env.step([0, 0, 0])
+    obs, _, _, _, info = env.step([0, 0, 0])
     # passed the first window: x' = 60.25, y' = 44.7, z' = 58.45; the target is now plane 70
     assert info["event"] == "passed_window"
     np.testing.assert_allclose(obs, [(70 - 60.25) / 100, -0.053, 0.0845, 0.5, -0.2, 0.3], atol=1e-6)
@@ -86,7 +95,7 @@ def test_normalized_observation_is_spec_formula():
 def test_step_after_end_raises():
     env = make()
     env.reset(options={"state": [0.5, 50, 50, -3, 0, 0]})
-    *_, term, trunc, info = env.step([-0.7, 0, 0])
+    *_, term, _, info = env.step([-0.7, 0, 0])
     assert term and info["event"] == "out_of_bounds" and info["success"] is False
     with pytest.raises(RuntimeError):
         env.step([0, 0, 0])
@@ -248,7 +257,7 @@ def test_torchrl_batch_of_8_matches_8_gym_runs():
         for b in range(8):
             if t >= len(gym_rows[b]):
                 continue  # that row's episode has ended: the batch keeps integrating it, nothing to compare
-            obs, r, term, trunc, event, passed, steps = gym_rows[b][t]
+            obs, r, term, trunc, event, passed, _ = gym_rows[b][t]
             np.testing.assert_array_equal(nxt["state"][b].numpy(), obs)
             assert float(nxt["reward"][b, 0]) == r
             assert (bool(nxt["terminated"][b, 0]), bool(nxt["truncated"][b, 0])) == (term, trunc)
@@ -261,3 +270,111 @@ def test_torchrl_batch_of_8_matches_8_gym_runs():
     # the random cases cover more than one kind of ending
     endings = {rows[-1][4] for rows in gym_rows}
     assert len(endings) >= 2, endings
+
+
+# ------------------------------------------------------------------------------------------------
+# 4. the numpy adapter and the batched TorchRL env (make_env) bit for bit, over whole episodes, every ending
+# ------------------------------------------------------------------------------------------------
+
+
+def bits(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.float32).view(np.uint32)
+
+
+def forced(start, u_rows, n, window=20.0, **overrides):
+    """A case: start state, ``n`` raw actions ``u`` (the env receives 0.7*tanh(u)), and env overrides."""
+    u = np.zeros((n, 3), dtype=np.float32)
+    for first, row in u_rows:
+        u[first:] = row
+    return {"start": np.asarray(start, dtype=np.float32), "u": u, "window": window, "overrides": overrides}
+
+
+FORWARD = [(0, (3.0, 0.0, 0.0))]
+CASES = {
+    "success": (forced([30, 50, 50, 0, 0, 0], FORWARD, 60), "success"),
+    "success_wide_offcentre": (forced([30, 62, 41, 0.05, -0.1, 0.1], FORWARD, 60, window=45.0), "success"),
+    "missed_first": (forced([30, 62, 50, 0, 0, 0], FORWARD, 60), "missed_window"),
+    "missed_second": (forced([30, 50, 50, 0, 0, 0], [*FORWARD, (21, (3.0, 3.0, -0.5))], 60), "missed_window"),
+    "out_of_bounds_top": (forced([30, 50, 90, 0, 0, 1.0], [(0, (0.5, 0.2, 3.0))], 40), "out_of_bounds"),
+    "out_of_bounds_back": (forced([0.5, 50, 50, -3, 0, 0], [(0, (-3.0, 0, 0))], 5), "out_of_bounds"),
+    "timeout": (forced([30, 50, 50, 0.02, -0.03, 0.01], [(0, (0.0, 0.0, 0.0))], 230), "timeout"),
+    # the first window is crossed on the very last step: gym says passed_window (truncated), TorchRL timeout
+    "timeout_while_passing": (forced([30, 50, 50, 0, 0, 0], FORWARD, 40, max_steps=24), "passed_window"),
+}
+
+
+def set_base_state(env, start) -> None:
+    saved = env.base_env.get_task_state()
+    ts = saved["task_state"]
+    ts["pos"][:] = torch.from_numpy(start[None, :3])
+    ts["vel"][:] = torch.from_numpy(start[None, 3:])
+    env.base_env.set_task_state(saved)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_adapter_bit_equal_to_torchrl_over_whole_episodes(name):
+    case, ending = CASES[name]
+    start, window, overrides = case["start"], case["window"], case["overrides"]
+    raw_env = gymnasium.make("UAVWindow-v0", window_size=window, **overrides)
+    norm_env = gymnasium.make("UAVWindow-v0", window_size=window, normalize_obs=True, **overrides)
+    raw_env.reset(options={"state": start.tolist()})
+    obs0, _ = norm_env.reset(options={"state": start.tolist()})
+    plane0 = torch.tensor([TaskParams(**overrides).entry_x])
+    assert (bits(obs0) == bits(D.observation_from_raw(torch.from_numpy(start)[None], plane0, TaskParams()))).all()
+    env = make_env(num_envs=1, window_size=window, seed=0, **overrides)
+    env.reset()
+    set_base_state(env, start)
+    total = 0.0
+    for t, u in enumerate(torch.from_numpy(case["u"])):
+        a = (env.transform[1].bound * torch.tanh(u)).numpy()  # what the TorchRL env receives
+        obs, r, term, trunc, info = raw_env.step(a)
+        nobs, nr, *_ = norm_env.step(a)
+        nxt = env.step(TensorDict({"action": u[None]}, batch_size=[1]))["next"]
+        assert (bits(obs) == bits(nxt["state"][0])).all(), t
+        assert (bits(nobs) == bits(nxt["observation"][0])).all(), t
+        assert bits(r) == bits(nxt["reward"][0, 0]) and r == nr == float(nxt["reward"][0, 0]), t
+        assert (term, trunc) == (bool(nxt["terminated"][0, 0]), bool(nxt["truncated"][0, 0])), t
+        code = int(nxt["event"][0, 0])
+        assert (None if code == 0 else EVENT_NAMES[code]) == gym_event_as_torchrl(info["event"], term, trunc), t
+        assert info["passed_windows"] == int(nxt["passed_windows"][0, 0]) and info["steps"] == t + 1
+        total += r
+        if term or trunc:
+            break
+    assert term or trunc, "the case must end within its actions"
+    assert info["event"] == ending and info["success"] == (ending == "success")
+    assert float(nxt["episode_reward"][0, 0]) == pytest.approx(total, abs=1e-3)
+
+
+def test_every_ending_is_covered():
+    assert {ending for _, ending in CASES.values()} >= {"success", "missed_window", "out_of_bounds", "timeout"}
+
+
+def test_seeded_reset_is_the_torch_start_distribution_bit_for_bit():
+    env = make(window_size=33.0)
+    for seed in (0, 3, 12345):
+        obs, _ = env.reset(seed=seed)
+        gen = torch.Generator().manual_seed(seed)
+        ref = D.reset_state(torch.full((1, 2), 33.0), env.params, gen)
+        assert (bits(obs) == bits(torch.cat([ref.pos, ref.vel], -1)[0])).all()
+
+
+def test_numpy_path_keeps_float32_and_int64():
+    """NumPy's promotion rules would silently turn a float32 sum into float64: the numpy state never does."""
+    env = make(normalize_obs=True)
+    env.reset(seed=1)
+    out = D.step(env._state, (np.float32(0.7), np.float32(-0.3), np.float32(0.2)), env.params)
+    state = out.state
+    assert all(type(v) is np.float32 for v in (*state.pos, *state.vel, *state.window, out.reward))
+    assert all(type(v) is np.int64 for v in (state.target, state.passed, state.steps))
+    assert all(type(v) is np.bool_ for v in (out.terminated, out.truncated))
+    assert all(type(v) is np.float32 for v in D.normalized_observation(state, env.params))
+
+
+def test_observation_of_non_finite_and_far_states_matches_torch():
+    raws = np.array([[np.nan, 50, 50, 0, 0, 0], [30, np.inf, -np.inf, 3, -3, 0], [1e9, -1e9, 50, 1e30, 0, -0.0],
+                     [60, 50, 50, 0, 0, 0]], dtype=np.float32)
+    planes = np.array([60, 70, 80, 60], dtype=np.float32)
+    ref = D.observation_from_raw(torch.from_numpy(raws), torch.from_numpy(planes), TaskParams())
+    for raw, plane, expected in zip(raws, planes, ref):
+        got = D.observation_from_raw(tuple(raw), plane, TaskParams())
+        assert (bits(got) == bits(expected)).all(), (raw, got, expected)
