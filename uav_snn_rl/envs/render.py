@@ -1,0 +1,215 @@
+"""Pictures of flights: the box, the window planes with their openings, and trajectories (matplotlib, Agg, no screen).
+
+Everything is drawn from a :class:`~uav_snn_rl.envs.dynamics.TaskParams` and the opening size, so a task with
+other planes, centres or box is drawn as it is.
+
+- :func:`draw_scene` draws the task on a 3-D axis;
+- :func:`render_frame` returns one ``[H, W, 3]`` uint8 frame of a flight (``UAVWindow-v0``'s ``rgb_array``);
+- :func:`write_flights_animation` writes an animated GIF of several flights (``evaluate()``'s
+  ``results["trajectories"]``) growing step by step, and an MP4 beside it when ffmpeg is on PATH.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from collections import Counter
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+from uav_snn_rl.envs.dynamics import ENDING_EVENTS, TaskParams
+
+EVENT_COLORS = {"success": "tab:green", "missed_window": "tab:red", "out_of_bounds": "tab:purple",
+                "timeout": "tab:orange"}
+_DPI = 100
+
+
+def window_extent(params: TaskParams, window_size) -> tuple[float, float]:
+    """The opening (w, h) from a size ``w`` (square) or a pair ``(w, h)``; ValueError when outside (0, box]."""
+    size = np.asarray(window_size, dtype=np.float64).reshape(-1)
+    if size.shape not in ((1,), (2,)):
+        raise ValueError(f"window_size must be a number or (w, h), got {window_size!r}")
+    params.check_window_size(float(size.min()) if np.isfinite(size).all() else float("nan"))
+    params.check_window_size(float(size.max()))
+    return float(size[0]), float(size[-1])
+
+
+def _wall_pieces(params: TaskParams, x: float, w: float, h: float) -> list[np.ndarray]:
+    """The plane x = const as up to 4 rectangles around the opening (clipped to the box)."""
+    b, cy, cz = params.box, params.window_center_y, params.window_center_z
+    y0, y1 = max(0.0, cy - w / 2), min(b, cy + w / 2)
+    z0, z1 = max(0.0, cz - h / 2), min(b, cz + h / 2)
+    rects = [(0.0, b, 0.0, z0), (0.0, b, z1, b), (0.0, y0, z0, z1), (y1, b, z0, z1)]
+    return [np.array([[x, ya, za], [x, yb, za], [x, yb, zb], [x, ya, zb]])
+            for ya, yb, za, zb in rects if yb - ya > 1e-9 and zb - za > 1e-9]
+
+
+def draw_scene(ax, params: TaskParams, window_size) -> None:
+    """Draw the box (edges), every window plane (a translucent wall) and its opening (an outline) on the
+    3-D axis ``ax``, and set the axis limits, labels and view."""
+    if getattr(ax, "name", None) != "3d":
+        raise ValueError("draw_scene needs a 3-D axis (fig.add_subplot(projection='3d'))")
+    w, h = window_extent(params, window_size)
+    b = params.box
+    for i in range(3):  # the 12 edges of the box
+        for u in (0.0, b):
+            for v in (0.0, b):
+                pts = np.zeros((2, 3))
+                pts[:, i] = (0.0, b)
+                pts[:, (i + 1) % 3], pts[:, (i + 2) % 3] = u, v
+                ax.plot(*pts.T, color="0.6", lw=0.6)
+    walls = [piece for x in params.planes for piece in _wall_pieces(params, x, w, h)]
+    ax.add_collection3d(Poly3DCollection(walls, facecolor="steelblue", edgecolor="none", alpha=0.22))
+    cy, cz = params.window_center_y, params.window_center_z
+    ys = np.clip(np.array([cy - w / 2, cy + w / 2, cy + w / 2, cy - w / 2, cy - w / 2]), 0, b)
+    zs = np.clip(np.array([cz - h / 2, cz - h / 2, cz + h / 2, cz + h / 2, cz - h / 2]), 0, b)
+    for x in params.planes:
+        ax.plot(np.full(5, x), ys, zs, color="tab:blue", lw=1.4)
+    ax.set(xlim=(0, b), ylim=(0, b), zlim=(0, b), xlabel="x", ylabel="y", zlabel="z")
+    ax.set_box_aspect((1, 1, 1), zoom=0.92)
+    ax.view_init(elev=16, azim=-58)
+    ax.tick_params(labelsize=6, pad=0)
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_pane_color((1.0, 1.0, 1.0, 0.0))
+        axis.label.set_size(8)
+        axis._axinfo["grid"]["color"] = (0.85, 0.85, 0.85, 1.0)
+
+
+def _figure(size: tuple[int, int]):
+    w, h = size
+    fig = Figure(figsize=(w / _DPI, h / _DPI), dpi=_DPI)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(projection="3d")
+    fig.subplots_adjust(left=0.0, right=0.96, bottom=0.04, top=0.95)
+    return fig, ax
+
+
+def _as_path(path_xyz, name: str = "path_xyz") -> np.ndarray:
+    pts = np.asarray(path_xyz, dtype=np.float64)
+    if pts.size == 0:
+        return np.zeros((0, 3))
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"{name} must be a list of [x, y, z] points, got shape {pts.shape}")
+    if not np.isfinite(pts).all():
+        raise ValueError(f"{name} must be finite")
+    return pts
+
+
+def _pixels(fig, size: tuple[int, int]) -> np.ndarray:
+    fig.canvas.draw()
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    out = np.full((size[1], size[0], 3), 255, dtype=np.uint8)  # exact size even if Agg rounds a pixel
+    h, w = min(rgba.shape[0], size[1]), min(rgba.shape[1], size[0])
+    out[:h, :w] = rgba[:h, :w, :3]
+    return out
+
+
+class FrameRenderer:
+    """Draws the scene once; :meth:`frame` only updates the flight's line (what ``UAVWindow-v0`` uses)."""
+
+    def __init__(self, params: TaskParams, window_size, size: tuple[int, int] = (480, 360)):
+        self.key = (params, window_extent(params, window_size), tuple(size))
+        self.size = tuple(int(v) for v in size)
+        self.fig, self.ax = _figure(self.size)
+        draw_scene(self.ax, params, window_size)
+        (self.line,) = self.ax.plot([], [], [], color="tab:red", lw=1.6)
+        (self.head,) = self.ax.plot([], [], [], "o", color="tab:red", ms=4)
+
+    def matches(self, params: TaskParams, window_size, size) -> bool:
+        return self.key == (params, window_extent(params, window_size), tuple(size))
+
+    def frame(self, path_xyz) -> np.ndarray:
+        pts = _as_path(path_xyz)
+        self.line.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
+        self.head.set_data_3d(pts[-1:, 0], pts[-1:, 1], pts[-1:, 2])
+        self.ax.set_title(f"step {max(len(pts) - 1, 0)}", fontsize=8)
+        return _pixels(self.fig, self.size)
+
+    def close(self) -> None:
+        self.fig.clear()
+
+
+def render_frame(params: TaskParams, window_size, path_xyz, size: tuple[int, int] = (480, 360)) -> np.ndarray:
+    """One ``[H, W, 3]`` uint8 picture (``size`` = (W, H)) of the task and the flight ``path_xyz`` so far."""
+    renderer = FrameRenderer(params, window_size, size)
+    try:
+        return renderer.frame(path_xyz)
+    finally:
+        renderer.close()
+
+
+def ffmpeg_missing_message() -> str:
+    return ("MP4 skipped: ffmpeg is not on PATH (install it, e.g. `apt-get install ffmpeg`, `conda install ffmpeg` "
+            "or `brew install ffmpeg`); the GIF was written")
+
+
+def _ffmpeg_available() -> bool:
+    return shutil.which(matplotlib.rcParams["animation.ffmpeg_path"]) is not None
+
+
+def _check_trajectories(trajectories) -> list[dict]:
+    if not isinstance(trajectories, (list, tuple)) or not trajectories:
+        raise ValueError("trajectories must be a non-empty list of {'xyz', 'success', 'event'} dicts")
+    flights = []
+    for i, t in enumerate(trajectories):
+        if not isinstance(t, dict) or not {"xyz", "success", "event"} <= set(t):
+            raise ValueError(f"trajectories[{i}] must be a dict with keys 'xyz', 'success', 'event', got {t!r:.80}")
+        pts = _as_path(t["xyz"], f"trajectories[{i}]['xyz']")
+        if len(pts) == 0:
+            raise ValueError(f"trajectories[{i}]['xyz'] is empty")
+        event = str(t["event"])
+        flights.append({"xyz": pts, "success": bool(t["success"]), "event": event})
+    return flights
+
+
+def _animation_paths(path) -> tuple[Path, Path]:
+    path = Path(path)
+    if path.suffix.lower() not in ("", ".gif"):
+        raise ValueError(f"path must name the GIF (*.gif, the MP4 goes beside it), got {str(path)!r}")
+    gif = path.with_suffix(".gif")
+    gif.parent.mkdir(parents=True, exist_ok=True)
+    return gif, gif.with_suffix(".mp4")
+
+
+def write_flights_animation(trajectories, params: TaskParams, window_size, path, fps: int = 10,
+                            size: tuple[int, int] = (480, 400)) -> list[Path]:
+    """An animated GIF of the flights growing step by step (and an MP4 beside it when ffmpeg is on PATH).
+
+    ``trajectories``: ``[{"xyz": [[x, y, z], ...], "success": bool, "event": str}, ...]`` (as
+    ``evaluate()`` returns them). Returns the paths written: ``[gif]`` or ``[gif, mp4]``."""
+    from matplotlib.animation import FFMpegWriter, PillowWriter
+
+    if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be > 0, got {fps!r}")
+    flights = _check_trajectories(trajectories)
+    gif, mp4 = _animation_paths(path)
+    fig, ax = _figure(size)
+    draw_scene(ax, params, window_size)
+    lines = [ax.plot([], [], [], color=EVENT_COLORS.get(f["event"], "0.3"), lw=1.3, alpha=0.9)[0] for f in flights]
+    counts = Counter(f["event"] for f in flights)
+    handles = [matplotlib.lines.Line2D([], [], color=EVENT_COLORS.get(e, "0.3"), label=f"{e} ({counts[e]})")
+               for e in (*ENDING_EVENTS, *sorted(set(counts) - set(ENDING_EVENTS))) if counts[e]]
+    ax.legend(handles=handles, loc="upper left", fontsize=7, frameon=False)
+    n_success = sum(f["success"] for f in flights)
+    writers = [(PillowWriter(fps=fps), gif)] + ([(FFMpegWriter(fps=fps), mp4)] if _ffmpeg_available() else [])
+    longest = max(len(f["xyz"]) for f in flights)
+    frames = list(range(longest)) + [longest - 1] * max(1, int(fps) // 2)  # hold the end a moment
+    for writer, out in writers:
+        writer.setup(fig, str(out), dpi=_DPI)
+    try:
+        for t in frames:
+            for line, f in zip(lines, flights):
+                pts = f["xyz"][: t + 1]
+                line.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
+            ax.set_title(f"{len(flights)} flights, {n_success} successful - step {t}", fontsize=8)
+            for writer, _ in writers:
+                writer.grab_frame()
+    finally:
+        for writer, _ in writers:
+            writer.finish()
+    return [out for _, out in writers]
