@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import shutil
+import subprocess
 from collections import Counter
 from pathlib import Path
 
@@ -70,7 +71,9 @@ def draw_scene(ax, params: TaskParams, window_size) -> None:
     zs = np.clip(np.array([cz - h / 2, cz - h / 2, cz + h / 2, cz + h / 2, cz - h / 2]), 0, b)
     for x in params.planes:
         ax.plot(np.full(5, x), ys, zs, color="tab:blue", lw=1.4)
-    ax.set(xlim=(0, b), ylim=(0, b), zlim=(0, b), xlabel="x", ylabel="y", zlabel="z")
+    ticks = (0.0, b / 2, b)  # few tick labels: text is most of a 3-D frame's drawing time
+    ax.set(xlim=(0, b), ylim=(0, b), zlim=(0, b), xlabel="x", ylabel="y", zlabel="z",
+           xticks=ticks, yticks=ticks, zticks=ticks)
     ax.set_box_aspect((1, 1, 1), zoom=0.92)
     ax.view_init(elev=16, azim=-58)
     ax.tick_params(labelsize=6, pad=0)
@@ -102,6 +105,11 @@ def _as_path(path_xyz, name: str = "path_xyz") -> np.ndarray:
 
 def _pixels(fig, size: tuple[int, int]) -> np.ndarray:
     fig.canvas.draw()
+    return _canvas_pixels(fig, size)
+
+
+def _canvas_pixels(fig, size: tuple[int, int]) -> np.ndarray:
+    """The canvas's last drawn picture as ``[H, W, 3]`` uint8."""
     rgba = np.asarray(fig.canvas.buffer_rgba())
     out = np.full((size[1], size[0], 3), 255, dtype=np.uint8)  # exact size even if Agg rounds a pixel
     h, w = min(rgba.shape[0], size[1]), min(rgba.shape[1], size[0])
@@ -176,13 +184,33 @@ def _animation_paths(path) -> tuple[Path, Path]:
     return gif, gif.with_suffix(".mp4")
 
 
+class _Mp4Pipe:
+    """Frames (``[H, W, 3]`` uint8) piped to ffmpeg as raw video: the frames the GIF writer drew, no second draw."""
+
+    def __init__(self, path: Path, size: tuple[int, int], fps: float):
+        cmd = [shutil.which(matplotlib.rcParams["animation.ffmpeg_path"]), "-y", "-loglevel", "error",
+               "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{size[0]}x{size[1]}", "-r", f"{fps}", "-i", "-",
+               "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-vcodec", matplotlib.rcParams["animation.codec"],
+               "-pix_fmt", "yuv420p", str(path)]
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+
+    def write(self, frame: np.ndarray) -> None:
+        self.proc.stdin.write(np.ascontiguousarray(frame).tobytes())
+
+    def close(self) -> None:
+        _, err = self.proc.communicate()
+        if self.proc.returncode != 0:
+            raise RuntimeError(f"ffmpeg failed ({self.proc.returncode}): {err.decode(errors='replace').strip()}")
+
+
 def write_flights_animation(trajectories, params: TaskParams, window_size, path, fps: int = 10,
                             size: tuple[int, int] = (480, 400)) -> list[Path]:
     """An animated GIF of the flights growing step by step (and an MP4 beside it when ffmpeg is on PATH).
 
     ``trajectories``: ``[{"xyz": [[x, y, z], ...], "success": bool, "event": str}, ...]`` (as
-    ``evaluate()`` returns them). Returns the paths written: ``[gif]`` or ``[gif, mp4]``."""
-    from matplotlib.animation import FFMpegWriter, PillowWriter
+    ``evaluate()`` returns them). The scene is drawn once; each frame only moves the lines' data.
+    Returns the paths written: ``[gif]``, or ``[gif, mp4]``."""
+    from matplotlib.animation import PillowWriter
 
     if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be > 0, got {fps!r}")
@@ -191,25 +219,31 @@ def write_flights_animation(trajectories, params: TaskParams, window_size, path,
     fig, ax = _figure(size)
     draw_scene(ax, params, window_size)
     lines = [ax.plot([], [], [], color=EVENT_COLORS.get(f["event"], "0.3"), lw=1.3, alpha=0.9)[0] for f in flights]
-    counts = Counter(f["event"] for f in flights)
-    handles = [matplotlib.lines.Line2D([], [], color=EVENT_COLORS.get(e, "0.3"), label=f"{e} ({counts[e]})")
-               for e in (*ENDING_EVENTS, *sorted(set(counts) - set(ENDING_EVENTS))) if counts[e]]
-    ax.legend(handles=handles, loc="upper left", fontsize=7, frameon=False)
+    _legend(ax, flights)
     n_success = sum(f["success"] for f in flights)
-    writers = [(PillowWriter(fps=fps), gif)] + ([(FFMpegWriter(fps=fps), mp4)] if _ffmpeg_available() else [])
     longest = max(len(f["xyz"]) for f in flights)
     frames = list(range(longest)) + [longest - 1] * max(1, int(fps) // 2)  # hold the end a moment
-    for writer, out in writers:
-        writer.setup(fig, str(out), dpi=_DPI)
-    try:
-        for t in frames:
-            for line, f in zip(lines, flights):
-                pts = f["xyz"][: t + 1]
-                line.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
-            ax.set_title(f"{len(flights)} flights, {n_success} successful - step {t}", fontsize=8)
-            for writer, _ in writers:
-                writer.grab_frame()
-    finally:
-        for writer, _ in writers:
-            writer.finish()
-    return [out for _, out in writers]
+    writer = PillowWriter(fps=fps)
+    pipe = _Mp4Pipe(mp4, size, fps) if _ffmpeg_available() else None
+    with writer.saving(fig, str(gif), dpi=_DPI):
+        try:
+            for t in frames:
+                for line, f in zip(lines, flights):
+                    pts = f["xyz"][: t + 1]
+                    line.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
+                ax.set_title(f"{len(flights)} flights, {n_success} successful - step {t}", fontsize=8)
+                writer.grab_frame()  # draws the figure once; the canvas keeps that picture for the MP4
+                if pipe is not None:
+                    pipe.write(_canvas_pixels(fig, size))
+        finally:
+            if pipe is not None:
+                pipe.close()
+    return [gif, mp4] if pipe is not None else [gif]
+
+
+def _legend(ax, flights: list[dict]) -> None:
+    counts = Counter(f["event"] for f in flights)
+    events = (*ENDING_EVENTS, *sorted(set(counts) - set(ENDING_EVENTS)))
+    handles = [matplotlib.lines.Line2D([], [], color=EVENT_COLORS.get(e, "0.3"), label=f"{e} ({counts[e]})")
+               for e in events if counts[e]]
+    ax.legend(handles=handles, loc="upper left", fontsize=7, frameon=False)
