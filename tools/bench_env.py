@@ -9,6 +9,11 @@ automatic partial resets, as a collector drives the env.
     python tools/bench_env.py --sizes 1 8192 --seconds 3
     python tools/bench_env.py --compile       # also with the compiled transition, reset and observation transform
     python tools/bench_env.py --floor         # also TorchRL's own cost: a do-nothing env with the same specs
+    python tools/bench_env.py --gym-only      # only the gym adapter beside the plain-numpy yardstick
+
+The gym adapter (``UAVWindow-v0``) is measured beside a plain numpy implementation of the same task written
+here (:class:`NumpyWindowTask`, the yardstick; checked to give the same episodes first), in interleaved
+rounds of the same random actions so both see the same machine load; the ratio is adapter / yardstick.
 
 ``--floor`` replaces the env's work by handing back stored outputs (same keys, shapes and transforms, the same
 share of rows ending each step), so its rate is the ceiling any env with these specs reaches through
@@ -19,16 +24,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
+import statistics
 import time
 
 import gymnasium as gym
 import numpy as np
 import torch
-
-import uav_snn_rl  # noqa: F401  (registers UAVWindow-v0)
 from tensordict import TensorDict
 
+import uav_snn_rl  # noqa: F401  (registers UAVWindow-v0)
 from uav_snn_rl.envs import make_env
+from uav_snn_rl.envs.dynamics import TaskParams
 
 
 def _null_env(num_envs: int):
@@ -75,17 +83,150 @@ def bench_torchrl(num_envs: int, seconds: float, compiled: bool = False, null: b
     return steps * num_envs / (time.perf_counter() - t0)
 
 
-def bench_gym(seconds: float) -> float:
-    env = gym.make("UAVWindow-v0")
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    steps, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        _, _, term, trunc, _ = env.step(rng.uniform(-0.7, 0.7, 3).astype(np.float32))
-        steps += 1
+class NumpyWindowTask(gym.Env):
+    """The yardstick: the same task written directly in plain numpy (float32 vectors, python-float rewards),
+    as one would write a gymnasium env by hand; the same observation, reward, termination and info."""
+
+    def __init__(self, window_size: float = 20.0, normalize_obs: bool = False, params: TaskParams | None = None):
+        self.p = p = params or TaskParams()
+        self.half = float(window_size) / 2
+        self.window_size = float(window_size)
+        self.normalize_obs = normalize_obs
+        self.rng = np.random.default_rng(0)
+        self.observation_space = gym.spaces.Box(-5.0, 5.0, shape=(6,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-p.action_bound, p.action_bound, shape=(3,), dtype=np.float32)
+        self._scale = np.array([p.box] * 3 + [p.v_max] * 3, dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        p, n = self.p, self.rng.standard_normal(5)
+        start = (options or {}).get("state")
+        if start is None:
+            start = [max(0.0, p.entry_x - p.start_offset), np.clip(p.window_center_y + p.start_pos_std * n[0], 0, p.box),
+                     np.clip(p.window_center_z + p.start_pos_std * n[1], 0, p.box), *(p.start_vel_std * n[2:])]
+        start = np.asarray(start, dtype=np.float32)
+        self.pos, self.vel = start[:3].copy(), start[3:].copy()
+        self.target = self.passed = self.steps = 0
+        return self._obs(), {"passed_windows": 0, "event": None, "window_size": self.window_size, "steps": 0}
+
+    def _obs(self) -> np.ndarray:
+        raw = np.concatenate([self.pos, self.vel])
+        if not self.normalize_obs:
+            return raw
+        p = self.p
+        xt = p.planes[min(self.target, 2)]
+        obs = (raw - np.array([xt, p.window_center_y, p.window_center_z, 0, 0, 0], dtype=np.float32)) / self._scale
+        obs[0] = -obs[0]
+        return np.clip(np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0), -5.0, 5.0)
+
+    def step(self, action):
+        p = self.p
+        a = np.asarray(action, dtype=np.float32)
+        if a.shape != (3,) or not np.isfinite(a).all():
+            raise ValueError(f"bad action {action!r}")
+        self.steps += 1
+        x_prev = float(self.pos[0])
+        self.vel = np.clip(self.vel + np.clip(a, -p.action_bound, p.action_bound) * p.dt, -p.v_max, p.v_max)
+        pos = self.pos + self.vel * p.dt
+        oob = bool((pos < 0).any() or (pos > p.box).any())
+        self.pos = np.clip(pos, 0.0, p.box)
+        x, y, z = self.pos.tolist()
+        _, vy, vz = self.vel.tolist()
+        dy, dz, lateral = abs(y - p.window_center_y), abs(z - p.window_center_z), abs(vy) + abs(vz)
+        inside = dy <= self.half and dz <= self.half
+        r, terminated, event, passed_now = -p.step_penalty, False, None, False
+        if oob:
+            r, terminated, event = r - p.out_of_bounds_penalty, True, "out_of_bounds"
+        else:
+            r -= p.centering_coeff * (dy + dz) + p.lateral_coeff * lateral
+            if x_prev < p.planes[self.target] <= x:
+                if inside:
+                    r += p.window_rewards[self.target]
+                    self.passed += 1
+                    self.target += 1
+                    passed_now, event = True, "passed_window"
+                    if self.passed == 3:
+                        r, terminated, event = r + p.success_reward, True, "success"
+                else:
+                    r, terminated, event = r - p.missed_window_penalty, True, "missed_window"
+        truncated = not terminated and self.steps >= p.max_steps
+        if truncated and not passed_now:
+            r, event = r - p.timeout_penalty, "timeout"
+        xt = p.planes[min(self.target, 2)]
+        r += float(np.clip(p.progress_coeff * (abs(xt - x_prev) - abs(xt - x)), -p.progress_clip, p.progress_clip))
+        r += float(np.clip(p.align_max - p.align_coeff * (dy + dz) / self.half, -p.align_max, p.align_max))
+        r -= p.stability_coeff * lateral
+        r += p.corridor_bonus if abs(x - xt) <= p.corridor_reach and inside else 0.0
+        info = {"passed_windows": self.passed, "event": event, "window_size": self.window_size, "steps": self.steps}
+        if terminated or truncated:
+            info["success"] = event == "success"
+        return self._obs(), r, terminated, truncated, info
+
+
+def check_same_task(episodes: int = 20) -> None:
+    """The yardstick and the adapter fly the same episodes (same starts and actions): same events and step counts,
+    rewards within float32 rounding. Raises AssertionError otherwise."""
+    rng = np.random.default_rng(1)
+    for ep in range(episodes):
+        envs = [gym.make("UAVWindow-v0", normalize_obs=True).unwrapped, NumpyWindowTask(normalize_obs=True)]
+        start = [30.0, 50 + rng.normal(0, 6), 50 + rng.normal(0, 6), *rng.normal(0, 0.1, 3)]
+        obs = [e.reset(options={"state": start})[0] for e in envs]
+        for _ in range(230):
+            a = np.clip(rng.normal([0.5, 0, 0], 0.4), -0.7, 0.7).astype(np.float32)
+            out = [e.step(a) for e in envs]
+            obs = [o[0] for o in out]
+            assert np.allclose(obs[0], obs[1], atol=1e-6), (ep, obs)
+            assert abs(out[0][1] - out[1][1]) < 1e-3 and out[0][2:4] == out[1][2:4], (ep, out)
+            assert out[0][4] == out[1][4], (ep, out[0][4], out[1][4])
+            if out[0][2] or out[0][3]:
+                break
+
+
+def _rollout(env, actions: np.ndarray) -> int:
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
-    return steps / (time.perf_counter() - t0)
+    return len(actions)
+
+
+def bench_gym_vs_numpy(seconds: float, round_steps: int = 2000) -> dict:
+    """Steps/s of the adapter (through ``gym.make``'s wrappers and bare) and of the yardstick, raw and normalised
+    observations: interleaved rounds of the same actions, the median round of each."""
+    check_same_task()
+    acts = np.random.default_rng(0).uniform(-0.7, 0.7, (round_steps, 3)).astype(np.float32)
+    out = {}
+    for norm in (False, True):
+        tag = "_normalized" if norm else ""
+        envs = {f"gym_adapter{tag}": gym.make("UAVWindow-v0", normalize_obs=norm),
+                f"gym_adapter_unwrapped{tag}": gym.make("UAVWindow-v0", normalize_obs=norm).unwrapped,
+                f"numpy_yardstick{tag}": NumpyWindowTask(normalize_obs=norm)}
+        rates = {k: [] for k in envs}
+        for env in envs.values():
+            env.reset(seed=0)
+            _rollout(env, acts[:200])  # warm-up
+        t_end = time.perf_counter() + seconds
+        while time.perf_counter() < t_end or not rates[next(iter(rates))]:
+            for name, env in envs.items():
+                t0 = time.perf_counter()
+                n = _rollout(env, acts)
+                rates[name].append(n / (time.perf_counter() - t0))
+        out.update({k: statistics.median(v) for k, v in rates.items()})
+        out[f"ratio_adapter_unwrapped_to_numpy{tag}"] = out[f"gym_adapter_unwrapped{tag}"] / out[f"numpy_yardstick{tag}"]
+    return out
+
+
+def host() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    load = " ".join(f"{v:.1f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
+    return (f"{cpu}, {os.cpu_count()} cores, load avg {load}; python {platform.python_version()}, "
+            f"numpy {np.__version__}, torch {torch.__version__}, gymnasium {gym.__version__}")
 
 
 def main() -> None:
@@ -96,20 +237,25 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     ap.add_argument("--compile", action="store_true", help="also measure the compiled transition and reset")
     ap.add_argument("--floor", action="store_true", help="also measure a do-nothing env with the same specs")
+    ap.add_argument("--gym-only", action="store_true", help="only the gym adapter and the numpy yardstick")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    results = {f"torchrl_num_envs_{n}": bench_torchrl(n, args.seconds) for n in args.sizes}
-    if args.compile:  # the first steps (warm-up) hold the one-time compile, excluded from the rate
+    results = {}
+    if not args.gym_only:
+        results.update({f"torchrl_num_envs_{n}": bench_torchrl(n, args.seconds) for n in args.sizes})
+    if args.compile and not args.gym_only:  # the first steps (warm-up) hold the one-time compile, excluded
         results.update({f"torchrl_num_envs_{n}_compiled": bench_torchrl(n, args.seconds, True) for n in args.sizes})
-    if args.floor:
+    if args.floor and not args.gym_only:
         results.update({f"torchrl_num_envs_{n}_floor": bench_torchrl(n, args.seconds, null=True) for n in args.sizes})
-    results["gym_adapter"] = bench_gym(args.seconds)
+    results.update(bench_gym_vs_numpy(args.seconds))
     if args.json:
-        print(json.dumps({k: round(v) for k, v in results.items()}))
+        print(json.dumps({"host": host(), **{k: round(v, 2) if k.startswith("ratio") else round(v)
+                                             for k, v in results.items()}}))
         return
-    print(f"{'configuration':<28}{'transitions/s':>16}")
+    print(f"host: {host()}")
+    print(f"{'configuration':<44}{'transitions/s':>16}")
     for k, v in results.items():
-        print(f"{k:<28}{v:>16,.0f}")
+        print(f"{k:<44}{v:>16.2f}" if k.startswith("ratio") else f"{k:<44}{v:>16,.0f}")
 
 
 if __name__ == "__main__":
