@@ -400,7 +400,8 @@ def inside_opening(y, z, window, params: TaskParams):
 
 def _inside(xp, k, y, z, window):
     w, h = xp.unbind(window)
-    return (abs(y - k.window_center_y) <= 0.5 * w) & (abs(z - k.window_center_z) <= 0.5 * h)
+    half = xp.scalar(0.5)  # an np.float32 in numpy: NumPy 1 would promote np.float32 * 0.5 to float64
+    return (abs(y - k.window_center_y) <= half * w) & (abs(z - k.window_center_z) <= half * h)
 
 
 def _integrate(xp, k, state: TaskState, action):
@@ -460,7 +461,7 @@ def step(state: TaskState, action, params: TaskParams) -> StepOutcome:
     plane = _plane(xp, k, state.target)
     crossed = (x_prev < plane) & (x >= plane) & xp.logical_not(oob)
     w, h = xp.unbind(state.window)
-    half_w, half_h = 0.5 * w, 0.5 * h
+    half_w, half_h = xp.scalar(0.5) * w, xp.scalar(0.5) * h  # np.float32 constant: see _inside
     inside = (dy <= half_w) & (dz <= half_h)  # the opening (edges count as inside), also used in step 7
     passed_now = crossed & inside
     missed = crossed & xp.logical_not(inside)
