@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
+import json
 import re
 import warnings
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -378,3 +381,44 @@ def test_observation_of_non_finite_and_far_states_matches_torch():
     for raw, plane, expected in zip(raws, planes, ref):
         got = D.observation_from_raw(tuple(raw), plane, TaskParams())
         assert (bits(got) == bits(expected)).all(), (raw, got, expected)
+
+
+# ------------------------------------------------------------------------------------------------
+# 5. a real client: tools/sb3_ppo.py (Stable-Baselines3 is an optional extra)
+# ------------------------------------------------------------------------------------------------
+
+
+def load_sb3_tool():
+    path = Path(__file__).resolve().parents[1] / "tools" / "sb3_ppo.py"
+    spec = importlib.util.spec_from_file_location("sb3_ppo_tool", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_sb3_tool_without_sb3_prints_the_install_line(monkeypatch, capsys):
+    tool = load_sb3_tool()
+    monkeypatch.setattr(tool.importlib.util, "find_spec", lambda name: None)
+    assert tool.main(["--seeds", "0"]) == 1
+    out = capsys.readouterr().out.strip().splitlines()
+    assert out == [tool.INSTALL_HINT] and 'pip install "uav-snn-rl[sb3]"' in out[0]
+
+
+def test_sb3_tool_rejects_bad_arguments():
+    tool = load_sb3_tool()
+    for argv in (["--eval-episodes", "0"], ["--target", "1.5"], ["--max-minutes", "0"]):
+        with pytest.raises(SystemExit):
+            tool.parse_args(argv)
+
+
+def test_sb3_tool_trains_and_evaluates(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    tool = load_sb3_tool()
+    out = tmp_path / "r.json"
+    rc = tool.main(["--seeds", "0", "--max-steps", "512", "--eval-every", "512", "--eval-episodes", "4",
+                    "--n-envs", "2", "--n-steps", "128", "--batch-size", "64", "--out", str(out)])
+    assert rc in (0, 2)  # 2: the 95% target was not reached in 512 steps (expected)
+    result = json.loads(out.read_text())["results"][0]
+    assert result["seed"] == 0 and result["curve"][0]["env_steps"] == 512
+    assert sum(result["curve"][0]["events"].values()) == 4
+    assert "seed 0:" in capsys.readouterr().out
