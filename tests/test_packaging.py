@@ -1,8 +1,8 @@
 """A real package: a non-editable install finds its configs from any directory; the metadata it declares exists."""
 
+import shutil
 import subprocess
 import sys
-
 
 import pytest
 
@@ -14,9 +14,12 @@ tomllib = pytest.importorskip("tomllib")  # Python 3.11+
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
     """``pip install --no-deps --target DIR .`` (no build isolation: nothing is downloaded)."""
-    target = tmp_path_factory.mktemp("site")
+    target, src = tmp_path_factory.mktemp("site"), tmp_path_factory.mktemp("src") / "uav-snn-rl"
+    # build from a copy: setuptools leaves a build/ folder beside the sources it builds
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", ".venv", "outputs", "multirun", "runs", "build",
+                                                             "*.egg-info", "__pycache__", ".pytest_cache", "wandb"))
     proc = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-                           "--target", str(target), str(ROOT)], capture_output=True, text=True, timeout=600)
+                           "--target", str(target), str(src)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return target
 

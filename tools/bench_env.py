@@ -103,7 +103,8 @@ class NumpyWindowTask(gym.Env):
         p, n = self.p, self.rng.standard_normal(5)
         start = (options or {}).get("state")
         if start is None:
-            start = [max(0.0, p.entry_x - p.start_offset), np.clip(p.window_center_y + p.start_pos_std * n[0], 0, p.box),
+            start = [max(0.0, p.entry_x - p.start_offset),
+                     np.clip(p.window_center_y + p.start_pos_std * n[0], 0, p.box),
                      np.clip(p.window_center_z + p.start_pos_std * n[1], 0, p.box), *(p.start_vel_std * n[2:])]
         start = np.asarray(start, dtype=np.float32)
         self.pos, self.vel = start[:3].copy(), start[3:].copy()
@@ -213,7 +214,8 @@ def bench_gym_vs_numpy(seconds: float, round_steps: int = 2000) -> dict:
                 n = _rollout(env, acts)
                 rates[name].append(n / (time.perf_counter() - t0))
         out.update({k: statistics.median(v) for k, v in rates.items()})
-        out[f"ratio_adapter_unwrapped_to_numpy{tag}"] = out[f"gym_adapter_unwrapped{tag}"] / out[f"numpy_yardstick{tag}"]
+        ratio = out[f"gym_adapter_unwrapped{tag}"] / out[f"numpy_yardstick{tag}"]
+        out[f"ratio_adapter_unwrapped_to_numpy{tag}"] = ratio
     return out
 
 

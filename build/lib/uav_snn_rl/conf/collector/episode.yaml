@@ -1,2 +1,0 @@
-# One complete episode per update with the current policy (the paper protocol; one env)
-kind: episode

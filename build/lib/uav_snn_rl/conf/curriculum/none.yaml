@@ -1,2 +1,0 @@
-# No curriculum: every episode uses env.window_size
-enabled: false

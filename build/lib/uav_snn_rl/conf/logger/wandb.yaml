@@ -1,3 +1,0 @@
-# W&B in offline mode: files under the run dir, never the network
-name: wandb
-mode: offline

@@ -1,2 +1,0 @@
-# ANN baseline: the same layers, init and heads with ReLU activations
-name: ann

@@ -1,1 +1,0 @@
-"""Training: typed config, collectors, the PPO loop, checkpoints and run logging."""
