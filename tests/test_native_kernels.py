@@ -20,7 +20,7 @@ def test_hidden_layer_forward_is_bit_equal_and_gradient_matches(constant):
     shape = (7, 33) if constant else (12, 7, 33)
     cur = (torch.randn(shape) * 1.5 + 0.6).requires_grad_()
     ref_spk, _ = lif_over_time(cur, 12, 0.9, 1.0, snntorch_spike_fn(25.0), constant_input=constant)
-    spk, cnt = native.LIFLayer.apply(cur, 12, 0.9, 1.0, 25.0, constant)
+    spk, cnt = native.lif_layer(cur, 12, 0.9, 1.0, 25.0, constant)
     assert 0 < ref_spk.mean() < 1, "the input must make some neurons spike and some not"
     assert torch.equal(spk, ref_spk)
     assert torch.equal(cnt, ref_spk.sum(0))
@@ -59,7 +59,7 @@ def test_output_head_final_membrane_is_bit_equal_and_gradient_matches(reset):
     torch.manual_seed(1)
     cur = (torch.randn(20, 5, 6) + 0.8).requires_grad_()
     ref = lif_final_membrane(cur, 0.9, 1.0, reset=reset)
-    out = native.LIFFinal.apply(cur, 0.9, 1.0, reset)
+    out = native.lif_final_forward(cur, 0.9, 1.0, reset)
     assert torch.equal(out, ref)
     with torch.no_grad():
         assert torch.equal(native.lif_final_forward(cur, 0.9, 1.0, reset), ref)
@@ -82,11 +82,13 @@ def test_disabled_native_kernels_fall_back_to_torch(tmp_path):
     code = ("from uav_snn_rl.models import native; from uav_snn_rl.models.spiking import SpikingBody; import torch;"
             "assert not native.available(); b = SpikingBody(head_sizes=(1,)); print(b(torch.zeros(2, 6))[0].shape)")
     env = {**os.environ, "UAV_SNN_RL_NATIVE": "0", "UAV_SNN_RL_CACHE": str(tmp_path)}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120,
+                         check=False)
     assert out.returncode == 0, out.stderr
     assert "torch.Size([2, 1])" in out.stdout
-    strict = subprocess.run([sys.executable, "-c", "from uav_snn_rl.models.spiking import SpikingBody;"
-                             "SpikingBody(kernel='native')"], env=env, capture_output=True, text=True, timeout=120)
+    strict_code = "from uav_snn_rl.models.spiking import SpikingBody; SpikingBody(kernel='native')"
+    strict = subprocess.run([sys.executable, "-c", strict_code], env=env, capture_output=True, text=True, timeout=120,
+                            check=False)
     assert strict.returncode != 0 and "native LIF kernels are unavailable" in strict.stderr
 
 
@@ -102,7 +104,7 @@ def test_spike_linear_is_a_linear_layer_on_any_thread_count():
         outs = []
         for threads in (1, 2):
             torch.set_num_threads(threads)
-            outs.append(native.SpikeLinear.apply(spikes, w, b))
+            outs.append(native.spike_linear(spikes, w, b))
     finally:
         torch.set_num_threads(before)
     assert torch.equal(outs[0], outs[1])
@@ -112,7 +114,7 @@ def test_spike_linear_is_a_linear_layer_on_any_thread_count():
     spk = spikes.clone().requires_grad_()
     g_out = torch.randn_like(ref)
     g_ref = torch.autograd.grad(torch.nn.functional.linear(spk, w, b), (spk, w, b), g_out)
-    g = torch.autograd.grad(native.SpikeLinear.apply(spk, w, b), (spk, w, b), g_out)
+    g = torch.autograd.grad(native.spike_linear(spk, w, b), (spk, w, b), g_out)
     for a, r in zip(g, g_ref):
         torch.testing.assert_close(a, r, rtol=1e-5, atol=1e-5)
 
@@ -148,7 +150,7 @@ def test_event_inference_is_a_config_choice():
 @pytest.mark.parametrize("B", [30, 200, 4096])
 def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_thread_count(B):
     """Training's fused layer 1 + synapses (spikes and membranes recomputed in the backward): the same
-    layer-2 currents and counts as LIFLayer then SpikeLinear, bit for bit; the input gradient bit for bit;
+    layer-2 currents and counts as lif_layer then spike_linear, bit for bit; the input gradient bit for bit;
     weight and bias gradients to float rounding; and the same bits on 1 or 2 threads (the weight gradient's
     rows in 1, 7 or 16 blocks)."""
     torch.manual_seed(5)
@@ -156,8 +158,8 @@ def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_t
     cur = (torch.randn(B, N1) * 1.5 + 0.6).requires_grad_()
     w, b = (torch.randn(N2, N1) * 0.3).requires_grad_(), (torch.randn(N2) * 0.1).requires_grad_()
     g_out = torch.randn(T, B, N2)
-    spk, cnt = native.LIFLayer.apply(cur, T, 0.9, 1.0, 25.0, True)
-    ref = native.SpikeLinear.apply(spk, w, b)
+    spk, cnt = native.lif_layer(cur, T, 0.9, 1.0, 25.0, True)
+    ref = native.spike_linear(spk, w, b)
     g_ref = torch.autograd.grad(ref, (cur, w, b), g_out)
     assert 0 < spk.mean() < 1
     before = torch.get_num_threads()
@@ -165,7 +167,7 @@ def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_t
     try:
         for threads in (1, 2):
             torch.set_num_threads(threads)
-            out, counts = native.LIFSpikeLinear.apply(cur, w, b, T, 0.9, 1.0, 25.0)
+            out, counts = native.lif_spike_linear(cur, w, b, T, 0.9, 1.0, 25.0)
             results.append((out, counts, *torch.autograd.grad(out, (cur, w, b), g_out)))
     finally:
         torch.set_num_threads(before)
@@ -181,3 +183,4 @@ def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_t
     torch.testing.assert_close(g_b, g_ref[2], rtol=1e-5, atol=1e-5)
     for x, y in zip(*results):
         assert torch.equal(x, y)
+

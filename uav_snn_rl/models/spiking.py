@@ -118,21 +118,20 @@ class SpikingBody(nn.Module):
                 and obs.ndim == 2):
             return native.snn_event_forward(self.hidden[0](obs), self.hidden[1].weight, self.hidden[1].bias,
                                             *self._head_weights(), self.num_steps, beta, thr, reset)
-        linear = native.SpikeLinear.apply if grad else native.spike_linear
         counts, trains, spikes, constant = [], [], obs, True
         hidden = list(self.hidden)
         if grad and len(hidden) >= 2 and obs.ndim == 2 and not self.record_trains:
             # training: layer 1 and its synapses in one kernel that never stores layer 1's [T, B, N1] spike
             # train or membranes (the backward recomputes them from the constant input current)
-            cur, cnt = native.LIFSpikeLinear.apply(hidden[0](obs), hidden[1].weight, hidden[1].bias,
-                                                   self.num_steps, beta, thr, self.surrogate_slope)
+            cur, cnt = native.lif_spike_linear(hidden[0](obs), hidden[1].weight, hidden[1].bias, self.num_steps,
+                                               beta, thr, self.surrogate_slope)
             counts.append(cnt)
             spikes, constant, hidden = None, False, hidden[1:]
         for layer in hidden:
             if spikes is not None:  # else the fused first layer above gave this layer's current
-                cur = layer(spikes) if constant else linear(spikes, layer.weight, layer.bias)
+                cur = layer(spikes) if constant else native.spike_linear(spikes, layer.weight, layer.bias)
             if grad:
-                spikes, cnt = native.LIFLayer.apply(cur, self.num_steps, beta, thr, self.surrogate_slope, constant)
+                spikes, cnt = native.lif_layer(cur, self.num_steps, beta, thr, self.surrogate_slope, constant)
             else:
                 spikes, _, cnt = native.lif_forward(cur, self.num_steps, beta, thr, constant, keep_membrane=False)
             counts.append(cnt.sum(-1))
@@ -140,9 +139,8 @@ class SpikingBody(nn.Module):
             constant = False
         if self.record_trains:
             self.last_trains = [t.detach() for t in trains]
-        head_current = linear(spikes, *self._head_weights())
-        out = (native.LIFFinal.apply(head_current, beta, thr, reset) if grad
-               else native.lif_final_forward(head_current, beta, thr, reset))
+        head_current = native.spike_linear(spikes, *self._head_weights())
+        out = native.lif_final_forward(head_current, beta, thr, reset)
         return out, torch.stack(counts, dim=-1)
 
     def _head_weights(self) -> tuple[torch.Tensor, torch.Tensor]:

@@ -249,20 +249,21 @@ void lif_spike_linear_forward(const float *restrict c1, int64_t B, int64_t N1, i
 }
 
 /* Row blocks of the weight gradient: up to 16 blocks of at least 32 rows, a split fixed by B alone, so any
- * thread count gives the same sum (up to 32 rows are one block: no partial sums to clear and add). */
+ * thread count gives the same sum (up to 32 rows, or none, are one block: no partial sums to clear and add). */
 #define GRAD_BLOCKS 16
-static inline int64_t grad_blocks(int64_t B) { return min64(GRAD_BLOCKS, (B + 31) / 32); }
+static inline int64_t grad_blocks(int64_t B) { return B <= 32 ? 1 : min64(GRAD_BLOCKS, (B + 31) / 32); }
 
 /* Backward of lif_spike_linear_forward. g_s1 [T, B, N1]: the gradient reaching layer 1's spikes (g_c2 @ W2,
  * computed by torch); g_c2 [T, B, N2]. Out: g_c1 [B, N1] (the same arithmetic as lif_backward with a
  * constant input), gw2t [N1, N2] = sum over every spike (t, b, k) of g_c2[t, b, :] into row k, summed per
- * block of rows in row order, then over the blocks in block order. partials: scratch [GRAD_BLOCKS, N1, N2]. */
+ * block of rows in row order, then over the blocks in block order. Threads: at most one per block. */
 void lif_spike_linear_backward(const float *restrict c1, const float *restrict g_s1, const float *restrict g_c2,
                                int64_t B, int64_t N1, int64_t N2, int64_t T, float beta, float thr, float slope,
-                               float *restrict g_c1, float *gw2t, float *partials,
-                               int nthreads) {
+                               float *restrict g_c1, float *gw2t, int nthreads) {
     const int64_t nblocks = grad_blocks(B), per = (B + nblocks - 1) / nblocks;
-    if (nblocks == 1) partials = gw2t;  /* one block: its sum is the gradient */
+    if (nthreads > nblocks) nthreads = (int)nblocks;
+    /* one block: its sum is the gradient; else each block's sum in its own slice, added below */
+    float *partials = nblocks == 1 ? gw2t : (float *)malloc((size_t)(nblocks * N1 * N2) * sizeof(float));
 #pragma omp parallel num_threads(nthreads)
     {
     float *restrict mem = (float *)malloc((size_t)(T * N1) * sizeof(float));
@@ -312,4 +313,5 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
         for (int64_t blk = 0; blk < nblocks; ++blk) s += partials[blk * N1 * N2 + e];
         gw2t[e] = s;
     }
+    free(partials);
 }

@@ -1,0 +1,316 @@
+"""One ``torch.ops.uav_snn_rl`` op per C kernel (the same name), and the autograd.Functions over them.
+
+Every op is defined by its schema, a *spec* (checks the inputs, returns the output shapes; shared by the CPU
+kernel and the fake kernel torch.compile traces with) and a *fill* (writes the outputs through one C call).
+
+The gradients are ``torch.autograd.Function`` classes whose forward and backward call the ops: dynamo traces
+them into the graph as it would ``torch.library.register_autograd``, adding half its eager cost. Measured on
+this host (1 thread, min of 15 interleaved rounds, the former module loaded beside this one): a 50-row
+training pass (the paper protocol's update size) costs +150-200 us over the former ctypes-only code this
+way and +390-415 us with register_autograd (its Python autograd kernel redispatches, fills defaults and
+wraps every call); a paper-protocol episode runs ~20 such passes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from uav_snn_rl.models.native import _loader
+
+LIB = torch.library.Library("uav_snn_rl", "DEF")
+_OPS = torch.ops.uav_snn_rl
+
+
+def _matches(shape: torch.Size, want: tuple) -> bool:
+    """Whether a shape matches a pattern of sizes, None (any size) and at most one ... (any number of dims)."""
+    if ... in want:
+        extra = len(shape) - len(want) + 1  # the dims ... stands for
+        if extra < 0:
+            return False
+        i = want.index(...)
+        want = (*want[:i], *(None,) * extra, *want[i + 1:])
+    if len(shape) != len(want):
+        return False
+    for s, w in zip(shape, want):
+        if w is not None and s != w:
+            return False
+    return True
+
+
+def _require(op: str, name: str, t: torch.Tensor, want: tuple = (...,)) -> None:
+    """A clear error, before any pointer reaches C, unless ``t`` is a float32 CPU tensor of this shape."""
+    if t.dtype != torch.float32 or not t.is_cpu or not _matches(t.shape, want):
+        text = ", ".join("..." if w is ... else "*" if w is None else str(w) for w in want)
+        raise ValueError(f"uav_snn_rl::{op}: {name} must be a float32 CPU tensor of shape [{text}], "
+                         f"got {t.dtype} on {t.device.type} of shape {list(t.shape)}")
+
+
+def _require_steps(op: str, num_steps: int) -> None:
+    if num_steps < 1:
+        raise ValueError(f"uav_snn_rl::{op}: num_steps must be >= 1, got {num_steps}")
+
+
+def _call(name: str, *args) -> None:
+    """The C function ``name`` with tensors as pointers. The last guard: each pointer argument of its
+    signature (_loader.SIGNATURES) is a contiguous float32 CPU tensor or None (NULL), nothing else."""
+    lib = _loader.load()
+    if lib is None:
+        raise RuntimeError(f"uav_snn_rl native kernels unavailable: {_loader.unavailable_reason()}")
+    c_args = list(args)
+    for i, (a, kind) in enumerate(zip(args, _loader.SIGNATURES[name], strict=True)):
+        if kind is _loader.POINTER and a is not None:
+            if not (isinstance(a, torch.Tensor) and a.dtype == torch.float32 and a.is_cpu and a.is_contiguous()):
+                raise RuntimeError(f"{name}: argument {i} is not a contiguous float32 CPU tensor")
+            c_args[i] = a.data_ptr()
+    getattr(lib, name)(*c_args)
+
+
+def _threads(work: int, per_thread: int) -> int:
+    """torch's thread count, at most one thread per ``per_thread`` units of work (below that a thread's
+    start-up costs more than it saves)."""
+    return max(1, min(torch.get_num_threads(), work // per_thread))
+
+
+def _synapses(weight: torch.Tensor, bias: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A linear layer's weights as the kernels read them: ``w_t [in, out]`` and the bias, contiguous. The
+    caller keeps them in names: they must outlive the native call."""
+    return weight.t().contiguous(), bias.contiguous()
+
+
+def _define(schema: str, spec, fill) -> None:
+    """Define an op: the CPU kernel allocates the outputs spec gives and fills them; the fake kernel makes
+    the same checks and shapes without running anything."""
+    name = schema.split("(", 1)[0]
+    LIB.define(schema)
+
+    def kernel(*args):
+        outs = [torch.empty(s, dtype=torch.float32) for s in spec(*args)]
+        fill(*args, *outs)
+        return outs[0] if len(outs) == 1 else tuple(outs)
+
+    def fake(*args):
+        outs = [args[0].new_empty(s, dtype=torch.float32) for s in spec(*args)]
+        return outs[0] if len(outs) == 1 else tuple(outs)
+
+    LIB.impl(name, kernel, "CPU")
+    torch.library.register_fake(f"uav_snn_rl::{name}", fake, lib=LIB)
+
+
+# --- hidden layers
+
+def _lif_shapes(current, num_steps, beta, threshold, constant, keep_membrane) -> list:
+    """Spikes and membranes [T, *shape] (membranes [0] unless kept), counts [*shape]."""
+    _require_steps("lif_forward", num_steps)
+    _require("lif_forward", "current", current, (...,) if constant else (num_steps, ...))
+    shape = list(current.shape if constant else current.shape[1:])
+    return [[num_steps, *shape], [num_steps, *shape] if keep_membrane else [0], shape]
+
+
+def _lif_fill(current, num_steps, beta, threshold, constant, keep_membrane, spikes, mem, counts) -> None:
+    _call("lif_forward", current.contiguous(), int(constant), num_steps, counts.numel(), beta, threshold, spikes,
+          mem if keep_membrane else None, counts, _threads(spikes.numel(), 65536))
+
+
+_define("lif_forward(Tensor current, int num_steps, float beta, float threshold, bool constant, "
+        "bool keep_membrane) -> (Tensor, Tensor, Tensor)", _lif_shapes, _lif_fill)
+
+
+def _lif_backward_shapes(grad_spikes, mem, beta, threshold, slope, constant) -> list:
+    _require("lif_backward", "mem", mem, (None, ...))
+    _require_steps("lif_backward", mem.shape[0])
+    _require("lif_backward", "grad_spikes", grad_spikes, tuple(mem.shape))
+    return [list(mem.shape[1:] if constant else mem.shape)]
+
+
+def _lif_backward_fill(grad_spikes, mem, beta, threshold, slope, constant, grad_current) -> None:
+    T = mem.shape[0]
+    _call("lif_backward", grad_spikes.contiguous(), mem.contiguous(), int(constant), T, mem.numel() // T, beta,
+          threshold, slope, grad_current, _threads(mem.numel(), 65536))
+
+
+_define("lif_backward(Tensor grad_spikes, Tensor mem, float beta, float threshold, float slope, bool constant) "
+        "-> Tensor", _lif_backward_shapes, _lif_backward_fill)
+
+
+class LIFLayer(torch.autograd.Function):
+    """A hidden LIF layer over T steps with the fast-sigmoid surrogate; returns (spikes, counts)."""
+
+    @staticmethod
+    def forward(ctx, current, num_steps, beta, threshold, slope, constant):
+        spikes, mem, counts = _OPS.lif_forward.default(current, num_steps, beta, threshold, constant, True)
+        ctx.save_for_backward(mem)
+        ctx.consts = (beta, threshold, slope, constant)
+        ctx.mark_non_differentiable(counts)
+        return spikes, counts
+
+    @staticmethod
+    def backward(ctx, grad_spikes, _grad_counts):
+        (mem,) = ctx.saved_tensors
+        beta, threshold, slope, constant = ctx.consts
+        if grad_spikes is None:  # only the counts were used downstream
+            grad_spikes = torch.zeros_like(mem)
+        grad = _OPS.lif_backward.default(grad_spikes, mem, beta, threshold, slope, constant)
+        return grad, None, None, None, None, None
+
+
+# --- output heads, read out as their final membrane (reset=False: leaky integrators)
+
+def _final_shapes(current, beta, threshold, reset) -> list:
+    _require("lif_final_forward", "current", current, (None, ...))
+    _require_steps("lif_final_forward", current.shape[0])
+    return [list(current.shape[1:])]
+
+
+def _final_fill(current, beta, threshold, reset, out) -> None:
+    _call("lif_final_forward", current.contiguous(), current.shape[0], out.numel(), beta, threshold, int(reset), out)
+
+
+_define("lif_final_forward(Tensor current, float beta, float threshold, bool reset) -> Tensor", _final_shapes,
+        _final_fill)
+
+
+def _final_backward_shapes(grad_mem, num_steps, beta) -> list:
+    _require_steps("lif_final_backward", num_steps)
+    _require("lif_final_backward", "grad_mem", grad_mem)
+    return [[num_steps, *grad_mem.shape]]
+
+
+_define("lif_final_backward(Tensor grad_mem, int num_steps, float beta) -> Tensor", _final_backward_shapes,
+        lambda g, T, beta, out: _call("lif_final_backward", g.contiguous(), T, g.numel(), beta, out))
+
+
+class LIFFinal(torch.autograd.Function):
+    """An output-head LIF layer read out as its final membrane (``reset=False``: a leaky integrator)."""
+
+    @staticmethod
+    def forward(ctx, current, beta, threshold, reset):
+        ctx.consts = (current.shape[0], beta)
+        return _OPS.lif_final_forward.default(current, beta, threshold, reset)
+
+    @staticmethod
+    def backward(ctx, grad_mem):
+        # the same with or without reset: the reset carries no gradient
+        num_steps, beta = ctx.consts
+        return _OPS.lif_final_backward.default(grad_mem, num_steps, beta), None, None, None
+
+
+# --- synapses fed by spikes, and the row-by-row inference of a whole body
+
+def _spike_linear_shapes(spikes, weight, bias) -> list:
+    _require("spike_linear", "spikes", spikes, (..., None))
+    _require("spike_linear", "weight", weight, (None, spikes.shape[-1]))
+    _require("spike_linear", "bias", bias, (weight.shape[0],))
+    return [[*spikes.shape[:-1], weight.shape[0]]]
+
+
+def _spike_linear_fill(spikes, weight, bias, out) -> None:
+    spikes, (w_t, bias) = spikes.contiguous(), _synapses(weight, bias)
+    M, K, N = math.prod(spikes.shape[:-1]), spikes.shape[-1], weight.shape[0]
+    _call("spike_linear", spikes, M, K, w_t, bias, N, out, _threads(M, 256))
+
+
+_define("spike_linear(Tensor spikes, Tensor weight, Tensor bias) -> Tensor", _spike_linear_shapes,
+        _spike_linear_fill)
+
+
+class SpikeLinear(torch.autograd.Function):
+    """The spike_linear op with the gradient of a linear layer (the backward is dense: torch's matmuls)."""
+
+    @staticmethod
+    def forward(ctx, spikes, weight, bias):
+        ctx.save_for_backward(spikes, weight)
+        return _OPS.spike_linear.default(spikes, weight, bias)
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        spikes, weight = ctx.saved_tensors
+        g = grad_out.reshape(-1, grad_out.shape[-1])
+        grad_spikes = (grad_out @ weight) if ctx.needs_input_grad[0] else None
+        grad_weight = g.t() @ spikes.reshape(-1, spikes.shape[-1]) if ctx.needs_input_grad[1] else None
+        grad_bias = g.sum(0) if ctx.needs_input_grad[2] else None
+        return grad_spikes, grad_weight, grad_bias
+
+
+def _event_shapes(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, head_reset) -> list:
+    op = "snn_event_forward"
+    _require_steps(op, num_steps)
+    _require(op, "current1", current1, (None, None))
+    _require(op, "w2", w2, (None, current1.shape[1]))
+    _require(op, "b2", b2, (w2.shape[0],))
+    _require(op, "w_head", w_head, (None, w2.shape[0]))
+    _require(op, "b_head", b_head, (w_head.shape[0],))
+    return [[current1.shape[0], w_head.shape[0]], [current1.shape[0], 2]]
+
+
+def _event_fill(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, head_reset, out, counts) -> None:
+    (B, N1), N2, H = current1.shape, w2.shape[0], w_head.shape[0]
+    (w2t, b2), (wht, b_head) = _synapses(w2, b2), _synapses(w_head, b_head)
+    _call("snn_event_forward", current1.contiguous(), B, N1, N2, H, num_steps, w2t, b2, wht, b_head, beta, threshold,
+          int(head_reset), out, counts, _threads(B, 64))
+
+
+_define("snn_event_forward(Tensor current1, Tensor w2, Tensor b2, Tensor w_head, Tensor b_head, int num_steps, "
+        "float beta, float threshold, bool head_reset) -> (Tensor, Tensor)", _event_shapes, _event_fill)
+
+
+# --- training's first hidden layer and the synapses it feeds, fused: its [T, B, N1] spikes and membranes are
+# never stored, the backward recomputes them from the constant input current.
+
+def _fused_shapes(current, weight, bias, num_steps, beta, threshold) -> list:
+    _require_steps("lif_spike_linear_forward", num_steps)
+    _require("lif_spike_linear_forward", "current", current, (None, None))
+    _require("lif_spike_linear_forward", "weight", weight, (None, current.shape[1]))
+    _require("lif_spike_linear_forward", "bias", bias, (weight.shape[0],))
+    return [[num_steps, current.shape[0], weight.shape[0]], [current.shape[0]]]
+
+
+def _fused_fill(current, weight, bias, num_steps, beta, threshold, out, counts) -> None:
+    (B, N1), (w_t, b) = current.shape, _synapses(weight, bias)
+    _call("lif_spike_linear_forward", current.contiguous(), B, N1, num_steps, beta, threshold, w_t, b,
+          weight.shape[0], out, counts, _threads(B, 8))
+
+
+_define("lif_spike_linear_forward(Tensor current, Tensor weight, Tensor bias, int num_steps, float beta, "
+        "float threshold) -> (Tensor, Tensor)", _fused_shapes, _fused_fill)
+
+
+def _fused_backward_shapes(current, grad_spikes, grad_out, beta, threshold, slope) -> list:
+    op = "lif_spike_linear_backward"
+    _require(op, "current", current, (None, None))
+    _require(op, "grad_out", grad_out, (None, current.shape[0], None))
+    _require_steps(op, grad_out.shape[0])
+    _require(op, "grad_spikes", grad_spikes, (grad_out.shape[0], *current.shape))
+    return [list(current.shape), [current.shape[1], grad_out.shape[2]]]
+
+
+def _fused_backward_fill(current, grad_spikes, grad_out, beta, threshold, slope, grad_current, grad_w_t) -> None:
+    # the C splits the weight gradient's rows into blocks fixed by B and uses at most one thread per block
+    (B, N1), (T, _, N2) = current.shape, grad_out.shape
+    _call("lif_spike_linear_backward", current.contiguous(), grad_spikes.contiguous(), grad_out.contiguous(), B, N1,
+          N2, T, beta, threshold, slope, grad_current, grad_w_t, torch.get_num_threads())
+
+
+_define("lif_spike_linear_backward(Tensor current, Tensor grad_spikes, Tensor grad_out, float beta, "
+        "float threshold, float slope) -> (Tensor, Tensor)", _fused_backward_shapes, _fused_backward_fill)
+
+
+class LIFSpikeLinear(torch.autograd.Function):
+    """Layer 1 (constant input current [B, N1]) and its synapses: (layer-2 currents [T, B, N2], counts [B])."""
+
+    @staticmethod
+    def forward(ctx, current, weight, bias, num_steps, beta, threshold, slope):
+        out, counts = _OPS.lif_spike_linear_forward.default(current, weight, bias, num_steps, beta, threshold)
+        ctx.save_for_backward(current, weight)
+        ctx.consts = (beta, threshold, slope)
+        ctx.mark_non_differentiable(counts)
+        return out, counts
+
+    @staticmethod
+    def backward(ctx, grad_out, _grad_counts):
+        current, weight = ctx.saved_tensors
+        grad_out = grad_out.contiguous()
+        grad_spikes = grad_out @ weight.detach()  # [T, B, N1], torch's matmul as in SpikeLinear's backward
+        grad_current, grad_w_t = _OPS.lif_spike_linear_backward.default(current, grad_spikes, grad_out, *ctx.consts)
+        return grad_current, grad_w_t.t(), grad_out.sum((0, 1)), None, None, None, None
