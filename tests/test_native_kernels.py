@@ -1,5 +1,6 @@
 """The native LIF kernels against the torch LIF loop: bit-equal forward, equal gradients, safe fallback."""
 
+import ast
 import os
 import subprocess
 import sys
@@ -9,6 +10,7 @@ import torch
 
 from uav_snn_rl.models import native
 from uav_snn_rl.models.lif import lif_final_membrane, lif_over_time, snntorch_spike_fn
+from uav_snn_rl.models.native import _loader, _ops
 from uav_snn_rl.models.spiking import SpikingBody
 
 pytestmark = pytest.mark.skipif(not native.available(), reason=f"native kernels: {native.unavailable_reason()}")
@@ -184,3 +186,93 @@ def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_t
     for x, y in zip(*results):
         assert torch.equal(x, y)
 
+
+def _training_body(cur, w2, b2, wh, bh):
+    """A two-layer body's training forward through the differentiable ops."""
+    c2, n1 = native.lif_spike_linear(cur, w2, b2, 12, 0.9, 1.0, 25.0)
+    s2, n2 = native.lif_layer(c2, 12, 0.9, 1.0, 25.0, False)
+    out = native.lif_final_forward(native.spike_linear(s2, wh, bh), 0.9, 1.0, False)
+    return out, torch.stack([n1, n2.sum(-1)], -1)
+
+
+def test_ops_compile_in_one_graph_with_the_eager_bits():
+    """torch.compile sees the kernels as ops (fullgraph: a graph break would raise): the forward and every
+    gradient the kernels compute are eager's bits; the bias gradients are torch sums in the backward formulas,
+    which inductor may reorder, so they agree to float rounding."""
+    torch.manual_seed(6)
+    args = [torch.randn(64, 32) * 1.5 + 0.6, torch.randn(16, 32) * 0.3, torch.randn(16) * 0.1 + 0.3,
+            torch.randn(6, 16) * 0.3, torch.randn(6)]
+    args = [a.requires_grad_() for a in args]
+    results = []
+    for fn in (_training_body, torch.compile(_training_body, fullgraph=True)):
+        out, counts = fn(*args)
+        results.append((out, counts, *torch.autograd.grad(out.square().sum(), args)))
+    (out, counts, g_cur, g_w2, g_b2, g_wh, g_bh), ref = results
+    assert counts.sum() > 0
+    for x, y in zip((out, counts, g_cur, g_w2, g_wh), (ref[0], ref[1], ref[2], ref[3], ref[5])):
+        assert torch.equal(x, y)
+    torch.testing.assert_close(g_b2, ref[4], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(g_bh, ref[6], rtol=1e-5, atol=1e-5)
+    event = torch.compile(native.snn_event_forward, fullgraph=True)
+    with torch.no_grad():
+        for x, y in zip(event(*args, 12, 0.9, 1.0, False), native.snn_event_forward(*args, 12, 0.9, 1.0, False)):
+            assert torch.equal(x, y)
+
+
+def test_ops_reject_wrong_inputs_before_any_pointer_reaches_c():
+    spikes, w, b = (torch.rand(4, 8) < 0.3).float(), torch.randn(3, 8), torch.randn(3)
+    with pytest.raises(ValueError, match=r"spike_linear: spikes must be a float32 CPU tensor .* got torch.float64"):
+        native.spike_linear(spikes.double(), w, b)
+    with pytest.raises(ValueError, match=r"weight must be .* of shape \[\*, 8\], got .* \[3, 7\]"):
+        native.spike_linear(spikes, torch.randn(3, 7), b)
+    with pytest.raises(ValueError, match="bias"):
+        native.spike_linear(spikes, w, torch.randn(4))
+    with pytest.raises(ValueError, match=r"current must be .* of shape \[5, \.\.\.\]"):  # T steps of current
+        native.lif_forward(torch.randn(4, 3), 5, 0.9, 1.0, False, False)
+    with pytest.raises(ValueError, match="grad_spikes"):
+        torch.ops.uav_snn_rl.lif_spike_linear_backward(torch.randn(4, 8), torch.randn(2, 4, 7), torch.randn(2, 4, 3),
+                                                       0.9, 1.0, 25.0)
+    with pytest.raises(ValueError, match="num_steps must be >= 1"):
+        native.lif_final_backward(torch.randn(3), 0, 0.9)
+    with pytest.raises(RuntimeError, match="Expected a value of type 'int'"):  # the schema checks types
+        native.lif_forward(torch.randn(3), 2.0, 0.9, 1.0, True, False)
+    with pytest.raises(RuntimeError, match="is not a contiguous float32 CPU tensor"):  # the last guard before C
+        _ops._call("lif_final_backward", torch.randn(4, 3).t(), 2, 12, 0.9, torch.empty(2, 3, 4))
+    # non-contiguous inputs are made contiguous first: the same bits
+    assert torch.equal(native.spike_linear(spikes.t().contiguous().t(), w.t().contiguous().t(), b),
+                       native.spike_linear(spikes, w, b))
+
+
+def test_ctypes_signatures_are_checked_against_the_c_source():
+    source = _loader.SOURCE.read_text()
+    _loader.check_signatures(source, _loader.SIGNATURES)  # as at every load
+    short = {**_loader.SIGNATURES, "spike_linear": _loader.SIGNATURES["spike_linear"][:-1]}
+    with pytest.raises(RuntimeError, match="spike_linear"):
+        _loader.check_signatures(source, short)
+    narrowed = source.replace("int64_t M, int64_t K, const float *restrict w_t", "int M, int64_t K, const float *w_t")
+    assert narrowed != source
+    with pytest.raises(RuntimeError, match="spike_linear"):
+        _loader.check_signatures(narrowed, _loader.SIGNATURES)
+    with pytest.raises(RuntimeError, match="uav_new"):
+        _loader.check_signatures(source + "\nvoid uav_new(float *x, int64_t n) {}\n", _loader.SIGNATURES)
+
+
+def test_build_drops_an_optional_flag_the_compiler_refuses(tmp_path):
+    """A compiler without OpenMP (as Apple's clang): the build probes the optional flags, builds without
+    -fopenmp, and the kernels give the same bits (one thread)."""
+    cc = tmp_path / "cc-no-openmp"
+    cc.write_text('#!/bin/sh\nfor a in "$@"; do [ "$a" = -fopenmp ] && { echo "no -fopenmp" >&2; exit 1; }; done\n'
+                  'exec cc "$@"\n')
+    cc.chmod(0o755)
+    code = ("import torch; from uav_snn_rl.models import native; assert native.available(), "
+            "native.unavailable_reason(); torch.manual_seed(0); x = torch.randn(300, 40) + 0.5;"
+            "print(native.lif_spike_linear(x, torch.randn(7, 40), torch.randn(7), 20, 0.9, 1.0, 25.0)[0].tolist())")
+    env = {**os.environ, "CC": str(cc), "UAV_SNN_RL_CACHE": str(tmp_path / "cache")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120,
+                         check=False)
+    assert out.returncode == 0, out.stderr
+    torch.manual_seed(0)
+    x = torch.randn(300, 40) + 0.5
+    ref = native.lif_spike_linear(x, torch.randn(7, 40), torch.randn(7), 20, 0.9, 1.0, 25.0)[0]
+    assert torch.equal(torch.tensor(ast.literal_eval(out.stdout)), ref)
+    assert len(list((tmp_path / "cache").glob("lif_kernels_*.so"))) == 1
