@@ -122,7 +122,8 @@ class SpikingBody(nn.Module):
         hidden = list(self.hidden)
         if grad and len(hidden) >= 2 and obs.ndim == 2 and not self.record_trains:
             # training: layer 1 and its synapses in one kernel that never stores layer 1's [T, B, N1] spike
-            # train or membranes (the backward recomputes them from the constant input current)
+            # train or membranes (the backward recomputes them from the constant input current); an update
+            # step runs ~1.4x faster than layer by layer (native/_ops.py, python -m uav_snn_rl.models.native.bench)
             cur, cnt = native.lif_spike_linear(hidden[0](obs), hidden[1].weight, hidden[1].bias, self.num_steps,
                                                beta, thr, self.surrogate_slope)
             counts.append(cnt)

@@ -256,7 +256,10 @@ _define("snn_event_forward(Tensor current1, Tensor w2, Tensor b2, Tensor w_head,
 
 
 # --- training's first hidden layer and the synapses it feeds, fused: its [T, B, N1] spikes and membranes are
-# never stored, the backward recomputes them from the constant input current.
+# never stored, the backward recomputes them from the constant input current. Kept because it is measured
+# faster: a fast-preset actor update step (minibatch 4096, T=20, 6-256-64) takes 1.37-1.46x longer layer by
+# layer at 1 thread and 1.43-1.57x at 2 (medians and minima of 9 interleaved repeats, AMD EPYC with
+# AVX-512, shared host; python -m uav_snn_rl.models.native.bench).
 
 def _fused_shapes(current, weight, bias, num_steps, beta, threshold) -> list:
     _require_steps("lif_spike_linear_forward", num_steps)
