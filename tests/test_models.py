@@ -8,7 +8,7 @@ import torch
 from snntorch import surrogate
 from tensordict import TensorDict
 
-from uav_snn_rl.models import make_actor, make_critic, native
+from uav_snn_rl.models import make_actor, make_critic, native, policy_head
 from uav_snn_rl.models.lif import compilable_spike_fn
 from uav_snn_rl.models.spiking import SpikingBody
 
@@ -138,7 +138,7 @@ def test_actor_outputs_and_log_prob_of_raw_action():
 
 def test_actor_maps_nan_to_safe_values():
     actor = make_actor()
-    head = actor.module[0].module
+    head = policy_head(actor)
     with torch.no_grad():
         for p in head.body.parameters():
             p.fill_(float("nan"))
@@ -148,7 +148,7 @@ def test_actor_maps_nan_to_safe_values():
 
 def test_unsquashed_mean_option_and_ann_twin():
     cfg = type("Cfg", (), {"name": "snn", "squash_mean": False})()
-    head = make_actor(cfg).module[0].module
+    head = policy_head(make_actor(cfg))
     assert head.squash_mean is False
     ann = make_actor(type("Cfg", (), {"name": "ann"})())
     td = ann(TensorDict({"observation": torch.randn(5, 6)}, [5]))

@@ -17,13 +17,15 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 
+from uav_snn_rl.envs.dynamics import FINAL_WINDOW_SIZE
+
 
 @dataclass
 class EvalConfig:
     checkpoint: Optional[str] = None  # a training checkpoint (needed for policy=learned)
     policy: str = "learned"  # learned | pd | random
     episodes: int = 1000  # episodes, all run at once in one batched env
-    window_size: float = 20.0  # opening size of the evaluated task
+    window_size: float = FINAL_WINDOW_SIZE  # opening size of the evaluated task
     deterministic: bool = True  # learned policy: the mean action (true) or a sample (false)
     baselines: bool = True  # also evaluate pd and random beside the learned policy
     seed: int = 0  # seeds the evaluation env (start states) and the random baseline

@@ -37,7 +37,7 @@ def task_params(env_cfg) -> TaskParams:
 
 def make_env(
     num_envs: int = 1,
-    window_size: float = 20.0,
+    window_size: float = dynamics.FINAL_WINDOW_SIZE,
     seed: int | None = 0,
     device: torch.device | str = "cpu",
     **overrides,

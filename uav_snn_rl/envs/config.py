@@ -7,7 +7,7 @@ import dataclasses
 import typing
 from typing import List
 
-from uav_snn_rl.envs.dynamics import TaskParams
+from uav_snn_rl.envs.dynamics import FINAL_WINDOW_SIZE, TaskParams
 
 
 def _task_fields() -> list[tuple]:
@@ -27,7 +27,7 @@ EnvConfig = dataclasses.make_dataclass(
     "EnvConfig",
     [
         # the final opening size w = h (the task proper; the curriculum ends here, evaluation uses it)
-        ("window_size", float, dataclasses.field(default=20.0)),
+        ("window_size", float, dataclasses.field(default=FINAL_WINDOW_SIZE)),
         *_task_fields(),
         ("device", str, dataclasses.field(default="cpu")),  # torch device of the env
     ],

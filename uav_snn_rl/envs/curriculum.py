@@ -6,11 +6,13 @@ from dataclasses import dataclass
 
 import torch
 
+from uav_snn_rl.envs.dynamics import FINAL_WINDOW_SIZE
+
 
 @dataclass(frozen=True)
 class WindowCurriculum:
     start: float = 60.0  # opening size of episode 0
-    end: float = 20.0  # final opening size (the task proper)
+    end: float = FINAL_WINDOW_SIZE  # final opening size (the task proper)
     warmup: int = 800  # episodes over which the size shrinks linearly from start to end
     enabled: bool = True  # False: every episode uses `end`
 

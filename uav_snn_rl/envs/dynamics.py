@@ -29,6 +29,8 @@ EVENT_NAMES = ("none", "passed_window", "success", "missed_window", "out_of_boun
 ENDING_EVENTS = ("success", "missed_window", "out_of_bounds", "timeout")
 
 NUM_WINDOWS = 3
+# the task proper's opening size w = h (the spec; the curriculum ends here, evaluations use it by default)
+FINAL_WINDOW_SIZE = 20.0
 
 
 @dataclass(frozen=True)

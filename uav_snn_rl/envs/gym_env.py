@@ -32,8 +32,8 @@ class UAVWindowGymEnv(gym.Env):
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, window_size: float = 20.0, normalize_obs: bool = False, render_mode: str | None = None,
-                 render_size: tuple[int, int] = (480, 360), **overrides):
+    def __init__(self, window_size: float = D.FINAL_WINDOW_SIZE, normalize_obs: bool = False,
+                 render_mode: str | None = None, render_size: tuple[int, int] = (480, 360), **overrides):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")

@@ -43,7 +43,7 @@ class UAVWindowEnv(EnvBase):
         self,
         num_envs: int = 1,
         device: torch.device | str = "cpu",
-        window_size: float = 20.0,
+        window_size: float = D.FINAL_WINDOW_SIZE,
         seed: int | None = None,
         params: D.TaskParams | None = None,
         validate_actions: bool = True,

@@ -54,7 +54,7 @@ class TanhActionScaling(Transform):
 
     invertible = True
 
-    def __init__(self, bound: float = 0.7, in_keys_inv=("action",)):
+    def __init__(self, bound: float = D.TaskParams.action_bound, in_keys_inv=("action",)):
         if not bound > 0:
             raise ValueError(f"bound must be > 0, got {bound!r}")
         super().__init__(in_keys=list(in_keys_inv), out_keys=list(in_keys_inv),

@@ -13,7 +13,7 @@ from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.envs.utils import step_mdp
 
 from uav_snn_rl.envs import make_env
-from uav_snn_rl.envs.dynamics import ENDING_EVENTS, EVENT_NAMES, TaskParams
+from uav_snn_rl.envs.dynamics import ENDING_EVENTS, EVENT_NAMES, FINAL_WINDOW_SIZE, TaskParams
 from uav_snn_rl.evaluation.baselines import PDController, RandomController, time_optimal_steps
 from uav_snn_rl.evaluation.spikes import SpikeRecorder, energy_per_decision
 from uav_snn_rl.models import SpikingBody, network_body
@@ -24,8 +24,8 @@ POLICIES = ("learned", "pd", "random")
 _OUTCOMES = {"reward": "episode_reward", "steps": "step_count", "windows": "passed_windows", "success": "success"}
 
 
-def evaluate(policy: str, params: TaskParams, episodes: int = 1000, window_size: float = 20.0, seed: int = 0,
-             actor=None, deterministic: bool = True, trajectories: int = 20,
+def evaluate(policy: str, params: TaskParams, episodes: int = 1000, window_size: float = FINAL_WINDOW_SIZE,
+             seed: int = 0, actor=None, deterministic: bool = True, trajectories: int = 20,
              progress: Callable[[int, int, int], None] | None = None) -> dict:
     """Run ``episodes`` episodes of ``policy`` ("learned" needs ``actor``) and return the metrics dict.
 

@@ -6,13 +6,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from uav_snn_rl.envs.dynamics import TaskParams
+from uav_snn_rl.envs.dynamics import FINAL_WINDOW_SIZE, TaskParams
 from uav_snn_rl.evaluation.evaluate import POLICIES, evaluate
 
 
 def evaluate_run(run_dir: str | Path, policy: str = "learned", checkpoint: str | None = None, episodes: int = 1000,
-                 window_size: float = 20.0, deterministic: bool = True, baselines: bool = True, seed: int = 0,
-                 trajectories: int = 20, progress=None) -> dict:
+                 window_size: float = FINAL_WINDOW_SIZE, deterministic: bool = True, baselines: bool = True,
+                 seed: int = 0, trajectories: int = 20, progress=None) -> dict:
     """Evaluate ``policy`` (``learned`` needs ``checkpoint``) on ``episodes`` episodes at once; with
     ``baselines`` the PD and random controllers fly the same episodes beside it. Writes ``run_dir/eval.json``.
     ``progress``: see :func:`~uav_snn_rl.evaluation.evaluate.evaluate` (the learned policy's pass only)."""

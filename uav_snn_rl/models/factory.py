@@ -14,6 +14,7 @@ from torch import nn
 from torchrl.data import Unbounded
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
+from uav_snn_rl.envs.dynamics import TaskParams
 from uav_snn_rl.models.config import INFERENCE_MODES, KERNELS, model_config
 from uav_snn_rl.models.spiking import AnnBody, GaussianPolicyHead, SpikingBody, ValueHead
 
@@ -38,8 +39,8 @@ def make_body(cfg: Any, head_sizes, in_features: int = 6, kernel: str = KERNELS[
                        head_reset=m.head_reset)
 
 
-def make_actor(cfg: Any = None, action_dim: int = 3, action_bound: float = 0.7, in_features: int = 6,
-               obs_key: str = "observation", **runtime) -> ProbabilisticActor:
+def make_actor(cfg: Any = None, action_dim: int = 3, action_bound: float = TaskParams.action_bound,
+               in_features: int = 6, obs_key: str = "observation", **runtime) -> ProbabilisticActor:
     """Gaussian policy over the raw action u ~ Normal(loc, scale); the sampled u's log-prob is stored as
     ``"action_log_prob"``. A spiking actor also writes its per-layer spike counts to ``"actor_spikes"``.
     ``**runtime``: ``kernel``, ``inference`` (see :func:`make_body`)."""
@@ -93,8 +94,8 @@ class Agent:
     critic_body: nn.Module
 
 
-def make_agent(cfg: Any = None, action_bound: float = 0.7, action_dim: int = 3, in_features: int = 6,
-               **runtime) -> Agent:
+def make_agent(cfg: Any = None, action_bound: float = TaskParams.action_bound, action_dim: int = 3,
+               in_features: int = 6, **runtime) -> Agent:
     """The actor and the critic of ``cfg`` (a model config; None: the paper's defaults); ``**runtime``:
     ``kernel``, ``inference`` (see :func:`make_body`)."""
     actor = make_actor(cfg, action_dim, action_bound, in_features, **runtime)

@@ -15,6 +15,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from uav_snn_rl.envs.dynamics import TaskParams
 from uav_snn_rl.models import native
 from uav_snn_rl.models.config import BACKENDS, DEFAULTS, HEAD_RESETS, INFERENCE_MODES, KERNELS
 from uav_snn_rl.models.lif import compilable_spike_fn, lif_final_membrane, lif_over_time, snntorch_spike_fn
@@ -94,8 +95,9 @@ class SpikingBody(nn.Module):
         return tuple(layer.out_features for layer in self.hidden)
 
     def use_compilable_surrogate(self) -> None:
-        """Prepare the fused backend for ``torch.compile``: the torch LIF loop (compile cannot trace the
-        native kernels) with the straight-through surrogate."""
+        """Prepare the fused backend for ``torch.compile`` of the pure-torch loop: the torch LIF loop with the
+        straight-through surrogate (snnTorch's surrogate does not compile). The native kernels need none of this:
+        they are ``torch.library`` ops that compile as they are (tests/test_native_kernels.py)."""
         self.spike_fn = compilable_spike_fn(self.surrogate_slope)
         self.kernel = "torch"
 
@@ -213,7 +215,7 @@ class GaussianPolicyHead(nn.Module):
     [min_std, max_std].
     """
 
-    def __init__(self, body: nn.Module, action_dim: int = 3, action_bound: float = 0.7,
+    def __init__(self, body: nn.Module, action_dim: int = 3, action_bound: float = TaskParams.action_bound,
                  squash_mean: bool = _D.squash_mean, min_std: float = _D.min_std, max_std: float = _D.max_std):
         super().__init__()
         self.body, self.action_dim, self.action_bound = body, action_dim, float(action_bound)
