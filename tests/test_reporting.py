@@ -219,7 +219,7 @@ def test_trajectory_geometry_is_the_runs_own(tmp_path, monkeypatch):
         ((40.0, 55.0, 70.0), 45.0, 55.0, 100.0)
 
     drawn = {}
-    monkeypatch.setattr(rep, "_draw_geometry", lambda ax, p, size: drawn.update(params=p, size=size))
+    monkeypatch.setattr(rep, "draw_scene", lambda ax, p, size: drawn.update(params=p, size=size))
     monkeypatch.setattr(rep, "_training_figures", lambda *args: None)
     _write_run(run, n=3)
     (run / "eval.json").write_text(json.dumps(_eval_json()))

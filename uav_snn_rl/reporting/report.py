@@ -17,8 +17,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
+from uav_snn_rl.envs.render import draw_scene, window_extent
 from uav_snn_rl.reporting.blocks import (
     BLOCKS,
     METRICS,
@@ -227,14 +227,6 @@ def plot_window_size(ours: list[dict], ref: list[dict], path: Path) -> None:
     save_figure(fig, path)
 
 
-def _window_sides(window_size) -> tuple[float, float]:
-    """(height along z, width along y) from a scalar or a [height, width] pair."""
-    if isinstance(window_size, (int, float)):
-        return float(window_size), float(window_size)
-    height, width = window_size
-    return float(height), float(width)
-
-
 def plot_trajectories(trajectories: Sequence[Mapping], params: TaskParams, window_size, path: Path) -> None:
     """Evaluation flights in 3-D, plus top (x-y) and side (x-z) views where passing a window is easy to judge;
     the task geometry (window planes, centre, box) is the run's own."""
@@ -245,37 +237,24 @@ def plot_trajectories(trajectories: Sequence[Mapping], params: TaskParams, windo
     ax3d = fig.add_subplot(grid[0], projection="3d")
     ax_top = fig.add_subplot(grid[1])
     ax_side = fig.add_subplot(grid[2])
-    _draw_geometry(ax3d, params, window_size)
+    draw_scene(ax3d, params, window_size)  # the same scene as the env's frames and flights.gif
     _draw_window_bars(ax_top, ax_side, params, window_size)
     counts = _draw_flights(ax3d, ax_top, ax_side, trajectories)
     _label_trajectory_axes(ax3d, ax_top, ax_side, params.box)
-    height, width = _window_sides(window_size)
+    width, height = window_extent(params, window_size)
     planes = ", ".join(f"{x:g}" for x in params.planes)
     handles = [Line2D([], [], color="tab:green", label=f"success ({counts[True]})"),
                Line2D([], [], color="tab:red", label=f"failure ({counts[False]})"),
-               Patch(facecolor="tab:gray", alpha=0.4, edgecolor="black",
-                     label=f"windows {height:g} x {width:g} at x = {planes}")]
+               Patch(facecolor="steelblue", alpha=0.3, edgecolor="tab:blue",
+                     label=f"windows {width:g} x {height:g} at x = {planes}")]
     fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=9)
     fig.suptitle(f"Evaluation trajectories ({sum(counts.values())} episodes; box [0, {params.box:g}]³)")
     save_figure(fig, path, trim=True)
 
 
-def _draw_geometry(ax, params: TaskParams, window_size) -> None:
-    """The window openings on a 3-D axis, one frame per window plane."""
-    # TODO(lead): replace by envs.render.draw_scene
-    height, width = _window_sides(window_size)
-    cy, cz = params.window_center_y, params.window_center_z
-    for x in params.planes:
-        ys = [cy - width / 2, cy + width / 2, cy + width / 2, cy - width / 2]
-        zs = [cz - height / 2, cz - height / 2, cz + height / 2, cz + height / 2]
-        frame = [list(zip([x] * 4, ys, zs))]
-        ax.add_collection3d(Poly3DCollection(frame, facecolor="tab:gray", alpha=0.3, edgecolor="black",
-                                             linewidth=1.2))
-
-
 def _draw_window_bars(ax_top, ax_side, params: TaskParams, window_size) -> None:
     """Each opening as a bar across its plane in the top (y) and side (z) views."""
-    height, width = _window_sides(window_size)
+    width, height = window_extent(params, window_size)
     cy, cz = params.window_center_y, params.window_center_z
     for x in params.planes:
         ax_top.plot([x, x], [cy - width / 2, cy + width / 2], color="black", linewidth=3)
