@@ -253,3 +253,16 @@ def test_tiny_real_multirun_and_aggregate(tmp_path):
     assert aggregate_main([str(out)]) == 0
     with open(out / "aggregate.csv", newline="") as f:
         assert [r["group"] for r in csv.DictReader(f)] == ["model=ann", "model=snn"]
+
+
+def test_a_missing_slurm_launcher_is_one_line_naming_the_extra(monkeypatch):
+    import importlib.util
+
+    from uav_snn_rl.cli.train import missing_launcher
+
+    assert missing_launcher(["-m", "+sweep=default"]) is None
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "hydra_plugins.hydra_submitit_launcher" else real(name, *a))
+    message = missing_launcher(["-m", "+sweep=default", "hydra/launcher=slurm"])
+    assert message == 'error: hydra/launcher=slurm needs the submitit launcher: pip install "uav-snn-rl[slurm]"'

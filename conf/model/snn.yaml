@@ -1,3 +1,2 @@
-# The paper's spiking actor-critic (section 3.2); its numbers (T = 20, beta = 0.9, ...) are the schema's
-# defaults: ModelConfig in uav_snn_rl/models/config.py
-name: snn
+# The paper's spiking actor-critic (section 3.2): ModelConfig's defaults (uav_snn_rl/models/config.py:
+# name snn, T = 20, beta = 0.9, 256-64 hidden LIF neurons, ...); model=ann is the ANN twin.

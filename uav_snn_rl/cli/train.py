@@ -66,7 +66,21 @@ def _main(cfg: DictConfig) -> None:
         sys.exit(130)
 
 
+def missing_launcher(argv: list[str]) -> str | None:
+    """One line naming the extra to install when a sweep asks for the SLURM launcher and it is absent."""
+    import importlib.util
+
+    wants_slurm = any(a.replace(" ", "") in ("hydra/launcher=slurm", "hydra/launcher=submitit_slurm") for a in argv)
+    if wants_slurm and importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is None:
+        return 'error: hydra/launcher=slurm needs the submitit launcher: pip install "uav-snn-rl[slurm]"'
+    return None
+
+
 def main() -> None:
+    message = missing_launcher(sys.argv[1:])
+    if message:
+        print(message, file=sys.stderr)
+        sys.exit(2)
     _main()
 
 
