@@ -8,9 +8,9 @@ experiment_name: fast
 seed: 0
 model:
   head_reset: none         # output heads as leaky integrators: the paper's firing heads hold the read-out near the
-                           # threshold, so the mean thrust started at 0.46 of 0.7 and the SNN flew 41-42 steps (README)
+                           # threshold, so the mean thrust started at 0.46 of 0.7 and the SNN flew 41-42 steps (docs/results.md)
   squash_mean: false       # the paper's 0.7*tanh mean caps the deterministic thrust at 0.42 (40.4-step bound);
-                           # unsquashed the SNN flies 38.0-39.0 steps (README, "Fast preset")
+                           # unsquashed the SNN flies 38.0-39.0 steps (docs/results.md, "Fast preset")
 collector:
   num_envs: 256            # enough parallel episodes to fill big minibatches with diverse starts
   frames_per_batch: 16384  # 64 steps per env per update: longer than an episode (~40 steps)
@@ -19,7 +19,7 @@ algorithm:                 # advantage stays mc (Monte Carlo returns, bootstrapp
   epochs: 4                # fewer passes over larger batches
   minibatch_size: 4096     # big minibatches amortise the per-op cost of the SNN's time loop
   actor_lr: 2.0e-3         # larger steps: the batch gradient is far less noisy than one episode's; the SNN
-  critic_lr: 2.0e-3        # reached 99% in 164-197k frames with 2e-3 against 197-246k with 1e-3 (README)
+  critic_lr: 2.0e-3        # reached 99% in 164-197k frames with 2e-3 against 197-246k with 1e-3 (docs/results.md)
   entropy_coeff: 0.0       # exploration comes from the learned std
 train:
   episodes: 1000000        # the frame budget below ends the run
