@@ -40,6 +40,44 @@ def test_sigkill_then_resume_gives_the_uninterrupted_episodes(tmp_path):
     assert episodes(log) == episodes(tmp_path / "ref" / "episodes.csv")
 
 
+FAST = ["experiment=fast", "model=ann", "seed=5", "collector.num_envs=16", "collector.frames_per_batch=1024",
+        "train.max_frames=24576", "train.checkpoint_every=1", "runtime.threads=1", "logger=csv",
+        "train.progress=false", "train.final_eval=false", "train.report=false"]
+
+
+def rows_without(path, column):
+    with open(path, newline="") as f:
+        return [{k: v for k, v in r.items() if k != column} for r in csv.DictReader(f)]
+
+
+def test_fast_preset_sigkill_then_resume_gives_the_uninterrupted_run(tmp_path):
+    """The vector collector's in-flight episodes are in the checkpoint: a resumed fast-preset run writes the
+    same episodes and evaluations as one that was never killed (a half-written row is cut away)."""
+    ref = run_cli([*FAST, f"hydra.run.dir={tmp_path}/ref"], ROOT)
+    assert ref.returncode == 0, ref.stderr
+    run_dir = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", *FAST, "train.eval_episodes=32",
+                             "runtime.compile_dynamics=false", "train.video=0", f"hydra.run.dir={run_dir}"],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    history = run_dir / "eval_history.csv"
+    deadline = time.time() + 240
+    while time.time() < deadline:  # kill after the third update, once its checkpoint exists
+        if history.exists() and len(history.read_text().splitlines()) >= 4:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert len(history.read_text().splitlines()) < 25, "the run finished before it could be killed"
+    with open(run_dir / "episodes.csv", "a") as f:
+        f.write("999,12.5,3")  # a row cut in half by the kill
+    resumed = run_cli([*FAST, f"hydra.run.dir={run_dir}", "resume=true"], ROOT)
+    assert resumed.returncode == 0, resumed.stderr
+    assert rows_without(run_dir / "episodes.csv", "wall_time") == rows_without(tmp_path / "ref" / "episodes.csv",
+                                                                              "wall_time")
+    assert rows_without(history, "train_time_s") == rows_without(tmp_path / "ref" / "eval_history.csv",
+                                                                 "train_time_s")
+
+
 def test_sigterm_checkpoints_and_stops(tmp_path):
     run_dir = tmp_path / "term"
     proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", "train.episodes=500", "logger=none",

@@ -156,5 +156,21 @@ class VectorCollector:
         self.episode += int(data.get(("next", "done")).sum())
         return data
 
+    def state(self) -> dict:
+        """What the next batch depends on besides the env, the networks and the RNGs: TorchRL's collector
+        counters and its carrier (the in-flight episodes' last step, which TorchRL does not serialise)."""
+        counters = {k: v for k, v in self.collector.state_dict().items()
+                    if k not in ("policy_state_dict", "env_state_dict")}  # saved elsewhere in the checkpoint
+        return {"collector": counters, "carrier": self.collector._carrier.clone()}
+
+    def load_state(self, saved: dict) -> None:
+        """Continue exactly where :meth:`state` was taken (after the env's own state has been restored).
+        Relies on TorchRL's ``Collector._carrier``, the tensordict its rollout starts from."""
+        c = self.collector
+        c.load_state_dict(saved["collector"], strict=False)
+        if "traj_pool" in saved["collector"]:  # load_state_dict drew new ids for a fresh carrier: undo that
+            c._traj_pool.load_state_dict(saved["collector"]["traj_pool"])
+        c._carrier = saved["carrier"].clone()
+
     def shutdown(self) -> None:
         self.collector.shutdown()

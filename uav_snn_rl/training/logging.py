@@ -22,6 +22,7 @@ class EpisodeLog:
         if keep_first is not None and self.path.exists():
             with open(self.path, newline="") as f:
                 rows = [r for r in csv.DictReader(f)][:keep_first]
+        self.kept = rows  # the rows kept from an earlier segment (resume), as read
         self._file = open(self.path, "w", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=EPISODE_COLUMNS)
         self._writer.writeheader()

@@ -36,6 +36,8 @@ from uav_snn_rl.training.progress import TrainProgress
 
 # the config sections a resumed run must share with its checkpoint (runtime, train, logger may change)
 SCIENCE_SECTIONS = ("model", "env", "algorithm", "collector", "curriculum")
+# run files appended row by row; episodes.csv is rewritten from its first rows instead (EpisodeLog)
+APPENDED_FILES = ("eval_history.csv", "metrics.csv")
 
 
 def curriculum_of(cfg) -> WindowCurriculum:
@@ -170,6 +172,9 @@ class Trainer:
         self.run_id = None
         self.final_results: dict | None = None  # the final evaluation (eval.json), once run
         self._t_segment = 0.0  # perf_counter at which this segment's training time started
+        self.collector = None  # made by run(); its carried state goes into every checkpoint
+        self._collector_closed: dict | None = None  # that state, kept when the collector shuts down
+        self._restore: dict | None = None  # what a resumed run restores once its collector exists
         self._stop_signal = None
         self._resume_from = self._resume_path()
         if self._resume_from is not None:
@@ -200,11 +205,21 @@ class Trainer:
             "elapsed": self.elapsed,
             "env": p.env.base_env.get_task_state(),
             "rng": ckpt.rng_states(),
+            "collector": self._collector_state,
+            # the appended run files as they were: a resumed run cuts them back to these sizes (whole rows)
+            "files": {name: (self.run_dir / name).stat().st_size for name in APPENDED_FILES
+                      if (self.run_dir / name).exists()},
             "run_id": self.run_id,
             "config": OmegaConf.to_container(self.cfg, resolve=True),
             "model_config": OmegaConf.to_container(self.cfg.model, resolve=True),
             "env_config": OmegaConf.to_container(self.cfg.env, resolve=True),
         }
+
+    @property
+    def _collector_state(self) -> dict | None:
+        if self._collector_closed is not None:
+            return self._collector_closed
+        return self.collector.state() if hasattr(self.collector, "state") else None
 
     def save(self, name: str = "last.pt") -> Path:
         path = self.run_dir / "checkpoints" / name
@@ -233,6 +248,26 @@ class Trainer:
         ckpt.set_rng_states(data["rng"])
         self.episode, self.frames, self.updates = data["episode"], data["frames"], data["updates"]
         self.elapsed, self.run_id = data["elapsed"], data.get("run_id")
+        self._restore = {k: data.get(k) for k in ("env", "rng", "collector", "files")}
+
+    def _cut_run_files(self) -> None:
+        """A resumed run's appended files, cut back to their sizes at the checkpoint: no row written after
+        it survives, and neither does a row a kill cut in half."""
+        for name, size in ((self._restore or {}).get("files") or {}).items():
+            path = self.run_dir / name
+            if path.exists() and path.stat().st_size > size:
+                with open(path, "r+b") as f:
+                    f.truncate(size)
+
+    def _restore_collector(self, collector) -> None:
+        """Continue the checkpoint's in-flight episodes: building TorchRL's collector reset the env (and may
+        have drawn random numbers), so the env and the RNGs are restored again, then the collector's carrier."""
+        saved = self._restore
+        if saved is None or saved.get("collector") is None or not hasattr(collector, "load_state"):
+            return
+        self.parts.env.base_env.set_task_state(saved["env"])
+        ckpt.set_rng_states(saved["rng"])
+        collector.load_state(saved["collector"])
 
     def _on_signal(self, signum, frame):
         # first signal: finish the current update, checkpoint, stop; a second one stops at once
@@ -310,11 +345,13 @@ class Trainer:
                 signal.signal(sig, handler)
             s.episodes.close()
             if hasattr(s.collector, "shutdown"):
+                self._collector_closed = self._collector_state  # the last checkpoints still need it
                 s.collector.shutdown()
         return self._finish(s.logger)
 
     def _open_session(self) -> _Session:
         cfg = self.cfg
+        self._cut_run_files()
         logger = MetricsLogger(cfg.logger.name, self.run_dir, OmegaConf.to_container(cfg, resolve=True),
                                project=cfg.logger.project, mode=cfg.logger.mode, group=cfg.logger.group,
                                run_id=self.run_id)
@@ -323,8 +360,11 @@ class Trainer:
         by_frames = cfg.train.max_frames > 0  # the fast preset's budget is frames
         display = TrainProgress(cfg.train.progress, cfg.train.max_frames if by_frames else cfg.train.episodes,
                                 self.frames if by_frames else self.episode, "frame" if by_frames else "episode")
-        return _Session(logger, episodes, EvalHistory(self.run_dir / "eval_history.csv"), self.make_collector(),
-                        display, deque(maxlen=100))
+        self.collector = self.make_collector()
+        self._restore_collector(self.collector)
+        recent = deque((int(r["success"]) for r in episodes.kept), maxlen=100)  # a resumed run's last 100
+        return _Session(logger, episodes, EvalHistory(self.run_dir / "eval_history.csv"), self.collector,
+                        display, recent)
 
     def iteration(self, s: _Session) -> None:
         """Collect one batch, update on it, log its episodes; evaluate and checkpoint when due."""
