@@ -5,6 +5,10 @@
     python tools/bench.py --json              # one JSON object, e.g. {"snn_actions_per_s_b4096": ...}
     python tools/bench.py --quick             # shorter measurements
     python tools/bench.py --compile           # also torch.compile'd inference (one-time compile reported)
+
+The training figures carry a roofline: ``snn_train_roofline_fraction`` is the SNN's fast-preset training
+throughput in dense-equivalent FLOPs (:func:`snn_update_flops_per_frame`) over the host's float32 matmul rate at
+the same shapes, measured in the same run (``host_matmul_gflops``).
 """
 
 from __future__ import annotations
@@ -113,6 +117,36 @@ def inference_rates(secs: float, compiled: bool) -> dict[str, float]:
     return out
 
 
+def matmul_flops_per_s(seconds: float, T: int = 20, batch: int = 4096, n1: int = 256, n2: int = 64) -> float:
+    """The host's float32 matmul rate at the SNN update's shapes: layer 2's forward ``[T*B, n1] @ [n1, n2]``,
+    its input gradient ``[T*B, n2] @ [n2, n1]`` and weight gradient ``[n1, T*B] @ [T*B, n2]``, in turn."""
+    a, w, g = torch.randn(T * batch, n1), torch.randn(n1, n2), torch.randn(T * batch, n2)
+    products = (lambda: a @ w, lambda: g @ w.t(), lambda: a.t() @ g)
+    for p in products:  # warm-up
+        p()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        for p in products:
+            p()
+        n += 1
+    return n * 3 * 2 * T * batch * n1 * n2 / (time.perf_counter() - t0)
+
+
+def snn_update_flops_per_frame(T: int = 20, n1: int = 256, n2: int = 64, epochs: int = 4) -> float:
+    """Dense-equivalent FLOPs one fast-preset frame costs in the SNN update: per epoch, per network (actor
+    and critic), layer 2's three T x 256 x 64 products (forward, input gradient, weight gradient), 2 FLOPs a
+    multiply-add. The heads (64 x 6 and 64 x 1) and the first layer (6 x 256, once per decision) add under 10%
+    and are left out; so is collection (one no-grad actor forward per frame)."""
+    return epochs * 2 * 3 * 2 * T * n1 * n2
+
+
+def roofline(train_frames_per_s: float, seconds: float) -> dict[str, float]:
+    peak = matmul_flops_per_s(seconds)
+    per_frame = snn_update_flops_per_frame()
+    return {"host_matmul_gflops": peak / 1e9, "snn_update_mflop_per_frame": per_frame / 1e6,
+            "snn_train_roofline_fraction": train_frames_per_s * per_frame / peak}
+
+
 def print_table(out: dict[str, float]) -> None:
     print(f"{'measure':<36}{'value':>16}")
     for k, v in out.items():
@@ -136,6 +170,8 @@ def main() -> None:
     out = inference_rates(0.5 if args.quick else 2.0, args.compile)
     for name in ("snn", "ann"):
         out[f"{name}_fast_train_frames_per_s"] = train_frames_per_second(name, 16384 if args.quick else 65536)
+    # the fraction of the host's dense float32 rate the SNN update runs at (same run, so hosts compare)
+    out.update(roofline(out["snn_fast_train_frames_per_s"], 0.5 if args.quick else 2.0))
     n_ep = 5 if args.quick else 100
     out.update(paper_protocol(n_ep))
     out["paper_episodes_measured"] = n_ep

@@ -1,0 +1,27 @@
+"""tools/bench.py's roofline: the dense-equivalent FLOP count of a fast-preset SNN frame and the fraction."""
+
+import sys
+
+import pytest
+
+from tests.conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "tools"))
+import bench  # noqa: E402
+
+
+def test_the_flop_count_is_three_layer2_products_per_network_and_epoch():
+    # 4 epochs x 2 networks x 3 products (forward, input and weight gradient) x 2 FLOPs x T x 256 x 64
+    assert bench.snn_update_flops_per_frame() == 4 * 2 * 3 * 2 * 20 * 256 * 64
+    assert bench.snn_update_flops_per_frame(T=10, epochs=1) == 2 * 3 * 2 * 10 * 256 * 64
+
+
+def test_the_roofline_fraction_is_throughput_over_the_measured_matmul_rate(monkeypatch):
+    monkeypatch.setattr(bench, "matmul_flops_per_s", lambda seconds: 50e9)
+    out = bench.roofline(train_frames_per_s=1000.0, seconds=0.0)
+    assert out["host_matmul_gflops"] == 50.0
+    assert out["snn_train_roofline_fraction"] == pytest.approx(1000.0 * bench.snn_update_flops_per_frame() / 50e9)
+
+
+def test_the_matmul_rate_is_measured_at_small_shapes():
+    assert bench.matmul_flops_per_s(0.01, T=2, batch=8) > 0
