@@ -1,4 +1,4 @@
-# uav-snn-eval: fields documented in uav_snn_rl/evaluation/cli.py (EvalConfig)
+# uav-snn-eval: fields documented in uav_snn_rl/cli/evaluate.py (EvalConfig)
 defaults:
   - eval_schema
   - _self_
