@@ -8,8 +8,6 @@ import pytest
 
 from tests.conftest import ROOT
 
-tomllib = pytest.importorskip("tomllib")  # Python 3.11+
-
 
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
@@ -40,6 +38,7 @@ def test_an_installed_package_finds_its_configs_from_another_directory(installed
 
 
 def test_declared_metadata_exists():
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
     project, tool = meta["project"], meta["tool"]["setuptools"]
     assert project["license"] == "MIT" and "MIT License" in (ROOT / "LICENSE").read_text()

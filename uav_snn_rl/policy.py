@@ -12,7 +12,7 @@ from tensordict import TensorDict
 from tensordict.nn import InteractionType, set_interaction_type
 
 from uav_snn_rl.checkpoint import load_checkpoint, load_state_checked
-from uav_snn_rl.envs import TaskParams, task_params
+from uav_snn_rl.envs import TanhActionScaling, TaskParams, task_params
 from uav_snn_rl.envs import dynamics as D
 from uav_snn_rl.models import make_actor
 
@@ -49,7 +49,7 @@ class Policy:
         mode = InteractionType.DETERMINISTIC if self.deterministic else InteractionType.RANDOM
         with torch.no_grad(), set_interaction_type(mode):
             u = self.actor(TensorDict({"observation": obs}, batch_size=obs.shape[:1]))["action"]
-        action = self.params.action_bound * torch.tanh(u)
+        action = TanhActionScaling(self.params.action_bound).squash(u)  # the env transform's own squash
         action = action[0] if single else action
         return action.numpy() if as_numpy else action
 

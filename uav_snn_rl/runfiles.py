@@ -18,6 +18,9 @@ EPISODES_CSV = "episodes.csv"
 EVAL_JSON = "eval.json"  # the final evaluation (``train.final_eval`` or ``uav-snn-eval``)
 EVAL_HISTORY_CSV = "eval_history.csv"  # the periodic evaluations during training
 SUMMARY_JSON = "summary.json"
+METRICS_CSV = "metrics.csv"  # logger=csv: step,key,value
+CHECKPOINTS_DIR = "checkpoints"
+LAST_CHECKPOINT = "checkpoints/last.pt"  # every train.checkpoint_every episodes and on a signal; resume reads it
 HYDRA_CONFIG = ".hydra/config.yaml"
 HYDRA_OVERRIDES = ".hydra/overrides.yaml"
 FINAL_CHECKPOINT = "checkpoints/final.pt"

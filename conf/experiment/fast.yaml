@@ -11,9 +11,6 @@ model:
                            # threshold, so the mean thrust started at 0.46 of 0.7 and the SNN flew 41-42 steps (docs/results.md)
   squash_mean: false       # the paper's 0.7*tanh mean caps the deterministic thrust at 0.42 (40.4-step bound);
                            # unsquashed the SNN flies 38.0-39.0 steps (docs/results.md, "Fast preset")
-collector:
-  num_envs: 256            # enough parallel episodes to fill big minibatches with diverse starts
-  frames_per_batch: 16384  # 64 steps per env per update: longer than an episode (~40 steps)
 algorithm:                 # advantage stays mc (Monte Carlo returns, bootstrapped at the batch cut): it reached 99%
                            # in fewer frames than GAE(0.95) on 3 of 3 ANN seeds (98-131k vs 131-197k, docs/results.md)
   epochs: 4                # fewer passes over larger batches

@@ -17,19 +17,20 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 
-from uav_snn_rl.envs.dynamics import FINAL_WINDOW_SIZE
+from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES, KEPT_TRAJECTORIES
+from uav_snn_rl.runfiles import FLIGHTS_GIF
 
 
 @dataclass
 class EvalConfig:
     checkpoint: Optional[str] = None  # a training checkpoint (needed for policy=learned)
     policy: str = "learned"  # learned | pd | random
-    episodes: int = 1000  # episodes, all run at once in one batched env
-    window_size: float = FINAL_WINDOW_SIZE  # opening size of the evaluated task
+    episodes: int = EVAL_EPISODES  # episodes, all run at once in one batched env
+    window_size: Optional[float] = None  # opening size of the evaluated task (None: the checkpoint's env.window_size)
     deterministic: bool = True  # learned policy: the mean action (true) or a sample (false)
     baselines: bool = True  # also evaluate pd and random beside the learned policy
     seed: int = 0  # seeds the evaluation env (start states) and the random baseline
-    trajectories: int = 20  # trajectories kept for the 3-D plot
+    trajectories: int = KEPT_TRAJECTORIES  # trajectories kept for the 3-D plot
     video: int = 0  # > 0: write RUN/flights.gif (and flights.mp4 when ffmpeg is present) of this many flights
     threads: int = 0  # torch threads (0: torch's default)
     progress: bool = True  # show a progress bar with the success rate so far
@@ -95,7 +96,7 @@ def write_video(results: dict, run_dir: str, flights: int) -> None:
 
     params = load_actor(results["checkpoint"])[1] if results.get("checkpoint") else task_params({})
     paths = write_flights_animation(results["trajectories"][:flights], params, results["window_size"],
-                                    Path(run_dir) / "flights.gif")
+                                    Path(run_dir) / FLIGHTS_GIF)
     for path in paths:
         print(f"wrote {path}")
     if not any(str(p).endswith(".mp4") for p in paths):
@@ -106,16 +107,19 @@ class _EvalBar:
     """A progress bar over the episodes that have ended, with the success rate among them."""
 
     def __init__(self, episodes: int):
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=episodes, desc="eval", unit="episode", dynamic_ncols=True)
+        self.episodes, self.bar = episodes, None  # opened at the first step: a bad input errs before any bar
 
     def __call__(self, step: int, ended: int, successes: int) -> None:
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.episodes, desc="eval", unit="episode", dynamic_ncols=True)
         self.bar.update(ended - self.bar.n)
         self.bar.set_postfix(step=step, success=f"{successes / max(ended, 1):.0%}")
 
     def close(self) -> None:
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
 
 
 @hydra.main(version_base="1.3", config_path="pkg://uav_snn_rl.conf", config_name="eval")

@@ -21,11 +21,13 @@ from uav_snn_rl.models.factory import TRAINS_KEY, with_spike_trains
 from uav_snn_rl.reporting.stats import wilson_interval
 
 POLICIES = ("learned", "pd", "random")
+EVAL_EPISODES = 1000  # episodes of a final evaluation (uav-snn-eval, train.eval_episodes)
+KEPT_TRAJECTORIES = 20  # evaluated flights whose xyz paths are kept (the report's 3-D plot)
 _OUTCOMES = {"reward": "episode_reward", "steps": "step_count", "windows": "passed_windows", "success": "success"}
 
 
-def evaluate(policy: str, params: TaskParams, episodes: int = 1000, window_size: float = FINAL_WINDOW_SIZE,
-             seed: int = 0, actor=None, deterministic: bool = True, trajectories: int = 20,
+def evaluate(policy: str, params: TaskParams, episodes: int = EVAL_EPISODES, window_size: float = FINAL_WINDOW_SIZE,
+             seed: int = 0, actor=None, deterministic: bool = True, trajectories: int = KEPT_TRAJECTORIES,
              progress: Callable[[int, int, int], None] | None = None) -> dict:
     """Run ``episodes`` episodes of ``policy`` ("learned" needs ``actor``) and return the metrics dict.
 

@@ -188,8 +188,7 @@ class AnnBody(nn.Module):
     """The ANN baseline: the same layers and init with ReLU activations; heads are plain linear read-outs."""
 
     def __init__(self, in_features: int = 6, hidden: Sequence[int] = tuple(_D.hidden),
-                 head_sizes: Sequence[int] = (3, 3), init_std: float = _D.init_std, init_bias: float = _D.init_bias,
-                 **_ignored):
+                 head_sizes: Sequence[int] = (3, 3), init_std: float = _D.init_std, init_bias: float = _D.init_bias):
         super().__init__()
         self.head_sizes = tuple(int(h) for h in head_sizes)
         sizes = [in_features, *hidden]

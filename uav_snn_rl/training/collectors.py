@@ -1,8 +1,12 @@
-"""The paper protocol's collector: one complete episode per iteration, always with the current policy.
+"""The two collectors: one complete episode per update (the paper protocol) and TorchRL's ``Collector`` over
+many envs (the fast preset).
 
 TorchRL's ``Collector`` yields fixed-size frame batches, which would mix episodes and collect with a stale
-policy; the paper updates after every episode. This iterator runs ``env.rollout`` to the episode's end and
-sets the curriculum's window size before each episode.
+policy; the paper updates after every episode. :class:`EpisodeCollector` flies one episode to its end with the
+current policy (a lean tensor loop bit-equal to ``env.rollout``, or ``env.rollout`` itself) and sets the
+curriculum's window size before each episode. :class:`VectorCollector` wraps TorchRL's ``Collector`` and can
+checkpoint its in-flight episodes (relying on two private attributes, ``_carrier`` and ``_traj_pool``, of the
+torchrl version pyproject.toml pins).
 """
 
 from __future__ import annotations

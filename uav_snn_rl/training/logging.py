@@ -7,7 +7,7 @@ import json
 import os
 from pathlib import Path
 
-from uav_snn_rl.runfiles import EPISODE_COLUMNS
+from uav_snn_rl.runfiles import EPISODE_COLUMNS, METRICS_CSV, SUMMARY_JSON
 
 
 class EpisodeLog:
@@ -84,7 +84,7 @@ class MetricsLogger:
             self._wandb = wandb.init(project=project, dir=str(self.run_dir), config=config, mode=mode, group=group,
                                      id=self.run_id, resume="allow", reinit="finish_previous")
         elif name == "csv":
-            path = self.run_dir / "metrics.csv"
+            path = self.run_dir / METRICS_CSV
             new = not path.exists()
             self._csv = open(path, "a", newline="")
             if new:
@@ -101,7 +101,7 @@ class MetricsLogger:
     def summary(self, values: dict) -> None:
         if self._wandb is not None:
             self._wandb.summary.update(values)
-        (self.run_dir / "summary.json").write_text(json.dumps(values, indent=2))
+        (self.run_dir / SUMMARY_JSON).write_text(json.dumps(values, indent=2))
 
     def close(self) -> None:
         if self._wandb is not None:

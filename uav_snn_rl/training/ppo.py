@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import torch
 
-# per-minibatch statistics, in the order they are stacked (their mean over an update is what gets logged)
+# the per-minibatch statistics (their mean over an update is what gets logged)
 STAT_KEYS = ("loss/objective", "loss/critic", "loss/entropy", "train/approx_kl", "train/clipfrac",
              "train/explained_variance", "train/entropy", "train/grad_norm_actor", "train/grad_norm_critic",
              "train/approx_kl_k3")
@@ -41,17 +41,19 @@ class PPOUpdate:
         if a.lr_schedule == "linear":
             self._set_lr_scale(max(0.0, 1.0 - progress))
         stats, epochs_run = self._epochs(flat, n)
-        means = dict(zip(STAT_KEYS, torch.stack(stats).mean(0).tolist()))
+        # one [minibatches, keys] stack, averaged per key (the arithmetic the logged figures have always had)
+        means = dict(zip(STAT_KEYS, torch.stack([torch.stack([s[k] for k in STAT_KEYS]) for s in stats]).mean(0)
+                         .tolist()))
         # the policy's exploration noise over the batch (std of the raw action, as sampled)
         action_std = float(flat.get("scale").mean()) if "scale" in flat.keys() else float("nan")
         return {"train/lr_actor": p.opt_actor.param_groups[0]["lr"], "train/epochs": epochs_run,
                 "train/action_std": action_std, **means}
 
-    def _epochs(self, flat, n: int) -> tuple[list[torch.Tensor], int]:
+    def _epochs(self, flat, n: int) -> tuple[list[dict], int]:
         a = self.a
         mb = a.minibatch_size if 0 < a.minibatch_size < n else n
         per_epoch = len(range(0, n - mb + 1, mb))  # minibatches per epoch
-        stats: list[torch.Tensor] = []
+        stats: list[dict] = []
         epochs_run = 0
         for _ in range(a.epochs):
             if a.target_kl > 0 and stats and self._last_epoch_kl(stats, per_epoch) > a.target_kl:
@@ -63,13 +65,12 @@ class PPOUpdate:
         return stats, epochs_run
 
     @staticmethod
-    def _last_epoch_kl(stats: list[torch.Tensor], per_epoch: int) -> float:
+    def _last_epoch_kl(stats: list[dict], per_epoch: int) -> float:
         # k3 = mean(r - 1 - log r) >= 0 (CleanRL's approx_kl) of the last epoch's minibatches
-        k3 = STAT_KEYS.index("train/approx_kl_k3")
-        return float(torch.stack([x[k3] for x in stats[-per_epoch:]]).mean())
+        return float(torch.stack([x["train/approx_kl_k3"] for x in stats[-per_epoch:]]).mean())
 
-    def _step(self, minibatch) -> torch.Tensor:
-        """One gradient step on one minibatch; returns its statistics in :data:`STAT_KEYS` order."""
+    def _step(self, minibatch) -> dict:
+        """One gradient step on one minibatch; returns its statistics by name (:data:`STAT_KEYS`)."""
         p, a = self.p, self.a
         out = p.loss(minibatch)
         total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
@@ -85,11 +86,13 @@ class PPOUpdate:
         p.opt_actor.step()
         p.opt_critic.step()
         zero = torch.zeros(())
-        return torch.stack([out["loss_objective"].detach(), out["loss_critic"].detach(),
-                            out.get("loss_entropy", zero).detach(), out["kl_approx"].detach(),
-                            out["clip_fraction"].detach(), out["explained_variance"].detach().reshape(()),
-                            out["entropy"].detach() if "entropy" in out.keys() else zero,
-                            gn_a.detach(), gn_c.detach(), kl_k3.detach()])
+        return {"loss/objective": out["loss_objective"].detach(), "loss/critic": out["loss_critic"].detach(),
+                "loss/entropy": out.get("loss_entropy", zero).detach(), "train/approx_kl": out["kl_approx"].detach(),
+                "train/clipfrac": out["clip_fraction"].detach(),
+                "train/explained_variance": out["explained_variance"].detach().reshape(()),
+                "train/entropy": out["entropy"].detach() if "entropy" in out.keys() else zero,
+                "train/grad_norm_actor": gn_a.detach(), "train/grad_norm_critic": gn_c.detach(),
+                "train/approx_kl_k3": kl_k3.detach()}
 
     def _steer_lr(self, kl: float) -> None:
         """rl_games' adaptive schedule: this minibatch's k3 KL (policy before this step vs the one that

@@ -28,6 +28,16 @@ from uav_snn_rl.objectives import MonteCarloReturn
 from uav_snn_rl.reporting.blocks import block_table
 from uav_snn_rl.reporting.blocks import summary as block_summary
 from uav_snn_rl.reporting.report import read_episodes, write_report
+from uav_snn_rl.reporting.stats import ROLLING_WINDOW
+from uav_snn_rl.runfiles import (
+    CHECKPOINTS_DIR,
+    EPISODES_CSV,
+    EVAL_HISTORY_CSV,
+    FINAL_CHECKPOINT,
+    FLIGHTS_GIF,
+    LAST_CHECKPOINT,
+    METRICS_CSV,
+)
 from uav_snn_rl.runtime import apply_runtime
 from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
 from uav_snn_rl.training.logging import EpisodeLog, EvalHistory, MetricsLogger
@@ -36,8 +46,10 @@ from uav_snn_rl.training.progress import TrainProgress
 
 # the config sections a resumed run must share with its checkpoint (runtime, train, logger may change)
 SCIENCE_SECTIONS = ("model", "env", "algorithm", "collector", "curriculum")
+# periodic evaluations draw their start states from this seed + the update count: never a training seed
+PERIODIC_EVAL_SEED = 10_000
 # run files appended row by row; episodes.csv is rewritten from its first rows instead (EpisodeLog)
-APPENDED_FILES = ("eval_history.csv", "metrics.csv")
+APPENDED_FILES = (EVAL_HISTORY_CSV, METRICS_CSV)
 
 
 def curriculum_of(cfg) -> WindowCurriculum:
@@ -153,14 +165,14 @@ class _Session:
     evals: EvalHistory
     collector: object
     display: TrainProgress
-    recent: deque  # success of the last 100 episodes
+    recent: deque  # success of the last ROLLING_WINDOW episodes
 
 
 class Trainer:
     def __init__(self, cfg, run_dir: str | Path):
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        (self.run_dir / "checkpoints").mkdir(exist_ok=True)
+        (self.run_dir / CHECKPOINTS_DIR).mkdir(exist_ok=True)
         apply_runtime(cfg.runtime.threads, cfg.runtime.tune_malloc)
         seed_everything(cfg.seed)
         self.parts = build(cfg)
@@ -186,7 +198,7 @@ class Trainer:
         if r is False or r is None or (isinstance(r, str) and r.lower() in ("false", "")):
             return None
         if r is True or (isinstance(r, str) and r.lower() == "true"):
-            path = self.run_dir / "checkpoints" / "last.pt"
+            path = self.run_dir / LAST_CHECKPOINT
             if not path.exists():
                 raise ckpt.CheckpointError(f"resume=true but there is no checkpoint {str(path)!r} in this run dir")
             return path
@@ -221,8 +233,8 @@ class Trainer:
             return self._collector_closed
         return self.collector.state() if hasattr(self.collector, "state") else None
 
-    def save(self, name: str = "last.pt") -> Path:
-        path = self.run_dir / "checkpoints" / name
+    def save(self, name: str = LAST_CHECKPOINT) -> Path:
+        path = self.run_dir / name
         ckpt.save_checkpoint(path, self.state())
         return path
 
@@ -293,7 +305,7 @@ class Trainer:
         # restore it afterwards, so how often a run evaluates does not change what it learns
         with torch.random.fork_rng(devices=[]):
             return evaluate("learned", self.parts.env.base_env.params, episodes=t.eval_episodes,
-                            window_size=self.cfg.env.window_size, seed=10_000 + self.updates,
+                            window_size=self.cfg.env.window_size, seed=PERIODIC_EVAL_SEED + self.updates,
                             actor=self.parts.actor, trajectories=0)
 
     def progress(self) -> float:
@@ -304,18 +316,19 @@ class Trainer:
     def final_evaluation(self) -> dict:
         """``uav-snn-eval checkpoint=RUN/checkpoints/final.pt`` into ``RUN/eval.json`` (deterministic policy,
         ``train.eval_episodes`` episodes, PD and random baselines beside it)."""
+        from uav_snn_rl.evaluation.evaluate import KEPT_TRAJECTORIES
         from uav_snn_rl.evaluation.run import evaluate_run
 
         t = self.cfg.train
-        self.final_results = evaluate_run(self.run_dir, checkpoint=str(self.run_dir / "checkpoints" / "final.pt"),
+        self.final_results = evaluate_run(self.run_dir, checkpoint=str(self.run_dir / FINAL_CHECKPOINT),
                                           episodes=t.eval_episodes, window_size=self.cfg.env.window_size,
-                                          trajectories=max(20, t.video))
+                                          trajectories=max(KEPT_TRAJECTORIES, t.video))
         if t.video:
             from uav_snn_rl.envs.render import write_flights_animation
 
             self.final_results["videos"] = [str(p) for p in write_flights_animation(
                 self.final_results["trajectories"][:t.video], self.parts.env.base_env.params,
-                self.cfg.env.window_size, self.run_dir / "flights.gif")]
+                self.cfg.env.window_size, self.run_dir / FLIGHTS_GIF)]
         return self.final_results
 
     def update(self, batch) -> dict:
@@ -356,14 +369,14 @@ class Trainer:
                                project=cfg.logger.project, mode=cfg.logger.mode, group=cfg.logger.group,
                                run_id=self.run_id)
         self.run_id = logger.run_id
-        episodes = EpisodeLog(self.run_dir / "episodes.csv", keep_first=self.episode if self._resume_from else None)
+        episodes = EpisodeLog(self.run_dir / EPISODES_CSV, keep_first=self.episode if self._resume_from else None)
         by_frames = cfg.train.max_frames > 0  # the fast preset's budget is frames
         display = TrainProgress(cfg.train.progress, cfg.train.max_frames if by_frames else cfg.train.episodes,
                                 self.frames if by_frames else self.episode, "frame" if by_frames else "episode")
         self.collector = self.make_collector()
         self._restore_collector(self.collector)
-        recent = deque((int(r["success"]) for r in episodes.kept), maxlen=100)  # a resumed run's last 100
-        return _Session(logger, episodes, EvalHistory(self.run_dir / "eval_history.csv"), self.collector,
+        recent = deque((int(r["success"]) for r in episodes.kept), maxlen=ROLLING_WINDOW)  # a resumed run's too
+        return _Session(logger, episodes, EvalHistory(self.run_dir / EVAL_HISTORY_CSV), self.collector,
                         display, recent)
 
     def iteration(self, s: _Session) -> None:
@@ -417,8 +430,8 @@ class Trainer:
         interrupted = self._stop_signal is not None
         self.save()
         if not interrupted:
-            self.save("final.pt")
-        rows = read_episodes(self.run_dir / "episodes.csv")
+            self.save(FINAL_CHECKPOINT)
+        rows = read_episodes(self.run_dir / EPISODES_CSV)
         summary = block_summary(rows)
         summary["blocks"] = [b for b in block_table(rows) if b["n"]]
         summary.update({"wall_time_s": round(self.elapsed, 2), "frames": self.frames, "interrupted": interrupted})
