@@ -20,7 +20,6 @@ from omegaconf import OmegaConf
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from uav_snn_rl import checkpoint as ckpt
 from uav_snn_rl.envs import WindowCurriculum, make_env, task_params
 from uav_snn_rl.envs.dynamics import EVENT_NAMES
 from uav_snn_rl.models import Agent, make_agent
@@ -35,21 +34,16 @@ from uav_snn_rl.runfiles import (
     EVAL_HISTORY_CSV,
     FINAL_CHECKPOINT,
     FLIGHTS_GIF,
-    LAST_CHECKPOINT,
-    METRICS_CSV,
 )
 from uav_snn_rl.runtime import apply_runtime
+from uav_snn_rl.training.checkpointing import Checkpointing
 from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
 from uav_snn_rl.training.logging import EpisodeLog, EvalHistory, MetricsLogger
 from uav_snn_rl.training.ppo import PPOUpdate
 from uav_snn_rl.training.progress import TrainProgress
 
-# the config sections a resumed run must share with its checkpoint (runtime, train, logger may change)
-SCIENCE_SECTIONS = ("model", "env", "algorithm", "collector", "curriculum")
 # periodic evaluations draw their start states from this seed + the update count: never a training seed
 PERIODIC_EVAL_SEED = 10_000
-# run files appended row by row; episodes.csv is rewritten from its first rows instead (EpisodeLog)
-APPENDED_FILES = (EVAL_HISTORY_CSV, METRICS_CSV)
 
 
 def curriculum_of(cfg) -> WindowCurriculum:
@@ -168,7 +162,9 @@ class _Session:
     recent: deque  # success of the last ROLLING_WINDOW episodes
 
 
-class Trainer:
+class Trainer(Checkpointing):
+    """The run: build the parts, loop collect -> update -> log -> evaluate -> checkpoint, then finish."""
+
     def __init__(self, cfg, run_dir: str | Path):
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -191,95 +187,6 @@ class Trainer:
         self._resume_from = self._resume_path()
         if self._resume_from is not None:
             self._load(self._resume_from)
-
-    # ------------------------------------------------------------------------------ checkpoints
-    def _resume_path(self) -> Path | None:
-        r = self.cfg.resume
-        if r is False or r is None or (isinstance(r, str) and r.lower() in ("false", "")):
-            return None
-        if r is True or (isinstance(r, str) and r.lower() == "true"):
-            path = self.run_dir / LAST_CHECKPOINT
-            if not path.exists():
-                raise ckpt.CheckpointError(f"resume=true but there is no checkpoint {str(path)!r} in this run dir")
-            return path
-        return Path(str(r))
-
-    def state(self) -> dict:
-        p = self.parts
-        return {
-            "actor": p.actor.state_dict(),
-            "critic": p.critic.state_dict(),
-            "opt_actor": p.opt_actor.state_dict(),
-            "opt_critic": p.opt_critic.state_dict(),
-            "episode": self.episode,
-            "frames": self.frames,
-            "updates": self.updates,
-            "elapsed": self.elapsed,
-            "env": p.env.base_env.get_task_state(),
-            "rng": ckpt.rng_states(),
-            "collector": self._collector_state,
-            # the appended run files as they were: a resumed run cuts them back to these sizes (whole rows)
-            "files": {name: (self.run_dir / name).stat().st_size for name in APPENDED_FILES
-                      if (self.run_dir / name).exists()},
-            "run_id": self.run_id,
-            "config": OmegaConf.to_container(self.cfg, resolve=True),
-            "model_config": OmegaConf.to_container(self.cfg.model, resolve=True),
-            "env_config": OmegaConf.to_container(self.cfg.env, resolve=True),
-        }
-
-    @property
-    def _collector_state(self) -> dict | None:
-        if self._collector_closed is not None:
-            return self._collector_closed
-        return self.collector.state() if hasattr(self.collector, "state") else None
-
-    def save(self, name: str = LAST_CHECKPOINT) -> Path:
-        path = self.run_dir / name
-        ckpt.save_checkpoint(path, self.state())
-        return path
-
-    def _check_same_science(self, theirs: dict, path: Path) -> None:
-        mine = OmegaConf.to_container(self.cfg, resolve=True)
-        for section in SCIENCE_SECTIONS:
-            a, b = mine[section], theirs.get(section, {})
-            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-            if diff:
-                raise ckpt.CheckpointError(
-                    f"checkpoint {str(path)!r} was made with another config: {section}.{diff[0]} is "
-                    f"{b.get(diff[0])!r} there, {a.get(diff[0])!r} here")
-
-    def _load(self, path: Path) -> None:
-        data = ckpt.load_checkpoint(path)
-        self._check_same_science(data.get("config", {}), path)
-        p = self.parts
-        ckpt.load_state_checked(p.actor, data["actor"], "actor", path)
-        ckpt.load_state_checked(p.critic, data["critic"], "critic", path)
-        p.opt_actor.load_state_dict(data["opt_actor"])
-        p.opt_critic.load_state_dict(data["opt_critic"])
-        p.env.base_env.set_task_state(data["env"])
-        ckpt.set_rng_states(data["rng"])
-        self.episode, self.frames, self.updates = data["episode"], data["frames"], data["updates"]
-        self.elapsed, self.run_id = data["elapsed"], data.get("run_id")
-        self._restore = {k: data.get(k) for k in ("env", "rng", "collector", "files")}
-
-    def _cut_run_files(self) -> None:
-        """A resumed run's appended files, cut back to their sizes at the checkpoint: no row written after
-        it survives, and neither does a row a kill cut in half."""
-        for name, size in ((self._restore or {}).get("files") or {}).items():
-            path = self.run_dir / name
-            if path.exists() and path.stat().st_size > size:
-                with open(path, "r+b") as f:
-                    f.truncate(size)
-
-    def _restore_collector(self, collector) -> None:
-        """Continue the checkpoint's in-flight episodes: building TorchRL's collector reset the env (and may
-        have drawn random numbers), so the env and the RNGs are restored again, then the collector's carrier."""
-        saved = self._restore
-        if saved is None or saved.get("collector") is None or not hasattr(collector, "load_state"):
-            return
-        self.parts.env.base_env.set_task_state(saved["env"])
-        ckpt.set_rng_states(saved["rng"])
-        collector.load_state(saved["collector"])
 
     def _on_signal(self, signum, frame):
         # first signal: finish the current update, checkpoint, stop; a second one stops at once
