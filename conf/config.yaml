@@ -18,6 +18,9 @@ hydra:
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.override_dirname}
+  callbacks:
+    output_dir:  # a run or sweep dir that cannot be written: one line naming it, exit 2
+      _target_: uav_snn_rl.cli.train.OutputDirCheck
   job:
     chdir: false
     config:

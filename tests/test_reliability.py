@@ -1,6 +1,8 @@
 """Reliability: kill-and-resume gives the same episodes, bad checkpoints and bad input fail clearly."""
 
 import csv
+import errno
+import os
 import signal
 import subprocess
 import sys
@@ -10,6 +12,7 @@ import pytest
 import torch
 
 from tests.conftest import ROOT, run_cli
+from uav_snn_rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 COMMON = ["train.episodes=8", "train.checkpoint_every=2", "logger=csv", "train.progress=false", "seed=5",
           "curriculum.warmup=6"]
@@ -90,3 +93,69 @@ def test_eval_bad_paths(tmp_path, args, needle):
     out = subprocess.run([sys.executable, "-m", "uav_snn_rl.cli.evaluate", *args, "episodes=4",
                           f"hydra.run.dir={tmp_path}/e"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and needle in out.stderr and "Traceback" not in out.stderr
+
+
+# ------------------------------------------------------------------------------------ bad places to write
+
+
+@pytest.mark.parametrize("mode,key", [("run", "hydra.run.dir"), ("sweep", "hydra.sweep.dir")])
+def test_a_run_dir_that_cannot_be_made_is_one_line(tmp_path, mode, key):
+    (tmp_path / "file").write_text("a file, not a folder")  # root writes anywhere: a file in the path stops it
+    target = tmp_path / "file" / "run"
+    out = run_cli([*(["-m"] if mode == "sweep" else []), "train.episodes=1", "logger=none", f"{key}={target}"], ROOT)
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines() == [f"error: cannot write {mode} directory {target}: Not a directory"]
+
+
+# a full disk from the second checkpoint on: the write gets part way, then ENOSPC (as a real full disk does)
+FULL_DISK = """
+import errno, sys, torch
+real_save, calls = torch.save, []
+def save(obj, f, *args, **kwargs):
+    calls.append(1)
+    if len(calls) == 1:
+        return real_save(obj, f, *args, **kwargs)
+    f.write(b"PK half a checkpoint")
+    raise OSError(errno.ENOSPC, "No space left on device")
+torch.save = save
+from uav_snn_rl.cli.train import main
+sys.argv[0] = "uav-snn-train"
+main()
+"""
+
+
+def test_a_full_disk_at_checkpoint_time_is_one_line_and_keeps_the_last_good_checkpoint(tmp_path):
+    run_dir = tmp_path / "full"
+    out = subprocess.run([sys.executable, "-c", FULL_DISK, *COMMON, "train.eval_episodes=4", "train.video=0",
+                          "runtime.compile_dynamics=false", "runtime.threads=1", f"hydra.run.dir={run_dir}"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2
+    last = run_dir / "checkpoints" / "last.pt"
+    lines = out.stderr.strip().splitlines()  # (the progress lines of train.progress=false before it)
+    assert lines[-1] == f"error: cannot write checkpoint {last}: No space left on device"
+    assert "Traceback" not in out.stderr and sum(line.startswith("error") for line in lines) == 1
+    assert os.listdir(run_dir / "checkpoints") == ["last.pt"]  # no temporary file left behind
+    assert load_checkpoint(last)["episode"] == 2  # the checkpoint before the disk filled up
+
+
+def test_save_checkpoint_on_a_really_full_device_keeps_the_previous_one(tmp_path, monkeypatch):
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full")
+    path = tmp_path / "last.pt"
+    save_checkpoint(path, {"episode": 1})
+    tmp = tmp_path / f".last.pt.tmp{os.getpid()}"
+    tmp.symlink_to("/dev/full")  # the temporary file save_checkpoint writes: every write fails with ENOSPC
+    with pytest.raises(CheckpointError, match=f"^cannot write checkpoint {path}: No space left on device$"):
+        save_checkpoint(path, {"episode": 2, "big": torch.zeros(100_000)})
+    assert os.listdir(tmp_path) == ["last.pt"] and load_checkpoint(path)["episode"] == 1
+    # torch's zip writer reports a failed write as a RuntimeError raised while handling the OSError
+    def zip_writer_failure(obj, f, *args, **kwargs):
+        try:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        except OSError:
+            raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 768 vs 662") from None
+
+    monkeypatch.setattr(torch, "save", zip_writer_failure)
+    with pytest.raises(CheckpointError, match="No space left on device"):
+        save_checkpoint(path, {"episode": 3})
+    assert os.listdir(tmp_path) == ["last.pt"]

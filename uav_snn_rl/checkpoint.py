@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 from pathlib import Path
@@ -27,12 +28,37 @@ def set_rng_states(states: dict) -> None:
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> None:
-    """Write to a temporary file in the same folder, then rename: a kill never leaves half a checkpoint."""
+    """Write to a temporary file in the same folder, flush it to disk, then rename: a kill never leaves half a
+    checkpoint. A write that fails (full disk, a folder that cannot be made) removes the temporary file, leaves
+    the previous checkpoint as it was and raises CheckpointError naming the path."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save({"format_version": FORMAT_VERSION, **payload}, tmp)
-    os.replace(tmp, path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "wb") as f:  # a Python file: a failed write is an OSError with its errno (ENOSPC, ...)
+            torch.save({"format_version": FORMAT_VERSION, **payload}, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except (OSError, RuntimeError) as exc:  # torch's zip writer turns a failed write into a RuntimeError
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        cause = _os_error(exc)
+        if cause is None:
+            raise
+        reason = cause.strerror or (os.strerror(cause.errno) if cause.errno else str(cause))
+        raise CheckpointError(f"cannot write checkpoint {path}: {reason}") from None
+
+
+def _os_error(exc: BaseException | None) -> OSError | None:
+    """The OSError behind ``exc`` (itself, or what it was raised from or while handling), if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, OSError):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict:

@@ -10,10 +10,14 @@ Examples::
 
 from __future__ import annotations
 
+import errno
+import os
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from uav_snn_rl.training.config import ConfigError, validate  # importing it registers the schema
@@ -30,6 +34,28 @@ def run(cfg: DictConfig, run_dir: str) -> dict:
         print_table(trainer.final_results)
     print_summary(summary, run_dir)
     return summary
+
+
+class OutputDirCheck(Callback):
+    """Hydra callback (conf/config.yaml): a run or sweep directory that cannot be made or written is one line
+    naming it, exit status 2, before Hydra's own traceback."""
+
+    def on_run_start(self, config: DictConfig, **kwargs) -> None:
+        _exit_if_unwritable(str(config.hydra.run.dir), "run")
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        _exit_if_unwritable(str(config.hydra.sweep.dir), "sweep")
+
+
+def _exit_if_unwritable(path: str, what: str) -> None:
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)  # what Hydra does next, with the reason kept
+        reason = None if os.access(path, os.W_OK | os.X_OK) else os.strerror(errno.EACCES)
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+    if reason:
+        print(f"error: cannot write {what} directory {path}: {reason}", file=sys.stderr)
+        sys.exit(2)
 
 
 def print_summary(s: dict, run_dir: str) -> None:
@@ -60,6 +86,11 @@ def _main(cfg: DictConfig) -> None:
         run(cfg, HydraConfig.get().runtime.output_dir)
     except (ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except OSError as exc:
+        if exc.filename is None:
+            raise
+        print(f"error: {exc.filename}: {exc.strerror}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt as exc:
         print(f"interrupted: {exc}", file=sys.stderr)
