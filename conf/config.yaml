@@ -25,4 +25,4 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [hydra.run.dir, hydra.sweep.dir, logger, train.progress]
+        exclude_keys: [hydra.run.dir, hydra.sweep.dir, logger, train.progress, resume]

@@ -95,6 +95,43 @@ def test_eval_bad_paths(tmp_path, args, needle):
     assert out.returncode == 2 and needle in out.stderr and "Traceback" not in out.stderr
 
 
+# ------------------------------------------------------------------------------------------- resume=auto
+
+
+def test_resume_auto_skips_a_finished_run_resumes_a_checkpointed_one_and_starts_the_rest(compose, tmp_path):
+    from uav_snn_rl.cli.train import resolve_auto_resume
+
+    run = tmp_path / "run"
+    cfg = compose("resume=auto")
+    assert resolve_auto_resume(cfg, str(run)) == "start" and cfg.resume is False
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "last.pt").write_bytes(b"")
+    cfg = compose("resume=auto")
+    assert resolve_auto_resume(cfg, str(run)) == "resume" and cfg.resume is True
+    (run / "checkpoints" / "final.pt").write_bytes(b"")  # killed during the final evaluation: no eval.json yet
+    assert resolve_auto_resume(compose("resume=auto"), str(run)) == "resume"
+    assert resolve_auto_resume(compose("resume=auto", "train.final_eval=false"), str(run)) == "skip"
+    (run / "eval.json").write_text("{}")
+    assert resolve_auto_resume(compose("resume=auto"), str(run)) == "skip"
+    cfg = compose("resume=false")
+    assert resolve_auto_resume(cfg, str(run)) is None and cfg.resume is False
+
+
+@pytest.mark.parametrize("value,ok", [("auto", True), ("AUTO", True), ("true", True), ("false", True),
+                                      ("atuo", False), ("7", False), ("[1]", False)])
+def test_resume_values(compose, tmp_path, value, ok):
+    from uav_snn_rl.training.config import ConfigError, validate
+
+    cfg = compose(f"resume={value}")
+    if ok:
+        validate(cfg)
+    else:
+        with pytest.raises(ConfigError, match=r"^resume=.* is invalid: must be false, true, auto or the path of a"):
+            validate(cfg)
+    (tmp_path / "c.pt").write_bytes(b"")
+    validate(compose(f"resume={tmp_path / 'c.pt'}"))
+
+
 # ------------------------------------------------------------------------------------ bad places to write
 
 

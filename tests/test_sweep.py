@@ -1,17 +1,24 @@
 """Multi-seed sweeps: every conf/sweep config composes (joblib locally, submitit on SLURM), env=no_shaping, and
 the aggregation of a sweep directory against hand-computed means and intervals."""
 
+import contextlib
 import csv
 import itertools
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from tests.conftest import ROOT, run_cli
+from tests.conftest import ROOT, _short_run_defaults, run_cli
 from uav_snn_rl.cli.aggregate import main as aggregate_main
 from uav_snn_rl.conf import CONF_DIR
 from uav_snn_rl.reporting import aggregate as agg
@@ -57,6 +64,7 @@ def test_sweep_config_composes(name):
     assert h["sweep"]["dir"].startswith(f"multirun/{name}/")
     assert {"sweep", "resume", "logger"} <= set(h["job"]["config"]["override_dirname"]["exclude_keys"])
     assert cfg.logger.group == name and cfg.train.progress is False
+    assert cfg.resume == "auto"  # run again in the same sweep dir: finished jobs skipped, the rest resumed or started
     # the paper protocol underneath
     assert cfg.experiment_name == "paper" and cfg.train.episodes == 3000 and cfg.collector.kind == "episode"
 
@@ -253,6 +261,95 @@ def test_tiny_real_multirun_and_aggregate(tmp_path):
     assert aggregate_main([str(out)]) == 0
     with open(out / "aggregate.csv", newline="") as f:
         assert [r["group"] for r in csv.DictReader(f)] == ["model=ann", "model=snn"]
+
+
+# 4 short paper-protocol jobs (2 at a time) that checkpoint every 2 episodes; resume=auto comes from the sweep
+KILLABLE = ["-m", "+sweep=default", "seed=0,1", "model=snn,ann", "train.episodes=10", "train.checkpoint_every=2",
+            "hydra.launcher.n_jobs=2", "logger=csv", "train.report=false", "train.eval_episodes=4"]
+
+
+def _sweep_cmd(out: Path) -> list[str]:
+    return [sys.executable, "-m", "uav_snn_rl.cli.train", *_short_run_defaults([*KILLABLE, f"hydra.sweep.dir={out}"])]
+
+
+def _finished(run: Path) -> bool:
+    return (run / "eval.json").is_file() and (run / "checkpoints" / "final.pt").is_file()
+
+
+def _kill_part_way(out: Path) -> None:
+    """Start the sweep, SIGKILL its whole process group (launcher and joblib workers) once a job has finished
+    and an unfinished one has a checkpoint."""
+    proc = subprocess.Popen(_sweep_cmd(out), cwd=out.parent, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 150
+    while time.time() < deadline and proc.poll() is None:
+        runs = [p.parent for p in out.glob("*/episodes.csv")]
+        if any(map(_finished, runs)) and any((r / "checkpoints" / "last.pt").exists() and not _finished(r)
+                                             for r in runs):
+            break
+        time.sleep(0.05)
+    with contextlib.suppress(ProcessLookupError):  # (gone already if it finished)
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
+def _table(path: Path, sweep_dir: Path) -> list[list[str]]:
+    """aggregate.csv or .md without its wall-time columns, the sweep's directory written DIR."""
+    text = path.read_text().replace(str(sweep_dir), "DIR").replace(agg.sweep_name(sweep_dir), "NAME")
+    if path.suffix == ".csv":
+        rows = list(csv.reader(text.splitlines()))
+        keep = [i for i, name in enumerate(rows[0]) if not name.startswith("wall_time")]
+        return [[r[i] for i in keep] for r in rows]
+    out, keep = [], None
+    for line in text.splitlines():
+        cells = line.split("|")
+        if not line.startswith("|"):
+            keep = None
+        elif keep is None:  # a table's header row
+            keep = [i for i, c in enumerate(cells) if "Wall time" not in c]
+        out.append([cells[i] for i in keep] if keep is not None else [line])
+    return out
+
+
+@pytest.mark.timeout(400)
+def test_a_killed_sweep_run_again_skips_finished_jobs_resumes_the_rest_and_aggregates_the_same(tmp_path):
+    killed, ref = tmp_path / "killed", tmp_path / "ref"
+    killed.mkdir()
+    # the uninterrupted sweep runs meanwhile (2 cores: the sweeps spend much of their time importing)
+    with open(tmp_path / "ref.err", "w") as err:
+        uninterrupted = subprocess.Popen(_sweep_cmd(ref), cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=err)
+    try:
+        _kill_part_way(killed)
+        _run_the_killed_sweep_again(killed)
+        assert uninterrupted.wait(timeout=300) == 0, (tmp_path / "ref.err").read_text()[-3000:]
+    finally:
+        uninterrupted.kill()
+    assert aggregate_main([str(killed)]) == 0 and aggregate_main([str(ref)]) == 0
+    for name in ("aggregate.csv", "aggregate.md"):
+        assert _table(killed / name, killed) == _table(ref / name, ref)
+
+
+def _run_the_killed_sweep_again(killed: Path) -> None:
+    runs = sorted(p.parent for p in killed.glob("*/episodes.csv"))
+    done = [r for r in runs if _finished(r)]
+    assert done and len(done) < 4, "the sweep was not stopped part-way"
+    before = {r: ((r / "episodes.csv").read_bytes(), (r / "episodes.csv").stat().st_mtime_ns) for r in done}
+    # the rows a resumed job keeps: those up to its checkpoint, wall times included (a restart would redo them)
+    kept = {}
+    for r in runs:
+        if r not in done and (r / "checkpoints" / "last.pt").exists():
+            n = torch.load(r / "checkpoints" / "last.pt", weights_only=False)["episode"]
+            kept[r] = (r / "episodes.csv").read_text().splitlines()[: n + 1]
+    assert kept, "no unfinished job had a checkpoint"
+    again = subprocess.run(_sweep_cmd(killed), cwd=killed.parent, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    for r, (data, mtime) in before.items():
+        assert f"skipped (finished): {r}" in again.stdout
+        assert (r / "episodes.csv").read_bytes() == data and (r / "episodes.csv").stat().st_mtime_ns == mtime
+    for r, rows in kept.items():
+        assert f"resuming from checkpoints/last.pt: {r}" in again.stdout
+        assert (r / "episodes.csv").read_text().splitlines()[: len(rows)] == rows
+    assert len([p for p in killed.glob("*/episodes.csv") if _finished(p.parent)]) == 4
 
 
 def test_a_missing_slurm_launcher_is_one_line_naming_the_extra(monkeypatch):

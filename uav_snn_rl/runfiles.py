@@ -21,6 +21,7 @@ SUMMARY_JSON = "summary.json"
 HYDRA_CONFIG = ".hydra/config.yaml"
 HYDRA_OVERRIDES = ".hydra/overrides.yaml"
 FINAL_CHECKPOINT = "checkpoints/final.pt"
+LAST_CHECKPOINT = "checkpoints/last.pt"  # every train.checkpoint_every episodes and on a stop signal
 FLIGHTS_GIF = "flights.gif"  # an animation of evaluation flights, when one was rendered
 REPORT_MD = "report.md"
 FIGURES_DIR = "figures"

@@ -6,6 +6,7 @@
 defaults:
   - override /hydra/launcher: local  # joblib, 2 jobs at a time; hydra/launcher=slurm for a cluster
 
+resume: auto  # run again with the same hydra.sweep.dir: finished jobs skipped, killed ones resumed, the rest started
 logger:
   group: ablate_shaping  # W&B group = the sweep's name
 train:

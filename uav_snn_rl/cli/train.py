@@ -6,6 +6,7 @@ Examples::
     uav-snn-train experiment=fast                   # the fast preset (what `make train` runs)
     uav-snn-train seed=3 train.episodes=50 logger=csv hydra.run.dir=runs/try
     uav-snn-train hydra.run.dir=runs/try resume=true   # continue a killed run
+    uav-snn-train hydra.run.dir=runs/try resume=auto   # skip it if finished, else resume or start it
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
+from uav_snn_rl.runfiles import EVAL_JSON, FINAL_CHECKPOINT, LAST_CHECKPOINT
 from uav_snn_rl.training.config import ConfigError, validate  # importing it registers the schema
 
 
@@ -28,12 +30,32 @@ def run(cfg: DictConfig, run_dir: str) -> dict:
     from uav_snn_rl.training.trainer import Trainer
 
     validate(cfg)
+    auto = resolve_auto_resume(cfg, run_dir)
+    if auto == "skip":
+        print(f"skipped (finished): {run_dir}")
+        return {"skipped": True}
+    if auto == "resume":
+        print(f"resuming from {LAST_CHECKPOINT}: {run_dir}")
     trainer = Trainer(cfg, run_dir)
     summary = trainer.run()
     if trainer.final_results is not None:
         print_table(trainer.final_results)
     print_summary(summary, run_dir)
     return summary
+
+
+def resolve_auto_resume(cfg: DictConfig, run_dir: str) -> str | None:
+    """``resume=auto`` (every conf/sweep sets it, so a sweep run again picks up where it stopped): ``"skip"``
+    when the run in ``run_dir`` has finished (its final checkpoint, and ``eval.json`` when ``train.final_eval``);
+    else ``"resume"`` with ``resume`` set to true when ``checkpoints/last.pt`` exists, ``"start"`` with it set
+    to false when not. None (and nothing changed) for any other ``resume``."""
+    if not (isinstance(cfg.resume, str) and cfg.resume.lower() == "auto"):
+        return None
+    run_path = Path(run_dir)
+    if (run_path / FINAL_CHECKPOINT).is_file() and (not cfg.train.final_eval or (run_path / EVAL_JSON).is_file()):
+        return "skip"
+    cfg.resume = (run_path / LAST_CHECKPOINT).is_file()
+    return "resume" if cfg.resume else "start"
 
 
 class OutputDirCheck(Callback):

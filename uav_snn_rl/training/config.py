@@ -7,6 +7,7 @@ A misspelt key or a value of the wrong type is rejected by OmegaConf's struct mo
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
@@ -18,6 +19,7 @@ from uav_snn_rl.objectives.returns import ADVANTAGES, BATCH_CUTS
 COLLECTOR_KINDS = ("episode", "vector")  # one whole episode per update (paper) | TorchRL Collector, many envs
 LR_SCHEDULES = ("constant", "linear", "adaptive")
 LOGGERS = ("wandb", "csv", "none")
+RESUME_WORDS = ("false", "true", "auto")  # beside the path of a checkpoint; auto: see uav_snn_rl/cli/train.py
 
 
 @dataclass
@@ -93,7 +95,7 @@ class LoggerConfig:
 @dataclass
 class Config:
     seed: int = 7  # seeds torch, numpy, python and the env
-    resume: Any = False  # false | true (continue this run dir) | PATH to a checkpoint
+    resume: Any = False  # false | true (continue this run dir) | auto (skip if finished, else resume or start) | PATH
     experiment_name: str = "paper"  # set by the experiment group; names the output folder
     env: EnvConfig = field(default_factory=EnvConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
@@ -125,6 +127,7 @@ def _check(ok: bool, key: str, value, rule: str) -> None:
 
 def validate(cfg) -> None:
     """Every value with a domain, checked before any work."""
+    _validate_resume(cfg.resume)
     _validate_env(cfg.env, cfg.curriculum)
     _validate_model(cfg.model)
     _validate_algorithm(cfg.algorithm)
@@ -148,6 +151,13 @@ def validate(cfg) -> None:
     name = str(cfg.experiment_name)
     _check(bool(name) and "/" not in name and name not in (".", ".."), "experiment_name", name,
            "a non-empty name without '/' (it names the output folder)")
+
+
+def _validate_resume(r) -> None:
+    if r is None or isinstance(r, bool):
+        return
+    ok = isinstance(r, str) and (r.lower() in ("", *RESUME_WORDS) or Path(r).is_file())
+    _check(ok, "resume", r, f"{', '.join(RESUME_WORDS)} or the path of a checkpoint file")
 
 
 def _choice(value, key: str, allowed) -> None:
