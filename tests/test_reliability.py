@@ -1,5 +1,6 @@
 """Reliability: kill-and-resume gives the same episodes, bad checkpoints and bad input fail clearly."""
 
+import contextlib
 import csv
 import errno
 import os
@@ -7,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -95,7 +97,7 @@ def test_eval_bad_paths(tmp_path, args, needle):
     assert out.returncode == 2 and needle in out.stderr and "Traceback" not in out.stderr
 
 
-# ------------------------------------------------------------------------------------------- resume=auto
+# --------------------------------------------------------------------------------- resume=auto, SIGUSR2
 
 
 def test_resume_auto_skips_a_finished_run_resumes_a_checkpointed_one_and_starts_the_rest(compose, tmp_path):
@@ -130,6 +132,74 @@ def test_resume_values(compose, tmp_path, value, ok):
             validate(cfg)
     (tmp_path / "c.pt").write_bytes(b"")
     validate(compose(f"resume={tmp_path / 'c.pt'}"))
+
+
+def test_sigusr2_checkpoints_and_stops_and_the_run_resumes(tmp_path):
+    """SIGUSR2 (what submitit has SLURM send before a time limit) stops a plain run the way SIGTERM does."""
+    run_dir = tmp_path / "usr2"
+    args = ["train.episodes=40", "logger=none", "train.progress=false", "train.checkpoint_every=1000",
+            "train.eval_episodes=4", "train.report=false", "runtime.threads=1", f"hydra.run.dir={run_dir}"]
+    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", *args], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    log = run_dir / "episodes.csv"
+    deadline = time.time() + 240
+    while time.time() < deadline and not (log.exists() and len(log.read_text().splitlines()) >= 3):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGUSR2)
+    assert proc.wait(timeout=120) == 130, proc.stderr.read()
+    assert "interrupted" in proc.stderr.read()
+    stopped_at = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=False)["episode"]
+    assert stopped_at == len(episodes(log)) >= 2 and stopped_at < 40
+    resumed = run_cli([*args, "resume=auto"], ROOT)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "resuming from checkpoints/last.pt" in resumed.stdout and len(episodes(log)) == 40
+
+
+def _submitit_task_pid(folder) -> int | None:
+    """The pid of the submitit task whose command names ``folder`` (python -m submitit.core._submit FOLDER/...)."""
+    for proc in Path("/proc").iterdir():
+        try:
+            cmd = (proc / "cmdline").read_bytes().decode().split("\0")
+        except OSError:
+            continue
+        if "submitit.core._submit" in cmd and any(c.startswith(str(folder)) for c in cmd):
+            return int(proc.name)
+    return None
+
+
+@pytest.mark.timeout(300)
+def test_submitit_requeues_a_job_signalled_with_usr2_and_it_resumes_to_the_uninterrupted_episodes(tmp_path):
+    """Hydra's submitit launcher with submitit's local executor, which requeues a job the way SLURM does: USR2
+    checkpoints through the trainer, the requeued job resumes it (resume=auto) and ends with the same episodes."""
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    common = ["logger=csv", "train.progress=false", "seed=5", "curriculum.warmup=6", "train.episodes=30",
+              "train.checkpoint_every=1000", "train.eval_episodes=4", "train.report=false", "train.video=0",
+              "runtime.compile_dynamics=false", "runtime.threads=1"]  # (one thread: fast beside other work)
+    ref = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", *common, f"hydra.run.dir={tmp_path}/ref"],
+                           cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sweep = tmp_path / "sweep"
+    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", "-m", "hydra/launcher=submitit_local",
+                             *common, "resume=auto", f"hydra.sweep.dir={sweep}"], cwd=ROOT, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline and not any(len(p.read_text().splitlines()) >= 3
+                                                 for p in sweep.glob("*/episodes.csv")):
+            time.sleep(0.05)
+        pid = _submitit_task_pid(sweep)
+        assert pid is not None, "no submitit task found"
+        os.kill(pid, signal.SIGUSR2)
+        assert proc.wait(timeout=240) == 0, proc.stderr.read()[-3000:]
+        assert ref.wait(timeout=240) == 0
+    finally:  # (submitit's job controller is in the sweep's process group)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        ref.kill()
+    (run,) = [p.parent for p in sweep.glob("*/episodes.csv")]
+    logs = "".join(p.read_text() for p in sweep.glob(".submitit/*/*_log.*"))
+    assert "Requeued job" in logs and "resuming from checkpoints/last.pt" in logs
+    assert (run / "eval.json").is_file()
+    assert episodes(run / "episodes.csv") == episodes(tmp_path / "ref" / "episodes.csv")
 
 
 # ------------------------------------------------------------------------------------ bad places to write

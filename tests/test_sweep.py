@@ -87,6 +87,7 @@ def test_sweep_on_slurm_composes(launcher):
     if launcher == "slurm":
         la = cfg.hydra.launcher
         assert (la.cpus_per_task, la.mem_gb, la.timeout_min) == (2, 8, 720)
+        assert (la.signal_delay_s, la.max_num_timeout) == (120, 5)  # USR2 2 min before the end; requeues
 
 
 def test_no_shaping_zeroes_the_shaping_terms_only():

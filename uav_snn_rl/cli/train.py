@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import errno
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -36,8 +37,9 @@ def run(cfg: DictConfig, run_dir: str) -> dict:
         return {"skipped": True}
     if auto == "resume":
         print(f"resuming from {LAST_CHECKPOINT}: {run_dir}")
-    trainer = Trainer(cfg, run_dir)
-    summary = trainer.run()
+    with Preemption():
+        trainer = Trainer(cfg, run_dir)
+        summary = trainer.run()
     if trainer.final_results is not None:
         print_table(trainer.final_results)
     print_summary(summary, run_dir)
@@ -56,6 +58,42 @@ def resolve_auto_resume(cfg: DictConfig, run_dir: str) -> str | None:
         return "skip"
     cfg.resume = (run_path / LAST_CHECKPOINT).is_file()
     return "resume" if cfg.resume else "start"
+
+
+class Preemption:
+    """SIGUSR2, which submitit has SLURM send ``signal_delay_s`` before a time limit (and on preemption), as
+    checkpoint-then-requeue.
+
+    submitit's own USR2 handler requeues the job and exits on the spot, losing the run since its last periodic
+    checkpoint. Inside this block a USR2 that arrives while the trainer is training becomes the SIGTERM the
+    trainer handles (finish the update, write ``checkpoints/last.pt``, stop); submitit's handler (the launcher's
+    ``checkpoint()``, then the requeue) runs once the trainer has stopped, and the requeued job resumes it
+    through ``resume=auto``. Without submitit, USR2 stops a run as SIGTERM does. A USR2 outside training (while
+    building, during the final evaluation) goes straight to the handler that was there before.
+    """
+
+    def __enter__(self) -> Preemption:
+        self.caught = None
+        self.sigterm_before = signal.getsignal(signal.SIGTERM)
+        self.before = signal.signal(signal.SIGUSR2, self._on_usr2)
+        return self
+
+    def _on_usr2(self, signum, frame) -> None:
+        if signal.getsignal(signal.SIGTERM) != self.sigterm_before:  # the trainer's handler: it is training
+            self.caught = (signum, frame)
+            signal.raise_signal(signal.SIGTERM)
+        else:
+            signal.signal(signal.SIGUSR2, self.before)
+            if callable(self.before):
+                self.before(signum, frame)
+            elif self.before == signal.SIG_DFL:
+                signal.raise_signal(signum)
+
+    def __exit__(self, *exc) -> bool:
+        signal.signal(signal.SIGUSR2, self.before)
+        if self.caught is not None and callable(self.before):  # submitit: checkpoint() and requeue (it exits)
+            self.before(*self.caught)
+        return False
 
 
 class OutputDirCheck(Callback):
