@@ -6,16 +6,23 @@ Examples::
     uav-snn-train experiment=fast                   # the fast preset (what `make train` runs)
     uav-snn-train seed=3 train.episodes=50 logger=csv hydra.run.dir=runs/try
     uav-snn-train hydra.run.dir=runs/try resume=true   # continue a killed run
+    uav-snn-train hydra.run.dir=runs/try resume=auto   # skip it if finished, else resume or start it
 """
 
 from __future__ import annotations
 
+import errno
+import os
+import signal
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
+from uav_snn_rl.runfiles import EVAL_JSON, FINAL_CHECKPOINT, LAST_CHECKPOINT
 from uav_snn_rl.training.config import ConfigError, validate  # importing it registers the schema
 
 
@@ -24,12 +31,91 @@ def run(cfg: DictConfig, run_dir: str) -> dict:
     from uav_snn_rl.training.trainer import Trainer
 
     validate(cfg)
-    trainer = Trainer(cfg, run_dir)
-    summary = trainer.run()
+    auto = resolve_auto_resume(cfg, run_dir)
+    if auto == "skip":
+        print(f"skipped (finished): {run_dir}")
+        return {"skipped": True}
+    if auto == "resume":
+        print(f"resuming from {LAST_CHECKPOINT}: {run_dir}")
+    with Preemption():
+        trainer = Trainer(cfg, run_dir)
+        summary = trainer.run()
     if trainer.final_results is not None:
         print_table(trainer.final_results)
     print_summary(summary, run_dir)
     return summary
+
+
+def resolve_auto_resume(cfg: DictConfig, run_dir: str) -> str | None:
+    """``resume=auto`` (every conf/sweep sets it, so a sweep run again picks up where it stopped): ``"skip"``
+    when the run in ``run_dir`` has finished (its final checkpoint, and ``eval.json`` when ``train.final_eval``);
+    else ``"resume"`` with ``resume`` set to true when ``checkpoints/last.pt`` exists, ``"start"`` with it set
+    to false when not. None (and nothing changed) for any other ``resume``."""
+    if not (isinstance(cfg.resume, str) and cfg.resume.lower() == "auto"):
+        return None
+    run_path = Path(run_dir)
+    if (run_path / FINAL_CHECKPOINT).is_file() and (not cfg.train.final_eval or (run_path / EVAL_JSON).is_file()):
+        return "skip"
+    cfg.resume = (run_path / LAST_CHECKPOINT).is_file()
+    return "resume" if cfg.resume else "start"
+
+
+class Preemption:
+    """SIGUSR2, which submitit has SLURM send ``signal_delay_s`` before a time limit (and on preemption), as
+    checkpoint-then-requeue.
+
+    submitit's own USR2 handler requeues the job and exits on the spot, losing the run since its last periodic
+    checkpoint. Inside this block a USR2 that arrives while the trainer is training becomes the SIGTERM the
+    trainer handles (finish the update, write ``checkpoints/last.pt``, stop); submitit's handler (the launcher's
+    ``checkpoint()``, then the requeue) runs once the trainer has stopped, and the requeued job resumes it
+    through ``resume=auto``. Without submitit, USR2 stops a run as SIGTERM does. A USR2 outside training (while
+    building, during the final evaluation) goes straight to the handler that was there before.
+    """
+
+    def __enter__(self) -> Preemption:
+        self.caught = None
+        self.sigterm_before = signal.getsignal(signal.SIGTERM)
+        self.before = signal.signal(signal.SIGUSR2, self._on_usr2)
+        return self
+
+    def _on_usr2(self, signum, frame) -> None:
+        if signal.getsignal(signal.SIGTERM) != self.sigterm_before:  # the trainer's handler: it is training
+            self.caught = (signum, frame)
+            signal.raise_signal(signal.SIGTERM)
+        else:
+            signal.signal(signal.SIGUSR2, self.before)
+            if callable(self.before):
+                self.before(signum, frame)
+            elif self.before == signal.SIG_DFL:
+                signal.raise_signal(signum)
+
+    def __exit__(self, *exc) -> bool:
+        signal.signal(signal.SIGUSR2, self.before)
+        if self.caught is not None and callable(self.before):  # submitit: checkpoint() and requeue (it exits)
+            self.before(*self.caught)
+        return False
+
+
+class OutputDirCheck(Callback):
+    """Hydra callback (conf/config.yaml): a run or sweep directory that cannot be made or written is one line
+    naming it, exit status 2, before Hydra's own traceback."""
+
+    def on_run_start(self, config: DictConfig, **kwargs) -> None:
+        _exit_if_unwritable(str(config.hydra.run.dir), "run")
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        _exit_if_unwritable(str(config.hydra.sweep.dir), "sweep")
+
+
+def _exit_if_unwritable(path: str, what: str) -> None:
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)  # what Hydra does next, with the reason kept
+        reason = None if os.access(path, os.W_OK | os.X_OK) else os.strerror(errno.EACCES)
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+    if reason:
+        print(f"error: cannot write {what} directory {path}: {reason}", file=sys.stderr)
+        sys.exit(2)
 
 
 def print_summary(s: dict, run_dir: str) -> None:
@@ -60,6 +146,11 @@ def _main(cfg: DictConfig) -> None:
         run(cfg, HydraConfig.get().runtime.output_dir)
     except (ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except OSError as exc:
+        if exc.filename is None:
+            raise
+        print(f"error: {exc.filename}: {exc.strerror}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt as exc:
         print(f"interrupted: {exc}", file=sys.stderr)
