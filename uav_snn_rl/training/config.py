@@ -13,6 +13,8 @@ from typing import Any, Optional
 from hydra.core.config_store import ConfigStore
 
 from uav_snn_rl.envs.config import EnvConfig
+from uav_snn_rl.envs.curriculum import WindowCurriculum
+from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES
 from uav_snn_rl.models.config import BACKENDS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
 from uav_snn_rl.objectives.returns import ADVANTAGES, BATCH_CUTS
 
@@ -24,9 +26,9 @@ RESUME_WORDS = ("false", "true", "auto")  # beside the path of a checkpoint; aut
 
 @dataclass
 class CurriculumConfig:
-    enabled: bool = True  # False: every episode uses env.window_size
-    start: float = 60.0  # opening size of the first episode
-    warmup: int = 800  # episodes over which the size shrinks linearly to env.window_size
+    enabled: bool = WindowCurriculum.enabled  # False: every episode uses env.window_size
+    start: float = WindowCurriculum.start  # opening size of the first episode (paper: 60)
+    warmup: int = WindowCurriculum.warmup  # episodes over which the size shrinks linearly to env.window_size (800)
 
 
 @dataclass
@@ -64,7 +66,7 @@ class TrainConfig:
     max_frames: int = 0  # also stop after this many env frames (0: no frame limit)
     checkpoint_every: int = 100  # episodes between checkpoints (checkpoints/last.pt)
     eval_every: int = 0  # vector collector: updates between deterministic evaluations (0: none)
-    eval_episodes: int = 1000  # episodes per periodic evaluation (and per final evaluation)
+    eval_episodes: int = EVAL_EPISODES  # episodes per periodic evaluation (and per final evaluation)
     final_eval: bool = True  # evaluate final.pt deterministically at the end into RUN/eval.json (as uav-snn-eval)
     video: int = 8  # after the final evaluation: RUN/flights.gif of this many of its flights (0: none)
     progress: bool = True  # show a progress bar
