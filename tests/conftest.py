@@ -43,5 +43,6 @@ def run_cli(args, cwd, timeout=300):
 
     args = _short_run_defaults(args)
 
-    return subprocess.run([sys.executable, "-m", "uav_snn_rl.cli.train", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "uav_snn_rl.cli.train", *args], cwd=cwd, capture_output=True, text=True, timeout=timeout
+    )

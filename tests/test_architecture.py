@@ -19,10 +19,18 @@ from tests.conftest import ROOT
 PACKAGE = ROOT / "uav_snn_rl"
 LAYERS = {
     "uav_snn_rl.cli": 3,
-    "uav_snn_rl.training": 2, "uav_snn_rl.evaluation": 2, "uav_snn_rl.reporting": 2, "uav_snn_rl.export": 2,
+    "uav_snn_rl.training": 2,
+    "uav_snn_rl.evaluation": 2,
+    "uav_snn_rl.reporting": 2,
+    "uav_snn_rl.export": 2,
     "uav_snn_rl.policy": 1,
-    "uav_snn_rl.envs": 0, "uav_snn_rl.models": 0, "uav_snn_rl.objectives": 0, "uav_snn_rl.checkpoint": 0,
-    "uav_snn_rl.runtime": 0, "uav_snn_rl.runfiles": 0, "uav_snn_rl.conf": 0,
+    "uav_snn_rl.envs": 0,
+    "uav_snn_rl.models": 0,
+    "uav_snn_rl.objectives": 0,
+    "uav_snn_rl.checkpoint": 0,
+    "uav_snn_rl.runtime": 0,
+    "uav_snn_rl.runfiles": 0,
+    "uav_snn_rl.conf": 0,
 }
 
 
@@ -81,9 +89,13 @@ def test_every_module_has_a_layer(graph):
 
 
 def test_imports_only_point_down(graph):
-    upward = [f"{m} (layer {layer_of(m)}) imports {dep} (layer {layer_of(dep)})"
-              for m, deps in graph.items() if m != "uav_snn_rl"
-              for dep in deps if layer_of(dep) is None or layer_of(dep) > layer_of(m)]
+    upward = [
+        f"{m} (layer {layer_of(m)}) imports {dep} (layer {layer_of(dep)})"
+        for m, deps in graph.items()
+        if m != "uav_snn_rl"
+        for dep in deps
+        if layer_of(dep) is None or layer_of(dep) > layer_of(m)
+    ]
     assert upward == []
 
 
@@ -96,7 +108,7 @@ def test_no_import_cycle(graph):
         path.append(m)
         for dep in sorted(graph[m]):
             if state.get(dep) == 1:
-                pytest.fail("import cycle: " + " -> ".join(path[path.index(dep):] + [dep]))
+                pytest.fail("import cycle: " + " -> ".join(path[path.index(dep) :] + [dep]))
             if dep not in state:
                 visit(dep)
         path.pop()

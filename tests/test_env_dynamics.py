@@ -23,8 +23,15 @@ from uav_snn_rl.envs import EVENT_NAMES, TaskParams, UAVWindowEnv, WindowCurricu
 # ------------------------------------------------------------------------------------------------
 
 SPEC = dict(
-    box=100.0, planes=(60.0, 70.0, 80.0), cy=50.0, cz=50.0, dt=0.5, v_max=3.0, a_max=0.7,
-    max_steps=220, window_rewards=(40.0, 80.0, 150.0),
+    box=100.0,
+    planes=(60.0, 70.0, 80.0),
+    cy=50.0,
+    cz=50.0,
+    dt=0.5,
+    v_max=3.0,
+    a_max=0.7,
+    max_steps=220,
+    window_rewards=(40.0, 80.0, 150.0),
 )
 
 
@@ -129,8 +136,16 @@ class GymRunner:
 
     def step(self, action):
         obs, r, term, trunc, info = self.env.step(np.asarray(action, dtype=np.float32))
-        return dict(state=np.asarray(obs), reward=r, terminated=term, truncated=trunc, event=info["event"],
-                    passed=info["passed_windows"], steps=info["steps"], info=info)
+        return dict(
+            state=np.asarray(obs),
+            reward=r,
+            terminated=term,
+            truncated=trunc,
+            event=info["event"],
+            passed=info["passed_windows"],
+            steps=info["steps"],
+            info=info,
+        )
 
 
 class TorchRLRunner:
@@ -157,11 +172,17 @@ class TorchRLRunner:
         td = TensorDict({"action": torch.tensor([action], dtype=torch.float32)}, batch_size=[1])
         nxt = self.env.step(td)["next"]
         code = int(nxt["event"][0, 0])
-        return dict(state=nxt["state"][0].numpy(), reward=float(nxt["reward"][0, 0]),
-                    terminated=bool(nxt["terminated"][0, 0]), truncated=bool(nxt["truncated"][0, 0]),
-                    done=bool(nxt["done"][0, 0]), event=None if code == 0 else EVENT_NAMES[code],
-                    passed=int(nxt["passed_windows"][0, 0]), steps=int(nxt["step_count"][0, 0]),
-                    episode_reward=float(nxt["episode_reward"][0, 0]))
+        return dict(
+            state=nxt["state"][0].numpy(),
+            reward=float(nxt["reward"][0, 0]),
+            terminated=bool(nxt["terminated"][0, 0]),
+            truncated=bool(nxt["truncated"][0, 0]),
+            done=bool(nxt["done"][0, 0]),
+            event=None if code == 0 else EVENT_NAMES[code],
+            passed=int(nxt["passed_windows"][0, 0]),
+            steps=int(nxt["step_count"][0, 0]),
+            episode_reward=float(nxt["episode_reward"][0, 0]),
+        )
 
 
 RUNNERS = [GymRunner, TorchRLRunner]
@@ -406,8 +427,9 @@ def test_termination_on_step_220_is_not_a_timeout(start, target, event):
     runner = TorchRLRunner()
     runner.reset(start, steps=219, target=target, passed=target)
     out = runner.step([0, 0, 0])
-    ref, r_ref, terms, term, trunc, ref_event = ref_step(RefState(start, steps=219, target=target, passed=target),
-                                                         [0, 0, 0])
+    ref, r_ref, terms, term, trunc, ref_event = ref_step(
+        RefState(start, steps=219, target=target, passed=target), [0, 0, 0]
+    )
     assert (term, trunc, ref_event) == (True, False, event) and "timeout" not in terms
     assert out["terminated"] and not out["truncated"] and out["event"] == event
     assert out["steps"] == 220
@@ -433,11 +455,11 @@ def test_corridor_bonus_and_alignment_hand_checked(runner_cls):
 @pytest.mark.parametrize(
     "x, y, bonus",
     [
-        (58.1, 50.0, True),   # |x' - 60| = 1.9 <= max(1.5, 0.5*3 + 0.5) = 2
-        (58.0, 50.0, True),   # exactly at the reach
+        (58.1, 50.0, True),  # |x' - 60| = 1.9 <= max(1.5, 0.5*3 + 0.5) = 2
+        (58.0, 50.0, True),  # exactly at the reach
         (57.9, 50.0, False),  # 2.1: too far
         (58.5, 60.5, False),  # close enough but outside the opening
-        (58.5, 60.0, True),   # on the edge of the opening (edges count as inside)
+        (58.5, 60.0, True),  # on the edge of the opening (edges count as inside)
     ],
 )
 def test_corridor_reach_and_opening(runner_cls, x, y, bonus):

@@ -20,8 +20,14 @@ def spec_observation(state: torch.Tensor, target_x: torch.Tensor) -> torch.Tenso
     """The spec's formula, written out in float64: [(xt-x)/100, (y-50)/100, (z-50)/100, v/3], clip, non-finite->0."""
     s = state.to(torch.float64)
     xt = target_x.to(torch.float64).reshape(s.shape[:-1])
-    cols = [(xt - s[..., 0]) / 100, (s[..., 1] - 50) / 100, (s[..., 2] - 50) / 100,
-            s[..., 3] / 3.0, s[..., 4] / 3.0, s[..., 5] / 3.0]
+    cols = [
+        (xt - s[..., 0]) / 100,
+        (s[..., 1] - 50) / 100,
+        (s[..., 2] - 50) / 100,
+        s[..., 3] / 3.0,
+        s[..., 4] / 3.0,
+        s[..., 5] / 3.0,
+    ]
     out = []
     for c in cols:
         c = torch.where(torch.isfinite(c), c, torch.zeros_like(c))
@@ -222,8 +228,7 @@ def test_set_window_size_mid_episode_does_not_change_window_logic():
     assert control["event"].item() == 3 and control["terminated"].item()  # missed_window
     nxt = fly(True)
     assert nxt["event"].item() == 3 and nxt["terminated"].item(), (
-        f"window changed mid-episode: window_size={nxt['window_size'].tolist()}, "
-        f"passed={nxt['passed_windows'].item()}"
+        f"window changed mid-episode: window_size={nxt['window_size'].tolist()}, passed={nxt['passed_windows'].item()}"
     )
 
 
@@ -244,8 +249,9 @@ def test_make_env_observation_is_the_spec_formula():
     env = make_env(num_envs=16, seed=0)
     td = env.reset()
     assert td["observation"].shape == (16, 6)
-    torch.testing.assert_close(td["observation"].double(), spec_observation(td["state"], td["target_x"]),
-                               atol=1e-6, rtol=0)
+    torch.testing.assert_close(
+        td["observation"].double(), spec_observation(td["state"], td["target_x"]), atol=1e-6, rtol=0
+    )
     g = torch.Generator().manual_seed(5)
     for _ in range(30):
         u = 0.3 * torch.randn(16, 3, generator=g)
@@ -255,8 +261,7 @@ def test_make_env_observation_is_the_spec_formula():
         nxt = td["next"]
         obs = nxt["observation"]
         assert torch.all(obs.abs() <= 5.0)
-        torch.testing.assert_close(obs.double(), spec_observation(nxt["state"], nxt["target_x"]),
-                                   atol=1e-6, rtol=0)
+        torch.testing.assert_close(obs.double(), spec_observation(nxt["state"], nxt["target_x"]), atol=1e-6, rtol=0)
         td = step_mdp(td)
     # some rows passed a window, so the observation is relative to a later plane
     assert (td["target_x"] > 60.0).any()
@@ -280,21 +285,25 @@ def test_observation_norm_nonfinite_and_clip():
     p = TaskParams()
     t = TaskObservationNorm(p)
     nan, inf = float("nan"), float("inf")
-    state = torch.tensor([
-        [nan, 50.0, 50.0, 0.0, inf, -inf],
-        [30.0, nan, 60.0, 1.5, 0.0, nan],
-        [-1000.0, 1000.0, -1000.0, 100.0, -100.0, 3.0],
-        [65.0, 45.0, 52.0, -1.5, 0.3, -0.6],
-    ])
+    state = torch.tensor(
+        [
+            [nan, 50.0, 50.0, 0.0, inf, -inf],
+            [30.0, nan, 60.0, 1.5, 0.0, nan],
+            [-1000.0, 1000.0, -1000.0, 100.0, -100.0, 3.0],
+            [65.0, 45.0, 52.0, -1.5, 0.3, -0.6],
+        ]
+    )
     target = torch.tensor([[60.0], [70.0], [60.0], [70.0]])
     td = t(TensorDict({"state": state, "target_x": target}, batch_size=[4]))
     obs = td["observation"]
-    expected = torch.tensor([
-        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        [0.4, 0.0, 0.1, 0.5, 0.0, 0.0],
-        [5.0, 5.0, -5.0, 5.0, -5.0, 1.0],
-        [0.05, -0.05, 0.02, -0.5, 0.1, -0.2],
-    ])
+    expected = torch.tensor(
+        [
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [0.4, 0.0, 0.1, 0.5, 0.0, 0.0],
+            [5.0, 5.0, -5.0, 5.0, -5.0, 1.0],
+            [0.05, -0.05, 0.02, -0.5, 0.1, -0.2],
+        ]
+    )
     torch.testing.assert_close(obs, expected, atol=1e-6, rtol=0)
     torch.testing.assert_close(obs.double(), spec_observation(state, target), atol=1e-6, rtol=0)
     assert "state" in td.keys() and "target_x" in td.keys()  # the raw keys are kept
@@ -367,8 +376,10 @@ def test_nan_window_size_raises():
         env.set_window_size(float("nan"))
 
 
-@pytest.mark.parametrize("overrides, name", [({"dt": 0.0}, "dt"), ({"dt": -0.1}, "dt"),
-                                             ({"max_steps": -1}, "max_steps"), ({"v_max": 0.0}, "v_max")])
+@pytest.mark.parametrize(
+    "overrides, name",
+    [({"dt": 0.0}, "dt"), ({"dt": -0.1}, "dt"), ({"max_steps": -1}, "max_steps"), ({"v_max": 0.0}, "v_max")],
+)
 def test_bad_overrides_raise(overrides, name):
     value = next(iter(overrides.values()))
     with pytest.raises(ValueError, match=name + r".*" + re_val(value)):

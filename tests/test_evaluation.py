@@ -76,11 +76,19 @@ def test_uav_snn_eval_writes_an_animation_of_n_flights(tmp_path, capsys):
     from uav_snn_rl.envs.config import EnvConfig
 
     torch.manual_seed(0)
-    save_checkpoint(tmp_path / "final.pt", {"model_config": {"name": "ann"}, "actor": make_actor(
-        OmegaConf.create({"name": "ann"})).state_dict(), "env_config": OmegaConf.to_container(
-            OmegaConf.structured(EnvConfig))})
-    cfg = OmegaConf.structured(EvalConfig(checkpoint=str(tmp_path / "final.pt"), episodes=6, video=3,
-                                          baselines=False, trajectories=2, progress=False))
+    save_checkpoint(
+        tmp_path / "final.pt",
+        {
+            "model_config": {"name": "ann"},
+            "actor": make_actor(OmegaConf.create({"name": "ann"})).state_dict(),
+            "env_config": OmegaConf.to_container(OmegaConf.structured(EnvConfig)),
+        },
+    )
+    cfg = OmegaConf.structured(
+        EvalConfig(
+            checkpoint=str(tmp_path / "final.pt"), episodes=6, video=3, baselines=False, trajectories=2, progress=False
+        )
+    )
     results = run_eval(cfg, str(tmp_path / "eval"))
     gif = Image.open(tmp_path / "eval" / "flights.gif")
     assert gif.n_frames >= 2 and len(results["trajectories"]) == 3  # video=3 keeps 3 flights, more than 2

@@ -43,9 +43,14 @@ def test_full_thrust_profile_matches_the_dynamics():
 def test_cli_reads_a_checkpoint_and_rejects_bad_input(tmp_path, capsys):
     actor = make_actor(OmegaConf.create({"name": "snn", "head_reset": "none"}))
     ckpt = tmp_path / "a.pt"
-    save_checkpoint(ckpt, {"model_config": {"name": "snn", "head_reset": "none"},
-                           "env_config": OmegaConf.to_container(OmegaConf.structured(EnvConfig)),
-                           "actor": actor.state_dict()})
+    save_checkpoint(
+        ckpt,
+        {
+            "model_config": {"name": "snn", "head_reset": "none"},
+            "env_config": OmegaConf.to_container(OmegaConf.structured(EnvConfig)),
+            "actor": actor.state_dict(),
+        },
+    )
     fp.main([str(ckpt), "--episodes", "8", "--every", "4", "--steps", "9"])
     out = capsys.readouterr().out
     table = [line for line in out.splitlines() if line.startswith("| ") and not line.startswith("| step")]

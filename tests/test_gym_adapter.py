@@ -143,8 +143,10 @@ def test_bad_window_size_raises(size):
     assert env.reset(options={"window_size": 100.0})[1]["window_size"] == 100.0  # the box size is allowed
 
 
-@pytest.mark.parametrize("overrides, pattern", [({"dt": 0.0}, r"dt.*0\.0"), ({"dt": -1.0}, r"dt.*-1\.0"),
-                                                ({"max_steps": -3}, r"max_steps.*-3")])
+@pytest.mark.parametrize(
+    "overrides, pattern",
+    [({"dt": 0.0}, r"dt.*0\.0"), ({"dt": -1.0}, r"dt.*-1\.0"), ({"max_steps": -3}, r"max_steps.*-3")],
+)
 def test_bad_overrides_raise(overrides, pattern):
     with pytest.raises(ValueError, match=pattern):
         gymnasium.make("UAVWindow-v0", **overrides)
@@ -374,8 +376,15 @@ def test_numpy_path_keeps_float32_and_int64():
 
 
 def test_observation_of_non_finite_and_far_states_matches_torch():
-    raws = np.array([[np.nan, 50, 50, 0, 0, 0], [30, np.inf, -np.inf, 3, -3, 0], [1e9, -1e9, 50, 1e30, 0, -0.0],
-                     [60, 50, 50, 0, 0, 0]], dtype=np.float32)
+    raws = np.array(
+        [
+            [np.nan, 50, 50, 0, 0, 0],
+            [30, np.inf, -np.inf, 3, -3, 0],
+            [1e9, -1e9, 50, 1e30, 0, -0.0],
+            [60, 50, 50, 0, 0, 0],
+        ],
+        dtype=np.float32,
+    )
     planes = np.array([60, 70, 80, 60], dtype=np.float32)
     ref = D.observation_from_raw(torch.from_numpy(raws), torch.from_numpy(planes), TaskParams())
     for raw, plane, expected in zip(raws, planes, ref):
@@ -415,8 +424,26 @@ def test_sb3_tool_trains_and_evaluates(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
     tool = load_sb3_tool()
     out = tmp_path / "r.json"
-    rc = tool.main(["--seeds", "0", "--max-steps", "512", "--eval-every", "512", "--eval-episodes", "4",
-                    "--n-envs", "2", "--n-steps", "128", "--batch-size", "64", "--out", str(out)])
+    rc = tool.main(
+        [
+            "--seeds",
+            "0",
+            "--max-steps",
+            "512",
+            "--eval-every",
+            "512",
+            "--eval-episodes",
+            "4",
+            "--n-envs",
+            "2",
+            "--n-steps",
+            "128",
+            "--batch-size",
+            "64",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc in (0, 2)  # 2: the 95% target was not reached in 512 steps (expected)
     result = json.loads(out.read_text())["results"][0]
     assert result["seed"] == 0 and result["curve"][0]["env_steps"] == 512

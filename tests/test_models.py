@@ -16,8 +16,15 @@ from uav_snn_rl.models.spiking import SpikingBody
 def snntorch_loop(body: SpikingBody, obs: torch.Tensor, head_reset: str = "subtract"):
     """An independent step-by-step snnTorch implementation, as the paper's reference code writes it."""
     grad = surrogate.fast_sigmoid(slope=25)
-    leaky = [snn.Leaky(beta=body.beta, threshold=body.threshold, spike_grad=grad,
-                       reset_mechanism="subtract" if i < 2 else head_reset) for i in range(4)]
+    leaky = [
+        snn.Leaky(
+            beta=body.beta,
+            threshold=body.threshold,
+            spike_grad=grad,
+            reset_mechanism="subtract" if i < 2 else head_reset,
+        )
+        for i in range(4)
+    ]
     mems = [lk.init_leaky() for lk in leaky]
     counts = [torch.zeros(obs.shape[0]), torch.zeros(obs.shape[0])]
     for _ in range(body.num_steps):
@@ -30,8 +37,7 @@ def snntorch_loop(body: SpikingBody, obs: torch.Tensor, head_reset: str = "subtr
     return torch.cat([mems[2], mems[3]], -1), torch.stack(counts, -1)
 
 
-KERNELS = ["torch", pytest.param("native", marks=pytest.mark.skipif(not native.available(),
-                                                                   reason="no C compiler"))]
+KERNELS = ["torch", pytest.param("native", marks=pytest.mark.skipif(not native.available(), reason="no C compiler"))]
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
@@ -96,8 +102,8 @@ def test_compilable_surrogate_matches_snntorch_gradient():
     ours = compilable_spike_fn(25.0)(x)
     theirs = surrogate.fast_sigmoid(slope=25)(x)
     assert torch.equal(ours.detach(), theirs.detach())
-    g1, = torch.autograd.grad(ours.sum(), x)
-    g2, = torch.autograd.grad(theirs.sum(), x)
+    (g1,) = torch.autograd.grad(ours.sum(), x)
+    (g2,) = torch.autograd.grad(theirs.sum(), x)
     torch.testing.assert_close(g1, g2, rtol=1e-5, atol=1e-7)
     assert math.isclose(float(g2[50]), 1.0, rel_tol=1e-4)  # 1 / (25*|x| + 1)^2 at x ~ 0
 

@@ -27,8 +27,8 @@ def test_hidden_layer_forward_is_bit_equal_and_gradient_matches(constant):
     assert torch.equal(spk, ref_spk)
     assert torch.equal(cnt, ref_spk.sum(0))
     w = torch.randn_like(spk)
-    g_ref, = torch.autograd.grad((ref_spk * w).sum(), cur)
-    g, = torch.autograd.grad((spk * w).sum(), cur)
+    (g_ref,) = torch.autograd.grad((ref_spk * w).sum(), cur)
+    (g,) = torch.autograd.grad((spk * w).sum(), cur)
     assert g_ref.abs().max() > 0
     torch.testing.assert_close(g, g_ref, rtol=1e-5, atol=1e-6)
 
@@ -67,8 +67,8 @@ def test_output_head_final_membrane_is_bit_equal_and_gradient_matches(reset):
         assert torch.equal(native.lif_final_forward(cur, 0.9, 1.0, reset), ref)
     # the input makes the heads cross the threshold, so the flag matters
     assert (lif_final_membrane(cur, 0.9, 1.0, reset=not reset) - ref).abs().max() > 1.0
-    g_ref, = torch.autograd.grad(ref.sum(), cur)
-    g, = torch.autograd.grad(out.sum(), cur)
+    (g_ref,) = torch.autograd.grad(ref.sum(), cur)
+    (g,) = torch.autograd.grad(out.sum(), cur)
     torch.testing.assert_close(g, g_ref, rtol=1e-6, atol=1e-7)
 
 
@@ -81,16 +81,20 @@ def test_non_float32_input_uses_the_torch_path():
 
 
 def test_disabled_native_kernels_fall_back_to_torch(tmp_path):
-    code = ("from uav_snn_rl.models import native; from uav_snn_rl.models.spiking import SpikingBody; import torch;"
-            "assert not native.available(); b = SpikingBody(head_sizes=(1,)); print(b(torch.zeros(2, 6))[0].shape)")
+    code = (
+        "from uav_snn_rl.models import native; from uav_snn_rl.models.spiking import SpikingBody; import torch;"
+        "assert not native.available(); b = SpikingBody(head_sizes=(1,)); print(b(torch.zeros(2, 6))[0].shape)"
+    )
     env = {**os.environ, "UAV_SNN_RL_NATIVE": "0", "UAV_SNN_RL_CACHE": str(tmp_path)}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120,
-                         check=False)
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120, check=False
+    )
     assert out.returncode == 0, out.stderr
     assert "torch.Size([2, 1])" in out.stdout
     strict_code = "from uav_snn_rl.models.spiking import SpikingBody; SpikingBody(kernel='native')"
-    strict = subprocess.run([sys.executable, "-c", strict_code], env=env, capture_output=True, text=True, timeout=120,
-                            check=False)
+    strict = subprocess.run(
+        [sys.executable, "-c", strict_code], env=env, capture_output=True, text=True, timeout=120, check=False
+    )
     assert strict.returncode != 0 and "native LIF kernels are unavailable" in strict.stderr
 
 
@@ -179,7 +183,7 @@ def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_t
     # the weight gradient is a sum over T*B terms in another order than the matmul's: both lie within the
     # worst-case bound of float32 summation, (n - 1) * 2^-24 * sum|terms|, of the exact (float64) sum
     s64, g64 = spk.detach().double().reshape(-1, N1), g_out.double().reshape(-1, N2)
-    exact, bound = g64.t() @ s64, (T * B - 1) * 2.0 ** -24 * (g64.abs().t() @ s64)
+    exact, bound = g64.t() @ s64, (T * B - 1) * 2.0**-24 * (g64.abs().t() @ s64)
     for g_w_any in (g_w, g_ref[1]):
         assert ((g_w_any.double() - exact).abs() <= bound).all()
     torch.testing.assert_close(g_b, g_ref[2], rtol=1e-5, atol=1e-5)
@@ -200,8 +204,13 @@ def test_ops_compile_in_one_graph_with_the_eager_bits():
     gradient the kernels compute are eager's bits; the bias gradients are torch sums in the backward formulas,
     which inductor may reorder, so they agree to float rounding."""
     torch.manual_seed(6)
-    args = [torch.randn(64, 32) * 1.5 + 0.6, torch.randn(16, 32) * 0.3, torch.randn(16) * 0.1 + 0.3,
-            torch.randn(6, 16) * 0.3, torch.randn(6)]
+    args = [
+        torch.randn(64, 32) * 1.5 + 0.6,
+        torch.randn(16, 32) * 0.3,
+        torch.randn(16) * 0.1 + 0.3,
+        torch.randn(6, 16) * 0.3,
+        torch.randn(6),
+    ]
     args = [a.requires_grad_() for a in args]
     results = []
     for fn in (_training_body, torch.compile(_training_body, fullgraph=True)):
@@ -230,8 +239,9 @@ def test_ops_reject_wrong_inputs_before_any_pointer_reaches_c():
     with pytest.raises(ValueError, match=r"current must be .* of shape \[5, \.\.\.\]"):  # T steps of current
         native.lif_forward(torch.randn(4, 3), 5, 0.9, 1.0, False, False)
     with pytest.raises(ValueError, match="grad_spikes"):
-        torch.ops.uav_snn_rl.lif_spike_linear_backward(torch.randn(4, 8), torch.randn(2, 4, 7), torch.randn(2, 4, 3),
-                                                       0.9, 1.0, 25.0)
+        torch.ops.uav_snn_rl.lif_spike_linear_backward(
+            torch.randn(4, 8), torch.randn(2, 4, 7), torch.randn(2, 4, 3), 0.9, 1.0, 25.0
+        )
     with pytest.raises(ValueError, match="num_steps must be >= 1"):
         native.lif_final_backward(torch.randn(3), 0, 0.9)
     with pytest.raises(RuntimeError, match="Expected a value of type 'int'"):  # the schema checks types
@@ -239,8 +249,9 @@ def test_ops_reject_wrong_inputs_before_any_pointer_reaches_c():
     with pytest.raises(RuntimeError, match="is not a contiguous float32 CPU tensor"):  # the last guard before C
         _ops._call("lif_final_backward", torch.randn(4, 3).t(), 2, 12, 0.9, torch.empty(2, 3, 4))
     # non-contiguous inputs are made contiguous first: the same bits
-    assert torch.equal(native.spike_linear(spikes.t().contiguous().t(), w.t().contiguous().t(), b),
-                       native.spike_linear(spikes, w, b))
+    assert torch.equal(
+        native.spike_linear(spikes.t().contiguous().t(), w.t().contiguous().t(), b), native.spike_linear(spikes, w, b)
+    )
 
 
 def test_ctypes_signatures_are_checked_against_the_c_source():
@@ -261,15 +272,19 @@ def test_build_drops_an_optional_flag_the_compiler_refuses(tmp_path):
     """A compiler without OpenMP (as Apple's clang): the build probes the optional flags, builds without
     -fopenmp, and the kernels give the same bits (one thread)."""
     cc = tmp_path / "cc-no-openmp"
-    cc.write_text('#!/bin/sh\nfor a in "$@"; do [ "$a" = -fopenmp ] && { echo "no -fopenmp" >&2; exit 1; }; done\n'
-                  'exec cc "$@"\n')
+    cc.write_text(
+        '#!/bin/sh\nfor a in "$@"; do [ "$a" = -fopenmp ] && { echo "no -fopenmp" >&2; exit 1; }; done\nexec cc "$@"\n'
+    )
     cc.chmod(0o755)
-    code = ("import torch; from uav_snn_rl.models import native; assert native.available(), "
-            "native.unavailable_reason(); torch.manual_seed(0); x = torch.randn(300, 40) + 0.5;"
-            "print(native.lif_spike_linear(x, torch.randn(7, 40), torch.randn(7), 20, 0.9, 1.0, 25.0)[0].tolist())")
+    code = (
+        "import torch; from uav_snn_rl.models import native; assert native.available(), "
+        "native.unavailable_reason(); torch.manual_seed(0); x = torch.randn(300, 40) + 0.5;"
+        "print(native.lif_spike_linear(x, torch.randn(7, 40), torch.randn(7), 20, 0.9, 1.0, 25.0)[0].tolist())"
+    )
     env = {**os.environ, "CC": str(cc), "UAV_SNN_RL_CACHE": str(tmp_path / "cache")}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120,
-                         check=False)
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120, check=False
+    )
     assert out.returncode == 0, out.stderr
     torch.manual_seed(0)
     x = torch.randn(300, 40) + 0.5

@@ -86,8 +86,14 @@ def test_lif_form_round_trips_through_snntorch_import(actor_obs, tmp_path):
     graph = nir.read(path)
 
     # structure, parameters and read-out metadata survive the file
-    assert [type(graph.nodes[k]).__name__ for k in ("fc1", "lif1", "fc2", "lif2", "fc_out", "lif_out")] == \
-        ["Affine", "LIF", "Affine", "LIF", "Affine", "LIF"]
+    assert [type(graph.nodes[k]).__name__ for k in ("fc1", "lif1", "fc2", "lif2", "fc_out", "lif_out")] == [
+        "Affine",
+        "LIF",
+        "Affine",
+        "LIF",
+        "Affine",
+        "LIF",
+    ]
     body = network_body(actor)
     np.testing.assert_array_equal(graph.nodes["fc1"].weight, body.hidden[0].weight.detach().numpy())
     np.testing.assert_array_equal(graph.nodes["fc_out"].weight[3:], body.heads[1].weight.detach().numpy())
@@ -111,8 +117,9 @@ def test_lif_form_round_trips_through_snntorch_import(actor_obs, tmp_path):
 
     # with the trained reset restored, the imported network is the actor
     net = to_snntorch(path)
-    assert [(m.reset_mechanism, m.reset_delay) for m in net.modules() if isinstance(m, snn.Leaky)] == \
-        [("subtract", True)] * 3
+    assert [(m.reset_mechanism, m.reset_delay) for m in net.modules() if isinstance(m, snn.Leaky)] == [
+        ("subtract", True)
+    ] * 3
     _, m = run_stock(net, obs, T)
     torch.testing.assert_close(m, mem, atol=1e-5, rtol=0)
     mean = md["action_bound"] * torch.tanh(m[:, :3])
@@ -220,8 +227,10 @@ def test_ann_actor_is_refused(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main([f"checkpoint={ckpt}", f"out={tmp_path / 'x.nir'}"])
     assert exc.value.code == 2
-    assert capsys.readouterr().err.strip() == \
-        f"error: only spiking actors can be exported: checkpoint {str(ckpt)!r} has model 'ann'"
+    assert (
+        capsys.readouterr().err.strip()
+        == f"error: only spiking actors can be exported: checkpoint {str(ckpt)!r} has model 'ann'"
+    )
     for bad in (["out=x.nir"], [f"checkpoint={ckpt}", "bogus=1"], [f"checkpoint={ckpt}", "form=spiky"]):
         with pytest.raises(SystemExit) as exc:
             main(bad)
@@ -244,8 +253,9 @@ def test_cli_missing_optional_dependency_is_one_line(tmp_path, capsys, monkeypat
     with pytest.raises(SystemExit) as exc:
         main([f"checkpoint={tmp_path / 'a.pt'}"])
     assert exc.value.code == 2
-    assert capsys.readouterr().err.splitlines() == \
-        ['error: the NIR export needs nirtorch, not installed: pip install "uav-snn-rl[nir]"']
+    assert capsys.readouterr().err.splitlines() == [
+        'error: the NIR export needs nirtorch, not installed: pip install "uav-snn-rl[nir]"'
+    ]
 
 
 def test_cli_exports_a_training_checkpoint(tmp_path, capsys):
@@ -253,9 +263,22 @@ def test_cli_exports_a_training_checkpoint(tmp_path, capsys):
 
     run_dir = tmp_path / "run"
     train = subprocess.run(
-        [sys.executable, "-m", "uav_snn_rl.cli.train", "train.episodes=1", "logger=none", "train.progress=false",
-         "train.report=false", f"hydra.run.dir={run_dir}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, env=ONE_THREAD)
+        [
+            sys.executable,
+            "-m",
+            "uav_snn_rl.cli.train",
+            "train.episodes=1",
+            "logger=none",
+            "train.progress=false",
+            "train.report=false",
+            f"hydra.run.dir={run_dir}",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=ONE_THREAD,
+    )
     assert train.returncode == 0, train.stderr[-2000:]
     ckpt = run_dir / "checkpoints" / "last.pt"
     out = tmp_path / "export" / "policy.nir"

@@ -21,8 +21,14 @@ def checkpoint(tmp_path):
     model = {"name": "snn", "head_reset": "none", "squash_mean": False}
     actor = make_actor(OmegaConf.create(model))
     path = tmp_path / "final.pt"
-    save_checkpoint(path, {"model_config": model, "env_config": OmegaConf.to_container(OmegaConf.structured(EnvConfig)),
-                           "actor": actor.state_dict()})
+    save_checkpoint(
+        path,
+        {
+            "model_config": model,
+            "env_config": OmegaConf.to_container(OmegaConf.structured(EnvConfig)),
+            "actor": actor.state_dict(),
+        },
+    )
     return path, actor
 
 

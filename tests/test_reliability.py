@@ -16,8 +16,14 @@ import torch
 from tests.conftest import ROOT, run_cli
 from uav_snn_rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
-COMMON = ["train.episodes=8", "train.checkpoint_every=2", "logger=csv", "train.progress=false", "seed=5",
-          "curriculum.warmup=6"]
+COMMON = [
+    "train.episodes=8",
+    "train.checkpoint_every=2",
+    "logger=csv",
+    "train.progress=false",
+    "seed=5",
+    "curriculum.warmup=6",
+]
 
 
 def episodes(path):
@@ -29,8 +35,12 @@ def test_sigkill_then_resume_gives_the_uninterrupted_episodes(tmp_path):
     ref = run_cli([*COMMON, f"hydra.run.dir={tmp_path}/ref"], ROOT)
     assert ref.returncode == 0, ref.stderr
     run_dir = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", *COMMON, f"hydra.run.dir={run_dir}"],
-                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uav_snn_rl.cli.train", *COMMON, f"hydra.run.dir={run_dir}"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     log = run_dir / "episodes.csv"
     deadline = time.time() + 240
     while time.time() < deadline:  # kill once a checkpoint exists and the run has moved past it
@@ -45,9 +55,20 @@ def test_sigkill_then_resume_gives_the_uninterrupted_episodes(tmp_path):
     assert episodes(log) == episodes(tmp_path / "ref" / "episodes.csv")
 
 
-FAST = ["experiment=fast", "model=ann", "seed=5", "collector.num_envs=16", "collector.frames_per_batch=1024",
-        "train.max_frames=24576", "train.checkpoint_every=1", "runtime.threads=1", "logger=csv",
-        "train.progress=false", "train.final_eval=false", "train.report=false"]
+FAST = [
+    "experiment=fast",
+    "model=ann",
+    "seed=5",
+    "collector.num_envs=16",
+    "collector.frames_per_batch=1024",
+    "train.max_frames=24576",
+    "train.checkpoint_every=1",
+    "runtime.threads=1",
+    "logger=csv",
+    "train.progress=false",
+    "train.final_eval=false",
+    "train.report=false",
+]
 
 
 def rows_without(path, column):
@@ -61,9 +82,21 @@ def test_fast_preset_sigkill_then_resume_gives_the_uninterrupted_run(tmp_path):
     ref = run_cli([*FAST, f"hydra.run.dir={tmp_path}/ref"], ROOT)
     assert ref.returncode == 0, ref.stderr
     run_dir = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", *FAST, "train.eval_episodes=32",
-                             "runtime.compile_dynamics=false", "train.video=0", f"hydra.run.dir={run_dir}"],
-                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "uav_snn_rl.cli.train",
+            *FAST,
+            "train.eval_episodes=32",
+            "runtime.compile_dynamics=false",
+            "train.video=0",
+            f"hydra.run.dir={run_dir}",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     history = run_dir / "eval_history.csv"
     deadline = time.time() + 240
     while time.time() < deadline:  # kill after the third update, once its checkpoint exists
@@ -77,17 +110,30 @@ def test_fast_preset_sigkill_then_resume_gives_the_uninterrupted_run(tmp_path):
         f.write("999,12.5,3")  # a row cut in half by the kill
     resumed = run_cli([*FAST, f"hydra.run.dir={run_dir}", "resume=true"], ROOT)
     assert resumed.returncode == 0, resumed.stderr
-    assert rows_without(run_dir / "episodes.csv", "wall_time") == rows_without(tmp_path / "ref" / "episodes.csv",
-                                                                              "wall_time")
-    assert rows_without(history, "train_time_s") == rows_without(tmp_path / "ref" / "eval_history.csv",
-                                                                 "train_time_s")
+    assert rows_without(run_dir / "episodes.csv", "wall_time") == rows_without(
+        tmp_path / "ref" / "episodes.csv", "wall_time"
+    )
+    assert rows_without(history, "train_time_s") == rows_without(tmp_path / "ref" / "eval_history.csv", "train_time_s")
 
 
 def test_sigterm_checkpoints_and_stops(tmp_path):
     run_dir = tmp_path / "term"
-    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", "train.episodes=500", "logger=none",
-                             "train.progress=false", "train.checkpoint_every=1000", f"hydra.run.dir={run_dir}"],
-                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "uav_snn_rl.cli.train",
+            "train.episodes=500",
+            "logger=none",
+            "train.progress=false",
+            "train.checkpoint_every=1000",
+            f"hydra.run.dir={run_dir}",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     log = run_dir / "episodes.csv"
     deadline = time.time() + 240
     while time.time() < deadline and not (log.exists() and len(log.read_text().splitlines()) >= 3):
@@ -107,8 +153,16 @@ def test_corrupt_checkpoint_is_one_clear_message(tmp_path):
 
 
 def test_truncated_and_mismatched_checkpoints(tmp_path):
-    ok = run_cli(["train.episodes=1", "logger=none", "train.progress=false", "model.hidden=[16,8]",
-                  f"hydra.run.dir={tmp_path}/small"], ROOT)
+    ok = run_cli(
+        [
+            "train.episodes=1",
+            "logger=none",
+            "train.progress=false",
+            "model.hidden=[16,8]",
+            f"hydra.run.dir={tmp_path}/small",
+        ],
+        ROOT,
+    )
     assert ok.returncode == 0, ok.stderr
     good = tmp_path / "small" / "checkpoints" / "last.pt"
     truncated = tmp_path / "trunc.pt"
@@ -124,14 +178,22 @@ def test_resume_true_without_checkpoint(tmp_path):
     assert out.returncode == 2 and "no checkpoint" in out.stderr
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["checkpoint=/nonexistent/x.pt"], "does not exist"),
-    (["policy=learned"], "needs checkpoint"),
-    (["policy=pilot"], "policy='pilot' is invalid"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["checkpoint=/nonexistent/x.pt"], "does not exist"),
+        (["policy=learned"], "needs checkpoint"),
+        (["policy=pilot"], "policy='pilot' is invalid"),
+    ],
+)
 def test_eval_bad_paths(tmp_path, args, needle):
-    out = subprocess.run([sys.executable, "-m", "uav_snn_rl.cli.evaluate", *args, "episodes=4",
-                          f"hydra.run.dir={tmp_path}/e"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "uav_snn_rl.cli.evaluate", *args, "episodes=4", f"hydra.run.dir={tmp_path}/e"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 2 and needle in out.stderr and "Traceback" not in out.stderr
 
 
@@ -157,8 +219,10 @@ def test_resume_auto_skips_a_finished_run_resumes_a_checkpointed_one_and_starts_
     assert resolve_auto_resume(cfg, str(run)) is None and cfg.resume is False
 
 
-@pytest.mark.parametrize("value,ok", [("auto", True), ("AUTO", True), ("true", True), ("false", True),
-                                      ("atuo", False), ("7", False), ("[1]", False)])
+@pytest.mark.parametrize(
+    "value,ok",
+    [("auto", True), ("AUTO", True), ("true", True), ("false", True), ("atuo", False), ("7", False), ("[1]", False)],
+)
 def test_resume_values(compose, tmp_path, value, ok):
     from uav_snn_rl.training.config import ConfigError, validate
 
@@ -175,10 +239,23 @@ def test_resume_values(compose, tmp_path, value, ok):
 def test_sigusr2_checkpoints_and_stops_and_the_run_resumes(tmp_path):
     """SIGUSR2 (what submitit has SLURM send before a time limit) stops a plain run the way SIGTERM does."""
     run_dir = tmp_path / "usr2"
-    args = ["train.episodes=40", "logger=none", "train.progress=false", "train.checkpoint_every=1000",
-            "train.eval_episodes=4", "train.report=false", "runtime.threads=1", f"hydra.run.dir={run_dir}"]
-    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", *args], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    args = [
+        "train.episodes=40",
+        "logger=none",
+        "train.progress=false",
+        "train.checkpoint_every=1000",
+        "train.eval_episodes=4",
+        "train.report=false",
+        "runtime.threads=1",
+        f"hydra.run.dir={run_dir}",
+    ]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uav_snn_rl.cli.train", *args],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     log = run_dir / "episodes.csv"
     deadline = time.time() + 240
     while time.time() < deadline and not (log.exists() and len(log.read_text().splitlines()) >= 3):
@@ -210,19 +287,48 @@ def test_submitit_requeues_a_job_signalled_with_usr2_and_it_resumes_to_the_unint
     """Hydra's submitit launcher with submitit's local executor, which requeues a job the way SLURM does: USR2
     checkpoints through the trainer, the requeued job resumes it (resume=auto) and ends with the same episodes."""
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
-    common = ["logger=csv", "train.progress=false", "seed=5", "curriculum.warmup=6", "train.episodes=30",
-              "train.checkpoint_every=1000", "train.eval_episodes=4", "train.report=false", "train.video=0",
-              "runtime.compile_dynamics=false", "runtime.threads=1"]  # (one thread: fast beside other work)
-    ref = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", *common, f"hydra.run.dir={tmp_path}/ref"],
-                           cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    common = [
+        "logger=csv",
+        "train.progress=false",
+        "seed=5",
+        "curriculum.warmup=6",
+        "train.episodes=30",
+        "train.checkpoint_every=1000",
+        "train.eval_episodes=4",
+        "train.report=false",
+        "train.video=0",
+        "runtime.compile_dynamics=false",
+        "runtime.threads=1",
+    ]  # (one thread: fast beside other work)
+    ref = subprocess.Popen(
+        [sys.executable, "-m", "uav_snn_rl.cli.train", *common, f"hydra.run.dir={tmp_path}/ref"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     sweep = tmp_path / "sweep"
-    proc = subprocess.Popen([sys.executable, "-m", "uav_snn_rl.cli.train", "-m", "hydra/launcher=submitit_local",
-                             *common, "resume=auto", f"hydra.sweep.dir={sweep}"], cwd=ROOT, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "uav_snn_rl.cli.train",
+            "-m",
+            "hydra/launcher=submitit_local",
+            *common,
+            "resume=auto",
+            f"hydra.sweep.dir={sweep}",
+        ],
+        cwd=ROOT,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.time() + 240
-        while time.time() < deadline and not any(len(p.read_text().splitlines()) >= 3
-                                                 for p in sweep.glob("*/episodes.csv")):
+        while time.time() < deadline and not any(
+            len(p.read_text().splitlines()) >= 3 for p in sweep.glob("*/episodes.csv")
+        ):
             time.sleep(0.05)
         pid = _submitit_task_pid(sweep)
         assert pid is not None, "no submitit task found"
@@ -271,9 +377,23 @@ main()
 
 def test_a_full_disk_at_checkpoint_time_is_one_line_and_keeps_the_last_good_checkpoint(tmp_path):
     run_dir = tmp_path / "full"
-    out = subprocess.run([sys.executable, "-c", FULL_DISK, *COMMON, "train.eval_episodes=4", "train.video=0",
-                          "runtime.compile_dynamics=false", "runtime.threads=1", f"hydra.run.dir={run_dir}"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            FULL_DISK,
+            *COMMON,
+            "train.eval_episodes=4",
+            "train.video=0",
+            "runtime.compile_dynamics=false",
+            "runtime.threads=1",
+            f"hydra.run.dir={run_dir}",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 2
     last = run_dir / "checkpoints" / "last.pt"
     lines = out.stderr.strip().splitlines()  # (the progress lines of train.progress=false before it)
@@ -293,6 +413,7 @@ def test_save_checkpoint_on_a_really_full_device_keeps_the_previous_one(tmp_path
     with pytest.raises(CheckpointError, match=f"^cannot write checkpoint {path}: No space left on device$"):
         save_checkpoint(path, {"episode": 2, "big": torch.zeros(100_000)})
     assert os.listdir(tmp_path) == ["last.pt"] and load_checkpoint(path)["episode"] == 1
+
     # torch's zip writer reports a failed write as a RuntimeError raised while handling the OSError
     def zip_writer_failure(obj, f, *args, **kwargs):
         try:

@@ -121,8 +121,9 @@ def test_flights_gif_without_ffmpeg(tmp_path, monkeypatch):
     monkeypatch.setitem(matplotlib.rcParams, "animation.ffmpeg_path", str(tmp_path / "no-ffmpeg-here"))
     trajectories = flights()
     assert {t["event"] for t in trajectories} >= {"success", "missed_window"}
-    written = R.write_flights_animation(trajectories, TaskParams(), 20.0, tmp_path / "out" / "flights.gif", fps=8,
-                                         size=(240, 200))
+    written = R.write_flights_animation(
+        trajectories, TaskParams(), 20.0, tmp_path / "out" / "flights.gif", fps=8, size=(240, 200)
+    )
     assert written == [tmp_path / "out" / "flights.gif"]
     with Image.open(written[0]) as gif:
         assert gif.is_animated and gif.n_frames >= max(len(t["xyz"]) for t in trajectories)
@@ -148,9 +149,12 @@ def test_flights_mp4_beside_the_gif_when_ffmpeg_exists(tmp_path, monkeypatch):
 
 def test_flights_animation_bad_input(tmp_path):
     good = [{"xyz": [[30, 50, 50], [31, 50, 50]], "success": False, "event": "timeout"}]
-    for bad, pattern in [([], "non-empty"), ([{"xyz": [[1, 2, 3]]}], "keys"),
-                         ([{"xyz": [], "success": False, "event": "timeout"}], "empty"),
-                         ([{"xyz": [[1, 2]], "success": False, "event": "timeout"}], r"trajectories\[0\]")]:
+    for bad, pattern in [
+        ([], "non-empty"),
+        ([{"xyz": [[1, 2, 3]]}], "keys"),
+        ([{"xyz": [], "success": False, "event": "timeout"}], "empty"),
+        ([{"xyz": [[1, 2]], "success": False, "event": "timeout"}], r"trajectories\[0\]"),
+    ]:
         with pytest.raises(ValueError, match=pattern):
             R.write_flights_animation(bad, TaskParams(), 20.0, tmp_path / "a.gif")
     with pytest.raises(ValueError, match="GIF"):

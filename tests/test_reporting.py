@@ -27,13 +27,16 @@ from uav_snn_rl.runfiles import EPISODE_COLUMNS
 SHARED_LOG = Path(__file__).resolve().parents[2] / "shared" / "reference" / "reference_training_log.txt"
 
 
-@pytest.mark.parametrize("successes, n, expected", [
-    (0, 10, (0.0, 0.2775)),
-    (5, 10, (0.2366, 0.7634)),
-    (95, 100, (0.8882, 0.9785)),
-    (10, 10, (0.7225, 1.0)),
-    (0, 0, (0.0, 1.0)),
-])
+@pytest.mark.parametrize(
+    "successes, n, expected",
+    [
+        (0, 10, (0.0, 0.2775)),
+        (5, 10, (0.2366, 0.7634)),
+        (95, 100, (0.8882, 0.9785)),
+        (10, 10, (0.7225, 1.0)),
+        (0, 0, (0.0, 1.0)),
+    ],
+)
 def test_wilson_interval_known_values(successes, n, expected):
     assert wilson_interval(successes, n) == pytest.approx(expected, abs=1e-3)
 
@@ -44,22 +47,61 @@ def test_rolling_mean_is_trailing_and_expanding_at_the_start():
 
 
 def _row(episode, reward, steps, windows, success):
-    return {"episode": episode, "reward": reward, "steps": steps, "windows_passed": windows, "success": success,
-            "window_size": 20.0}
+    return {
+        "episode": episode,
+        "reward": reward,
+        "steps": steps,
+        "windows_passed": windows,
+        "success": success,
+        "window_size": 20.0,
+    }
 
 
 def test_block_table_small_custom_blocks():
-    rows = [_row(1, 10.0, 40, 3, 1), _row(2, -20.0, 50, 0, 0), _row(3, 30.0, 42, 3, 1),
-            _row(4, 0.0, 44, 1, 0), _row(5, 60.0, 46, 3, 1), _row(6, 6.0, 48, 2, 0)]
+    rows = [
+        _row(1, 10.0, 40, 3, 1),
+        _row(2, -20.0, 50, 0, 0),
+        _row(3, 30.0, 42, 3, 1),
+        _row(4, 0.0, 44, 1, 0),
+        _row(5, 60.0, 46, 3, 1),
+        _row(6, 6.0, 48, 2, 0),
+    ]
     table = block_table(rows, blocks=((1, 2), (3, 6), (7, 9)))
-    assert table[0] == {"first": 1, "last": 2, "n": 2, "success_pct": 50.0, "mean_reward": -5.0,
-                        "mean_windows": 1.5, "mean_steps": 45.0}
-    assert table[1] == {"first": 3, "last": 6, "n": 4, "success_pct": 50.0, "mean_reward": 24.0,
-                        "mean_windows": 2.25, "mean_steps": 45.0}
-    assert table[2] == {"first": 7, "last": 9, "n": 0, "success_pct": None, "mean_reward": None,
-                        "mean_windows": None, "mean_steps": None}
-    assert summary(rows) == {"episodes": 6, "successes": 3, "success_rate": 0.5, "mean_reward": 86 / 6,
-                             "mean_steps": 45.0, "mean_windows_passed": 2.0}
+    assert table[0] == {
+        "first": 1,
+        "last": 2,
+        "n": 2,
+        "success_pct": 50.0,
+        "mean_reward": -5.0,
+        "mean_windows": 1.5,
+        "mean_steps": 45.0,
+    }
+    assert table[1] == {
+        "first": 3,
+        "last": 6,
+        "n": 4,
+        "success_pct": 50.0,
+        "mean_reward": 24.0,
+        "mean_windows": 2.25,
+        "mean_steps": 45.0,
+    }
+    assert table[2] == {
+        "first": 7,
+        "last": 9,
+        "n": 0,
+        "success_pct": None,
+        "mean_reward": None,
+        "mean_windows": None,
+        "mean_steps": None,
+    }
+    assert summary(rows) == {
+        "episodes": 6,
+        "successes": 3,
+        "success_rate": 0.5,
+        "mean_reward": 86 / 6,
+        "mean_steps": 45.0,
+        "mean_windows_passed": 2.0,
+    }
 
 
 def test_block_table_default_blocks_on_3000_synthetic_episodes():
@@ -120,8 +162,13 @@ def test_parse_reference_log_and_summary_inline():
         {"episode": 2, "steps": 49, "reward": -45.94, "windows_passed": 0, "success": 0, "window_size": 59.9},
     ]
     assert parse_reference_summary(LOG_TEXT) == {
-        "episodes": 2, "successes": 1, "success_rate": pytest.approx(0.5), "mean_reward": 220.75,
-        "mean_steps": 47.5, "mean_windows_passed": 1.5, "training_time_s": 12.5,
+        "episodes": 2,
+        "successes": 1,
+        "success_rate": pytest.approx(0.5),
+        "mean_reward": 220.75,
+        "mean_steps": 47.5,
+        "mean_windows_passed": 1.5,
+        "training_time_s": 12.5,
     }
 
 
@@ -139,27 +186,56 @@ def _write_run(run_dir: Path, n: int = 6) -> None:
         w.writerow(EPISODE_COLUMNS)
         for e in range(1, n + 1):
             ok = e % 2 == 0
-            w.writerow([e, 485.0 if ok else -45.0, 40 + e, 3 if ok else 0, int(ok), 60.0 - 0.05 * e,
-                        "success" if ok else "out_of_bounds", 0.5 * e])
+            w.writerow(
+                [
+                    e,
+                    485.0 if ok else -45.0,
+                    40 + e,
+                    3 if ok else 0,
+                    int(ok),
+                    60.0 - 0.05 * e,
+                    "success" if ok else "out_of_bounds",
+                    0.5 * e,
+                ]
+            )
 
 
 def _eval_json() -> dict:
     def line(y0, ok):
         end = 100 if ok else 65
-        return {"xyz": [[x, y0 + (50 - y0) * x / end, 50.0] for x in range(0, end + 1, 5)], "success": ok,
-                "event": "success" if ok else "missed_window"}
+        return {
+            "xyz": [[x, y0 + (50 - y0) * x / end, 50.0] for x in range(0, end + 1, 5)],
+            "success": ok,
+            "event": "success" if ok else "missed_window",
+        }
 
     return {
-        "policy": "snn", "deterministic": True, "episodes": 10, "success_rate": 0.8, "success_ci95": [0.49, 0.94],
-        "mean_reward": 380.5, "mean_steps": 41.0, "mean_steps_success": 40.0, "mean_windows_passed": 2.7,
-        "events": {"success": 8, "missed_window": 2}, "window_size": 20.0, "time_optimal_steps": 34,
+        "policy": "snn",
+        "deterministic": True,
+        "episodes": 10,
+        "success_rate": 0.8,
+        "success_ci95": [0.49, 0.94],
+        "mean_reward": 380.5,
+        "mean_steps": 41.0,
+        "mean_steps_success": 40.0,
+        "mean_windows_passed": 2.7,
+        "events": {"success": 8, "missed_window": 2},
+        "window_size": 20.0,
+        "time_optimal_steps": 34,
         "trajectories": [line(40 + 2 * i, i % 5 != 0) for i in range(10)],
-        "spikes": {"actor.lif1": {"spikes_per_decision": 310.0, "firing_rate": 0.12, "temporal_sparsity": 0.4,
-                                  "silent_fraction": 0.05}},
+        "spikes": {
+            "actor.lif1": {
+                "spikes_per_decision": 310.0,
+                "firing_rate": 0.12,
+                "temporal_sparsity": 0.4,
+                "silent_fraction": 0.05,
+            }
+        },
         "energy": {"snn_pj_per_decision": 2900.0, "ann_pj_per_decision": 31000.0, "formula": "spikes * E_AC"},
-        "baselines": {"pd": {"episodes": 10, "success_rate": 1.0, "mean_reward": 488.0, "events": {"success": 10}},
-                      "random": {"episodes": 10, "success_rate": 0.0, "mean_reward": -50.0,
-                                 "events": {"out_of_bounds": 10}}},
+        "baselines": {
+            "pd": {"episodes": 10, "success_rate": 1.0, "mean_reward": 488.0, "events": {"success": 10}},
+            "random": {"episodes": 10, "success_rate": 0.0, "mean_reward": -50.0, "events": {"out_of_bounds": 10}},
+        },
     }
 
 
@@ -182,8 +258,15 @@ def test_write_report_short_run_with_eval(tmp_path):
     assert "| actor.lif1 |" in md and "| ANN / SNN | 10.69 |" in md
     figures = re.findall(r"\]\((figures/[^)]+\.png)\)", md)
     names = {Path(f).name for f in figures}
-    assert names == {"block_reward.png", "block_success.png", "block_steps.png", "block_windows.png",
-                     "learning_curves.png", "window_size.png", "trajectories_3d.png"}
+    assert names == {
+        "block_reward.png",
+        "block_success.png",
+        "block_steps.png",
+        "block_windows.png",
+        "learning_curves.png",
+        "window_size.png",
+        "trajectories_3d.png",
+    }
     for f in figures:
         assert (run / f).stat().st_size > 1000
 
@@ -211,12 +294,27 @@ def test_trajectory_geometry_is_the_runs_own(tmp_path, monkeypatch):
     save_checkpoint(run / "checkpoints" / "final.pt", {"env_config": {"box": 120.0, "window_size": 20.0}})
     assert rep.run_task_params(run).box == 120.0
     (run / ".hydra").mkdir()
-    (run / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml({"seed": 0, "env": {
-        "entry_x": 40.0, "corridor_length": 15.0, "window_center_y": 45.0, "window_center_z": 55.0,
-        "window_size": 20.0}}))
+    (run / ".hydra" / "config.yaml").write_text(
+        OmegaConf.to_yaml(
+            {
+                "seed": 0,
+                "env": {
+                    "entry_x": 40.0,
+                    "corridor_length": 15.0,
+                    "window_center_y": 45.0,
+                    "window_center_z": 55.0,
+                    "window_size": 20.0,
+                },
+            }
+        )
+    )
     params = rep.run_task_params(run)
-    assert (params.planes, params.window_center_y, params.window_center_z, params.box) == \
-        ((40.0, 55.0, 70.0), 45.0, 55.0, 100.0)
+    assert (params.planes, params.window_center_y, params.window_center_z, params.box) == (
+        (40.0, 55.0, 70.0),
+        45.0,
+        55.0,
+        100.0,
+    )
 
     drawn = {}
     monkeypatch.setattr(rep, "draw_scene", lambda ax, p, size: drawn.update(params=p, size=size))
@@ -241,8 +339,10 @@ def test_aggregate_progress_and_incomplete_runs_on_stderr(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "reading runs" in err and "3/3" in err and "success so far: train 50.0%, eval 50.0%" in err
     incomplete = [line for line in err.splitlines() if line.startswith("incomplete run")]
-    assert incomplete == [f"incomplete run {tmp_path / 'seed=1'}: no checkpoints/final.pt",
-                          f"incomplete run {tmp_path / 'seed=2'}: no eval.json, no checkpoints/final.pt"]
+    assert incomplete == [
+        f"incomplete run {tmp_path / 'seed=1'}: no checkpoints/final.pt",
+        f"incomplete run {tmp_path / 'seed=2'}: no eval.json, no checkpoints/final.pt",
+    ]
     assert aggregate_main([str(tmp_path), "--no-progress"]) == 0
     assert "reading runs" not in capsys.readouterr().err
 

@@ -43,11 +43,18 @@ def batch(done_last: bool):
     done = torch.zeros(1, T, 1, dtype=torch.bool)
     done[0, 1] = True
     done[0, -1] = done_last
-    return TensorDict({
-        "observation": torch.zeros(1, T, 2),
-        "next": {"observation": torch.zeros(1, T, 2), "reward": torch.ones(1, T, 1), "done": done,
-                 "terminated": done.clone()},
-    }, [1, T])
+    return TensorDict(
+        {
+            "observation": torch.zeros(1, T, 2),
+            "next": {
+                "observation": torch.zeros(1, T, 2),
+                "reward": torch.ones(1, T, 1),
+                "done": done,
+                "terminated": done.clone(),
+            },
+        },
+        [1, T],
+    )
 
 
 def critic(v=10.0):
@@ -96,14 +103,25 @@ def test_monte_carlo_return_equals_torchrls_td1_and_reward2go_where_both_apply()
     critic = TensorDictModule(torch.nn.Linear(2, 1), in_keys=["observation"], out_keys=["state_value"])
     done = torch.zeros(B, T, 1, dtype=torch.bool)
     done[0, 4] = done[0, 9] = done[1, -1] = done[2, 6] = True  # row 3 never ends: cut by the batch
-    td = TensorDict({"observation": torch.randn(B, T, 2),
-                     "next": {"observation": torch.randn(B, T, 2), "reward": torch.randn(B, T, 1), "done": done,
-                              "terminated": done.clone(), "truncated": torch.zeros_like(done)}}, [B, T])
+    td = TensorDict(
+        {
+            "observation": torch.randn(B, T, 2),
+            "next": {
+                "observation": torch.randn(B, T, 2),
+                "reward": torch.randn(B, T, 1),
+                "done": done,
+                "terminated": done.clone(),
+                "truncated": torch.zeros_like(done),
+            },
+        },
+        [B, T],
+    )
     ours = MonteCarloReturn(gamma=0.97, value_network=critic, average_adv=False)(td.clone())
     theirs = TD1Estimator(gamma=0.97, value_network=critic, deactivate_vmap=True)(td.clone())
     torch.testing.assert_close(ours["value_target"], theirs["value_target"])
     torch.testing.assert_close(ours["advantage"], theirs["advantage"])
     # rows 0-2 end inside the batch: there the return is TorchRL's reward-to-go
     ends = td[:3]
-    torch.testing.assert_close(ours["value_target"][:3][..., :7, :], reward2go(
-        ends["next", "reward"], ends["next", "done"], 0.97)[..., :7, :])
+    torch.testing.assert_close(
+        ours["value_target"][:3][..., :7, :], reward2go(ends["next", "reward"], ends["next", "done"], 0.97)[..., :7, :]
+    )

@@ -110,7 +110,7 @@ def test_mean_ci_student_t():
     assert (s["low"], s["high"]) == pytest.approx((2 - 4.3027 / math.sqrt(3), 2 + 4.3027 / math.sqrt(3)))
     assert agg.t_quantile_975(1) == pytest.approx(12.7062)
     assert agg.t_quantile_975(60) == pytest.approx(2.0003, abs=1e-4)
-    assert agg.t_quantile_975(10 ** 6) == pytest.approx(1.95996, abs=1e-4)
+    assert agg.t_quantile_975(10**6) == pytest.approx(1.95996, abs=1e-4)
 
 
 def test_episodes_to_threshold_needs_a_full_window():
@@ -130,19 +130,25 @@ def _write_run(path: Path, overrides, successes, wall_time, eval_json=None):
         w = csv.writer(f)
         w.writerow(["episode", "reward", "steps", "windows_passed", "success", "window_size", "event", "wall_time"])
         for i, s in enumerate(successes):
-            w.writerow([i + 1, 400.0 if s else -50.0, 40, 3 if s else 0, s, 20.0, "success" if s else "timeout",
-                        0.1 * (i + 1)])
+            w.writerow(
+                [i + 1, 400.0 if s else -50.0, 40, 3 if s else 0, s, 20.0, "success" if s else "timeout", 0.1 * (i + 1)]
+            )
     (path / "summary.json").write_text(json.dumps({"episodes": len(successes), "wall_time_s": wall_time}))
     if eval_json is not None:
         (path / "eval.json").write_text(json.dumps(eval_json))
 
 
 def _eval(rate, spikes=None, snn_pj=None, ann_pj=5000.0):
-    out = {"policy": "learned", "episodes": 1000, "success_rate": rate,
-           "energy": {"ann_pj_per_decision": ann_pj, "formula": "..."}}
+    out = {
+        "policy": "learned",
+        "episodes": 1000,
+        "success_rate": rate,
+        "energy": {"ann_pj_per_decision": ann_pj, "formula": "..."},
+    }
     if spikes is not None:
-        out["spikes"] = {f"layer{i + 1}": {"spikes_per_decision": s, "firing_rate_per_step": 0.1}
-                         for i, s in enumerate(spikes)}
+        out["spikes"] = {
+            f"layer{i + 1}": {"spikes_per_decision": s, "firing_rate_per_step": 0.1} for i, s in enumerate(spikes)
+        }
         out["spikes"].update(time_base="one SNN step = 1 ms", decisions=1234)
         out["energy"]["snn_pj_per_decision"] = snn_pj
     return out
@@ -154,15 +160,29 @@ def sweep_dir(tmp_path):
     root = tmp_path / "multirun" / "default" / "2026-01-01_00-00-00"
     common = ["+sweep=default", "logger=none", "train.progress=false"]
     # snn seed 0: fails episodes 1-1000, then always succeeds -> last block 100%, 90 of 100 at episode 1090
-    _write_run(root / "model=snn,seed=0", ["seed=0", "model=snn", *common],
-               [int(e > 1000) for e in range(1, 3001)], 100.0, _eval(0.9, [100.0, 20.0], 1000.0))
+    _write_run(
+        root / "model=snn,seed=0",
+        ["seed=0", "model=snn", *common],
+        [int(e > 1000) for e in range(1, 3001)],
+        100.0,
+        _eval(0.9, [100.0, 20.0], 1000.0),
+    )
     # snn seed 1: succeeds from episode 1501 (90 of 100 at 1590); in 2001-3000 every 5th episode fails -> 80%
-    _write_run(root / "model=snn,seed=1", ["seed=1", "model=snn", "+sweep=default", "logger=csv"],
-               [int(e > 1500 and not (e > 2000 and e % 5 == 0)) for e in range(1, 3001)], 200.0,
-               _eval(0.8, [80.0, 10.0], 800.0))
+    _write_run(
+        root / "model=snn,seed=1",
+        ["seed=1", "model=snn", "+sweep=default", "logger=csv"],
+        [int(e > 1500 and not (e > 2000 and e % 5 == 0)) for e in range(1, 3001)],
+        200.0,
+        _eval(0.8, [80.0, 10.0], 800.0),
+    )
     # ann seed 0: every 2nd episode succeeds -> last 20% (401-500) 50%, never 90%
-    _write_run(root / "model=ann,seed=0", ["seed=0", "model=ann", *common],
-               [int(e % 2 == 0) for e in range(1, 501)], 10.0, _eval(0.5))
+    _write_run(
+        root / "model=ann,seed=0",
+        ["seed=0", "model=ann", *common],
+        [int(e % 2 == 0) for e in range(1, 501)],
+        10.0,
+        _eval(0.5),
+    )
     # ann seed 1: never succeeds, no eval.json
     _write_run(root / "model=ann,seed=1", ["seed=1", "model=ann", *common], [0] * 500, 30.0)
     # not runs: the multirun file and a directory without .hydra
@@ -245,8 +265,20 @@ def test_aggregate_skips_unreadable_runs(sweep_dir, capsys):
 @pytest.mark.timeout(180)
 def test_tiny_real_multirun_and_aggregate(tmp_path):
     out = tmp_path / "sweep"
-    proc = run_cli(["-m", "+sweep=default", "train.episodes=1", "logger=none", f"hydra.sweep.dir={out}", "seed=0",
-                    "model=snn,ann", "train.report=false"], cwd=tmp_path, timeout=170)
+    proc = run_cli(
+        [
+            "-m",
+            "+sweep=default",
+            "train.episodes=1",
+            "logger=none",
+            f"hydra.sweep.dir={out}",
+            "seed=0",
+            "model=snn,ann",
+            "train.report=false",
+        ],
+        cwd=tmp_path,
+        timeout=170,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Joblib.Parallel(n_jobs=2" in proc.stdout + proc.stderr
     runs = sorted(p.parent for p in out.rglob("episodes.csv"))
@@ -265,8 +297,18 @@ def test_tiny_real_multirun_and_aggregate(tmp_path):
 
 
 # 4 short paper-protocol jobs (2 at a time) that checkpoint every 2 episodes; resume=auto comes from the sweep
-KILLABLE = ["-m", "+sweep=default", "seed=0,1", "model=snn,ann", "train.episodes=10", "train.checkpoint_every=2",
-            "hydra.launcher.n_jobs=2", "logger=csv", "train.report=false", "train.eval_episodes=4"]
+KILLABLE = [
+    "-m",
+    "+sweep=default",
+    "seed=0,1",
+    "model=snn,ann",
+    "train.episodes=10",
+    "train.checkpoint_every=2",
+    "hydra.launcher.n_jobs=2",
+    "logger=csv",
+    "train.report=false",
+    "train.eval_episodes=4",
+]
 
 
 def _sweep_cmd(out: Path) -> list[str]:
@@ -280,13 +322,15 @@ def _finished(run: Path) -> bool:
 def _kill_part_way(out: Path) -> None:
     """Start the sweep, SIGKILL its whole process group (launcher and joblib workers) once a job has finished
     and an unfinished one has a checkpoint."""
-    proc = subprocess.Popen(_sweep_cmd(out), cwd=out.parent, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        _sweep_cmd(out), cwd=out.parent, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.time() + 150
     while time.time() < deadline and proc.poll() is None:
         runs = [p.parent for p in out.glob("*/episodes.csv")]
-        if any(map(_finished, runs)) and any((r / "checkpoints" / "last.pt").exists() and not _finished(r)
-                                             for r in runs):
+        if any(map(_finished, runs)) and any(
+            (r / "checkpoints" / "last.pt").exists() and not _finished(r) for r in runs
+        ):
             break
         time.sleep(0.05)
     with contextlib.suppress(ProcessLookupError):  # (gone already if it finished)
@@ -360,7 +404,10 @@ def test_a_missing_slurm_launcher_is_one_line_naming_the_extra(monkeypatch):
 
     assert missing_launcher(["-m", "+sweep=default"]) is None
     real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec",
-                        lambda name, *a: None if name == "hydra_plugins.hydra_submitit_launcher" else real(name, *a))
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "hydra_plugins.hydra_submitit_launcher" else real(name, *a),
+    )
     message = missing_launcher(["-m", "+sweep=default", "hydra/launcher=slurm"])
     assert message == 'error: hydra/launcher=slurm needs the submitit launcher: pip install "uav-snn-rl[slurm]"'

@@ -21,8 +21,12 @@ def write_run(path: Path, rates, with_eval=True) -> Path:
 def test_first_hits_lowest_after_99_and_final_eval(tmp_path):
     a = write_run(tmp_path / "a", [0.5, 0.93, 0.991, 0.985, 0.999])
     b = write_run(tmp_path / "b", [0.2, 0.91], with_eval=False)
-    out = subprocess.run([sys.executable, str(TOOL), str(a), str(b), "--plot", str(tmp_path / "c.png")],
-                         capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, str(TOOL), str(a), str(b), "--plot", str(tmp_path / "c.png")],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     row_a = next(line for line in out.splitlines() if line.startswith("| a |"))
     assert row_a == ("| a | 2k / 5.0 s | 3k / 7.5 s | 3k / 7.5 s | 98.5% | 99.9% (5k, 12 s) | 99.7% | 38.0 steps |")
     row_b = next(line for line in out.splitlines() if line.startswith("| b |"))

@@ -20,15 +20,29 @@ def test_default_config_is_the_paper_protocol(compose):
     assert cfg.collector.kind == "episode" and cfg.collector.num_envs == 1
     assert (cfg.curriculum.start, cfg.curriculum.warmup, cfg.env.window_size) == (60.0, 800, 20.0)
     a = cfg.algorithm
-    assert (a.gamma, a.actor_lr, a.critic_lr, a.clip_epsilon, a.epochs, a.entropy_coeff, a.critic_coeff,
-            a.max_grad_norm) == (0.99, 3e-4, 1e-3, 0.2, 10, 0.0005, 0.5, 1.0)
+    assert (
+        a.gamma,
+        a.actor_lr,
+        a.critic_lr,
+        a.clip_epsilon,
+        a.epochs,
+        a.entropy_coeff,
+        a.critic_coeff,
+        a.max_grad_norm,
+    ) == (0.99, 3e-4, 1e-3, 0.2, 10, 0.0005, 0.5, 1.0)
     assert (cfg.model.name, cfg.model.num_steps, cfg.model.beta) == ("snn", 20, 0.9)
     assert cfg.logger.name == "wandb" and cfg.logger.mode == "offline"
 
 
 def test_short_training_run_end_to_end(compose, tmp_path):
-    cfg = compose("train.episodes=6", "train.checkpoint_every=3", "logger=csv", "train.progress=false",
-                  "curriculum.warmup=4", "train.video=2")
+    cfg = compose(
+        "train.episodes=6",
+        "train.checkpoint_every=3",
+        "logger=csv",
+        "train.progress=false",
+        "curriculum.warmup=4",
+        "train.video=2",
+    )
     summary = run(cfg, str(tmp_path))
     assert (tmp_path / "flights.gif").stat().st_size > 0  # the final evaluation's first 2 flights, animated
     assert "flights.gif" in (tmp_path / "report.md").read_text()
@@ -48,8 +62,16 @@ def test_short_training_run_end_to_end(compose, tmp_path):
     assert ev["episodes"] == 32 and ev["checkpoint"].endswith("final.pt") and "pd" in ev["baselines"]
     assert summary["eval_success_rate"] == ev["success_rate"]
     metrics = (tmp_path / "metrics.csv").read_text()
-    for key in ("train/reward", "train/episode_length", "train/approx_kl", "train/clipfrac",
-                "train/explained_variance", "train/action_std", "loss/critic", "time/update"):
+    for key in (
+        "train/reward",
+        "train/episode_length",
+        "train/approx_kl",
+        "train/clipfrac",
+        "train/explained_variance",
+        "train/action_std",
+        "loss/critic",
+        "time/update",
+    ):
         assert key in metrics
 
 
@@ -74,20 +96,23 @@ def test_same_seed_same_episodes(compose, tmp_path):
     assert outs[0] == outs[1]
 
 
-@pytest.mark.parametrize("override,needle", [
-    ("env.window_size=150", "env.window_size=150.0 is invalid"),
-    ("env.dt=0", "env.dt=0.0 is invalid"),
-    ("algorithm.gamma=1.5", "algorithm.gamma=1.5 is invalid"),
-    ("model.beta=0", "model.beta=0.0 is invalid"),
-    ("train.episodes=0", "train.episodes=0 is invalid"),
-    ("algorithm.actor_lr=-1", "algorithm.actor_lr=-1.0 is invalid"),
-    ("algorithm.lr_schedule=cosine", "algorithm.lr_schedule='cosine' is invalid"),
-    ("algorithm.kl_target=0", "algorithm.kl_target=0.0 is invalid"),
-    ("model.head_reset=zero", "model.head_reset='zero' is invalid"),
-    ("runtime.kernel=gpu", "runtime.kernel='gpu' is invalid: must be one of auto, native, torch"),
-    ("model.backend=loihi", "model.backend='loihi' is invalid: must be one of fused, snntorch"),
-    ("env.max_steps=0", "env.max_steps=0 is invalid: must be >= 1"),
-])
+@pytest.mark.parametrize(
+    "override,needle",
+    [
+        ("env.window_size=150", "env.window_size=150.0 is invalid"),
+        ("env.dt=0", "env.dt=0.0 is invalid"),
+        ("algorithm.gamma=1.5", "algorithm.gamma=1.5 is invalid"),
+        ("model.beta=0", "model.beta=0.0 is invalid"),
+        ("train.episodes=0", "train.episodes=0 is invalid"),
+        ("algorithm.actor_lr=-1", "algorithm.actor_lr=-1.0 is invalid"),
+        ("algorithm.lr_schedule=cosine", "algorithm.lr_schedule='cosine' is invalid"),
+        ("algorithm.kl_target=0", "algorithm.kl_target=0.0 is invalid"),
+        ("model.head_reset=zero", "model.head_reset='zero' is invalid"),
+        ("runtime.kernel=gpu", "runtime.kernel='gpu' is invalid: must be one of auto, native, torch"),
+        ("model.backend=loihi", "model.backend='loihi' is invalid: must be one of fused, snntorch"),
+        ("env.max_steps=0", "env.max_steps=0 is invalid: must be >= 1"),
+    ],
+)
 def test_bad_values_are_rejected_with_their_key(compose, override, needle):
     with pytest.raises(ConfigError, match=needle.replace(".", r"\.").replace("=", "=")):
         validate(compose(override))
@@ -104,9 +129,18 @@ def test_cli_runs_and_rejects_bad_input_without_traceback(tmp_path):
 
 
 def test_fast_preset_end_to_end(compose, tmp_path):
-    cfg = compose("experiment=fast", "collector.num_envs=8", "collector.frames_per_batch=128",
-                  "algorithm.minibatch_size=64", "train.max_frames=256", "train.eval_every=1",
-                  "train.eval_episodes=16", "logger=csv", "train.progress=false", "train.report=false")
+    cfg = compose(
+        "experiment=fast",
+        "collector.num_envs=8",
+        "collector.frames_per_batch=128",
+        "algorithm.minibatch_size=64",
+        "train.max_frames=256",
+        "train.eval_every=1",
+        "train.eval_episodes=16",
+        "logger=csv",
+        "train.progress=false",
+        "train.report=false",
+    )
     assert cfg.algorithm.advantage == "mc" and cfg.algorithm.batch_cut == "bootstrap"
     assert cfg.curriculum.enabled is False
     summary = run(cfg, str(tmp_path))
@@ -117,22 +151,48 @@ def test_fast_preset_end_to_end(compose, tmp_path):
 
 
 def test_fast_preset_with_gae_and_with_drop(compose, tmp_path):
-    cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
-                  "algorithm.advantage=gae", "algorithm.minibatch_size=16",
-                  "train.max_frames=64", "train.eval_every=0", "logger=none", "train.progress=false",
-                  "train.report=false")
+    cfg = compose(
+        "experiment=fast",
+        "model=ann",
+        "collector.num_envs=4",
+        "collector.frames_per_batch=64",
+        "algorithm.advantage=gae",
+        "algorithm.minibatch_size=16",
+        "train.max_frames=64",
+        "train.eval_every=0",
+        "logger=none",
+        "train.progress=false",
+        "train.report=false",
+    )
     assert run(cfg, str(tmp_path / "gae"))["frames"] == 64
-    cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
-                  "algorithm.batch_cut=drop", "algorithm.minibatch_size=16", "train.max_frames=64",
-                  "train.eval_every=0", "logger=none", "train.progress=false", "train.report=false")
+    cfg = compose(
+        "experiment=fast",
+        "model=ann",
+        "collector.num_envs=4",
+        "collector.frames_per_batch=64",
+        "algorithm.batch_cut=drop",
+        "algorithm.minibatch_size=16",
+        "train.max_frames=64",
+        "train.eval_every=0",
+        "logger=none",
+        "train.progress=false",
+        "train.report=false",
+    )
     assert run(cfg, str(tmp_path / "drop"))["frames"] == 64
 
 
 @pytest.mark.slow
 def test_ann_fast_preset_learns_the_task(compose, tmp_path):
     """Learning check (minutes): the ANN on the fast preset reaches >= 95% deterministic success."""
-    cfg = compose("experiment=fast", "model=ann", "train.max_frames=196608", "train.eval_every=2",
-                  "logger=none", "train.progress=false", "train.report=false")
+    cfg = compose(
+        "experiment=fast",
+        "model=ann",
+        "train.max_frames=196608",
+        "train.eval_every=2",
+        "logger=none",
+        "train.progress=false",
+        "train.report=false",
+    )
     run(cfg, str(tmp_path))
     rates = [float(line.split(",")[3]) for line in (tmp_path / "eval_history.csv").read_text().splitlines()[1:]]
     assert max(rates) >= 0.95
@@ -142,8 +202,14 @@ def test_ann_fast_preset_learns_the_task(compose, tmp_path):
 def test_snn_fast_preset_learns_the_task_near_the_thrust_bound(compose, tmp_path):
     """Learning check (several minutes): the spiking actor-critic on the fast preset reaches >= 99%
     deterministic success, and its successful flights then average <= 40.5 steps (full-thrust bound ~37.7)."""
-    cfg = compose("experiment=fast", "train.max_frames=294912", "logger=none", "train.progress=false",
-                  "train.report=false", "train.final_eval=false")
+    cfg = compose(
+        "experiment=fast",
+        "train.max_frames=294912",
+        "logger=none",
+        "train.progress=false",
+        "train.report=false",
+        "train.final_eval=false",
+    )
     run(cfg, str(tmp_path))
     rows = [line.split(",") for line in (tmp_path / "eval_history.csv").read_text().splitlines()[1:]]
     best = max(rows, key=lambda r: float(r[3]))
@@ -154,9 +220,18 @@ def test_snn_fast_preset_learns_the_task_near_the_thrust_bound(compose, tmp_path
 def test_fast_preset_is_deterministic_with_fixed_threads(compose, tmp_path):
     outs = []
     for name in ("a", "b"):
-        cfg = compose("experiment=fast", "collector.num_envs=8", "collector.frames_per_batch=128",
-                      "algorithm.minibatch_size=64", "train.max_frames=384", "train.eval_every=0",
-                      "runtime.threads=1", "logger=none", "train.progress=false", "train.report=false")
+        cfg = compose(
+            "experiment=fast",
+            "collector.num_envs=8",
+            "collector.frames_per_batch=128",
+            "algorithm.minibatch_size=64",
+            "train.max_frames=384",
+            "train.eval_every=0",
+            "runtime.threads=1",
+            "logger=none",
+            "train.progress=false",
+            "train.report=false",
+        )
         run(cfg, str(tmp_path / name))
         rows = (tmp_path / name / "episodes.csv").read_text().splitlines()
         outs.append([",".join(r.split(",")[:-1]) for r in rows])
@@ -166,10 +241,21 @@ def test_fast_preset_is_deterministic_with_fixed_threads(compose, tmp_path):
 def test_periodic_evaluation_does_not_change_training(compose, tmp_path):
     outs = []
     for every in (0, 1):
-        cfg = compose("experiment=fast", "model=ann", "collector.num_envs=8", "collector.frames_per_batch=256",
-                      "algorithm.minibatch_size=128", "train.max_frames=768", f"train.eval_every={every}",
-                      "train.eval_episodes=16", "runtime.threads=1", "logger=none", "train.progress=false",
-                      "train.report=false", "train.final_eval=false")
+        cfg = compose(
+            "experiment=fast",
+            "model=ann",
+            "collector.num_envs=8",
+            "collector.frames_per_batch=256",
+            "algorithm.minibatch_size=128",
+            "train.max_frames=768",
+            f"train.eval_every={every}",
+            "train.eval_episodes=16",
+            "runtime.threads=1",
+            "logger=none",
+            "train.progress=false",
+            "train.report=false",
+            "train.final_eval=false",
+        )
         run(cfg, str(tmp_path / str(every)))
         rows = (tmp_path / str(every) / "episodes.csv").read_text().splitlines()
         outs.append([",".join(r.split(",")[:-1]) for r in rows])  # all but wall_time
@@ -178,11 +264,21 @@ def test_periodic_evaluation_does_not_change_training(compose, tmp_path):
 
 
 def test_linear_lr_schedule_decays_over_the_frame_budget(compose, tmp_path):
-    cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
-                  "algorithm.minibatch_size=32", "algorithm.lr_schedule=linear", "train.max_frames=256",
-                  "algorithm.actor_lr=1e-3",
-                  "train.eval_every=0", "logger=csv", "train.progress=false", "train.report=false",
-                  "train.final_eval=false")
+    cfg = compose(
+        "experiment=fast",
+        "model=ann",
+        "collector.num_envs=4",
+        "collector.frames_per_batch=64",
+        "algorithm.minibatch_size=32",
+        "algorithm.lr_schedule=linear",
+        "train.max_frames=256",
+        "algorithm.actor_lr=1e-3",
+        "train.eval_every=0",
+        "logger=csv",
+        "train.progress=false",
+        "train.report=false",
+        "train.final_eval=false",
+    )
     run(cfg, str(tmp_path))
     with open(tmp_path / "metrics.csv", newline="") as f:
         lrs = [float(r["value"]) for r in csv.DictReader(f) if r["key"] == "train/lr_actor"]
@@ -200,10 +296,20 @@ def test_malloc_tuning_is_accepted_or_a_clean_no_op():
 
 @pytest.mark.parametrize("target_kl,epochs", [(0.0, 4), (1e-12, 1)])
 def test_target_kl_stops_the_epochs_early(compose, tmp_path, target_kl, epochs):
-    cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
-                  "algorithm.minibatch_size=32", f"algorithm.target_kl={target_kl}", "train.max_frames=128",
-                  "train.eval_every=0", "logger=csv", "train.progress=false", "train.report=false",
-                  "train.final_eval=false")
+    cfg = compose(
+        "experiment=fast",
+        "model=ann",
+        "collector.num_envs=4",
+        "collector.frames_per_batch=64",
+        "algorithm.minibatch_size=32",
+        f"algorithm.target_kl={target_kl}",
+        "train.max_frames=128",
+        "train.eval_every=0",
+        "logger=csv",
+        "train.progress=false",
+        "train.report=false",
+        "train.final_eval=false",
+    )
     run(cfg, str(tmp_path))
     with open(tmp_path / "metrics.csv", newline="") as f:
         ran = [float(r["value"]) for r in csv.DictReader(f) if r["key"] == "train/epochs"]
@@ -212,26 +318,44 @@ def test_target_kl_stops_the_epochs_early(compose, tmp_path, target_kl, epochs):
 
 @pytest.mark.parametrize("kl_target", [1e9, 1e-12])
 def test_adaptive_lr_follows_the_kl(compose, tmp_path, kl_target):
-    cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64",
-                  "algorithm.minibatch_size=32", "algorithm.lr_schedule=adaptive", "algorithm.actor_lr=1e-3",
-                  f"algorithm.kl_target={kl_target}", "train.max_frames=128", "train.eval_every=0", "logger=csv",
-                  "train.progress=false", "train.report=false", "train.final_eval=false")
+    cfg = compose(
+        "experiment=fast",
+        "model=ann",
+        "collector.num_envs=4",
+        "collector.frames_per_batch=64",
+        "algorithm.minibatch_size=32",
+        "algorithm.lr_schedule=adaptive",
+        "algorithm.actor_lr=1e-3",
+        f"algorithm.kl_target={kl_target}",
+        "train.max_frames=128",
+        "train.eval_every=0",
+        "logger=csv",
+        "train.progress=false",
+        "train.report=false",
+        "train.final_eval=false",
+    )
     run(cfg, str(tmp_path))
     with open(tmp_path / "metrics.csv", newline="") as f:
         lrs = [float(r["value"]) for r in csv.DictReader(f) if r["key"] == "train/lr_actor"]
     if kl_target > 1:  # every KL is below half the target: the lr stays at the set 1e-3
         assert lrs == pytest.approx([1e-3, 1e-3])
     else:  # 8 steps per update; every step after the first moves the policy by more than 2e-12
-        assert lrs[0] <= 1e-3 / 1.5 ** 6 and lrs[1] < lrs[0]
-
+        assert lrs[0] <= 1e-3 / 1.5**6 and lrs[1] < lrs[0]
 
 
 def test_reward_scale_scales_the_critics_targets(compose, tmp_path):
     targets = {}
     for scale in (1.0, 0.01):
-        cfg = compose("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=512",
-                      "algorithm.minibatch_size=256", f"algorithm.reward_scale={scale}", "logger=none",
-                      "train.progress=false")
+        cfg = compose(
+            "experiment=fast",
+            "model=ann",
+            "collector.num_envs=4",
+            "collector.frames_per_batch=512",
+            "algorithm.minibatch_size=256",
+            f"algorithm.reward_scale={scale}",
+            "logger=none",
+            "train.progress=false",
+        )
         trainer = Trainer(cfg, tmp_path / str(scale))
         batch = trainer.make_collector().collect_one()
         raw = batch.get(("next", "reward")).clone()
@@ -244,14 +368,16 @@ def test_reward_scale_scales_the_critics_targets(compose, tmp_path):
     ends = batch.get(("next", "done"))[done_rows].squeeze(-1)
     first_done = ends.int().argmax(-1)
     for row, t_end in zip(done_rows.nonzero().squeeze(-1), first_done):
-        assert torch.allclose(targets[0.01][row, :t_end + 1], 0.01 * targets[1.0][row, :t_end + 1],
-                              rtol=1e-4, atol=1e-5)
+        assert torch.allclose(
+            targets[0.01][row, : t_end + 1], 0.01 * targets[1.0][row, : t_end + 1], rtol=1e-4, atol=1e-5
+        )
 
 
 def test_a_users_own_experiment_yaml_composes_and_validates(tmp_path):
     (tmp_path / "experiment").mkdir()
     (tmp_path / "experiment" / "mine.yaml").write_text(
-        "# @package _global_\nexperiment_name: mine\nseed: 3\nmodel:\n  num_steps: 10\n")
+        "# @package _global_\nexperiment_name: mine\nseed: 3\nmodel:\n  num_steps: 10\n"
+    )
     out = run_cli(["--cfg", "job", f"hydra.searchpath=[file://{tmp_path}]", "experiment=mine"], ROOT)
     assert out.returncode == 0, out.stderr
     assert "experiment_name: mine" in out.stdout and "num_steps: 10" in out.stdout
@@ -260,8 +386,7 @@ def test_a_users_own_experiment_yaml_composes_and_validates(tmp_path):
 def test_speed_switches_live_in_the_runtime_group_only(compose):
     cfg = compose()
     science = {k for section in ("model", "algorithm", "collector", "env", "train") for k in cfg[section]}
-    assert set(cfg.runtime) == {"threads", "tune_malloc", "kernel", "inference", "compile", "lean",
-                                "compile_dynamics"}
+    assert set(cfg.runtime) == {"threads", "tune_malloc", "kernel", "inference", "compile", "lean", "compile_dynamics"}
     assert not science & set(cfg.runtime)
 
 

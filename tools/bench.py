@@ -33,8 +33,9 @@ def model_cfg(name: str):
     return type("ModelCfg", (), {"name": name})()
 
 
-def actions_per_second(name: str, batch: int, seconds: float, compiled: bool = False,
-                       kernel: str = "auto", inference: str | None = None) -> tuple[float, float]:
+def actions_per_second(
+    name: str, batch: int, seconds: float, compiled: bool = False, kernel: str = "auto", inference: str | None = None
+) -> tuple[float, float]:
     """(actions/s, one-time compile seconds) of the deterministic actor at a batch size."""
     torch.manual_seed(0)
     runtime = {"kernel": kernel} if inference is None else {"kernel": kernel, "inference": inference}
@@ -95,8 +96,11 @@ def paper_protocol(episodes: int) -> dict[str, float]:
         with open(f"{d}/{EPISODES_CSV}", newline="") as f:
             rows = list(csv.DictReader(f))
     wall = [float(r["wall_time"]) for r in rows]
-    return {"paper_s_per_episode": (wall[-1] - wall[0]) / (len(wall) - 1), "paper_first_episode_s": wall[0],
-            "paper_steps_per_episode": summary["frames"] / summary["episodes"]}
+    return {
+        "paper_s_per_episode": (wall[-1] - wall[0]) / (len(wall) - 1),
+        "paper_first_episode_s": wall[0],
+        "paper_steps_per_episode": summary["frames"] / summary["episodes"],
+    }
 
 
 def inference_rates(secs: float, compiled: bool) -> dict[str, float]:
@@ -143,8 +147,11 @@ def snn_update_flops_per_frame(T: int = 20, n1: int = 256, n2: int = 64, epochs:
 def roofline(train_frames_per_s: float, seconds: float) -> dict[str, float]:
     peak = matmul_flops_per_s(seconds)
     per_frame = snn_update_flops_per_frame()
-    return {"host_matmul_gflops": peak / 1e9, "snn_update_mflop_per_frame": per_frame / 1e6,
-            "snn_train_roofline_fraction": train_frames_per_s * per_frame / peak}
+    return {
+        "host_matmul_gflops": peak / 1e9,
+        "snn_update_mflop_per_frame": per_frame / 1e6,
+        "snn_train_roofline_fraction": train_frames_per_s * per_frame / peak,
+    }
 
 
 def print_table(out: dict[str, float]) -> None:

@@ -52,7 +52,7 @@ def _null_env(num_envs: int):
 
     def _step(td):
         done = torch.zeros(num_envs, 1, dtype=torch.bool)
-        done[phase[0] % 54::54] = True
+        done[phase[0] % 54 :: 54] = True
         phase[0] += 1
         out = step_out.clone(False)
         out.update({"done": done, "terminated": done, "truncated": torch.zeros_like(done)})
@@ -103,9 +103,12 @@ class NumpyWindowTask(gym.Env):
         p, n = self.p, self.rng.standard_normal(5)
         start = (options or {}).get("state")
         if start is None:
-            start = [max(0.0, p.entry_x - p.start_offset),
-                     np.clip(p.window_center_y + p.start_pos_std * n[0], 0, p.box),
-                     np.clip(p.window_center_z + p.start_pos_std * n[1], 0, p.box), *(p.start_vel_std * n[2:])]
+            start = [
+                max(0.0, p.entry_x - p.start_offset),
+                np.clip(p.window_center_y + p.start_pos_std * n[0], 0, p.box),
+                np.clip(p.window_center_z + p.start_pos_std * n[1], 0, p.box),
+                *(p.start_vel_std * n[2:]),
+            ]
         start = np.asarray(start, dtype=np.float32)
         self.pos, self.vel = start[:3].copy(), start[3:].copy()
         self.target = self.passed = self.steps = 0
@@ -200,9 +203,11 @@ def bench_gym_vs_numpy(seconds: float, round_steps: int = 2000) -> dict:
     out = {}
     for norm in (False, True):
         tag = "_normalized" if norm else ""
-        envs = {f"gym_adapter{tag}": gym.make("UAVWindow-v0", normalize_obs=norm),
-                f"gym_adapter_unwrapped{tag}": gym.make("UAVWindow-v0", normalize_obs=norm).unwrapped,
-                f"numpy_yardstick{tag}": NumpyWindowTask(normalize_obs=norm)}
+        envs = {
+            f"gym_adapter{tag}": gym.make("UAVWindow-v0", normalize_obs=norm),
+            f"gym_adapter_unwrapped{tag}": gym.make("UAVWindow-v0", normalize_obs=norm).unwrapped,
+            f"numpy_yardstick{tag}": NumpyWindowTask(normalize_obs=norm),
+        }
         rates = {k: [] for k in envs}
         for env in envs.values():
             env.reset(seed=0)
@@ -227,8 +232,10 @@ def host() -> str:
     except (OSError, StopIteration):
         pass
     load = " ".join(f"{v:.1f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
-    return (f"{cpu}, {os.cpu_count()} cores, load avg {load}; python {platform.python_version()}, "
-            f"numpy {np.__version__}, torch {torch.__version__}, gymnasium {gym.__version__}")
+    return (
+        f"{cpu}, {os.cpu_count()} cores, load avg {load}; python {platform.python_version()}, "
+        f"numpy {np.__version__}, torch {torch.__version__}, gymnasium {gym.__version__}"
+    )
 
 
 def main() -> None:
@@ -251,8 +258,11 @@ def main() -> None:
         results.update({f"torchrl_num_envs_{n}_floor": bench_torchrl(n, args.seconds, null=True) for n in args.sizes})
     results.update(bench_gym_vs_numpy(args.seconds))
     if args.json:
-        print(json.dumps({"host": host(), **{k: round(v, 2) if k.startswith("ratio") else round(v)
-                                             for k, v in results.items()}}))
+        print(
+            json.dumps(
+                {"host": host(), **{k: round(v, 2) if k.startswith("ratio") else round(v) for k, v in results.items()}}
+            )
+        )
         return
     print(f"host: {host()}")
     print(f"{'configuration':<44}{'transitions/s':>16}")

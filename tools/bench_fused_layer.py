@@ -67,10 +67,14 @@ def main() -> None:
     for fused, name in ((True, "fused"), (False, "layer by layer")):
         ts = sorted(times[fused])
         median[fused] = ts[len(ts) // 2]
-        print(f"{name:14s} median {median[fused] * 1e3:6.1f} ms  min {ts[0] * 1e3:6.1f} ms  "
-              f"(all: {' '.join(f'{t * 1e3:.0f}' for t in times[fused])})")
-    print(f"layer by layer / fused: {median[False] / median[True]:.2f}x (medians), "
-          f"{min(times[False]) / min(times[True]):.2f}x (minima)")
+        print(
+            f"{name:14s} median {median[fused] * 1e3:6.1f} ms  min {ts[0] * 1e3:6.1f} ms  "
+            f"(all: {' '.join(f'{t * 1e3:.0f}' for t in times[fused])})"
+        )
+    print(
+        f"layer by layer / fused: {median[False] / median[True]:.2f}x (medians), "
+        f"{min(times[False]) / min(times[True]):.2f}x (minima)"
+    )
 
 
 if __name__ == "__main__":

@@ -20,17 +20,27 @@ N, MB, EPOCHS = 16384, 4096, 4
 
 def batch() -> TensorDict:
     f = torch.randn
-    return TensorDict({"observation": f(N, 6), "action": f(N, 3), "loc": f(N, 3), "scale": f(N, 3),
-                       "action_log_prob": f(N), "advantage": f(N, 1), "value_target": f(N, 1),
-                       "state_value": f(N, 1), "next": {"reward": f(N, 1), "observation": f(N, 6),
-                                                        "done": torch.zeros(N, 1, dtype=torch.bool)}}, [N])
+    return TensorDict(
+        {
+            "observation": f(N, 6),
+            "action": f(N, 3),
+            "loc": f(N, 3),
+            "scale": f(N, 3),
+            "action_log_prob": f(N),
+            "advantage": f(N, 1),
+            "value_target": f(N, 1),
+            "state_value": f(N, 1),
+            "next": {"reward": f(N, 1), "observation": f(N, 6), "done": torch.zeros(N, 1, dtype=torch.bool)},
+        },
+        [N],
+    )
 
 
 def index_slices(td: TensorDict) -> None:
     for _ in range(EPOCHS):
         order = torch.randperm(N)
         for start in range(0, N, MB):
-            td[order[start:start + MB]]
+            td[order[start : start + MB]]
 
 
 def replay_buffer(td: TensorDict) -> None:

@@ -48,8 +48,15 @@ def flight_profile(actor, params, episodes: int = 200, seed: int = 0, window_siz
             ax = params.action_bound * torch.tanh(td["action"][:, 0])
             fast = (vx >= FAST * params.v_max) & (reached < 0) & active
             reached[fast] = step
-            rows.append({"step": step, "flying": int(active.sum()), "a_x": float(ax[active].mean()),
-                         "v_x": float(vx[active].mean()), "std_x": float(td["scale"][active, 0].mean())})
+            rows.append(
+                {
+                    "step": step,
+                    "flying": int(active.sum()),
+                    "a_x": float(ax[active].mean()),
+                    "v_x": float(vx[active].mean()),
+                    "std_x": float(td["scale"][active, 0].mean()),
+                }
+            )
             td = env.step(td)
             done = td["next", "done"].squeeze(-1) & active
             lengths[done] = td["next", "step_count"].squeeze(-1)[done].float()
@@ -98,10 +105,16 @@ def print_profile(path: str, params, prof: dict, steps: int, every: int) -> None
         print(f"| {r['step']} | {r['flying']} | {r['a_x']:.3f} | {r['v_x']:.2f} | {r['std_x']:.2f} |")
     reach = prof["steps_to_95pct_vmax"]
     flight = prof["mean_steps_success"]
-    print(f"v_x reached {FAST:.0%} of v_max at step {reach:.1f} on average" if reach is not None
-          else f"v_x never reached {FAST:.0%} of v_max")
-    print(f"success {prof['success_rate']:.1%}, successful flights "
-          + (f"{flight:.1f} steps" if flight is not None else "none") + "\n")
+    print(
+        f"v_x reached {FAST:.0%} of v_max at step {reach:.1f} on average"
+        if reach is not None
+        else f"v_x never reached {FAST:.0%} of v_max"
+    )
+    print(
+        f"success {prof['success_rate']:.1%}, successful flights "
+        + (f"{flight:.1f} steps" if flight is not None else "none")
+        + "\n"
+    )
 
 
 if __name__ == "__main__":

@@ -87,8 +87,16 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
     torch.set_num_threads(args.threads)
     vec = DummyVecEnv([lambda: make_env(args.window_size) for _ in range(args.n_envs)])
     vec.seed(seed)
-    model = PPO("MlpPolicy", vec, n_steps=args.n_steps, batch_size=args.batch_size, learning_rate=args.lr,
-                seed=seed, device="cpu", verbose=0)
+    model = PPO(
+        "MlpPolicy",
+        vec,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        learning_rate=args.lr,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
     curve, reached = [], None
     t0, train_seconds = time.perf_counter(), 0.0
     while model.num_timesteps < args.max_steps and time.perf_counter() - t0 < 60 * args.max_minutes:
@@ -96,11 +104,18 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
         model.learn(total_timesteps=args.eval_every, reset_num_timesteps=False)
         train_seconds += time.perf_counter() - t_train
         ev = evaluate(model, args.window_size, args.eval_episodes)
-        point = {"env_steps": int(model.num_timesteps), "wall_seconds": round(time.perf_counter() - t0, 1),
-                 "train_seconds": round(train_seconds, 1), **ev}
+        point = {
+            "env_steps": int(model.num_timesteps),
+            "wall_seconds": round(time.perf_counter() - t0, 1),
+            "train_seconds": round(train_seconds, 1),
+            **ev,
+        }
         curve.append(point)
-        print(f"seed {seed}: {point['env_steps']:>8} env steps  {point['wall_seconds']:>7.1f} s  "
-              f"success {ev['success_rate']:6.1%}  mean steps {ev['mean_steps']:5.1f}  {ev['events']}", flush=True)
+        print(
+            f"seed {seed}: {point['env_steps']:>8} env steps  {point['wall_seconds']:>7.1f} s  "
+            f"success {ev['success_rate']:6.1%}  mean steps {ev['mean_steps']:5.1f}  {ev['events']}",
+            flush=True,
+        )
         if ev["success_rate"] >= args.target:
             reached = point
             break
@@ -111,8 +126,10 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
 def summary_line(result: dict, target: float) -> str:
     r, b = result["reached"], result["best"]
     if r is not None:
-        return (f"seed {result['seed']}: {target:.0%} deterministic success after {r['env_steps']} env steps, "
-                f"{r['wall_seconds']} s wall ({r['train_seconds']} s training)")
+        return (
+            f"seed {result['seed']}: {target:.0%} deterministic success after {r['env_steps']} env steps, "
+            f"{r['wall_seconds']} s wall ({r['train_seconds']} s training)"
+        )
     got = f"{b['success_rate']:.1%} at {b['env_steps']} env steps" if b else "no evaluation"
     return f"seed {result['seed']}: did not reach {target:.0%}; best {got}"
 
@@ -127,8 +144,12 @@ def main(argv=None) -> int:
         print(summary_line(res, args.target))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"args": {k: str(v) if isinstance(v, Path) else v
-                                                 for k, v in vars(args).items()}, "results": results}, indent=1))
+        args.out.write_text(
+            json.dumps(
+                {"args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}, "results": results},
+                indent=1,
+            )
+        )
     return 0 if all(r["reached"] is not None for r in results) else 2
 
 

@@ -31,8 +31,10 @@ def read_history(run: Path) -> list[dict]:
     if not path.is_file():
         raise SystemExit(f"error: {path} not found (a run of experiment=fast with logger=csv writes it)")
     with open(path, newline="") as f:
-        rows = [{"frames": int(r["frames"]), "time": float(r["train_time_s"]), "success": float(r["success_rate"])}
-                for r in csv.DictReader(f)]
+        rows = [
+            {"frames": int(r["frames"]), "time": float(r["train_time_s"]), "success": float(r["success_rate"])}
+            for r in csv.DictReader(f)
+        ]
     if not rows:
         raise SystemExit(f"error: {path} has no evaluations")
     return rows
@@ -64,8 +66,10 @@ def print_table(rows: list[dict]) -> None:
         last = s["last"]
         ev = f"{100 * s['eval']:.1f}%" if "eval" in s else "-"
         steps = f"{s['steps']:.1f} steps" if s.get("steps") else "-"
-        print(f"| {s['run']} | {fmt_hit(s[0.90])} | {fmt_hit(s[0.95])} | {fmt_hit(s[0.99])} | {low} | "
-              f"{100 * last['success']:.1f}% ({last['frames'] / 1000:.0f}k, {last['time']:.0f} s) | {ev} | {steps} |")
+        print(
+            f"| {s['run']} | {fmt_hit(s[0.90])} | {fmt_hit(s[0.95])} | {fmt_hit(s[0.99])} | {low} | "
+            f"{100 * last['success']:.1f}% ({last['frames'] / 1000:.0f}k, {last['time']:.0f} s) | {ev} | {steps} |"
+        )
 
 
 def plot_curves(runs: list[Path], path: Path) -> None:

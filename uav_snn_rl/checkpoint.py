@@ -68,8 +68,9 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     try:
         data = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # truncated or not a torch file
-        raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not a checkpoint "
-                              f"({type(exc).__name__}: {exc})") from None
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} is corrupt or not a checkpoint ({type(exc).__name__}: {exc})"
+        ) from None
     if not isinstance(data, dict) or data.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"checkpoint {str(path)!r} is not a uav-snn-rl checkpoint (format {FORMAT_VERSION})")
     return data
@@ -81,5 +82,6 @@ def load_state_checked(module: torch.nn.Module, state: dict, what: str, path) ->
     except RuntimeError as exc:
         first = str(exc).strip().splitlines()
         detail = " ".join(line.strip() for line in first[:3])
-        raise CheckpointError(f"checkpoint {str(path)!r}: the {what} does not match this config's model "
-                              f"({detail})") from None
+        raise CheckpointError(
+            f"checkpoint {str(path)!r}: the {what} does not match this config's model ({detail})"
+        ) from None

@@ -1,7 +1,7 @@
 """A trained policy outside the trainer: rebuild the actor of a checkpoint, or get a callable in one line.
 
-    policy = uav_snn_rl.load_policy("RUN/checkpoints/final.pt")
-    action = policy(state)      # raw state [x, y, z, vx, vy, vz] (numpy or torch, [6] or [B, 6]) -> env action
+policy = uav_snn_rl.load_policy("RUN/checkpoints/final.pt")
+action = policy(state)      # raw state [x, y, z, vx, vy, vz] (numpy or torch, [6] or [B, 6]) -> env action
 """
 
 from __future__ import annotations
@@ -53,11 +53,11 @@ class Policy:
         action = action[0] if single else action
         return action.numpy() if as_numpy else action
 
-
     def observation(self, state) -> torch.Tensor:
         """The agent's ``[B, 6]`` observation of raw states (``[6]`` or ``[B, 6]``), as the env computes it."""
-        raw = torch.as_tensor(np.asarray(state, dtype=np.float32) if not isinstance(state, torch.Tensor) else state,
-                              dtype=torch.float32)
+        raw = torch.as_tensor(
+            np.asarray(state, dtype=np.float32) if not isinstance(state, torch.Tensor) else state, dtype=torch.float32
+        )
         if raw.ndim not in (1, 2) or raw.shape[-1] != 6:
             raise ValueError(f"state must have shape [6] or [B, 6] (x, y, z, vx, vy, vz), got {tuple(raw.shape)}")
         raw = raw.reshape(-1, 6)

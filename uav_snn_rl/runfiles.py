@@ -11,8 +11,14 @@ EPISODE_COLUMNS = ("episode", "reward", "steps", "windows_passed", "success", "w
 OPTIONAL_EPISODE_COLUMNS = ("wall_time",)  # absent from older runs; the reports do not need it
 REQUIRED_EPISODE_COLUMNS = tuple(c for c in EPISODE_COLUMNS if c not in OPTIONAL_EPISODE_COLUMNS)
 # the type of each numeric column as the reports read it ("event" is text)
-EPISODE_TYPES = {"episode": int, "reward": float, "steps": int, "windows_passed": int, "success": int,
-                 "window_size": float}
+EPISODE_TYPES = {
+    "episode": int,
+    "reward": float,
+    "steps": int,
+    "windows_passed": int,
+    "success": int,
+    "window_size": float,
+}
 
 EPISODES_CSV = "episodes.csv"
 EVAL_JSON = "eval.json"  # the final evaluation (``train.final_eval`` or ``uav-snn-eval``)

@@ -10,12 +10,17 @@ from uav_snn_rl.reporting.aggregate import OUTPUTS, AggregateError, aggregate
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="uav-snn-aggregate",
-                                     description="Aggregate a multi-seed sweep: SWEEP_DIR/{}, {} and {}."
-                                                 .format(*OUTPUTS.values()))
+    parser = argparse.ArgumentParser(
+        prog="uav-snn-aggregate",
+        description="Aggregate a multi-seed sweep: SWEEP_DIR/{}, {} and {}.".format(*OUTPUTS.values()),
+    )
     parser.add_argument("sweep_dir", type=Path, help="a Hydra multirun directory (e.g. multirun/default/DATE)")
-    parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                        help="a progress bar on stderr while reading the runs (default: when stderr is a terminal)")
+    parser.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="a progress bar on stderr while reading the runs (default: when stderr is a terminal)",
+    )
     args = parser.parse_args(argv)
     try:
         out = aggregate(args.sweep_dir, args.progress, notify=lambda line: print(line, file=sys.stderr))

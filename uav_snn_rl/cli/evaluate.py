@@ -1,9 +1,9 @@
 """``uav-snn-eval``: evaluate a checkpoint (or a baseline) and write ``eval.json`` into the run dir.
 
-    uav-snn-eval checkpoint=outputs/paper/.../checkpoints/final.pt episodes=1000
-    uav-snn-eval policy=pd episodes=1000 hydra.run.dir=runs/pd
-    uav-snn-eval checkpoint=PATH deterministic=false        # the stochastic policy
-    uav-snn-eval checkpoint=PATH video=8                    # also flights.gif (and .mp4 with ffmpeg) of 8 flights
+uav-snn-eval checkpoint=outputs/paper/.../checkpoints/final.pt episodes=1000
+uav-snn-eval policy=pd episodes=1000 hydra.run.dir=runs/pd
+uav-snn-eval checkpoint=PATH deterministic=false        # the stochastic policy
+uav-snn-eval checkpoint=PATH video=8                    # also flights.gif (and .mp4 with ffmpeg) of 8 flights
 """
 
 from __future__ import annotations
@@ -45,20 +45,28 @@ def print_table(results: dict) -> None:
     for r in rows:
         lo, hi = r["success_ci95"]
         ss = r["mean_steps_success"]
-        print(f"{r['policy']:<10}{100 * r['success_rate']:>8.1f}%{f'[{100 * lo:.1f}, {100 * hi:.1f}]':>17}"
-              f"{r['mean_reward']:>9.1f}{r['mean_windows_passed']:>9.2f}{r['mean_steps']:>8.1f}"
-              f"{(f'{ss:.1f}' if ss is not None else '-'):>12}")
+        print(
+            f"{r['policy']:<10}{100 * r['success_rate']:>8.1f}%{f'[{100 * lo:.1f}, {100 * hi:.1f}]':>17}"
+            f"{r['mean_reward']:>9.1f}{r['mean_windows_passed']:>9.2f}{r['mean_steps']:>8.1f}"
+            f"{(f'{ss:.1f}' if ss is not None else '-'):>12}"
+        )
     for r in rows:
         print(f"  {r['policy']:<8} events: " + ", ".join(f"{k} {v}" for k, v in r["events"].items()))
-    print(f"  time-optimal flight: {results['time_optimal_steps']} steps at full thrust, "
-          f"{results['time_optimal_steps_paper_mean']} with the paper's doubly squashed mean")
+    print(
+        f"  time-optimal flight: {results['time_optimal_steps']} steps at full thrust, "
+        f"{results['time_optimal_steps_paper_mean']} with the paper's doubly squashed mean"
+    )
     if "spikes" in results:
-        print("\nspikes per decision / firing rate per step / temporal sparsity / silent neurons "
-              f"({results['spikes']['time_base']})")
+        print(
+            "\nspikes per decision / firing rate per step / temporal sparsity / silent neurons "
+            f"({results['spikes']['time_base']})"
+        )
         for name, s in results["spikes"].items():
             if isinstance(s, dict):
-                print(f"  {name}: {s['spikes_per_decision']:.1f} / {s['firing_rate_per_step']:.3f} / "
-                      f"{s['temporal_sparsity']:.2f} / {s['silent_fraction']:.2f}")
+                print(
+                    f"  {name}: {s['spikes_per_decision']:.1f} / {s['firing_rate_per_step']:.3f} / "
+                    f"{s['temporal_sparsity']:.2f} / {s['silent_fraction']:.2f}"
+                )
     if "energy" in results:
         e = results["energy"]
         snn = f"SNN {e['snn_pj_per_decision']:.0f} pJ vs " if "snn_pj_per_decision" in e else ""
@@ -74,10 +82,18 @@ def run_eval(cfg, run_dir: str) -> dict:
     apply_runtime(cfg.threads)  # and the allocator tuning: the batched evaluation's large activations
     bar = _EvalBar(cfg.episodes) if cfg.progress else None
     try:
-        results = evaluate_run(run_dir, policy=cfg.policy, checkpoint=cfg.checkpoint, episodes=cfg.episodes,
-                               window_size=cfg.window_size, deterministic=cfg.deterministic,
-                               baselines=cfg.baselines, seed=cfg.seed, trajectories=max(cfg.trajectories, cfg.video),
-                               progress=bar)
+        results = evaluate_run(
+            run_dir,
+            policy=cfg.policy,
+            checkpoint=cfg.checkpoint,
+            episodes=cfg.episodes,
+            window_size=cfg.window_size,
+            deterministic=cfg.deterministic,
+            baselines=cfg.baselines,
+            seed=cfg.seed,
+            trajectories=max(cfg.trajectories, cfg.video),
+            progress=bar,
+        )
     finally:
         if bar is not None:
             bar.close()
@@ -95,8 +111,9 @@ def write_video(results: dict, run_dir: str, flights: int) -> None:
     from uav_snn_rl.policy import load_actor
 
     params = load_actor(results["checkpoint"])[1] if results.get("checkpoint") else task_params({})
-    paths = write_flights_animation(results["trajectories"][:flights], params, results["window_size"],
-                                    Path(run_dir) / FLIGHTS_GIF)
+    paths = write_flights_animation(
+        results["trajectories"][:flights], params, results["window_size"], Path(run_dir) / FLIGHTS_GIF
+    )
     for path in paths:
         print(f"wrote {path}")
     if not any(str(p).endswith(".mp4") for p in paths):

@@ -128,11 +128,12 @@ def print_summary(s: dict, run_dir: str) -> None:
         print(f"  mean episode length : {s['mean_steps']:.2f} steps")
     print(f"  wall time           : {s['wall_time_s']:.1f} s")
     for b in s.get("blocks", []):
-        print(f"  episodes {b['first']:>4}-{b['last']:<4} (n={b['n']:>4}): success {b['success_pct']:5.1f}%  "
-              f"reward {b['mean_reward']:7.2f}  windows {b['mean_windows']:.2f}  steps {b['mean_steps']:.2f}")
+        print(
+            f"  episodes {b['first']:>4}-{b['last']:<4} (n={b['n']:>4}): success {b['success_pct']:5.1f}%  "
+            f"reward {b['mean_reward']:7.2f}  windows {b['mean_windows']:.2f}  steps {b['mean_steps']:.2f}"
+        )
     if "eval_success_rate" in s:
-        print(f"  final policy        : {100 * s['eval_success_rate']:.1f}% deterministic success "
-              f"(eval.json)")
+        print(f"  final policy        : {100 * s['eval_success_rate']:.1f}% deterministic success (eval.json)")
     print(f"  checkpoint          : {run_dir}/checkpoints/final.pt")
     if s.get("report"):
         print(f"  report              : {s['report']}")

@@ -85,8 +85,12 @@ class TaskParams:
         object.__setattr__(self, "max_steps", int(self.max_steps))
         last = self.entry_x + (NUM_WINDOWS - 1) * self.corridor_length
         _require(self.corridor_length > 0, "corridor_length", self.corridor_length, "> 0")
-        _require(0 < self.entry_x and last < self.box, "entry_x", self.entry_x,
-                 f"such that all window planes lie inside (0, {self.box})")
+        _require(
+            0 < self.entry_x and last < self.box,
+            "entry_x",
+            self.entry_x,
+            f"such that all window planes lie inside (0, {self.box})",
+        )
         _require(self.start_pos_std >= 0, "start_pos_std", self.start_pos_std, ">= 0")
         _require(self.start_vel_std >= 0, "start_vel_std", self.start_vel_std, ">= 0")
 
@@ -104,9 +108,7 @@ class TaskParams:
         w = torch.as_tensor(window, dtype=torch.float64)
         bad = ~torch.isfinite(w) | (w <= 0) | (w > self.box)
         if bool(bad.any()):
-            raise ValueError(
-                f"window size must lie in (0, {self.box}] (the box), got {w[bad].flatten()[0].item()!r}"
-            )
+            raise ValueError(f"window size must lie in (0, {self.box}] (the box), got {w[bad].flatten()[0].item()!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -408,8 +410,11 @@ def _inside(xp, k, y, z, window):
 
 def _integrate(xp, k, state: TaskState, action):
     """Step 1 of the spec (clip the action, integrate) and step 3's test and clip back into the box."""
-    vel = xp.vmap(lambda v, a: xp.clip(v + xp.clip(a, -k.action_bound, k.action_bound) * k.dt, -k.v_max, k.v_max),
-                  state.vel, action)
+    vel = xp.vmap(
+        lambda v, a: xp.clip(v + xp.clip(a, -k.action_bound, k.action_bound) * k.dt, -k.v_max, k.v_max),
+        state.vel,
+        action,
+    )
     pos = xp.vmap(lambda q, v: q + v * k.dt, state.pos, vel)
     oob = xp.any_outside(pos, 0.0, k.box)
     pos = xp.vmap(lambda q: xp.clip(q, 0.0, k.box), pos)
@@ -419,8 +424,9 @@ def _integrate(xp, k, state: TaskState, action):
 def _shaping(xp, k, x_prev, x, misalign, lateral_speed, in_opening, target):
     """Step 7 of the spec: progress, alignment, stability and corridor terms (summed in that order by the caller)."""
     plane_after = _plane(xp, k, target)
-    progress = xp.clip(k.progress_coeff * (abs(plane_after - x_prev) - abs(plane_after - x)),
-                       -k.progress_clip, k.progress_clip)
+    progress = xp.clip(
+        k.progress_coeff * (abs(plane_after - x_prev) - abs(plane_after - x)), -k.progress_clip, k.progress_clip
+    )
     align = xp.clip(k.align_max - k.align_coeff * misalign, -k.align_max, k.align_max)
     stability = k.stability_coeff * lateral_speed
     in_corridor = (abs(x - plane_after) <= k.corridor_reach) & in_opening
@@ -493,8 +499,7 @@ def ending_event(event, truncated):
 def normalized_observation(state: TaskState, params: TaskParams):
     """The spec's task-relative 6-D observation ([B, 6]; or 6 ``np.float32``), clipped to [-5, 5], non-finite -> 0."""
     xp = array_namespace(state.steps)
-    return observation_from_raw(xp.concat(state.pos, state.vel), _plane(xp, xp.constants(params), state.target),
-                                params)
+    return observation_from_raw(xp.concat(state.pos, state.vel), _plane(xp, xp.constants(params), state.target), params)
 
 
 def observation_from_raw(raw, plane, params: TaskParams):

@@ -32,11 +32,16 @@ class UAVWindowGymEnv(gym.Env):
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, window_size: float = D.FINAL_WINDOW_SIZE, normalize_obs: bool = False,
-                 render_mode: str | None = None, render_size: tuple[int, int] = (480, 360), **overrides):
+    def __init__(
+        self,
+        window_size: float = D.FINAL_WINDOW_SIZE,
+        normalize_obs: bool = False,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (480, 360),
+        **overrides,
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                             f"got {render_mode!r}")
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
         self.render_size = _check_size(render_size)
         self.params = dataclasses.replace(D.TaskParams(), **overrides) if overrides else D.TaskParams()

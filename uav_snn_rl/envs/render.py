@@ -25,8 +25,12 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from uav_snn_rl.envs.dynamics import ENDING_EVENTS, TaskParams
 
-EVENT_COLORS = {"success": "tab:green", "missed_window": "tab:red", "out_of_bounds": "tab:purple",
-                "timeout": "tab:orange"}
+EVENT_COLORS = {
+    "success": "tab:green",
+    "missed_window": "tab:red",
+    "out_of_bounds": "tab:purple",
+    "timeout": "tab:orange",
+}
 _DPI = 100
 
 
@@ -46,8 +50,11 @@ def _wall_pieces(params: TaskParams, x: float, w: float, h: float) -> list[np.nd
     y0, y1 = max(0.0, cy - w / 2), min(b, cy + w / 2)
     z0, z1 = max(0.0, cz - h / 2), min(b, cz + h / 2)
     rects = [(0.0, b, 0.0, z0), (0.0, b, z1, b), (0.0, y0, z0, z1), (y1, b, z0, z1)]
-    return [np.array([[x, ya, za], [x, yb, za], [x, yb, zb], [x, ya, zb]])
-            for ya, yb, za, zb in rects if yb - ya > 1e-9 and zb - za > 1e-9]
+    return [
+        np.array([[x, ya, za], [x, yb, za], [x, yb, zb], [x, ya, zb]])
+        for ya, yb, za, zb in rects
+        if yb - ya > 1e-9 and zb - za > 1e-9
+    ]
 
 
 def draw_scene(ax, params: TaskParams, window_size) -> None:
@@ -72,8 +79,17 @@ def draw_scene(ax, params: TaskParams, window_size) -> None:
     for x in params.planes:
         ax.plot(np.full(5, x), ys, zs, color="tab:blue", lw=1.4)
     ticks = (0.0, b / 2, b)  # few tick labels: text is most of a 3-D frame's drawing time
-    ax.set(xlim=(0, b), ylim=(0, b), zlim=(0, b), xlabel="x", ylabel="y", zlabel="z",
-           xticks=ticks, yticks=ticks, zticks=ticks)
+    ax.set(
+        xlim=(0, b),
+        ylim=(0, b),
+        zlim=(0, b),
+        xlabel="x",
+        ylabel="y",
+        zlabel="z",
+        xticks=ticks,
+        yticks=ticks,
+        zticks=ticks,
+    )
     ax.set_box_aspect((1, 1, 1), zoom=0.92)
     ax.view_init(elev=16, azim=-58)
     ax.tick_params(labelsize=6, pad=0)
@@ -152,8 +168,10 @@ def render_frame(params: TaskParams, window_size, path_xyz, size: tuple[int, int
 
 
 def ffmpeg_missing_message() -> str:
-    return ("MP4 skipped: ffmpeg is not on PATH (install it, e.g. `apt-get install ffmpeg`, `conda install ffmpeg` "
-            "or `brew install ffmpeg`); the GIF was written")
+    return (
+        "MP4 skipped: ffmpeg is not on PATH (install it, e.g. `apt-get install ffmpeg`, `conda install ffmpeg` "
+        "or `brew install ffmpeg`); the GIF was written"
+    )
 
 
 def _ffmpeg_available() -> bool:
@@ -188,10 +206,29 @@ class _Mp4Pipe:
     """Frames (``[H, W, 3]`` uint8) piped to ffmpeg as raw video: the frames the GIF writer drew, no second draw."""
 
     def __init__(self, path: Path, size: tuple[int, int], fps: float):
-        cmd = [shutil.which(matplotlib.rcParams["animation.ffmpeg_path"]), "-y", "-loglevel", "error",
-               "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{size[0]}x{size[1]}", "-r", f"{fps}", "-i", "-",
-               "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-vcodec", matplotlib.rcParams["animation.codec"],
-               "-pix_fmt", "yuv420p", str(path)]
+        cmd = [
+            shutil.which(matplotlib.rcParams["animation.ffmpeg_path"]),
+            "-y",
+            "-loglevel",
+            "error",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+            f"{size[0]}x{size[1]}",
+            "-r",
+            f"{fps}",
+            "-i",
+            "-",
+            "-vf",
+            "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+            "-vcodec",
+            matplotlib.rcParams["animation.codec"],
+            "-pix_fmt",
+            "yuv420p",
+            str(path),
+        ]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
 
     def write(self, frame: np.ndarray) -> None:
@@ -203,8 +240,9 @@ class _Mp4Pipe:
             raise RuntimeError(f"ffmpeg failed ({self.proc.returncode}): {err.decode(errors='replace').strip()}")
 
 
-def write_flights_animation(trajectories, params: TaskParams, window_size, path, fps: int = 10,
-                            size: tuple[int, int] = (480, 400)) -> list[Path]:
+def write_flights_animation(
+    trajectories, params: TaskParams, window_size, path, fps: int = 10, size: tuple[int, int] = (480, 400)
+) -> list[Path]:
     """An animated GIF of the flights growing step by step (and an MP4 beside it when ffmpeg is on PATH).
 
     ``trajectories``: ``[{"xyz": [[x, y, z], ...], "success": bool, "event": str}, ...]`` (as
@@ -244,6 +282,9 @@ def write_flights_animation(trajectories, params: TaskParams, window_size, path,
 def _legend(ax, flights: list[dict]) -> None:
     counts = Counter(f["event"] for f in flights)
     events = (*ENDING_EVENTS, *sorted(set(counts) - set(ENDING_EVENTS)))
-    handles = [matplotlib.lines.Line2D([], [], color=EVENT_COLORS.get(e, "0.3"), label=f"{e} ({counts[e]})")
-               for e in events if counts[e]]
+    handles = [
+        matplotlib.lines.Line2D([], [], color=EVENT_COLORS.get(e, "0.3"), label=f"{e} ({counts[e]})")
+        for e in events
+        if counts[e]
+    ]
     ax.legend(handles=handles, loc="upper left", fontsize=7, frameon=False)

@@ -153,7 +153,8 @@ class UAVWindowEnv(EnvBase):
             mask = torch.ones(self.batch_size, dtype=torch.bool, device=self.device)
         # only the masked rows start a new episode
         self._state, self._episode_reward, outputs = self._reset_transition(
-            self._state, self._episode_reward, mask, self._next_window, noise, self.params)
+            self._state, self._episode_reward, mask, self._next_window, noise, self.params
+        )
         return TensorDict(outputs, batch_size=self.batch_size, device=self.device)
 
     def _reset_outputs(self) -> dict:
@@ -167,8 +168,7 @@ class UAVWindowEnv(EnvBase):
         return self._reset_outputs()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return TensorDict(self.step_outputs(tensordict.get("action")), batch_size=self.batch_size,
-                          device=self.device)
+        return TensorDict(self.step_outputs(tensordict.get("action")), batch_size=self.batch_size, device=self.device)
 
     def step_outputs(self, action: torch.Tensor, transition_fn=None) -> dict:
         """One step from an env-scale action; returns the step outputs as plain tensors (what ``_step`` puts
@@ -177,12 +177,14 @@ class UAVWindowEnv(EnvBase):
         if self.validate_actions:
             D.check_action(action, self.num_envs)
         self._state, self._episode_reward, outputs = (transition_fn or self._transition)(
-            self._state, self._episode_reward, action, self.params)
+            self._state, self._episode_reward, action, self.params
+        )
         return outputs
 
 
-def observation_outputs(state: D.TaskState, episode_reward: torch.Tensor, event: torch.Tensor,
-                        success: torch.Tensor, params: D.TaskParams) -> dict:
+def observation_outputs(
+    state: D.TaskState, episode_reward: torch.Tensor, event: torch.Tensor, success: torch.Tensor, params: D.TaskParams
+) -> dict:
     """The env's observation entries (``[B, k]`` each) for a state."""
     return {
         "state": torch.cat([state.pos, state.vel], dim=-1),
@@ -200,12 +202,22 @@ def reset_outputs(state: D.TaskState, episode_reward: torch.Tensor, params: D.Ta
     """What a reset reports for a state: its observation entries, no event, not done."""
     zeros = torch.zeros(state.steps.shape, dtype=torch.int64, device=state.steps.device)
     done = torch.zeros((*state.steps.shape, 1), dtype=torch.bool, device=state.steps.device)
-    return {**observation_outputs(state, episode_reward, zeros, zeros.bool(), params),
-            "done": done, "terminated": done.clone(), "truncated": done.clone()}
+    return {
+        **observation_outputs(state, episode_reward, zeros, zeros.bool(), params),
+        "done": done,
+        "terminated": done.clone(),
+        "truncated": done.clone(),
+    }
 
 
-def reset_transition(state: D.TaskState, episode_reward: torch.Tensor, mask: torch.Tensor, window: torch.Tensor,
-                     noise: torch.Tensor, params: D.TaskParams) -> tuple[D.TaskState, torch.Tensor, dict]:
+def reset_transition(
+    state: D.TaskState,
+    episode_reward: torch.Tensor,
+    mask: torch.Tensor,
+    window: torch.Tensor,
+    noise: torch.Tensor,
+    params: D.TaskParams,
+) -> tuple[D.TaskState, torch.Tensor, dict]:
     """New episodes (from ``noise``, as :func:`dynamics.reset_state`) in the rows where ``mask`` is set;
     returns ``(new state, new episode reward, reset outputs)``, the other rows' entries unchanged."""
     fresh = D.start_state(window, noise, params)
@@ -215,8 +227,9 @@ def reset_transition(state: D.TaskState, episode_reward: torch.Tensor, mask: tor
     return merged, episode_reward, reset_outputs(merged, episode_reward, params)
 
 
-def transition(state: D.TaskState, episode_reward: torch.Tensor, action: torch.Tensor,
-               params: D.TaskParams) -> tuple[D.TaskState, torch.Tensor, dict]:
+def transition(
+    state: D.TaskState, episode_reward: torch.Tensor, action: torch.Tensor, params: D.TaskParams
+) -> tuple[D.TaskState, torch.Tensor, dict]:
     """The env's whole step as one pure function: ``(new state, new episode reward, step outputs)``."""
     out = D.step(state, action, params)
     episode_reward = episode_reward + out.reward
@@ -224,10 +237,12 @@ def transition(state: D.TaskState, episode_reward: torch.Tensor, action: torch.T
     event = torch.where(done, D.ending_event(out.event, out.truncated), out.event)
     success = event == D.EVENT_SUCCESS
     outputs = observation_outputs(out.state, episode_reward, event, success, params)
-    outputs.update({
-        "reward": out.reward.unsqueeze(-1),
-        "done": done.unsqueeze(-1),
-        "terminated": out.terminated.unsqueeze(-1),
-        "truncated": out.truncated.unsqueeze(-1),
-    })
+    outputs.update(
+        {
+            "reward": out.reward.unsqueeze(-1),
+            "done": done.unsqueeze(-1),
+            "terminated": out.terminated.unsqueeze(-1),
+            "truncated": out.truncated.unsqueeze(-1),
+        }
+    )
     return out.state, episode_reward, outputs

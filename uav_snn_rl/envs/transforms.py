@@ -18,8 +18,13 @@ class TaskObservationNorm(Transform):
     ``compile=True`` runs the formula as one ``torch.compile``d kernel (for large batches; a one-time compile).
     """
 
-    def __init__(self, params: D.TaskParams | None = None, in_keys=("state", "target_x"), out_key="observation",
-                 compile: bool = False):
+    def __init__(
+        self,
+        params: D.TaskParams | None = None,
+        in_keys=("state", "target_x"),
+        out_key="observation",
+        compile: bool = False,
+    ):
         super().__init__(in_keys=list(in_keys), out_keys=[out_key])
         self.params = params or D.TaskParams()
         self._normalize = torch.compile(D.observation_from_raw, dynamic=False) if compile else D.observation_from_raw
@@ -57,8 +62,12 @@ class TanhActionScaling(Transform):
     def __init__(self, bound: float = D.TaskParams.action_bound, in_keys_inv=("action",)):
         if not bound > 0:
             raise ValueError(f"bound must be > 0, got {bound!r}")
-        super().__init__(in_keys=list(in_keys_inv), out_keys=list(in_keys_inv),
-                         in_keys_inv=list(in_keys_inv), out_keys_inv=list(in_keys_inv))
+        super().__init__(
+            in_keys=list(in_keys_inv),
+            out_keys=list(in_keys_inv),
+            in_keys_inv=list(in_keys_inv),
+            out_keys_inv=list(in_keys_inv),
+        )
         self.bound = float(bound)
 
     def squash(self, action: torch.Tensor) -> torch.Tensor:

@@ -26,9 +26,17 @@ KEPT_TRAJECTORIES = 20  # evaluated flights whose xyz paths are kept (the report
 _OUTCOMES = {"reward": "episode_reward", "steps": "step_count", "windows": "passed_windows", "success": "success"}
 
 
-def evaluate(policy: str, params: TaskParams, episodes: int = EVAL_EPISODES, window_size: float = FINAL_WINDOW_SIZE,
-             seed: int = 0, actor=None, deterministic: bool = True, trajectories: int = KEPT_TRAJECTORIES,
-             progress: Callable[[int, int, int], None] | None = None) -> dict:
+def evaluate(
+    policy: str,
+    params: TaskParams,
+    episodes: int = EVAL_EPISODES,
+    window_size: float = FINAL_WINDOW_SIZE,
+    seed: int = 0,
+    actor=None,
+    deterministic: bool = True,
+    trajectories: int = KEPT_TRAJECTORIES,
+    progress: Callable[[int, int, int], None] | None = None,
+) -> dict:
     """Run ``episodes`` episodes of ``policy`` ("learned" needs ``actor``) and return the metrics dict.
 
     ``progress(step, episodes ended, successes so far)`` is called after every env step, if given.
@@ -44,8 +52,10 @@ def evaluate(policy: str, params: TaskParams, episodes: int = EVAL_EPISODES, win
     outcome, paths = _fly(env, act, params, episodes, min(trajectories, episodes), recorder, progress)
     out = _metrics(policy, deterministic, params, episodes, window_size, seed, outcome)
     succ = outcome["success"].bool()
-    out["trajectories"] = [{"xyz": p, "success": bool(succ[i]), "event": EVENT_NAMES[int(outcome["event"][i])]}
-                           for i, p in enumerate(paths)]
+    out["trajectories"] = [
+        {"xyz": p, "success": bool(succ[i]), "event": EVENT_NAMES[int(outcome["event"][i])]}
+        for i, p in enumerate(paths)
+    ]
     if body is not None:
         out.update(_spike_metrics(body, recorder, out["mean_steps"]))
     return out

@@ -11,9 +11,18 @@ from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES, KEPT_TRAJECTORIES, POL
 from uav_snn_rl.runfiles import EVAL_JSON
 
 
-def evaluate_run(run_dir: str | Path, policy: str = "learned", checkpoint: str | None = None,
-                 episodes: int = EVAL_EPISODES, window_size: float | None = None, deterministic: bool = True,
-                 baselines: bool = True, seed: int = 0, trajectories: int = KEPT_TRAJECTORIES, progress=None) -> dict:
+def evaluate_run(
+    run_dir: str | Path,
+    policy: str = "learned",
+    checkpoint: str | None = None,
+    episodes: int = EVAL_EPISODES,
+    window_size: float | None = None,
+    deterministic: bool = True,
+    baselines: bool = True,
+    seed: int = 0,
+    trajectories: int = KEPT_TRAJECTORIES,
+    progress=None,
+) -> dict:
     """Evaluate ``policy`` (``learned`` needs ``checkpoint``) on ``episodes`` episodes at once; with
     ``baselines`` the PD and random controllers fly the same episodes beside it. Writes ``run_dir/eval.json``.
     ``window_size`` None: the checkpoint's own ``env.window_size`` (the task it was trained for), else the

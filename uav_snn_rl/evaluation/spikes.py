@@ -34,8 +34,13 @@ def energy_per_decision(spikes_per_layer: list[float] | None, in_features: int, 
         first_macs = sizes[0] * sizes[1]
         fanouts = sizes[2:]
         synops = sum(s * f for s, f in zip(spikes_per_layer, fanouts))
-        out.update({"snn_first_layer_macs": first_macs, "snn_synops": synops,
-                    "snn_pj_per_decision": E_MAC_PJ * first_macs + E_AC_PJ * synops})
+        out.update(
+            {
+                "snn_first_layer_macs": first_macs,
+                "snn_synops": synops,
+                "snn_pj_per_decision": E_MAC_PJ * first_macs + E_AC_PJ * synops,
+            }
+        )
         out["ann_over_snn"] = out["ann_pj_per_decision"] / out["snn_pj_per_decision"]
     return out
 

@@ -108,13 +108,18 @@ def _layers(body) -> list[tuple[np.ndarray, np.ndarray]]:
 def readout_metadata(head, form: str) -> dict:
     body, a = head.body, head.action_dim
     mean = f"mean = {head.action_bound:g}*tanh(m[:{a}])" if head.squash_mean else f"mean = m[:{a}]"
-    where = ("the graph output after step T" if form == "exact"
-             else "the membrane of node 'lif_out' after step T (the graph output is its spikes, unused)")
+    where = (
+        "the graph output after step T"
+        if form == "exact"
+        else "the membrane of node 'lif_out' after step T (the graph output is its spikes, unused)"
+    )
     return {
         "producer": "uav_snn_rl.export.nir_export",
         "form": form,
-        "readout": (f"run T={body.num_steps} steps with the same input; {where} is m; {mean}; "
-                    f"std = clamp(softplus(m[{a}:]) + {head.min_std:g}, {head.min_std:g}, {head.max_std:g})"),
+        "readout": (
+            f"run T={body.num_steps} steps with the same input; {where} is m; {mean}; "
+            f"std = clamp(softplus(m[{a}:]) + {head.min_std:g}, {head.min_std:g}, {head.max_std:g})"
+        ),
         "num_steps": int(body.num_steps),
         "action_dim": int(a),
         "action_bound": float(head.action_bound),
@@ -129,8 +134,10 @@ def readout_metadata(head, form: str) -> dict:
         # "none": the output layer is a leaky integrator (it never fires; written with v_threshold=NEVER_FIRES in
         # form=lif, as an LI node without Threshold in form=exact)
         "head_reset": _head_reset(body),
-        "neuron_model": ("snntorch.Leaky per step: reset_t = H(v_{t-1} - thr); v_t = beta*v_{t-1} + I_t - thr*reset_t;"
-                         " s_t = H(v_t - thr); membranes start at 0"),
+        "neuron_model": (
+            "snntorch.Leaky per step: reset_t = H(v_{t-1} - thr); v_t = beta*v_{t-1} + I_t - thr*reset_t;"
+            " s_t = H(v_t - thr); membranes start at 0"
+        ),
     }
 
 
@@ -162,8 +169,7 @@ def _lif_graph(body, layers) -> nir.NIRGraph:
     from snntorch.export_nir import export_to_nir
 
     with warnings_quiet():
-        raw = export_to_nir(_snntorch_sequential(body, layers), torch.zeros(1, layers[0][0].shape[1]),
-                            ignore_dims=[0])
+        raw = export_to_nir(_snntorch_sequential(body, layers), torch.zeros(1, layers[0][0].shape[1]), ignore_dims=[0])
     names = [f"fc{i + 1}" if k % 2 == 0 else f"lif{i + 1}" for i in range(len(layers)) for k in range(2)]
     names[-2:] = ["fc_out", "lif_out"]
     if sorted(raw.nodes) != sorted(["input", "output", *map(str, range(len(names)))]):
@@ -192,8 +198,10 @@ def _snntorch_sequential(body, layers) -> torch.nn.Sequential:
         # a leaky-integrator read-out as a LIF that never fires: the largest float32 threshold (inf would make
         # snnTorch's reset term 0 * inf = NaN)
         thr = NEVER_FIRES if last and _leaky_readout(body) else body.threshold
-        mods += [lin, snn.Leaky(beta=torch.full((n,), body.beta), threshold=torch.full((n,), thr),
-                                init_hidden=True, output=last)]
+        mods += [
+            lin,
+            snn.Leaky(beta=torch.full((n,), body.beta), threshold=torch.full((n,), thr), init_hidden=True, output=last),
+        ]
     return torch.nn.Sequential(*mods)
 
 

@@ -3,5 +3,16 @@
 from uav_snn_rl.models.factory import Agent, make_actor, make_agent, make_body, make_critic, network_body, policy_head
 from uav_snn_rl.models.spiking import AnnBody, GaussianPolicyHead, SpikingBody, ValueHead
 
-__all__ = ["Agent", "AnnBody", "GaussianPolicyHead", "SpikingBody", "ValueHead", "make_actor", "make_agent",
-           "make_body", "make_critic", "network_body", "policy_head"]
+__all__ = [
+    "Agent",
+    "AnnBody",
+    "GaussianPolicyHead",
+    "SpikingBody",
+    "ValueHead",
+    "make_actor",
+    "make_agent",
+    "make_body",
+    "make_critic",
+    "network_body",
+    "policy_head",
+]

@@ -25,29 +25,50 @@ SPIKES_KEY = "actor_spikes"  # per-layer spike counts of each decision, [..., L]
 TRAINS_KEY = "spike_trains"  # with_spike_trains: the hidden layers' trains, ("spike_trains", "layerL") [..., T, N]
 
 
-def make_body(cfg: Any, head_sizes, in_features: int = 6, kernel: str = KERNELS[0],
-              inference: str = INFERENCE_MODES[0]):
+def make_body(
+    cfg: Any, head_sizes, in_features: int = 6, kernel: str = KERNELS[0], inference: str = INFERENCE_MODES[0]
+):
     """A spiking (``name: snn``) or ANN body of the paper's shape; ``cfg``: see :func:`model_config` (None: the
     defaults). ``kernel`` and ``inference`` are the runtime group's: how an SNN computes, not what."""
     m = model_config(cfg)
-    common = dict(in_features=in_features, hidden=tuple(m.hidden), head_sizes=head_sizes, init_std=m.init_std,
-                  init_bias=m.init_bias)
+    common = dict(
+        in_features=in_features,
+        hidden=tuple(m.hidden),
+        head_sizes=head_sizes,
+        init_std=m.init_std,
+        init_bias=m.init_bias,
+    )
     if m.name == "ann":
         return AnnBody(**common)
-    return SpikingBody(**common, num_steps=m.num_steps, beta=m.beta, threshold=m.threshold,
-                       surrogate_slope=m.surrogate_slope, backend=m.backend, kernel=kernel, inference=inference,
-                       head_reset=m.head_reset)
+    return SpikingBody(
+        **common,
+        num_steps=m.num_steps,
+        beta=m.beta,
+        threshold=m.threshold,
+        surrogate_slope=m.surrogate_slope,
+        backend=m.backend,
+        kernel=kernel,
+        inference=inference,
+        head_reset=m.head_reset,
+    )
 
 
-def make_actor(cfg: Any = None, action_dim: int = 3, action_bound: float = TaskParams.action_bound,
-               in_features: int = 6, obs_key: str = "observation", **runtime) -> ProbabilisticActor:
+def make_actor(
+    cfg: Any = None,
+    action_dim: int = 3,
+    action_bound: float = TaskParams.action_bound,
+    in_features: int = 6,
+    obs_key: str = "observation",
+    **runtime,
+) -> ProbabilisticActor:
     """Gaussian policy over the raw action u ~ Normal(loc, scale); the sampled u's log-prob is stored as
     ``"action_log_prob"``. A spiking actor also writes its per-layer spike counts to ``"actor_spikes"``.
     ``**runtime``: ``kernel``, ``inference`` (see :func:`make_body`)."""
     m = model_config(cfg)
     body = make_body(m, (action_dim, action_dim), in_features, **runtime)
-    head = GaussianPolicyHead(body, action_dim, action_bound, squash_mean=m.squash_mean, min_std=m.min_std,
-                              max_std=m.max_std)
+    head = GaussianPolicyHead(
+        body, action_dim, action_bound, squash_mean=m.squash_mean, min_std=m.min_std, max_std=m.max_std
+    )
     spiking = isinstance(body, SpikingBody)
     out_keys = ["loc", "scale", SPIKES_KEY] if spiking else ["loc", "scale"]
     module = TensorDictModule(_DropSpikes(head) if not spiking else head, in_keys=[obs_key], out_keys=out_keys)
@@ -61,8 +82,9 @@ def with_spike_trains(actor: ProbabilisticActor) -> ProbabilisticActor:
     if not isinstance(head.body, SpikingBody):
         raise ValueError("with_spike_trains needs a spiking actor")
     layers = [(TRAINS_KEY, f"layer{i + 1}") for i in range(len(head.body.hidden))]
-    module = TensorDictModule(_WithTrains(head), in_keys=list(actor.in_keys),
-                              out_keys=["loc", "scale", SPIKES_KEY, *layers])
+    module = TensorDictModule(
+        _WithTrains(head), in_keys=list(actor.in_keys), out_keys=["loc", "scale", SPIKES_KEY, *layers]
+    )
     return _probabilistic(module, head.action_dim)
 
 
@@ -94,8 +116,9 @@ class Agent:
     critic_body: nn.Module
 
 
-def make_agent(cfg: Any = None, action_bound: float = TaskParams.action_bound, action_dim: int = 3,
-               in_features: int = 6, **runtime) -> Agent:
+def make_agent(
+    cfg: Any = None, action_bound: float = TaskParams.action_bound, action_dim: int = 3, in_features: int = 6, **runtime
+) -> Agent:
     """The actor and the critic of ``cfg`` (a model config; None: the paper's defaults); ``**runtime``:
     ``kernel``, ``inference`` (see :func:`make_body`)."""
     actor = make_actor(cfg, action_dim, action_bound, in_features, **runtime)

@@ -41,8 +41,9 @@ def compilable_spike_fn(slope: float = 25.0):
     return spike
 
 
-def _membrane_step(mem: torch.Tensor, cur: torch.Tensor, reset: torch.Tensor | None, beta: float,
-                   threshold: float) -> torch.Tensor:
+def _membrane_step(
+    mem: torch.Tensor, cur: torch.Tensor, reset: torch.Tensor | None, beta: float, threshold: float
+) -> torch.Tensor:
     # the same operations in the same order as snnTorch: (beta * U + I) - reset * thr
     mem = beta * mem + cur
     if reset is not None:

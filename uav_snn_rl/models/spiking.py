@@ -66,8 +66,9 @@ class SpikingBody(nn.Module):
         if kernel not in KERNELS:
             raise ValueError(f"runtime.kernel must be one of {KERNELS}, got {kernel!r}")
         if kernel == "native" and not native.available():
-            raise RuntimeError(f"runtime.kernel=native but the native LIF kernels are unavailable: "
-                               f"{native.unavailable_reason()}")
+            raise RuntimeError(
+                f"runtime.kernel=native but the native LIF kernels are unavailable: {native.unavailable_reason()}"
+            )
         self.kernel = kernel
         if inference not in INFERENCE_MODES:
             raise ValueError(f"runtime.inference must be one of {INFERENCE_MODES}, got {inference!r}")
@@ -85,8 +86,13 @@ class SpikingBody(nn.Module):
         self.spike_fn = snntorch_spike_fn(surrogate_slope)
         # snnTorch neurons for the reference backend (stateless use: membranes are passed explicitly)
         self._leaky = nn.ModuleList(
-            snn.Leaky(beta=beta, threshold=threshold, spike_grad=snntorch_spike_fn(surrogate_slope), init_hidden=False,
-                      reset_mechanism="subtract" if i < len(self.hidden) else head_reset)
+            snn.Leaky(
+                beta=beta,
+                threshold=threshold,
+                spike_grad=snntorch_spike_fn(surrogate_slope),
+                init_hidden=False,
+                reset_mechanism="subtract" if i < len(self.hidden) else head_reset,
+            )
             for i in range(len(self.hidden) + len(self.heads))
         )
 
@@ -115,18 +121,26 @@ class SpikingBody(nn.Module):
         # add only the weight rows of the inputs that spiked (native.spike_linear)
         beta, thr, grad = min(max(self.beta, 0.0), 1.0), self.threshold, torch.is_grad_enabled()
         reset = self.head_reset == "subtract"
-        if (self.inference == "event" and not grad and not return_trains and len(self.hidden) == 2
-                and obs.ndim == 2):
-            return native.snn_event_forward(self.hidden[0](obs), self.hidden[1].weight, self.hidden[1].bias,
-                                            *self._head_weights(), self.num_steps, beta, thr, reset)
+        if self.inference == "event" and not grad and not return_trains and len(self.hidden) == 2 and obs.ndim == 2:
+            return native.snn_event_forward(
+                self.hidden[0](obs),
+                self.hidden[1].weight,
+                self.hidden[1].bias,
+                *self._head_weights(),
+                self.num_steps,
+                beta,
+                thr,
+                reset,
+            )
         counts, trains, spikes, constant = [], [], obs, True
         hidden = list(self.hidden)
         if grad and len(hidden) >= 2 and obs.ndim == 2 and not return_trains:
             # training: layer 1 and its synapses in one kernel that never stores layer 1's [T, B, N1] spike
             # train or membranes (the backward recomputes them from the constant input current); an update
             # step runs ~1.4x faster than layer by layer (native/_ops.py, python tools/bench_fused_layer.py)
-            cur, cnt = native.lif_spike_linear(hidden[0](obs), hidden[1].weight, hidden[1].bias, self.num_steps,
-                                               beta, thr, self.surrogate_slope)
+            cur, cnt = native.lif_spike_linear(
+                hidden[0](obs), hidden[1].weight, hidden[1].bias, self.num_steps, beta, thr, self.surrogate_slope
+            )
             counts.append(cnt)
             spikes, constant, hidden = None, False, hidden[1:]
         for layer in hidden:
@@ -151,8 +165,9 @@ class SpikingBody(nn.Module):
     def _forward_fused(self, obs: torch.Tensor):
         counts, trains = [], []
         # first layer: the input is constant over the T steps, so its current is computed once
-        spikes, _ = lif_over_time(self.hidden[0](obs), self.num_steps, self.beta, self.threshold,
-                                  self.spike_fn, constant_input=True)
+        spikes, _ = lif_over_time(
+            self.hidden[0](obs), self.num_steps, self.beta, self.threshold, self.spike_fn, constant_input=True
+        )
         counts.append(spikes.sum(dim=(0, -1)))
         trains.append(spikes)
         for layer in self.hidden[1:]:
@@ -187,8 +202,14 @@ class SpikingBody(nn.Module):
 class AnnBody(nn.Module):
     """The ANN baseline: the same layers and init with ReLU activations; heads are plain linear read-outs."""
 
-    def __init__(self, in_features: int = 6, hidden: Sequence[int] = tuple(_D.hidden),
-                 head_sizes: Sequence[int] = (3, 3), init_std: float = _D.init_std, init_bias: float = _D.init_bias):
+    def __init__(
+        self,
+        in_features: int = 6,
+        hidden: Sequence[int] = tuple(_D.hidden),
+        head_sizes: Sequence[int] = (3, 3),
+        init_std: float = _D.init_std,
+        init_bias: float = _D.init_bias,
+    ):
         super().__init__()
         self.head_sizes = tuple(int(h) for h in head_sizes)
         sizes = [in_features, *hidden]
@@ -214,8 +235,15 @@ class GaussianPolicyHead(nn.Module):
     [min_std, max_std].
     """
 
-    def __init__(self, body: nn.Module, action_dim: int = 3, action_bound: float = TaskParams.action_bound,
-                 squash_mean: bool = _D.squash_mean, min_std: float = _D.min_std, max_std: float = _D.max_std):
+    def __init__(
+        self,
+        body: nn.Module,
+        action_dim: int = 3,
+        action_bound: float = TaskParams.action_bound,
+        squash_mean: bool = _D.squash_mean,
+        min_std: float = _D.min_std,
+        max_std: float = _D.max_std,
+    ):
         super().__init__()
         self.body, self.action_dim, self.action_bound = body, action_dim, float(action_bound)
         self.squash_mean, self.min_std, self.max_std = bool(squash_mean), float(min_std), float(max_std)
@@ -223,7 +251,7 @@ class GaussianPolicyHead(nn.Module):
     def forward(self, obs: torch.Tensor, return_trains: bool = False):
         body_out = self.body(obs, return_trains=True) if return_trains else self.body(obs)
         out, spikes = body_out[:2]
-        m_mu, m_sigma = out[..., : self.action_dim], out[..., self.action_dim:]
+        m_mu, m_sigma = out[..., : self.action_dim], out[..., self.action_dim :]
         b = self.action_bound
         loc = b * torch.tanh(m_mu) if self.squash_mean else m_mu
         scale = F.softplus(m_sigma) + self.min_std

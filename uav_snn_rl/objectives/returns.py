@@ -17,8 +17,9 @@ BATCH_CUTS = ("bootstrap", "drop")  # where a batch cuts an episode: bootstrap f
 ADVANTAGES = ("mc", "gae")  # Monte Carlo return (MonteCarloReturn) | TorchRL's GAE
 
 
-def discounted_returns(reward: torch.Tensor, done: torch.Tensor, gamma: float,
-                       bootstrap: torch.Tensor | None = None) -> torch.Tensor:
+def discounted_returns(
+    reward: torch.Tensor, done: torch.Tensor, gamma: float, bootstrap: torch.Tensor | None = None
+) -> torch.Tensor:
     """Reward-to-go along the time dim (-2) of ``[*B, T, 1]`` tensors, restarting after every ``done``.
 
     ``bootstrap`` (``[*B, 1]``) is the value carried in past the last step of each row (0 where it is done).
@@ -32,8 +33,9 @@ def discounted_returns(reward: torch.Tensor, done: torch.Tensor, gamma: float,
     return out
 
 
-def normalize_advantage(adv: torch.Tensor, mask: torch.Tensor | None = None, eps: float = 1e-8,
-                        min_std: float = 1e-6) -> torch.Tensor:
+def normalize_advantage(
+    adv: torch.Tensor, mask: torch.Tensor | None = None, eps: float = 1e-8, min_std: float = 1e-6
+) -> torch.Tensor:
     """(A - mean) / (std + eps) with the population std; only centred when std < ``min_std`` (as the paper)."""
     sel = adv if mask is None else adv[mask]
     if sel.numel() == 0:
@@ -55,8 +57,15 @@ class MonteCarloReturn(ValueEstimatorBase):
             batch, as in the paper protocol, that is over the episode.
     """
 
-    def __init__(self, *, gamma: float, value_network, batch_cut: str = "bootstrap", average_adv: bool = True,
-                 device: torch.device | None = None):
+    def __init__(
+        self,
+        *,
+        gamma: float,
+        value_network,
+        batch_cut: str = "bootstrap",
+        average_adv: bool = True,
+        device: torch.device | None = None,
+    ):
         super().__init__(value_network=value_network, deactivate_vmap=True, device=device)
         if batch_cut not in BATCH_CUTS:
             raise ValueError(f"batch_cut must be one of {BATCH_CUTS}, got {batch_cut!r}")

@@ -49,9 +49,38 @@ EXPECTED_FILES = (EVAL_JSON, FINAL_CHECKPOINT)  # a run without one of them is i
 OUTPUTS = {"md": "aggregate.md", "csv": "aggregate.csv", "png": "aggregate_curves.png"}  # written into SWEEP_DIR
 
 # Two-sided 95% Student-t quantiles t_{0.975, df} for df = 1..30; larger df use a Cornish-Fisher expansion.
-_T975 = (12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281, 2.2010, 2.1788,
-         2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860, 2.0796, 2.0739, 2.0687, 2.0639,
-         2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423)
+_T975 = (
+    12.7062,
+    4.3027,
+    3.1824,
+    2.7764,
+    2.5706,
+    2.4469,
+    2.3646,
+    2.3060,
+    2.2622,
+    2.2281,
+    2.2010,
+    2.1788,
+    2.1604,
+    2.1448,
+    2.1314,
+    2.1199,
+    2.1098,
+    2.1009,
+    2.0930,
+    2.0860,
+    2.0796,
+    2.0739,
+    2.0687,
+    2.0639,
+    2.0595,
+    2.0555,
+    2.0518,
+    2.0484,
+    2.0452,
+    2.0423,
+)
 
 # (key, markdown header, format of a value in the markdown table, scale from the stored value to the shown one)
 METRICS: tuple[tuple[str, str, str, float], ...] = (
@@ -78,8 +107,12 @@ def t_quantile_975(df: int) -> float:
     if df <= len(_T975):
         return _T975[df - 1]
     z = Z975
-    return (z + (z ** 3 + z) / (4 * df) + (5 * z ** 5 + 16 * z ** 3 + 3 * z) / (96 * df ** 2)
-            + (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / (384 * df ** 3))
+    return (
+        z
+        + (z**3 + z) / (4 * df)
+        + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
+        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3)
+    )
 
 
 def mean_ci(values: Sequence[float | None]) -> dict:
@@ -136,17 +169,20 @@ def last_block_success(rows: Sequence[dict]) -> tuple[float | None, str]:
         return block["success_pct"], f"episodes {first}–{reached}"
     k = max(1, math.ceil(LAST_FRACTION * len(rows)))
     tail = rows[-k:]
-    return (100.0 * sum(int(r["success"]) for r in tail) / k,
-            f"last {LAST_FRACTION:.0%}: episodes {tail[0]['episode']}–{tail[-1]['episode']}")
+    return (
+        100.0 * sum(int(r["success"]) for r in tail) / k,
+        f"last {LAST_FRACTION:.0%}: episodes {tail[0]['episode']}–{tail[-1]['episode']}",
+    )
 
 
-def episodes_to_threshold(rows: Sequence[dict], window: int = ROLLING_WINDOW,
-                          threshold: float = SUCCESS_THRESHOLD) -> int | None:
+def episodes_to_threshold(
+    rows: Sequence[dict], window: int = ROLLING_WINDOW, threshold: float = SUCCESS_THRESHOLD
+) -> int | None:
     """First episode whose trailing full window of ``window`` episodes has success rate >= threshold."""
     if len(rows) < window:
         return None
     rate = rolling_mean([int(r["success"]) for r in rows], window)
-    hits = np.nonzero(rate[window - 1:] >= threshold - 1e-9)[0]
+    hits = np.nonzero(rate[window - 1 :] >= threshold - 1e-9)[0]
     return int(rows[window - 1 + int(hits[0])]["episode"]) if hits.size else None
 
 
@@ -157,8 +193,11 @@ def eval_metrics(result: dict) -> tuple[dict, str]:
     if result.get("success_rate") is not None:
         out["eval_success_pct"] = 100.0 * float(result["success_rate"])
     spikes = result.get("spikes") or {}
-    layers = [s["spikes_per_decision"] for name, s in spikes.items()
-              if isinstance(s, dict) and s.get("spikes_per_decision") is not None]
+    layers = [
+        s["spikes_per_decision"]
+        for name, s in spikes.items()
+        if isinstance(s, dict) and s.get("spikes_per_decision") is not None
+    ]
     if layers:
         out["spikes_per_decision"] = float(sum(layers))
     energy = result.get("energy") or {}
@@ -185,8 +224,14 @@ def load_run(path: Path) -> Run | None:
         _warn(f"skipping {path}: {exc}")
         return None
     key = tuple(sorted(o for o in overrides if is_grouping_override(o)))
-    run = Run(path=path, overrides=overrides, key=key, seed=_run_seed(path, overrides), rows=rows,
-              missing=tuple(name for name in EXPECTED_FILES if not (path / name).is_file()))
+    run = Run(
+        path=path,
+        overrides=overrides,
+        key=key,
+        seed=_run_seed(path, overrides),
+        rows=rows,
+        missing=tuple(name for name in EXPECTED_FILES if not (path / name).is_file()),
+    )
     run.metrics["train_success_pct"], run.train_basis = last_block_success(rows)
     run.metrics["episodes_to_90"] = episodes_to_threshold(rows)
     run.metrics["wall_time_s"] = _wall_time(path / SUMMARY_JSON)
@@ -206,8 +251,10 @@ def _read_overrides(path: Path) -> list[str] | None:
         _warn(f"skipping {path}: unreadable {HYDRA_OVERRIDES} ({exc})")
         return None
     if any(override_key(o) in ("checkpoint", "policy") for o in overrides):
-        _warn(f"skipping {path}: {HYDRA_OVERRIDES} is an evaluation's ({', '.join(overrides)}); evaluate into a "
-              "run dir with hydra.output_subdir=.eval_hydra so the training's .hydra stays")
+        _warn(
+            f"skipping {path}: {HYDRA_OVERRIDES} is an evaluation's ({', '.join(overrides)}); evaluate into a "
+            "run dir with hydra.output_subdir=.eval_hydra so the training's .hydra stays"
+        )
         return None
     return overrides
 
@@ -252,8 +299,14 @@ def find_runs(sweep_dir: Path, progress: bool | None = None, notify=None) -> lis
     terminal); then ``notify(line)`` once per incomplete run, if given."""
     paths = [p.parent for p in sorted(sweep_dir.rglob(EPISODES_CSV)) if (p.parent / HYDRA_OVERRIDES).is_file()]
     runs = []
-    with tqdm(paths, desc="reading runs", unit="run", file=sys.stderr, dynamic_ncols=True,
-              disable=None if progress is None else not progress) as bar:
+    with tqdm(
+        paths,
+        desc="reading runs",
+        unit="run",
+        file=sys.stderr,
+        dynamic_ncols=True,
+        disable=None if progress is None else not progress,
+    ) as bar:
         for path in bar:
             run = load_run(path)
             if run is not None:
@@ -280,8 +333,11 @@ def _success_so_far(runs: Sequence[Run]) -> str:
 
 def _natural_key(text: str):
     """Sort ``model.num_steps=5`` before ``=10`` and ``beta=0.8`` before ``0.95``."""
-    return [(0, float(part), "") if re.fullmatch(r"\d+(\.\d+)?", part) else (1, 0.0, part)
-            for part in re.split(r"(\d+(?:\.\d+)?)", text) if part]
+    return [
+        (0, float(part), "") if re.fullmatch(r"\d+(\.\d+)?", part) else (1, 0.0, part)
+        for part in re.split(r"(\d+(?:\.\d+)?)", text)
+        if part
+    ]
 
 
 @dataclass
@@ -346,8 +402,15 @@ def sweep_name(sweep_dir: Path) -> str:
 
 def write_markdown(sweep_dir: Path, groups: Sequence[Group], shared: Sequence[str], path: Path) -> None:
     """``aggregate.md``: what was grouped, one row per group, how each column is computed, one row per run."""
-    lines = [*_intro_lines(sweep_dir, groups, shared), *_group_table(groups), "", *_column_notes(), "",
-             f"![Rolling training success per group]({OUTPUTS['png']})\n", *_runs_table(sweep_dir, groups)]
+    lines = [
+        *_intro_lines(sweep_dir, groups, shared),
+        *_group_table(groups),
+        "",
+        *_column_notes(),
+        "",
+        f"![Rolling training success per group]({OUTPUTS['png']})\n",
+        *_runs_table(sweep_dir, groups),
+    ]
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
@@ -358,9 +421,10 @@ def _intro_lines(sweep_dir: Path, groups: Sequence[Group], shared: Sequence[str]
         f"# Sweep aggregate: `{sweep_name(sweep_dir)}`\n",
         f"{n_runs} runs in {len(groups)} group(s) under `{sweep_dir}`. Runs are grouped by their Hydra overrides "
         f"without `{EXCLUDED[0]}` (and {excluded})."
-        + (f" Shared by every group: `{' '.join(shared)}`." if shared else "") + "\n",
+        + (f" Shared by every group: `{' '.join(shared)}`." if shared else "")
+        + "\n",
         "Each cell: mean over seeds [95% Student-t interval over seeds, mean ± t₀.₉₇₅,ₙ₋₁·s/√n]; a single seed "
-        f"shows its value only. \"(k/n seeds)\": only k of the group's n runs have that value. {MISSING} : no "
+        f'shows its value only. "(k/n seeds)": only k of the group\'s n runs have that value. {MISSING} : no '
         "value.\n",
     ]
 
@@ -403,8 +467,9 @@ def _runs_table(sweep_dir: Path, groups: Sequence[Group]) -> list[str]:
     for g in groups:
         for r in g.runs:
             cells = [f"`{g.label}`", "?" if r.seed is None else str(r.seed), f"`{r.path.relative_to(sweep_dir)}`"]
-            cells += [MISSING if r.metrics[m] is None else spec.format(r.metrics[m] * scale)
-                      for m, _, spec, scale in METRICS]
+            cells += [
+                MISSING if r.metrics[m] is None else spec.format(r.metrics[m] * scale) for m, _, spec, scale in METRICS
+            ]
             cells.append(r.train_basis)
             lines.append("| " + " | ".join(cells) + " |")
     return lines
@@ -419,13 +484,19 @@ def write_csv(groups: Sequence[Group], path: Path) -> None:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         for g in groups:
-            row = {"group": g.label, "overrides": " ".join(g.key), "n_runs": len(g.runs),
-                   "seeds": " ".join("" if s is None else str(s) for s in g.seeds),
-                   "train_block": g.basis("train_basis"), "energy_estimate": g.basis("energy_basis")}
+            row = {
+                "group": g.label,
+                "overrides": " ".join(g.key),
+                "n_runs": len(g.runs),
+                "seeds": " ".join("" if s is None else str(s) for s in g.seeds),
+                "train_block": g.basis("train_basis"),
+                "energy_estimate": g.basis("energy_basis"),
+            }
             for m, *_ in METRICS:
                 s = g.stats[m]
-                row.update({f"{m}_mean": s["mean"], f"{m}_ci95_low": s["low"], f"{m}_ci95_high": s["high"],
-                            f"{m}_n": s["n"]})
+                row.update(
+                    {f"{m}_mean": s["mean"], f"{m}_ci95_low": s["low"], f"{m}_ci95_high": s["high"], f"{m}_n": s["n"]}
+                )
             writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
 
 
@@ -455,24 +526,39 @@ def plot_curves(groups: Sequence[Group], path: Path, title: str) -> None:
         longest = max(longest, int(episodes[-1]))
         ax.fill_between(episodes, lo, hi, color=color, alpha=0.18, linewidth=0)
         n = len(g.runs)
-        ax.plot(episodes, mean, color=color, linewidth=1.8, marker="o" if episodes.size < 30 else None,
-                markersize=3, label=f"{g.label} ({n} seed{'s' if n != 1 else ''})")
-    ax.axhline(100 * SUCCESS_THRESHOLD, color="0.4", linestyle="--", linewidth=1,
-               label=f"{SUCCESS_THRESHOLD:.0%} (episodes-to-90% threshold)")
+        ax.plot(
+            episodes,
+            mean,
+            color=color,
+            linewidth=1.8,
+            marker="o" if episodes.size < 30 else None,
+            markersize=3,
+            label=f"{g.label} ({n} seed{'s' if n != 1 else ''})",
+        )
+    ax.axhline(
+        100 * SUCCESS_THRESHOLD,
+        color="0.4",
+        linestyle="--",
+        linewidth=1,
+        label=f"{SUCCESS_THRESHOLD:.0%} (episodes-to-90% threshold)",
+    )
     for first, _ in BLOCKS[1:]:
         if first <= longest:
             ax.axvline(first - 0.5, color="0.8", linestyle=":", linewidth=0.9, zorder=0)
     ax.set_ylim(-2, 102)
     ax.set_xlim(left=0)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_xlabel("training episode" + (" (dotted lines: the paper's training blocks)" if longest > BLOCKS[0][1]
-                                        else ""))
+    ax.set_xlabel(
+        "training episode" + (" (dotted lines: the paper's training blocks)" if longest > BLOCKS[0][1] else "")
+    )
     ax.set_ylabel(f"training success rate (%), rolling mean of {ROLLING_WINDOW} episodes")
-    ax.set_title(f"{title}\nline: mean over seeds; band: min–max over seeds "
-                 f"(the first {ROLLING_WINDOW - 1} episodes average the episodes so far)", fontsize=10)
+    ax.set_title(
+        f"{title}\nline: mean over seeds; band: min–max over seeds "
+        f"(the first {ROLLING_WINDOW - 1} episodes average the episodes so far)",
+        fontsize=10,
+    )
     ax.grid(alpha=0.3)
-    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=min(4, len(groups) + 1),
-               fontsize=8)
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=min(4, len(groups) + 1), fontsize=8)
     save_figure(fig, path)
 
 
@@ -484,8 +570,9 @@ def aggregate(sweep_dir: str | Path, progress: bool | None = None, notify=None) 
         raise AggregateError(f"sweep directory {str(sweep_dir)!r} does not exist")
     runs = find_runs(sweep_dir, progress, notify)
     if not runs:
-        raise AggregateError(f"no runs under {str(sweep_dir)!r} (a run is a directory holding {EPISODES_CSV} and "
-                             f"{HYDRA_OVERRIDES})")
+        raise AggregateError(
+            f"no runs under {str(sweep_dir)!r} (a run is a directory holding {EPISODES_CSV} and {HYDRA_OVERRIDES})"
+        )
     groups, shared = group_runs(runs)
     out = {kind: sweep_dir / name for kind, name in OUTPUTS.items()}
     write_markdown(sweep_dir, groups, shared, out["md"])

@@ -65,8 +65,14 @@ def summary(rows: Sequence[Mapping]) -> dict:
     n = len(rows)
     successes = sum(int(r["success"]) for r in rows)
     if n == 0:
-        return {"episodes": 0, "successes": 0, "success_rate": None, "mean_reward": None, "mean_steps": None,
-                "mean_windows_passed": None}
+        return {
+            "episodes": 0,
+            "successes": 0,
+            "success_rate": None,
+            "mean_reward": None,
+            "mean_steps": None,
+            "mean_windows_passed": None,
+        }
     return {
         "episodes": n,
         "successes": successes,
@@ -86,8 +92,9 @@ def outside_paper_range(value: float, low: float, high: float, digits: int) -> b
     return not low <= round(value, digits) <= high
 
 
-def format_block_markdown(tables: Mapping[str, Sequence[Mapping]],
-                          paper: Mapping[str, Sequence[tuple[float, float]]] | None = PAPER_TABLE2) -> str:
+def format_block_markdown(
+    tables: Mapping[str, Sequence[Mapping]], paper: Mapping[str, Sequence[tuple[float, float]]] | None = PAPER_TABLE2
+) -> str:
     """Table 2's layout (metrics as rows, blocks as columns) with one sub-row per source and the paper's claim.
 
     ``tables`` maps a source name ("this run", "reference log") to a block_table() result over the same

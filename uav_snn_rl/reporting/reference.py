@@ -51,14 +51,16 @@ def parse_reference_log(path_or_text: str | os.PathLike) -> list[dict]:
         m = _EPISODE_LINE.match(line.strip())
         if m is None:
             continue
-        rows.append({
-            "episode": int(m["episode"]),
-            "steps": int(m["steps"]),
-            "reward": float(m["reward"]),
-            "windows_passed": int(m["windows"]),
-            "success": int(m["success"] == "Yes"),
-            "window_size": float(m["size"]),
-        })
+        rows.append(
+            {
+                "episode": int(m["episode"]),
+                "steps": int(m["steps"]),
+                "reward": float(m["reward"]),
+                "windows_passed": int(m["windows"]),
+                "success": int(m["success"] == "Yes"),
+                "window_size": float(m["size"]),
+            }
+        )
     return rows
 
 

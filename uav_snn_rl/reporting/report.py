@@ -56,8 +56,7 @@ BLOCK_FIGURES = (
     ("mean_reward", "block_reward.png", "Average episode reward per training block", "mean episode reward"),
     ("success_pct", "block_success.png", "Success rate per training block", "success rate (%)"),
     ("mean_steps", "block_steps.png", "Average episode length per training block", "mean episode length (steps)"),
-    ("mean_windows", "block_windows.png", "Average windows passed per training block",
-     "mean windows passed (of 3)"),
+    ("mean_windows", "block_windows.png", "Average windows passed per training block", "mean windows passed (of 3)"),
 )
 
 # (episode key, title, y label, scale) of the learning-curve panels, top to bottom.
@@ -169,8 +168,16 @@ def plot_block_metric(key: str, title: str, ylabel: str, ours: list[dict], ref: 
                 ax.text(x, 0, "n=0", ha="center", va="bottom", fontsize=8, color=color)
                 continue
             ax.bar(x, block[key], width, color=color)
-            ax.annotate(f"{block[key]:.{digits}f}\nn={block['n']}", (x, block[key]), xytext=(0, 2), zorder=5,
-                        textcoords="offset points", ha="center", va="bottom", fontsize=7)
+            ax.annotate(
+                f"{block[key]:.{digits}f}\nn={block['n']}",
+                (x, block[key]),
+                xytext=(0, 2),
+                zorder=5,
+                textcoords="offset points",
+                ha="center",
+                va="bottom",
+                fontsize=7,
+            )
         lo, hi = PAPER_TABLE2[key][i]
         ax.fill_between([i - 0.48, i + 0.48], lo, hi, color=PAPER_COLOR, alpha=0.3, zorder=3, linewidth=0)
     ax.axhline(0, color="black", linewidth=0.6)
@@ -181,8 +188,11 @@ def plot_block_metric(key: str, title: str, ylabel: str, ours: list[dict], ref: 
     ax.margins(y=0.18)
     if key == "success_pct":
         ax.set_ylim(0, 110)
-    handles = [Patch(color=OURS_COLOR, label="this run"), Patch(color=REF_COLOR, label="reference log"),
-               Patch(color=PAPER_COLOR, alpha=0.3, label="paper's claimed range (Table 2)")]
+    handles = [
+        Patch(color=OURS_COLOR, label="this run"),
+        Patch(color=REF_COLOR, label="reference log"),
+        Patch(color=PAPER_COLOR, alpha=0.3, label="paper's claimed range (Table 2)"),
+    ]
     ax.legend(handles=handles, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3)
     save_figure(fig, path)
 
@@ -198,10 +208,21 @@ def plot_learning_curves(ours: list[dict], ref: list[dict], path: Path) -> None:
         ref_v = [r[key] * scale for r in ref]
         if key != "success":  # 0/100 dots would only hide the rate curve
             ax.scatter(ours_ep, ours_v, s=4, color=OURS_COLOR, alpha=0.3, zorder=2, label="this run, per episode")
-        ax.plot(ref_ep, rolling_mean(ref_v, ROLLING_WINDOW), color=REF_COLOR, linewidth=1.4,
-                label=f"reference log, rolling mean ({ROLLING_WINDOW})")
-        ax.plot(ours_ep, rolling_mean(ours_v, ROLLING_WINDOW), color=OURS_COLOR, linewidth=1.8, zorder=3,
-                label=f"this run, rolling mean ({ROLLING_WINDOW})")
+        ax.plot(
+            ref_ep,
+            rolling_mean(ref_v, ROLLING_WINDOW),
+            color=REF_COLOR,
+            linewidth=1.4,
+            label=f"reference log, rolling mean ({ROLLING_WINDOW})",
+        )
+        ax.plot(
+            ours_ep,
+            rolling_mean(ours_v, ROLLING_WINDOW),
+            color=OURS_COLOR,
+            linewidth=1.8,
+            zorder=3,
+            label=f"this run, rolling mean ({ROLLING_WINDOW})",
+        )
         for first, _ in BLOCKS[1:]:
             ax.axvline(first - 0.5, color="0.7", linestyle=":", linewidth=0.9)
         ax.set_title(title, fontsize=10)
@@ -216,10 +237,23 @@ def plot_window_size(ours: list[dict], ref: list[dict], path: Path) -> None:
     fig = Figure(figsize=(8, 3.8), layout="constrained")
     ax = fig.add_subplot()
     # a wide reference line under a dashed one: the two schedules often coincide
-    ax.plot([r["episode"] for r in ref], [r["window_size"] for r in ref], color=REF_COLOR, linewidth=4, alpha=0.6,
-            label="reference log")
-    ax.plot([r["episode"] for r in ours], [r["window_size"] for r in ours], color=OURS_COLOR, linewidth=1.6,
-            linestyle="--", marker="." if len(ours) < 50 else None, label="this run")
+    ax.plot(
+        [r["episode"] for r in ref],
+        [r["window_size"] for r in ref],
+        color=REF_COLOR,
+        linewidth=4,
+        alpha=0.6,
+        label="reference log",
+    )
+    ax.plot(
+        [r["episode"] for r in ours],
+        [r["window_size"] for r in ours],
+        color=OURS_COLOR,
+        linewidth=1.6,
+        linestyle="--",
+        marker="." if len(ours) < 50 else None,
+        label="this run",
+    )
     ax.set_xlabel("episode")
     ax.set_ylabel("window side length (env units)")
     ax.set_title("Window size over training (curriculum)")
@@ -243,10 +277,16 @@ def plot_trajectories(trajectories: Sequence[Mapping], params: TaskParams, windo
     _label_trajectory_axes(ax3d, ax_top, ax_side, params.box)
     width, height = window_extent(params, window_size)
     planes = ", ".join(f"{x:g}" for x in params.planes)
-    handles = [Line2D([], [], color="tab:green", label=f"success ({counts[True]})"),
-               Line2D([], [], color="tab:red", label=f"failure ({counts[False]})"),
-               Patch(facecolor="steelblue", alpha=0.3, edgecolor="tab:blue",
-                     label=f"windows {width:g} x {height:g} at x = {planes}")]
+    handles = [
+        Line2D([], [], color="tab:green", label=f"success ({counts[True]})"),
+        Line2D([], [], color="tab:red", label=f"failure ({counts[False]})"),
+        Patch(
+            facecolor="steelblue",
+            alpha=0.3,
+            edgecolor="tab:blue",
+            label=f"windows {width:g} x {height:g} at x = {planes}",
+        ),
+    ]
     fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=9)
     fig.suptitle(f"Evaluation trajectories ({sum(counts.values())} episodes; box [0, {params.box:g}]³)")
     save_figure(fig, path, trim=True)
@@ -280,8 +320,15 @@ def _draw_flights(ax3d, ax_top, ax_side, trajectories: Sequence[Mapping]) -> Cou
 
 
 def _label_trajectory_axes(ax3d, ax_top, ax_side, box: float) -> None:
-    ax3d.set(xlim=(0, box), ylim=(0, box), zlim=(0, box), xlabel="x (env units)", ylabel="y (env units)",
-             zlabel="z (env units)", title="3-D view")
+    ax3d.set(
+        xlim=(0, box),
+        ylim=(0, box),
+        zlim=(0, box),
+        xlabel="x (env units)",
+        ylabel="y (env units)",
+        zlabel="z (env units)",
+        title="3-D view",
+    )
     for ax, vertical in ((ax_top, "y"), (ax_side, "z")):
         ax.set(xlim=(0, box), ylim=(0, box), xlabel="x (env units)", ylabel=f"{vertical} (env units)")
         ax.set_aspect("equal")
@@ -370,8 +417,10 @@ def _policies_table(result: Mapping) -> str:
     if any("time_optimal_steps" in p for p in policies.values()):
         row("Time-optimal length (steps)", cells("time_optimal_steps", "{}"))
     if any("deterministic" in p for p in policies.values()):
-        row("Deterministic actions", [{True: "yes", False: "no"}.get(p.get("deterministic"), MISSING)
-                                      for p in policies.values()])
+        row(
+            "Deterministic actions",
+            [{True: "yes", False: "no"}.get(p.get("deterministic"), MISSING) for p in policies.values()],
+        )
     for event in sorted({e for p in policies.values() for e in p.get("events", {})}):
         row(f"Ending event: {event}", [str(p.get("events", {}).get(event, 0)) for p in policies.values()])
     return "\n".join(lines) + "\n"
@@ -389,23 +438,27 @@ SPIKE_COLUMNS = (
 
 def _spikes_markdown(spikes: Mapping) -> str:
     """One row per layer of the evaluation's spike statistics."""
-    lines = ["| Layer | " + " | ".join(h for _, h in SPIKE_COLUMNS) + " |",
-             "|---|" + "---:|" * len(SPIKE_COLUMNS)]
+    lines = ["| Layer | " + " | ".join(h for _, h in SPIKE_COLUMNS) + " |", "|---|" + "---:|" * len(SPIKE_COLUMNS)]
     for layer, s in spikes.items():
         if not isinstance(s, Mapping):  # "time_base", "decisions"
             continue
         cells = [_fmt(s.get(k), "{:.4g}") for k, _ in SPIKE_COLUMNS]
         lines.append(f"| {layer} | " + " | ".join(cells) + " |")
     base = spikes.get("time_base", "")
-    return (f"Spiking activity of the evaluated policy ({base}; temporal sparsity = share of SNN steps "
-            "with no spike in the layer; silent = neurons that never fired):\n\n" + "\n".join(lines) + "\n")
+    return (
+        f"Spiking activity of the evaluated policy ({base}; temporal sparsity = share of SNN steps "
+        "with no spike in the layer; silent = neurons that never fired):\n\n" + "\n".join(lines) + "\n"
+    )
 
 
 def _energy_markdown(energy: Mapping) -> str:
     snn, ann = energy.get("snn_pj_per_decision"), energy.get("ann_pj_per_decision")
-    lines = ["| Estimate | value |", "|---|---:|",
-             f"| SNN energy per decision (pJ) | {_fmt(snn, '{:,.1f}')} |",
-             f"| ANN energy per decision, same layers (pJ) | {_fmt(ann, '{:,.1f}')} |"]
+    lines = [
+        "| Estimate | value |",
+        "|---|---:|",
+        f"| SNN energy per decision (pJ) | {_fmt(snn, '{:,.1f}')} |",
+        f"| ANN energy per decision, same layers (pJ) | {_fmt(ann, '{:,.1f}')} |",
+    ]
     if snn and ann:
         lines.append(f"| ANN / SNN | {ann / snn:.2f} |")
     text = "Energy estimate:\n\n" + "\n".join(lines) + "\n"
@@ -441,8 +494,9 @@ def write_report(run_dir: str | Path) -> Path:
     return report
 
 
-def _training_figures(ours: list[dict], ref: list[dict], ours_blocks: list[dict], ref_blocks: list[dict],
-                      fig_dir: Path) -> None:
+def _training_figures(
+    ours: list[dict], ref: list[dict], ours_blocks: list[dict], ref_blocks: list[dict], fig_dir: Path
+) -> None:
     for key, name, title, ylabel in BLOCK_FIGURES:
         plot_block_metric(key, title, ylabel, ours_blocks, ref_blocks, fig_dir / name)
     plot_learning_curves(ours, ref, fig_dir / "learning_curves.png")
@@ -454,23 +508,28 @@ def _intro_markdown(run_dir: Path, ours: list[dict], result: Mapping | None) -> 
         f"# Training report: `{run_dir.name}`\n",
         f"{len(ours)} training episodes from `{EPISODES_CSV}`"
         + (f", last window size {ours[-1]['window_size']:g}" if ours else "")
-        + (f"; evaluation from `{EVAL_JSON}`." if result is not None else f"; no `{EVAL_JSON}`.") + "\n",
+        + (f"; evaluation from `{EVAL_JSON}`." if result is not None else f"; no `{EVAL_JSON}`.")
+        + "\n",
         "The reference log is the reference implementation's 3000-episode training run (seed 7); the paper's "
         "figures are those of section 4.2 and Table 2.\n",
     ]
 
 
-def _training_markdown(ours: list[dict], ref: list[dict], ours_blocks: list[dict],
-                       ref_blocks: list[dict]) -> list[str]:
+def _training_markdown(ours: list[dict], ref: list[dict], ours_blocks: list[dict], ref_blocks: list[dict]) -> list[str]:
     """Section 4.2's overall figures, Table 2's blocks with their figures, the learning curves, the curriculum."""
     md = ["## Overall training performance (section 4.2)\n", summary_markdown(summary(ours), summary(ref))]
     events = Counter(r["event"] for r in ours)
     if events:
-        md.append("Training episodes by ending event: "
-                  + ", ".join(f"{name} {count}" for name, count in events.most_common()) + ".\n")
-    md += ["## Performance by training block (Table 2)\n",
-           format_block_markdown({"this run": ours_blocks, "reference log": ref_blocks}),
-           _outside_note(ours_blocks, ref_blocks)]
+        md.append(
+            "Training episodes by ending event: "
+            + ", ".join(f"{name} {count}" for name, count in events.most_common())
+            + ".\n"
+        )
+    md += [
+        "## Performance by training block (Table 2)\n",
+        format_block_markdown({"this run": ours_blocks, "reference log": ref_blocks}),
+        _outside_note(ours_blocks, ref_blocks),
+    ]
     md += [f"![{title}](figures/{name})\n" for _, name, title, _ in BLOCK_FIGURES]
     md += [
         "## Learning curves\n",
@@ -484,11 +543,13 @@ def _training_markdown(ours: list[dict], ref: list[dict], ours_blocks: list[dict
 def _outside_note(ours_blocks: list[dict], ref_blocks: list[dict]) -> str:
     ours_out, ours_cells = _count_outside(ours_blocks)
     ref_out, ref_cells = _count_outside(ref_blocks)
-    return (f"{OUTSIDE_MARK} outside the paper's claimed range. This run: {ours_out} of {ours_cells} block values "
-            f"outside; reference log: {ref_out} of {ref_cells}. \"Episodes present\" counts the episodes of each "
-            "block that the run has reached. Table 2's success midpoints imply an overall training success rate of "
-            f"{100 * table2_implied_success_rate():.1f}%, against the {100 * PAPER_SUMMARY['success_rate']:.2f}% "
-            "reported in section 4.2 (and found in the reference log).\n")
+    return (
+        f"{OUTSIDE_MARK} outside the paper's claimed range. This run: {ours_out} of {ours_cells} block values "
+        f'outside; reference log: {ref_out} of {ref_cells}. "Episodes present" counts the episodes of each '
+        "block that the run has reached. Table 2's success midpoints imply an overall training success rate of "
+        f"{100 * table2_implied_success_rate():.1f}%, against the {100 * PAPER_SUMMARY['success_rate']:.2f}% "
+        "reported in section 4.2 (and found in the reference log).\n"
+    )
 
 
 def _evaluation_section(run_dir: Path, result: Mapping, fig_dir: Path) -> list[str]:

@@ -46,8 +46,9 @@ class Checkpointing:
             "rng": ckpt.rng_states(),
             "collector": self._collector_state,
             # the appended run files as they were: a resumed run cuts them back to these sizes (whole rows)
-            "files": {name: (self.run_dir / name).stat().st_size for name in APPENDED_FILES
-                      if (self.run_dir / name).exists()},
+            "files": {
+                name: (self.run_dir / name).stat().st_size for name in APPENDED_FILES if (self.run_dir / name).exists()
+            },
             "run_id": self.run_id,
             "config": OmegaConf.to_container(self.cfg, resolve=True),
             "model_config": OmegaConf.to_container(self.cfg.model, resolve=True),
@@ -73,7 +74,8 @@ class Checkpointing:
             if diff:
                 raise ckpt.CheckpointError(
                     f"checkpoint {str(path)!r} was made with another config: {section}.{diff[0]} is "
-                    f"{b.get(diff[0])!r} there, {a.get(diff[0])!r} here")
+                    f"{b.get(diff[0])!r} there, {a.get(diff[0])!r} here"
+                )
 
     def _load(self, path: Path) -> None:
         data = ckpt.load_checkpoint(path)

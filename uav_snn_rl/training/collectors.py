@@ -49,9 +49,16 @@ class EpisodeCollector:
         does (``rsample`` then ``log_prob``).
     """
 
-    def __init__(self, env: EnvBase, policy, window_size_fn: Callable[[int], float] | None = None,
-                 start_episode: int = 0, total_episodes: int | None = None, lean: bool = True,
-                 compile_dynamics: bool = False):
+    def __init__(
+        self,
+        env: EnvBase,
+        policy,
+        window_size_fn: Callable[[int], float] | None = None,
+        start_episode: int = 0,
+        total_episodes: int | None = None,
+        lean: bool = True,
+        compile_dynamics: bool = False,
+    ):
         if env.batch_size != torch.Size([1]):
             raise ValueError(f"EpisodeCollector needs a single env, got batch size {tuple(env.batch_size)}")
         self.env, self.policy, self.window_size_fn = env, policy, window_size_fn
@@ -102,8 +109,9 @@ class EpisodeCollector:
                 break
             cur = {k: v for k, v in nxt.items() if k != "reward"}
         data = TensorDict({k: torch.stack([r[k] for r in roots], dim=1) for k in roots[0]}, batch_size=[1, len(roots)])
-        data["next"] = TensorDict({k: torch.stack([n[k] for n in nexts], dim=1) for k in nexts[0]},
-                                  batch_size=[1, len(nexts)])
+        data["next"] = TensorDict(
+            {k: torch.stack([n[k] for n in nexts], dim=1) for k in nexts[0]}, batch_size=[1, len(nexts)]
+        )
         return data
 
 
@@ -143,14 +151,26 @@ class VectorCollector:
     Yields ``[num_envs, T]`` tensordicts.
     """
 
-    def __init__(self, env: EnvBase, policy, frames_per_batch: int,
-                 window_size_fn: Callable[[int], float] | None = None, start_episode: int = 0):
+    def __init__(
+        self,
+        env: EnvBase,
+        policy,
+        frames_per_batch: int,
+        window_size_fn: Callable[[int], float] | None = None,
+        start_episode: int = 0,
+    ):
         from torchrl.collectors import Collector
 
         self.env, self.window_size_fn, self.episode = env, window_size_fn, int(start_episode)
         # the spiking policy starts every decision from rest (no state across env steps): nothing to register
-        self.collector = Collector(env, policy, frames_per_batch=frames_per_batch, total_frames=-1,
-                                   trust_policy=True, auto_register_policy_transforms=False)
+        self.collector = Collector(
+            env,
+            policy,
+            frames_per_batch=frames_per_batch,
+            total_frames=-1,
+            trust_policy=True,
+            auto_register_policy_transforms=False,
+        )
         self._iter = iter(self.collector)
 
     def collect_one(self) -> TensorDictBase:
@@ -163,8 +183,9 @@ class VectorCollector:
     def state(self) -> dict:
         """What the next batch depends on besides the env, the networks and the RNGs: TorchRL's collector
         counters and its carrier (the in-flight episodes' last step, which TorchRL does not serialise)."""
-        counters = {k: v for k, v in self.collector.state_dict().items()
-                    if k not in ("policy_state_dict", "env_state_dict")}  # saved elsewhere in the checkpoint
+        counters = {
+            k: v for k, v in self.collector.state_dict().items() if k not in ("policy_state_dict", "env_state_dict")
+        }  # saved elsewhere in the checkpoint
         return {"collector": counters, "carrier": self.collector._carrier.clone()}
 
     def load_state(self, saved: dict) -> None:

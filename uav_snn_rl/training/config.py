@@ -136,10 +136,18 @@ def validate(cfg) -> None:
     c, t, r = cfg.collector, cfg.train, cfg.runtime
     _choice(c.kind, "collector.kind", COLLECTOR_KINDS)
     _check(c.num_envs >= 1, "collector.num_envs", c.num_envs, ">= 1")
-    _check(c.kind != "episode" or c.num_envs == 1, "collector.num_envs", c.num_envs,
-           "1 with collector.kind=episode (one complete episode per update)")
-    _check(c.kind != "vector" or c.frames_per_batch >= c.num_envs, "collector.frames_per_batch",
-           c.frames_per_batch, f">= collector.num_envs={c.num_envs} with collector.kind=vector")
+    _check(
+        c.kind != "episode" or c.num_envs == 1,
+        "collector.num_envs",
+        c.num_envs,
+        "1 with collector.kind=episode (one complete episode per update)",
+    )
+    _check(
+        c.kind != "vector" or c.frames_per_batch >= c.num_envs,
+        "collector.frames_per_batch",
+        c.frames_per_batch,
+        f">= collector.num_envs={c.num_envs} with collector.kind=vector",
+    )
     _check(t.episodes >= 1, "train.episodes", t.episodes, ">= 1")
     _check(t.checkpoint_every >= 1, "train.checkpoint_every", t.checkpoint_every, ">= 1")
     _check(t.max_frames >= 0, "train.max_frames", t.max_frames, ">= 0")
@@ -151,8 +159,12 @@ def validate(cfg) -> None:
     _check(r.threads >= 0, "runtime.threads", r.threads, ">= 0 (0: torch's default)")
     _choice(cfg.logger.name, "logger.name", LOGGERS)
     name = str(cfg.experiment_name)
-    _check(bool(name) and "/" not in name and name not in (".", ".."), "experiment_name", name,
-           "a non-empty name without '/' (it names the output folder)")
+    _check(
+        bool(name) and "/" not in name and name not in (".", ".."),
+        "experiment_name",
+        name,
+        "a non-empty name without '/' (it names the output folder)",
+    )
 
 
 def _validate_resume(r) -> None:
@@ -184,8 +196,12 @@ def _validate_model(m) -> None:
     _check(m.num_steps >= 1, "model.num_steps", m.num_steps, ">= 1")
     _check(0 < m.beta <= 1, "model.beta", m.beta, "in (0, 1]")
     _check(m.threshold > 0, "model.threshold", m.threshold, "> 0")
-    _check(len(m.hidden) >= 1 and all(h >= 1 for h in m.hidden), "model.hidden", list(m.hidden),
-           "a non-empty list of positive sizes")
+    _check(
+        len(m.hidden) >= 1 and all(h >= 1 for h in m.hidden),
+        "model.hidden",
+        list(m.hidden),
+        "a non-empty list of positive sizes",
+    )
     _check(0 < m.min_std <= m.max_std, "model.min_std", m.min_std, f"in (0, model.max_std={m.max_std}]")
 
 

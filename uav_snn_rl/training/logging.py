@@ -66,8 +66,16 @@ class MetricsLogger:
     writes ``metrics.csv`` lines of JSON-free ``step,key,value``, ``none`` drops everything.
     """
 
-    def __init__(self, name: str, run_dir: Path, config: dict, project: str = "uav-snn-rl", mode: str = "offline",
-                 group: str | None = None, run_id: str | None = None):
+    def __init__(
+        self,
+        name: str,
+        run_dir: Path,
+        config: dict,
+        project: str = "uav-snn-rl",
+        mode: str = "offline",
+        group: str | None = None,
+        run_id: str | None = None,
+    ):
         self.name, self.run_dir = name, Path(run_dir)
         self.run_id = run_id
         self._wandb = None
@@ -81,8 +89,16 @@ class MetricsLogger:
             import wandb
 
             self.run_id = run_id or secrets.token_hex(4)
-            self._wandb = wandb.init(project=project, dir=str(self.run_dir), config=config, mode=mode, group=group,
-                                     id=self.run_id, resume="allow", reinit="finish_previous")
+            self._wandb = wandb.init(
+                project=project,
+                dir=str(self.run_dir),
+                config=config,
+                mode=mode,
+                group=group,
+                id=self.run_id,
+                resume="allow",
+                reinit="finish_previous",
+            )
         elif name == "csv":
             path = self.run_dir / METRICS_CSV
             new = not path.exists()

@@ -13,9 +13,18 @@ from __future__ import annotations
 import torch
 
 # the per-minibatch statistics (their mean over an update is what gets logged)
-STAT_KEYS = ("loss/objective", "loss/critic", "loss/entropy", "train/approx_kl", "train/clipfrac",
-             "train/explained_variance", "train/entropy", "train/grad_norm_actor", "train/grad_norm_critic",
-             "train/approx_kl_k3")
+STAT_KEYS = (
+    "loss/objective",
+    "loss/critic",
+    "loss/entropy",
+    "train/approx_kl",
+    "train/clipfrac",
+    "train/explained_variance",
+    "train/entropy",
+    "train/grad_norm_actor",
+    "train/grad_norm_critic",
+    "train/approx_kl_k3",
+)
 
 
 class PPOUpdate:
@@ -42,12 +51,17 @@ class PPOUpdate:
             self._set_lr_scale(max(0.0, 1.0 - progress))
         stats, epochs_run = self._epochs(flat, n)
         # one [minibatches, keys] stack, averaged per key (the arithmetic the logged figures have always had)
-        means = dict(zip(STAT_KEYS, torch.stack([torch.stack([s[k] for k in STAT_KEYS]) for s in stats]).mean(0)
-                         .tolist()))
+        means = dict(
+            zip(STAT_KEYS, torch.stack([torch.stack([s[k] for k in STAT_KEYS]) for s in stats]).mean(0).tolist())
+        )
         # the policy's exploration noise over the batch (std of the raw action, as sampled)
         action_std = float(flat.get("scale").mean()) if "scale" in flat.keys() else float("nan")
-        return {"train/lr_actor": p.opt_actor.param_groups[0]["lr"], "train/epochs": epochs_run,
-                "train/action_std": action_std, **means}
+        return {
+            "train/lr_actor": p.opt_actor.param_groups[0]["lr"],
+            "train/epochs": epochs_run,
+            "train/action_std": action_std,
+            **means,
+        }
 
     def _epochs(self, flat, n: int) -> tuple[list[dict], int]:
         a = self.a
@@ -61,7 +75,7 @@ class PPOUpdate:
             epochs_run += 1
             order = torch.randperm(n) if mb < n else torch.arange(n)
             for start in range(0, n - mb + 1, mb):
-                stats.append(self._step(flat[order[start:start + mb]]))
+                stats.append(self._step(flat[order[start : start + mb]]))
         return stats, epochs_run
 
     @staticmethod
@@ -86,13 +100,18 @@ class PPOUpdate:
         p.opt_actor.step()
         p.opt_critic.step()
         zero = torch.zeros(())
-        return {"loss/objective": out["loss_objective"].detach(), "loss/critic": out["loss_critic"].detach(),
-                "loss/entropy": out.get("loss_entropy", zero).detach(), "train/approx_kl": out["kl_approx"].detach(),
-                "train/clipfrac": out["clip_fraction"].detach(),
-                "train/explained_variance": out["explained_variance"].detach().reshape(()),
-                "train/entropy": out["entropy"].detach() if "entropy" in out.keys() else zero,
-                "train/grad_norm_actor": gn_a.detach(), "train/grad_norm_critic": gn_c.detach(),
-                "train/approx_kl_k3": kl_k3.detach()}
+        return {
+            "loss/objective": out["loss_objective"].detach(),
+            "loss/critic": out["loss_critic"].detach(),
+            "loss/entropy": out.get("loss_entropy", zero).detach(),
+            "train/approx_kl": out["kl_approx"].detach(),
+            "train/clipfrac": out["clip_fraction"].detach(),
+            "train/explained_variance": out["explained_variance"].detach().reshape(()),
+            "train/entropy": out["entropy"].detach() if "entropy" in out.keys() else zero,
+            "train/grad_norm_actor": gn_a.detach(),
+            "train/grad_norm_critic": gn_c.detach(),
+            "train/approx_kl_k3": kl_k3.detach(),
+        }
 
     def _steer_lr(self, kl: float) -> None:
         """rl_games' adaptive schedule: this minibatch's k3 KL (policy before this step vs the one that

@@ -19,8 +19,9 @@ class TrainProgress:
     def _tenth(self) -> int:
         return 10 * self.done // max(self.total, 1)
 
-    def update(self, n: int, success: float | None = None, reward: float | None = None,
-               window: float | None = None) -> None:
+    def update(
+        self, n: int, success: float | None = None, reward: float | None = None, window: float | None = None
+    ) -> None:
         """``n`` more units done; the success rate of the last 100 episodes, the last reward and opening."""
         self.done += int(n)
         if self._bar is not None:

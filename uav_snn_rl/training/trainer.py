@@ -101,25 +101,44 @@ def make_returns(a, critic):
     """The advantage module of ``algorithm.advantage``: our Monte Carlo return (the paper) or TorchRL's GAE."""
     if a.advantage == "gae":
         # vmap off because snnTorch-style surrogates do not support it
-        return GAE(gamma=a.gamma, lmbda=a.gae_lambda, value_network=critic, average_gae=a.normalize_advantage,
-                   deactivate_vmap=True)
-    return MonteCarloReturn(gamma=a.gamma, value_network=critic, batch_cut=a.batch_cut,
-                            average_adv=a.normalize_advantage)
+        return GAE(
+            gamma=a.gamma,
+            lmbda=a.gae_lambda,
+            value_network=critic,
+            average_gae=a.normalize_advantage,
+            deactivate_vmap=True,
+        )
+    return MonteCarloReturn(
+        gamma=a.gamma, value_network=critic, batch_cut=a.batch_cut, average_adv=a.normalize_advantage
+    )
 
 
 def build(cfg) -> Parts:
     params = task_params(OmegaConf.to_container(cfg.env, resolve=True))
     curriculum = curriculum_of(cfg)
-    env = make_env(num_envs=cfg.collector.num_envs, window_size=curriculum.size(0), seed=cfg.seed,
-                   device=cfg.env.device, params=params)
+    env = make_env(
+        num_envs=cfg.collector.num_envs,
+        window_size=curriculum.size(0),
+        seed=cfg.seed,
+        device=cfg.env.device,
+        params=params,
+    )
     r = cfg.runtime
     agent = make_agent(cfg.model, action_bound=params.action_bound, kernel=r.kernel, inference=r.inference)
     maybe_compile(agent.actor_body, r.compile)
     maybe_compile(agent.critic_body, r.compile)
     a = cfg.algorithm
-    loss = ClipPPOLoss(agent.actor, agent.critic, clip_epsilon=a.clip_epsilon, entropy_bonus=a.entropy_coeff > 0,
-                       entropy_coeff=a.entropy_coeff, critic_coeff=a.critic_coeff, loss_critic_type="l2",
-                       normalize_advantage=False, functional=False)
+    loss = ClipPPOLoss(
+        agent.actor,
+        agent.critic,
+        clip_epsilon=a.clip_epsilon,
+        entropy_bonus=a.entropy_coeff > 0,
+        entropy_coeff=a.entropy_coeff,
+        critic_coeff=a.critic_coeff,
+        loss_critic_type="l2",
+        normalize_advantage=False,
+        functional=False,
+    )
     # fused: one kernel per step instead of ~10 ops per parameter tensor (the update's small batches are
     # overhead-bound); the same Adam
     fused = cfg.env.device == "cpu" or str(cfg.env.device).startswith("cuda")
@@ -137,16 +156,18 @@ def episode_rows(batch, start_episode: int, wall_time: float) -> list[dict]:
     ends = nxt[done]
     rows = []
     for i in range(ends.shape[0]):
-        rows.append({
-            "episode": start_episode + i + 1,
-            "reward": round(float(ends["episode_reward"][i]), 4),
-            "steps": int(ends["step_count"][i]),
-            "windows_passed": int(ends["passed_windows"][i]),
-            "success": int(bool(ends["success"][i])),
-            "window_size": round(float(ends["window_size"][i, 0]), 4),
-            "event": EVENT_NAMES[int(ends["event"][i])],
-            "wall_time": round(wall_time, 3),
-        })
+        rows.append(
+            {
+                "episode": start_episode + i + 1,
+                "reward": round(float(ends["episode_reward"][i]), 4),
+                "steps": int(ends["step_count"][i]),
+                "windows_passed": int(ends["passed_windows"][i]),
+                "success": int(bool(ends["success"][i])),
+                "window_size": round(float(ends["window_size"][i, 0]), 4),
+                "event": EVENT_NAMES[int(ends["event"][i])],
+                "wall_time": round(wall_time, 3),
+            }
+        )
     return rows
 
 
@@ -198,9 +219,15 @@ class Trainer(Checkpointing):
     def make_collector(self):
         c, p, r = self.cfg.collector, self.parts, self.cfg.runtime
         if c.kind == "episode":
-            return EpisodeCollector(p.env, p.actor, p.curriculum.size, start_episode=self.episode,
-                                    total_episodes=self.cfg.train.episodes, lean=r.lean,
-                                    compile_dynamics=r.compile_dynamics)
+            return EpisodeCollector(
+                p.env,
+                p.actor,
+                p.curriculum.size,
+                start_episode=self.episode,
+                total_episodes=self.cfg.train.episodes,
+                lean=r.lean,
+                compile_dynamics=r.compile_dynamics,
+            )
         return VectorCollector(p.env, p.actor, c.frames_per_batch, p.curriculum.size, start_episode=self.episode)
 
     def evaluate_now(self) -> dict:
@@ -211,9 +238,15 @@ class Trainer(Checkpointing):
         # the evaluation env draws from torch's global RNG, which also samples the training actions:
         # restore it afterwards, so how often a run evaluates does not change what it learns
         with torch.random.fork_rng(devices=[]):
-            return evaluate("learned", self.parts.env.base_env.params, episodes=t.eval_episodes,
-                            window_size=self.cfg.env.window_size, seed=PERIODIC_EVAL_SEED + self.updates,
-                            actor=self.parts.actor, trajectories=0)
+            return evaluate(
+                "learned",
+                self.parts.env.base_env.params,
+                episodes=t.eval_episodes,
+                window_size=self.cfg.env.window_size,
+                seed=PERIODIC_EVAL_SEED + self.updates,
+                actor=self.parts.actor,
+                trajectories=0,
+            )
 
     def progress(self) -> float:
         """Fraction of the run's budget used: frames when ``train.max_frames`` is set, else episodes."""
@@ -227,15 +260,25 @@ class Trainer(Checkpointing):
         from uav_snn_rl.evaluation.run import evaluate_run
 
         t = self.cfg.train
-        self.final_results = evaluate_run(self.run_dir, checkpoint=str(self.run_dir / FINAL_CHECKPOINT),
-                                          episodes=t.eval_episodes, window_size=self.cfg.env.window_size,
-                                          trajectories=max(KEPT_TRAJECTORIES, t.video))
+        self.final_results = evaluate_run(
+            self.run_dir,
+            checkpoint=str(self.run_dir / FINAL_CHECKPOINT),
+            episodes=t.eval_episodes,
+            window_size=self.cfg.env.window_size,
+            trajectories=max(KEPT_TRAJECTORIES, t.video),
+        )
         if t.video:
             from uav_snn_rl.envs.render import write_flights_animation
 
-            self.final_results["videos"] = [str(p) for p in write_flights_animation(
-                self.final_results["trajectories"][:t.video], self.parts.env.base_env.params,
-                self.cfg.env.window_size, self.run_dir / FLIGHTS_GIF)]
+            self.final_results["videos"] = [
+                str(p)
+                for p in write_flights_animation(
+                    self.final_results["trajectories"][: t.video],
+                    self.parts.env.base_env.params,
+                    self.cfg.env.window_size,
+                    self.run_dir / FLIGHTS_GIF,
+                )
+            ]
         return self.final_results
 
     def update(self, batch) -> dict:
@@ -272,19 +315,28 @@ class Trainer(Checkpointing):
     def _open_session(self) -> _Session:
         cfg = self.cfg
         self._cut_run_files()
-        logger = MetricsLogger(cfg.logger.name, self.run_dir, OmegaConf.to_container(cfg, resolve=True),
-                               project=cfg.logger.project, mode=cfg.logger.mode, group=cfg.logger.group,
-                               run_id=self.run_id)
+        logger = MetricsLogger(
+            cfg.logger.name,
+            self.run_dir,
+            OmegaConf.to_container(cfg, resolve=True),
+            project=cfg.logger.project,
+            mode=cfg.logger.mode,
+            group=cfg.logger.group,
+            run_id=self.run_id,
+        )
         self.run_id = logger.run_id
         episodes = EpisodeLog(self.run_dir / EPISODES_CSV, keep_first=self.episode if self._resume_from else None)
         by_frames = cfg.train.max_frames > 0  # the fast preset's budget is frames
-        display = TrainProgress(cfg.train.progress, cfg.train.max_frames if by_frames else cfg.train.episodes,
-                                self.frames if by_frames else self.episode, "frame" if by_frames else "episode")
+        display = TrainProgress(
+            cfg.train.progress,
+            cfg.train.max_frames if by_frames else cfg.train.episodes,
+            self.frames if by_frames else self.episode,
+            "frame" if by_frames else "episode",
+        )
         self.collector = self.make_collector()
         self._restore_collector(self.collector)
         recent = deque((int(r["success"]) for r in episodes.kept), maxlen=ROLLING_WINDOW)  # a resumed run's too
-        return _Session(logger, episodes, EvalHistory(self.run_dir / EVAL_HISTORY_CSV), self.collector,
-                        display, recent)
+        return _Session(logger, episodes, EvalHistory(self.run_dir / EVAL_HISTORY_CSV), self.collector, display, recent)
 
     def iteration(self, s: _Session) -> None:
         """Collect one batch, update on it, log its episodes; evaluate and checkpoint when due."""
@@ -308,8 +360,10 @@ class Trainer(Checkpointing):
         if metrics:  # every update's losses, even one in which no episode ended
             s.logger.log(metrics, step=self.episode)
         last = rows[-1] if rows else None
-        s.display.update(steps if self.cfg.train.max_frames > 0 else len(rows),
-                         *((sum(s.recent) / len(s.recent), last["reward"], last["window_size"]) if last else ()))
+        s.display.update(
+            steps if self.cfg.train.max_frames > 0 else len(rows),
+            *((sum(s.recent) / len(s.recent), last["reward"], last["window_size"]) if last else ()),
+        )
         every = self.cfg.train.eval_every
         if every and self.updates % every == 0:
             self._periodic_evaluation(s)
@@ -318,18 +372,39 @@ class Trainer(Checkpointing):
             self.save()
 
     def _episode_metrics(self, last: dict, recent: deque, t_collect: float, t_update: float) -> dict:
-        return {"train/reward": last["reward"], "train/episode_length": last["steps"],
-                "train/windows_passed": last["windows_passed"], "train/success_rate": sum(recent) / len(recent),
-                "train/window_size": last["window_size"], "train/frames": self.frames,
-                "time/collect": t_collect, "time/update": t_update, "time/elapsed": self.elapsed}
+        return {
+            "train/reward": last["reward"],
+            "train/episode_length": last["steps"],
+            "train/windows_passed": last["windows_passed"],
+            "train/success_rate": sum(recent) / len(recent),
+            "train/window_size": last["window_size"],
+            "train/frames": self.frames,
+            "time/collect": t_collect,
+            "time/update": t_update,
+            "time/elapsed": self.elapsed,
+        }
 
     def _periodic_evaluation(self, s: _Session) -> None:
         t_eval = time.perf_counter()
         ev = self.evaluate_now()
-        s.evals.append({"updates": self.updates, "frames": self.frames, "train_time_s": round(self.elapsed, 3),
-                        "success_rate": ev["success_rate"], "mean_steps_success": ev["mean_steps_success"]})
-        s.logger.log({"eval/success_rate": ev["success_rate"], "eval/mean_reward": ev["mean_reward"],
-                      "eval/train_time_s": self.elapsed, "eval/frames": self.frames}, step=self.episode)
+        s.evals.append(
+            {
+                "updates": self.updates,
+                "frames": self.frames,
+                "train_time_s": round(self.elapsed, 3),
+                "success_rate": ev["success_rate"],
+                "mean_steps_success": ev["mean_steps_success"],
+            }
+        )
+        s.logger.log(
+            {
+                "eval/success_rate": ev["success_rate"],
+                "eval/mean_reward": ev["mean_reward"],
+                "eval/train_time_s": self.elapsed,
+                "eval/frames": self.frames,
+            },
+            step=self.episode,
+        )
         self._t_segment += time.perf_counter() - t_eval  # evaluation time is not training time
 
     def _finish(self, logger: MetricsLogger) -> dict:

@@ -25,9 +25,21 @@ import torch
 from uav_snn_rl.models.native import _ops  # defines the torch.ops.uav_snn_rl ops
 from uav_snn_rl.models.native._loader import SIGNATURES, available, cache_dir, unavailable_reason
 
-__all__ = ["SIGNATURES", "available", "cache_dir", "lif_backward", "lif_final_backward", "lif_final_forward",
-           "lif_forward", "lif_layer", "lif_spike_linear", "snn_event_forward", "spike_linear", "supports",
-           "unavailable_reason"]
+__all__ = [
+    "SIGNATURES",
+    "available",
+    "cache_dir",
+    "lif_backward",
+    "lif_final_backward",
+    "lif_final_forward",
+    "lif_forward",
+    "lif_layer",
+    "lif_spike_linear",
+    "snn_event_forward",
+    "spike_linear",
+    "supports",
+    "unavailable_reason",
+]
 
 _OPS = torch.ops.uav_snn_rl
 
@@ -37,22 +49,25 @@ def supports(t: torch.Tensor) -> bool:
     return t.dtype == torch.float32 and t.device.type == "cpu" and available()
 
 
-def lif_forward(current: torch.Tensor, num_steps: int, beta: float, threshold: float, constant: bool,
-                keep_membrane: bool):
+def lif_forward(
+    current: torch.Tensor, num_steps: int, beta: float, threshold: float, constant: bool, keep_membrane: bool
+):
     """A hidden layer without gradient: spikes ``[T, *shape]``, membranes ``[T, *shape]`` (or None) and
     per-value counts ``[*shape]``; ``current`` is ``[*shape]`` when ``constant``, else ``[T, *shape]``."""
     spikes, mem, counts = _OPS.lif_forward.default(current, num_steps, beta, threshold, constant, keep_membrane)
     return spikes, (mem if keep_membrane else None), counts
 
 
-def lif_layer(current: torch.Tensor, num_steps: int, beta: float, threshold: float, slope: float,
-              constant: bool) -> tuple[torch.Tensor, torch.Tensor]:
+def lif_layer(
+    current: torch.Tensor, num_steps: int, beta: float, threshold: float, slope: float, constant: bool
+) -> tuple[torch.Tensor, torch.Tensor]:
     """A hidden LIF layer over T steps with the fast-sigmoid surrogate gradient: (spikes, counts)."""
     return _ops.LIFLayer.apply(current, num_steps, beta, threshold, slope, constant)
 
 
-def lif_backward(grad_spikes: torch.Tensor, mem: torch.Tensor, beta: float, threshold: float, slope: float,
-                 constant: bool) -> torch.Tensor:
+def lif_backward(
+    grad_spikes: torch.Tensor, mem: torch.Tensor, beta: float, threshold: float, slope: float, constant: bool
+) -> torch.Tensor:
     return _OPS.lif_backward.default(grad_spikes, mem, beta, threshold, slope, constant)
 
 
@@ -73,16 +88,32 @@ def spike_linear(spikes: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor)
     return _ops.SpikeLinear.apply(spikes, weight, bias)
 
 
-def snn_event_forward(current1: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor, w_head: torch.Tensor,
-                      b_head: torch.Tensor, num_steps: int, beta: float, threshold: float, head_reset: bool = True):
+def snn_event_forward(
+    current1: torch.Tensor,
+    w2: torch.Tensor,
+    b2: torch.Tensor,
+    w_head: torch.Tensor,
+    b_head: torch.Tensor,
+    num_steps: int,
+    beta: float,
+    threshold: float,
+    head_reset: bool = True,
+):
     """Row-by-row inference of a two-hidden-layer spiking body from its layer-1 current ``[B, N1]``:
     ``(head final membranes [B, H], hidden spike counts [B, 2])``, bit-equal to the layer-by-layer kernels.
     Weights in ``nn.Linear`` layout; ``head_reset=False``: leaky-integrator heads. No gradient."""
     return _OPS.snn_event_forward.default(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, head_reset)
 
 
-def lif_spike_linear(current: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, num_steps: int, beta: float,
-                     threshold: float, slope: float) -> tuple[torch.Tensor, torch.Tensor]:
+def lif_spike_linear(
+    current: torch.Tensor,
+    weight: torch.Tensor,
+    bias: torch.Tensor,
+    num_steps: int,
+    beta: float,
+    threshold: float,
+    slope: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The first hidden layer (constant input current ``[B, N1]``) and the synapses it feeds, fused:
     ``(layer-2 currents [T, B, N2], spikes per row [B])``, the same bits as :func:`lif_layer` then
     :func:`spike_linear`. Layer 1's spikes and membranes ([T, B, N1] each) are never stored: the backward

@@ -55,8 +55,9 @@ def c_signatures(source: str) -> dict[str, list | None]:
     """The exported functions of the C source and their ctypes argument types (None: not expressible)."""
     found = {}
     for ret, name, params in _PROTOTYPE.findall(source):
-        args = [_P if "*" in p else _C_TYPES.get(p.split()[-2] if len(p.split()) > 1 else "") for p in
-                params.split(",")]
+        args = [
+            _P if "*" in p else _C_TYPES.get(p.split()[-2] if len(p.split()) > 1 else "") for p in params.split(",")
+        ]
         found[name] = args if ret == "void" and None not in args else None
     return found
 
@@ -90,8 +91,9 @@ def _cpu_id() -> str:
 
 
 def _compile(cc: str, flags: list[str], source: Path, out: str) -> subprocess.CompletedProcess:
-    return subprocess.run([cc, *_FLAGS, *flags, str(source), "-o", out, "-lm"], capture_output=True, text=True,
-                          check=False)
+    return subprocess.run(
+        [cc, *_FLAGS, *flags, str(source), "-o", out, "-lm"], capture_output=True, text=True, check=False
+    )
 
 
 def _accepted(cc: str, flag: str, workdir: Path) -> bool:
@@ -106,8 +108,9 @@ def build() -> Path:
     """The cached library, built first if missing. All optional flags are tried at once (one compile on the
     usual path); if that fails, each is probed alone and the build is retried with those accepted."""
     cc = _compiler()
-    key = hashlib.sha256(b"\0".join(s.encode() for s in [*_FLAGS, *_OPTIONAL, str(cc), sys.platform, _cpu_id()])
-                         + SOURCE.read_bytes()).hexdigest()[:16]
+    key = hashlib.sha256(
+        b"\0".join(s.encode() for s in [*_FLAGS, *_OPTIONAL, str(cc), sys.platform, _cpu_id()]) + SOURCE.read_bytes()
+    ).hexdigest()[:16]
     out = cache_dir() / f"lif_kernels_{key}.so"
     if out.exists():
         return out

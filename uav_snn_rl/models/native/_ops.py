@@ -30,7 +30,7 @@ def _matches(shape: torch.Size, want: tuple) -> bool:
         if extra < 0:
             return False
         i = want.index(...)
-        want = (*want[:i], *(None,) * extra, *want[i + 1:])
+        want = (*want[:i], *(None,) * extra, *want[i + 1 :])
     if len(shape) != len(want):
         return False
     for s, w in zip(shape, want):
@@ -43,8 +43,10 @@ def _require(op: str, name: str, t: torch.Tensor, want: tuple = (...,)) -> None:
     """A clear error, before any pointer reaches C, unless ``t`` is a float32 CPU tensor of this shape."""
     if t.dtype != torch.float32 or not t.is_cpu or not _matches(t.shape, want):
         text = ", ".join("..." if w is ... else "*" if w is None else str(w) for w in want)
-        raise ValueError(f"uav_snn_rl::{op}: {name} must be a float32 CPU tensor of shape [{text}], "
-                         f"got {t.dtype} on {t.device.type} of shape {list(t.shape)}")
+        raise ValueError(
+            f"uav_snn_rl::{op}: {name} must be a float32 CPU tensor of shape [{text}], "
+            f"got {t.dtype} on {t.device.type} of shape {list(t.shape)}"
+        )
 
 
 def _require_steps(op: str, num_steps: int) -> None:
@@ -100,6 +102,7 @@ def _define(schema: str, spec, fill) -> None:
 
 # --- hidden layers
 
+
 def _lif_shapes(current, num_steps, beta, threshold, constant, keep_membrane) -> list:
     """Spikes and membranes [T, *shape] (membranes [0] unless kept), counts [*shape]."""
     _require_steps("lif_forward", num_steps)
@@ -109,12 +112,27 @@ def _lif_shapes(current, num_steps, beta, threshold, constant, keep_membrane) ->
 
 
 def _lif_fill(current, num_steps, beta, threshold, constant, keep_membrane, spikes, mem, counts) -> None:
-    _call("lif_forward", current.contiguous(), int(constant), num_steps, counts.numel(), beta, threshold, spikes,
-          mem if keep_membrane else None, counts, _threads(spikes.numel(), 65536))
+    _call(
+        "lif_forward",
+        current.contiguous(),
+        int(constant),
+        num_steps,
+        counts.numel(),
+        beta,
+        threshold,
+        spikes,
+        mem if keep_membrane else None,
+        counts,
+        _threads(spikes.numel(), 65536),
+    )
 
 
-_define("lif_forward(Tensor current, int num_steps, float beta, float threshold, bool constant, "
-        "bool keep_membrane) -> (Tensor, Tensor, Tensor)", _lif_shapes, _lif_fill)
+_define(
+    "lif_forward(Tensor current, int num_steps, float beta, float threshold, bool constant, "
+    "bool keep_membrane) -> (Tensor, Tensor, Tensor)",
+    _lif_shapes,
+    _lif_fill,
+)
 
 
 def _lif_backward_shapes(grad_spikes, mem, beta, threshold, slope, constant) -> list:
@@ -126,12 +144,26 @@ def _lif_backward_shapes(grad_spikes, mem, beta, threshold, slope, constant) -> 
 
 def _lif_backward_fill(grad_spikes, mem, beta, threshold, slope, constant, grad_current) -> None:
     T = mem.shape[0]
-    _call("lif_backward", grad_spikes.contiguous(), mem.contiguous(), int(constant), T, mem.numel() // T, beta,
-          threshold, slope, grad_current, _threads(mem.numel(), 65536))
+    _call(
+        "lif_backward",
+        grad_spikes.contiguous(),
+        mem.contiguous(),
+        int(constant),
+        T,
+        mem.numel() // T,
+        beta,
+        threshold,
+        slope,
+        grad_current,
+        _threads(mem.numel(), 65536),
+    )
 
 
-_define("lif_backward(Tensor grad_spikes, Tensor mem, float beta, float threshold, float slope, bool constant) "
-        "-> Tensor", _lif_backward_shapes, _lif_backward_fill)
+_define(
+    "lif_backward(Tensor grad_spikes, Tensor mem, float beta, float threshold, float slope, bool constant) -> Tensor",
+    _lif_backward_shapes,
+    _lif_backward_fill,
+)
 
 
 class LIFLayer(torch.autograd.Function):
@@ -157,6 +189,7 @@ class LIFLayer(torch.autograd.Function):
 
 # --- output heads, read out as their final membrane (reset=False: leaky integrators)
 
+
 def _final_shapes(current, beta, threshold, reset) -> list:
     _require("lif_final_forward", "current", current, (None, ...))
     _require_steps("lif_final_forward", current.shape[0])
@@ -167,8 +200,9 @@ def _final_fill(current, beta, threshold, reset, out) -> None:
     _call("lif_final_forward", current.contiguous(), current.shape[0], out.numel(), beta, threshold, int(reset), out)
 
 
-_define("lif_final_forward(Tensor current, float beta, float threshold, bool reset) -> Tensor", _final_shapes,
-        _final_fill)
+_define(
+    "lif_final_forward(Tensor current, float beta, float threshold, bool reset) -> Tensor", _final_shapes, _final_fill
+)
 
 
 def _final_backward_shapes(grad_mem, num_steps, beta) -> list:
@@ -177,8 +211,11 @@ def _final_backward_shapes(grad_mem, num_steps, beta) -> list:
     return [[num_steps, *grad_mem.shape]]
 
 
-_define("lif_final_backward(Tensor grad_mem, int num_steps, float beta) -> Tensor", _final_backward_shapes,
-        lambda g, T, beta, out: _call("lif_final_backward", g.contiguous(), T, g.numel(), beta, out))
+_define(
+    "lif_final_backward(Tensor grad_mem, int num_steps, float beta) -> Tensor",
+    _final_backward_shapes,
+    lambda g, T, beta, out: _call("lif_final_backward", g.contiguous(), T, g.numel(), beta, out),
+)
 
 
 class LIFFinal(torch.autograd.Function):
@@ -198,6 +235,7 @@ class LIFFinal(torch.autograd.Function):
 
 # --- synapses fed by spikes, and the row-by-row inference of a whole body
 
+
 def _spike_linear_shapes(spikes, weight, bias) -> list:
     _require("spike_linear", "spikes", spikes, (..., None))
     _require("spike_linear", "weight", weight, (None, spikes.shape[-1]))
@@ -211,8 +249,7 @@ def _spike_linear_fill(spikes, weight, bias, out) -> None:
     _call("spike_linear", spikes, M, K, w_t, bias, N, out, _threads(M, 256))
 
 
-_define("spike_linear(Tensor spikes, Tensor weight, Tensor bias) -> Tensor", _spike_linear_shapes,
-        _spike_linear_fill)
+_define("spike_linear(Tensor spikes, Tensor weight, Tensor bias) -> Tensor", _spike_linear_shapes, _spike_linear_fill)
 
 
 class SpikeLinear(torch.autograd.Function):
@@ -247,12 +284,33 @@ def _event_shapes(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, 
 def _event_fill(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, head_reset, out, counts) -> None:
     (B, N1), N2, H = current1.shape, w2.shape[0], w_head.shape[0]
     (w2t, b2), (wht, b_head) = _synapses(w2, b2), _synapses(w_head, b_head)
-    _call("snn_event_forward", current1.contiguous(), B, N1, N2, H, num_steps, w2t, b2, wht, b_head, beta, threshold,
-          int(head_reset), out, counts, _threads(B, 64))
+    _call(
+        "snn_event_forward",
+        current1.contiguous(),
+        B,
+        N1,
+        N2,
+        H,
+        num_steps,
+        w2t,
+        b2,
+        wht,
+        b_head,
+        beta,
+        threshold,
+        int(head_reset),
+        out,
+        counts,
+        _threads(B, 64),
+    )
 
 
-_define("snn_event_forward(Tensor current1, Tensor w2, Tensor b2, Tensor w_head, Tensor b_head, int num_steps, "
-        "float beta, float threshold, bool head_reset) -> (Tensor, Tensor)", _event_shapes, _event_fill)
+_define(
+    "snn_event_forward(Tensor current1, Tensor w2, Tensor b2, Tensor w_head, Tensor b_head, int num_steps, "
+    "float beta, float threshold, bool head_reset) -> (Tensor, Tensor)",
+    _event_shapes,
+    _event_fill,
+)
 
 
 # --- training's first hidden layer and the synapses it feeds, fused: its [T, B, N1] spikes and membranes are
@@ -260,6 +318,7 @@ _define("snn_event_forward(Tensor current1, Tensor w2, Tensor b2, Tensor w_head,
 # faster: a fast-preset actor update step (minibatch 4096, T=20, 6-256-64) takes 1.37-1.46x longer layer by
 # layer at 1 thread and 1.43-1.57x at 2 (medians and minima of 9 interleaved repeats, AMD EPYC with
 # AVX-512, shared host; python tools/bench_fused_layer.py).
+
 
 def _fused_shapes(current, weight, bias, num_steps, beta, threshold) -> list:
     _require_steps("lif_spike_linear_forward", num_steps)
@@ -271,12 +330,29 @@ def _fused_shapes(current, weight, bias, num_steps, beta, threshold) -> list:
 
 def _fused_fill(current, weight, bias, num_steps, beta, threshold, out, counts) -> None:
     (B, N1), (w_t, b) = current.shape, _synapses(weight, bias)
-    _call("lif_spike_linear_forward", current.contiguous(), B, N1, num_steps, beta, threshold, w_t, b,
-          weight.shape[0], out, counts, _threads(B, 8))
+    _call(
+        "lif_spike_linear_forward",
+        current.contiguous(),
+        B,
+        N1,
+        num_steps,
+        beta,
+        threshold,
+        w_t,
+        b,
+        weight.shape[0],
+        out,
+        counts,
+        _threads(B, 8),
+    )
 
 
-_define("lif_spike_linear_forward(Tensor current, Tensor weight, Tensor bias, int num_steps, float beta, "
-        "float threshold) -> (Tensor, Tensor)", _fused_shapes, _fused_fill)
+_define(
+    "lif_spike_linear_forward(Tensor current, Tensor weight, Tensor bias, int num_steps, float beta, "
+    "float threshold) -> (Tensor, Tensor)",
+    _fused_shapes,
+    _fused_fill,
+)
 
 
 def _fused_backward_shapes(current, grad_spikes, grad_out, beta, threshold, slope) -> list:
@@ -291,12 +367,30 @@ def _fused_backward_shapes(current, grad_spikes, grad_out, beta, threshold, slop
 def _fused_backward_fill(current, grad_spikes, grad_out, beta, threshold, slope, grad_current, grad_w_t) -> None:
     # the C splits the weight gradient's rows into blocks fixed by B and uses at most one thread per block
     (B, N1), (T, _, N2) = current.shape, grad_out.shape
-    _call("lif_spike_linear_backward", current.contiguous(), grad_spikes.contiguous(), grad_out.contiguous(), B, N1,
-          N2, T, beta, threshold, slope, grad_current, grad_w_t, torch.get_num_threads())
+    _call(
+        "lif_spike_linear_backward",
+        current.contiguous(),
+        grad_spikes.contiguous(),
+        grad_out.contiguous(),
+        B,
+        N1,
+        N2,
+        T,
+        beta,
+        threshold,
+        slope,
+        grad_current,
+        grad_w_t,
+        torch.get_num_threads(),
+    )
 
 
-_define("lif_spike_linear_backward(Tensor current, Tensor grad_spikes, Tensor grad_out, float beta, "
-        "float threshold, float slope) -> (Tensor, Tensor)", _fused_backward_shapes, _fused_backward_fill)
+_define(
+    "lif_spike_linear_backward(Tensor current, Tensor grad_spikes, Tensor grad_out, float beta, "
+    "float threshold, float slope) -> (Tensor, Tensor)",
+    _fused_backward_shapes,
+    _fused_backward_fill,
+)
 
 
 class LIFSpikeLinear(torch.autograd.Function):
