@@ -425,3 +425,16 @@ def test_save_checkpoint_on_a_really_full_device_keeps_the_previous_one(tmp_path
     with pytest.raises(CheckpointError, match="No space left on device"):
         save_checkpoint(path, {"episode": 3})
     assert os.listdir(tmp_path) == ["last.pt"]
+
+
+def test_a_fresh_start_in_a_used_run_dir_drops_the_earlier_attempts_rows(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "eval_history.csv").write_text(
+        "updates,frames,train_time_s,success_rate,mean_steps_success\n9,9,9,9,9\n"
+    )
+    (run_dir / "metrics.csv").write_text("step,key,value\n999,stale,1.0\n")
+    out = run_cli([*FAST, "train.max_frames=2048", f"hydra.run.dir={run_dir}"], ROOT)
+    assert out.returncode == 0, out.stderr
+    assert [r["updates"] for r in rows_without(run_dir / "eval_history.csv", "train_time_s")] == ["1", "2"]
+    assert "stale" not in (run_dir / "metrics.csv").read_text()

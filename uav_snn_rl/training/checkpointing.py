@@ -93,8 +93,13 @@ class Checkpointing:
 
     def _cut_run_files(self) -> None:
         """A resumed run's appended files, cut back to their sizes at the checkpoint: no row written after
-        it survives, and neither does a row a kill cut in half."""
-        for name, size in ((self._restore or {}).get("files") or {}).items():
+        it survives, and neither does a row a kill cut in half. A run that starts afresh in a directory that
+        holds an earlier attempt's files (killed before its first checkpoint) starts them empty."""
+        if self._restore is None:
+            for name in APPENDED_FILES:
+                (self.run_dir / name).unlink(missing_ok=True)
+            return
+        for name, size in (self._restore.get("files") or {}).items():
             path = self.run_dir / name
             if path.exists() and path.stat().st_size > size:
                 with open(path, "r+b") as f:
