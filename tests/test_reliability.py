@@ -116,19 +116,10 @@ def test_fast_preset_sigkill_then_resume_gives_the_uninterrupted_run(tmp_path):
     assert rows_without(history, "train_time_s") == rows_without(tmp_path / "ref" / "eval_history.csv", "train_time_s")
 
 
-def test_sigterm_checkpoints_and_stops(tmp_path):
-    run_dir = tmp_path / "term"
+def start_until_episodes(args, run_dir, episodes_written: int = 2):
+    """A training subprocess, returned once its episodes.csv has this many rows."""
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "uav_snn_rl.cli.train",
-            "train.episodes=500",
-            "logger=none",
-            "train.progress=false",
-            "train.checkpoint_every=1000",
-            f"hydra.run.dir={run_dir}",
-        ],
+        [sys.executable, "-m", "uav_snn_rl.cli.train", *args],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
@@ -136,8 +127,15 @@ def test_sigterm_checkpoints_and_stops(tmp_path):
     )
     log = run_dir / "episodes.csv"
     deadline = time.time() + 240
-    while time.time() < deadline and not (log.exists() and len(log.read_text().splitlines()) >= 3):
+    while time.time() < deadline and not (log.exists() and len(log.read_text().splitlines()) > episodes_written):
         time.sleep(0.05)
+    return proc, log
+
+
+def test_sigterm_checkpoints_and_stops(tmp_path):
+    run_dir = tmp_path / "term"
+    args = ["train.episodes=500", "logger=none", "train.progress=false", "train.checkpoint_every=1000"]
+    proc, log = start_until_episodes([*args, f"hydra.run.dir={run_dir}"], run_dir)
     proc.send_signal(signal.SIGTERM)
     proc.wait(timeout=120)
     data = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=False)
@@ -249,17 +247,7 @@ def test_sigusr2_checkpoints_and_stops_and_the_run_resumes(tmp_path):
         "runtime.threads=1",
         f"hydra.run.dir={run_dir}",
     ]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "uav_snn_rl.cli.train", *args],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    log = run_dir / "episodes.csv"
-    deadline = time.time() + 240
-    while time.time() < deadline and not (log.exists() and len(log.read_text().splitlines()) >= 3):
-        time.sleep(0.05)
+    proc, log = start_until_episodes(args, run_dir)
     proc.send_signal(signal.SIGUSR2)
     assert proc.wait(timeout=120) == 130, proc.stderr.read()
     assert "interrupted" in proc.stderr.read()

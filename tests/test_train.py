@@ -13,6 +13,10 @@ from uav_snn_rl.cli.train import run
 from uav_snn_rl.training.config import ConfigError, validate
 from uav_snn_rl.training.trainer import Trainer
 
+# a fast-preset ANN run of a few 64-frame updates on 4 envs, and a run that writes nothing beyond its logs
+TINY_FAST = ("experiment=fast", "model=ann", "collector.num_envs=4", "collector.frames_per_batch=64")
+QUIET = ("train.progress=false", "train.report=false", "train.final_eval=false")
+
 
 def test_default_config_is_the_paper_protocol(compose):
     cfg = compose()
@@ -150,13 +154,11 @@ def test_fast_preset_end_to_end(compose, tmp_path):
     assert "eval/success_rate" in (tmp_path / "metrics.csv").read_text()
 
 
-def test_fast_preset_with_gae_and_with_drop(compose, tmp_path):
+@pytest.mark.parametrize("variant", ["algorithm.advantage=gae", "algorithm.batch_cut=drop"])
+def test_fast_preset_with_gae_and_with_drop(compose, tmp_path, variant):
     cfg = compose(
-        "experiment=fast",
-        "model=ann",
-        "collector.num_envs=4",
-        "collector.frames_per_batch=64",
-        "algorithm.advantage=gae",
+        *TINY_FAST,
+        variant,
         "algorithm.minibatch_size=16",
         "train.max_frames=64",
         "train.eval_every=0",
@@ -164,21 +166,7 @@ def test_fast_preset_with_gae_and_with_drop(compose, tmp_path):
         "train.progress=false",
         "train.report=false",
     )
-    assert run(cfg, str(tmp_path / "gae"))["frames"] == 64
-    cfg = compose(
-        "experiment=fast",
-        "model=ann",
-        "collector.num_envs=4",
-        "collector.frames_per_batch=64",
-        "algorithm.batch_cut=drop",
-        "algorithm.minibatch_size=16",
-        "train.max_frames=64",
-        "train.eval_every=0",
-        "logger=none",
-        "train.progress=false",
-        "train.report=false",
-    )
-    assert run(cfg, str(tmp_path / "drop"))["frames"] == 64
+    assert run(cfg, str(tmp_path))["frames"] == 64
 
 
 @pytest.mark.slow
@@ -206,9 +194,7 @@ def test_snn_fast_preset_learns_the_task_near_the_thrust_bound(compose, tmp_path
         "experiment=fast",
         "train.max_frames=294912",
         "logger=none",
-        "train.progress=false",
-        "train.report=false",
-        "train.final_eval=false",
+        *QUIET,
     )
     run(cfg, str(tmp_path))
     rows = [line.split(",") for line in (tmp_path / "eval_history.csv").read_text().splitlines()[1:]]
@@ -265,19 +251,14 @@ def test_periodic_evaluation_does_not_change_training(compose, tmp_path):
 
 def test_linear_lr_schedule_decays_over_the_frame_budget(compose, tmp_path):
     cfg = compose(
-        "experiment=fast",
-        "model=ann",
-        "collector.num_envs=4",
-        "collector.frames_per_batch=64",
+        *TINY_FAST,
         "algorithm.minibatch_size=32",
         "algorithm.lr_schedule=linear",
         "train.max_frames=256",
         "algorithm.actor_lr=1e-3",
         "train.eval_every=0",
         "logger=csv",
-        "train.progress=false",
-        "train.report=false",
-        "train.final_eval=false",
+        *QUIET,
     )
     run(cfg, str(tmp_path))
     with open(tmp_path / "metrics.csv", newline="") as f:
@@ -297,18 +278,13 @@ def test_malloc_tuning_is_accepted_or_a_clean_no_op():
 @pytest.mark.parametrize("target_kl,epochs", [(0.0, 4), (1e-12, 1)])
 def test_target_kl_stops_the_epochs_early(compose, tmp_path, target_kl, epochs):
     cfg = compose(
-        "experiment=fast",
-        "model=ann",
-        "collector.num_envs=4",
-        "collector.frames_per_batch=64",
+        *TINY_FAST,
         "algorithm.minibatch_size=32",
         f"algorithm.target_kl={target_kl}",
         "train.max_frames=128",
         "train.eval_every=0",
         "logger=csv",
-        "train.progress=false",
-        "train.report=false",
-        "train.final_eval=false",
+        *QUIET,
     )
     run(cfg, str(tmp_path))
     with open(tmp_path / "metrics.csv", newline="") as f:
@@ -319,10 +295,7 @@ def test_target_kl_stops_the_epochs_early(compose, tmp_path, target_kl, epochs):
 @pytest.mark.parametrize("kl_target", [1e9, 1e-12])
 def test_adaptive_lr_follows_the_kl(compose, tmp_path, kl_target):
     cfg = compose(
-        "experiment=fast",
-        "model=ann",
-        "collector.num_envs=4",
-        "collector.frames_per_batch=64",
+        *TINY_FAST,
         "algorithm.minibatch_size=32",
         "algorithm.lr_schedule=adaptive",
         "algorithm.actor_lr=1e-3",
@@ -330,9 +303,7 @@ def test_adaptive_lr_follows_the_kl(compose, tmp_path, kl_target):
         "train.max_frames=128",
         "train.eval_every=0",
         "logger=csv",
-        "train.progress=false",
-        "train.report=false",
-        "train.final_eval=false",
+        *QUIET,
     )
     run(cfg, str(tmp_path))
     with open(tmp_path / "metrics.csv", newline="") as f:
