@@ -426,3 +426,24 @@ def test_a_fresh_start_in_a_used_run_dir_drops_the_earlier_attempts_rows(tmp_pat
     assert out.returncode == 0, out.stderr
     assert [r["updates"] for r in rows_without(run_dir / "eval_history.csv", "train_time_s")] == ["1", "2"]
     assert "stale" not in (run_dir / "metrics.csv").read_text()
+
+
+def test_a_resumed_run_continues_the_same_offline_wandb_run(tmp_path):
+    run_dir = tmp_path / "wb"
+    args = [
+        "train.checkpoint_every=2",
+        "logger=wandb",
+        "train.progress=false",
+        "train.final_eval=false",
+        "train.report=false",
+        "runtime.threads=1",
+        f"hydra.run.dir={run_dir}",
+    ]
+    first = run_cli(["train.episodes=2", *args], ROOT)
+    assert first.returncode == 0, first.stderr
+    run_id = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=False)["run_id"]
+    resumed = run_cli(["train.episodes=4", "resume=true", *args], ROOT)
+    assert resumed.returncode == 0, resumed.stderr
+    assert torch.load(run_dir / "checkpoints" / "last.pt", weights_only=False)["run_id"] == run_id
+    runs = sorted(p.name for p in (run_dir / "wandb").glob("offline-run-*"))
+    assert len(runs) == 2 and all(name.endswith(f"-{run_id}") for name in runs)

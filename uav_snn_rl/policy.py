@@ -41,6 +41,7 @@ class Policy:
     def __init__(self, actor, params: TaskParams, model_config: dict, deterministic: bool = True):
         self.actor, self.params, self.model_config = actor, params, dict(model_config)
         self.deterministic = bool(deterministic)
+        self._scaling = TanhActionScaling(params.action_bound)  # the env transform's own squash, made once
 
     def __call__(self, state):
         as_numpy = not isinstance(state, torch.Tensor)
@@ -49,7 +50,7 @@ class Policy:
         mode = InteractionType.DETERMINISTIC if self.deterministic else InteractionType.RANDOM
         with torch.no_grad(), set_interaction_type(mode):
             u = self.actor(TensorDict({"observation": obs}, batch_size=obs.shape[:1]))["action"]
-        action = TanhActionScaling(self.params.action_bound).squash(u)  # the env transform's own squash
+        action = self._scaling.squash(u)
         action = action[0] if single else action
         return action.numpy() if as_numpy else action
 

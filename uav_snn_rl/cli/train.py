@@ -134,7 +134,7 @@ def print_summary(s: dict, run_dir: str) -> None:
         )
     if "eval_success_rate" in s:
         print(f"  final policy        : {100 * s['eval_success_rate']:.1f}% deterministic success (eval.json)")
-    print(f"  checkpoint          : {run_dir}/checkpoints/final.pt")
+    print(f"  checkpoint          : {Path(run_dir) / FINAL_CHECKPOINT}")
     if s.get("report"):
         print(f"  report              : {s['report']}")
 

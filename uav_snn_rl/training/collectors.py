@@ -46,7 +46,9 @@ class EpisodeCollector:
         :class:`TaskObservationNorm` computes) and :meth:`TanhActionScaling.squash`;
       * the actor's own pieces: its :class:`GaussianPolicyHead` and its distribution
         (:data:`~uav_snn_rl.models.factory.ACTION_DISTRIBUTION`), sampled and scored as ``ProbabilisticActor``
-        does (``rsample`` then ``log_prob``).
+        does (``rsample`` then ``log_prob``). Building that distribution each step costs about 60 us more than
+        the same ops written out (timeit on a 1 x 3 batch, 2-core host), 1-2% of a paper-protocol episode:
+        the price of sampling with the actor's own class instead of a copy of it.
     """
 
     def __init__(
