@@ -3,6 +3,7 @@
 defaults:
   - base_config
   - env: default
+  - task: paper
   - curriculum: paper
   - model: snn
   - algorithm: ppo

@@ -16,4 +16,4 @@ def load_policy(path: str, deterministic: bool = True):
 
 
 if "UAVWindow-v0" not in _gym.registry:
-    _gym.register(id="UAVWindow-v0", entry_point="uav_snn_rl.envs.gym_env:UAVWindowGymEnv")
+    _gym.register(id="UAVWindow-v0", entry_point="uav_snn_rl.envs.gym_env:make_gym_env")

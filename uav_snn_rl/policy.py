@@ -12,18 +12,28 @@ from tensordict import TensorDict
 from tensordict.nn import InteractionType, set_interaction_type
 
 from uav_snn_rl.checkpoint import load_checkpoint, load_state_checked
-from uav_snn_rl.envs import TanhActionScaling, TaskParams, task_params
+from uav_snn_rl.envs import TanhActionScaling, TaskParams, is_paper, task_from, task_params
 from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.envs.tasks import TaskConfig, feature_count
 from uav_snn_rl.models import make_actor
 
 
+def checkpoint_task(data: dict) -> TaskConfig:
+    """The level a checkpoint was trained on (the paper task for checkpoints older than the task family)."""
+    return task_from(data.get("task_config"))
+
+
 def load_actor(path: str):
-    """``(actor, task params, checkpoint dict)`` of a training checkpoint, the actor in eval mode."""
+    """``(actor, task params, checkpoint dict)`` of a training checkpoint, the actor in eval mode; the level
+    it was trained on is :func:`checkpoint_task` of the dict."""
     from omegaconf import OmegaConf
 
     data = load_checkpoint(path)
     params = task_params(dict(data["env_config"]))
-    actor = make_actor(OmegaConf.create(data["model_config"]), action_bound=params.action_bound)
+    in_features = feature_count(checkpoint_task(data))
+    actor = make_actor(
+        OmegaConf.create(data["model_config"]), action_bound=params.action_bound, in_features=in_features
+    )
     load_state_checked(actor, data["actor"], "actor", path)
     actor.eval()
     return actor, params, data
@@ -70,4 +80,9 @@ class Policy:
 def load_policy(path: str, deterministic: bool = True) -> Policy:
     """The policy of a training checkpoint as a callable: raw state -> env action."""
     actor, params, data = load_actor(path)
+    if not is_paper(checkpoint_task(data)):
+        raise ValueError(
+            f"{path} was trained on task={checkpoint_task(data).name!r}: load_policy maps raw states of the paper "
+            "task; for a level, feed the env's 'observation' to load_actor(path)[0]"
+        )
     return Policy(actor, params, data["model_config"], deterministic)

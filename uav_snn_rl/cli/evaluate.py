@@ -4,6 +4,8 @@ uav-snn-eval checkpoint=outputs/paper/.../checkpoints/final.pt episodes=1000
 uav-snn-eval policy=pd episodes=1000 hydra.run.dir=runs/pd
 uav-snn-eval checkpoint=PATH deterministic=false        # the stochastic policy
 uav-snn-eval checkpoint=PATH video=8                    # also flights.gif (and .mp4 with ffmpeg) of 8 flights
+uav-snn-eval checkpoint=PATH ranges=train               # a task-family level on its training ranges
+uav-snn-eval policy=pd task=offsets                     # the layout planner on a level's held-out ranges
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ class EvalConfig:
     deterministic: bool = True  # learned policy: the mean action (true) or a sample (false)
     baselines: bool = True  # also evaluate pd and random beside the learned policy
     seed: int = 0  # seeds the evaluation env (start states) and the random baseline
+    task: Optional[str] = None  # level of the task family (None: the checkpoint's; paper for a baseline)
+    ranges: str = "heldout"  # task family: the level's train or (wider, never trained on) heldout ranges
     trajectories: int = KEPT_TRAJECTORIES  # trajectories kept for the 3-D plot
     video: int = 0  # > 0: write RUN/flights.gif (and flights.mp4 when ffmpeg is present) of this many flights
     threads: int = 0  # torch threads (0: torch's default)
@@ -93,6 +97,8 @@ def run_eval(cfg, run_dir: str) -> dict:
             seed=cfg.seed,
             trajectories=max(cfg.trajectories, cfg.video),
             progress=bar,
+            task=cfg.task,
+            ranges=cfg.ranges,
         )
     finally:
         if bar is not None:

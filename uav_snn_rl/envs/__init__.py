@@ -8,11 +8,18 @@ from torchrl.envs import Compose, TransformedEnv
 from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.curriculum import WindowCurriculum
 from uav_snn_rl.envs.dynamics import EVENT_NAMES, TaskParams
+from uav_snn_rl.envs.task_env import UAVTaskEnv
+from uav_snn_rl.envs.tasks import TaskConfig, is_paper, task_from
 from uav_snn_rl.envs.torchrl_env import UAVWindowEnv
-from uav_snn_rl.envs.transforms import TanhActionScaling, TaskObservationNorm
+from uav_snn_rl.envs.transforms import FeatureNorm, TanhActionScaling, TaskObservationNorm
 
 __all__ = [
     "EVENT_NAMES",
+    "FeatureNorm",
+    "TaskConfig",
+    "UAVTaskEnv",
+    "is_paper",
+    "task_from",
     "TaskParams",
     "TanhActionScaling",
     "TaskObservationNorm",
@@ -40,13 +47,27 @@ def make_env(
     window_size: float = dynamics.FINAL_WINDOW_SIZE,
     seed: int | None = 0,
     device: torch.device | str = "cpu",
+    task=None,
+    ranges: str = "train",
     **overrides,
 ) -> TransformedEnv:
     """The agent's view of the task: ``"observation"`` is the normalised 6-D observation and ``"action"``
     the raw (unbounded) action ``u``; the env receives ``action_bound * tanh(u)``.
     ``**overrides`` are :class:`TaskParams` fields (``dt``, ``v_max``, ``max_steps``, reward coefficients...) or
     :class:`UAVWindowEnv` options; ``compile_transition=True`` also compiles the observation normalisation.
+    ``task`` (a level name, mapping or :class:`TaskConfig`; None: the paper task) picks a level of the task
+    family (``docs/task.md``) and ``ranges`` its ``"train"`` or ``"heldout"`` ranges; its observation is
+    the level's features (:func:`~uav_snn_rl.envs.task_env.task_features`) normalised.
     """
+    if not is_paper(task if task is None or isinstance(task, str) else task_from(task)):
+        from uav_snn_rl.envs.task_env import feature_scale
+
+        overrides.pop("compile_transition", None)  # the family env runs eager
+        base = UAVTaskEnv(
+            num_envs, task=task, ranges=ranges, device=device, window_size=window_size, seed=seed, **overrides
+        )
+        norm = FeatureNorm(feature_scale(base.task, base.params))
+        return TransformedEnv(base, Compose(norm, TanhActionScaling(base.params.action_bound)))
     base = UAVWindowEnv(num_envs=num_envs, device=device, window_size=window_size, seed=seed, **overrides)
     norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))
     return TransformedEnv(base, Compose(norm, TanhActionScaling(base.params.action_bound)))

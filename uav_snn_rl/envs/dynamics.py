@@ -25,8 +25,9 @@ EVENT_SUCCESS = 2
 EVENT_MISSED_WINDOW = 3
 EVENT_OUT_OF_BOUNDS = 4
 EVENT_TIMEOUT = 5
-EVENT_NAMES = ("none", "passed_window", "success", "missed_window", "out_of_bounds", "timeout")
-ENDING_EVENTS = ("success", "missed_window", "out_of_bounds", "timeout")
+EVENT_HIT_WALL = 6  # task family only: touched a corridor wall (docs/task.md)
+EVENT_NAMES = ("none", "passed_window", "success", "missed_window", "out_of_bounds", "timeout", "hit_wall")
+ENDING_EVENTS = ("success", "missed_window", "out_of_bounds", "timeout", "hit_wall")
 
 NUM_WINDOWS = 3
 # the task proper's opening size w = h (the spec; the curriculum ends here, evaluations use it by default)
@@ -408,22 +409,27 @@ def _inside(xp, k, y, z, window):
     return (abs(y - k.window_center_y) <= half * w) & (abs(z - k.window_center_z) <= half * h)
 
 
-def _integrate(xp, k, state: TaskState, action):
-    """Step 1 of the spec (clip the action, integrate) and step 3's test and clip back into the box."""
-    vel = xp.vmap(
-        lambda v, a: xp.clip(v + xp.clip(a, -k.action_bound, k.action_bound) * k.dt, -k.v_max, k.v_max),
-        state.vel,
-        action,
-    )
+def _integrate(xp, k, state: TaskState, action, disturbance=None):
+    """Step 1 of the spec (clip the action, integrate) and step 3's test and clip back into the box.
+    ``disturbance`` (task family only, torch ``[B, 3]``): an acceleration added to the clipped action (wind)."""
+    if disturbance is None:
+        vel = xp.vmap(
+            lambda v, a: xp.clip(v + xp.clip(a, -k.action_bound, k.action_bound) * k.dt, -k.v_max, k.v_max),
+            state.vel,
+            action,
+        )
+    else:
+        vel = (state.vel + (action.clamp(-k.action_bound, k.action_bound) + disturbance) * k.dt).clamp(
+            -k.v_max, k.v_max
+        )
     pos = xp.vmap(lambda q, v: q + v * k.dt, state.pos, vel)
     oob = xp.any_outside(pos, 0.0, k.box)
     pos = xp.vmap(lambda q: xp.clip(q, 0.0, k.box), pos)
     return pos, vel, oob
 
 
-def _shaping(xp, k, x_prev, x, misalign, lateral_speed, in_opening, target):
+def _shaping(xp, k, x_prev, x, misalign, lateral_speed, in_opening, plane_after):
     """Step 7 of the spec: progress, alignment, stability and corridor terms (summed in that order by the caller)."""
-    plane_after = _plane(xp, k, target)
     progress = xp.clip(
         k.progress_coeff * (abs(plane_after - x_prev) - abs(plane_after - x)), -k.progress_clip, k.progress_clip
     )
@@ -443,51 +449,96 @@ def _ending(xp, steps, truncated, passed_now, missed, success, oob):
     return xp.where(oob, EVENT_OUT_OF_BOUNDS, event)
 
 
-def step(state: TaskState, action, params: TaskParams) -> StepOutcome:
+class _PaperGeometry:
+    """The paper task's geometry: three planes, one square opening per plane centred at (cy, cz), no walls.
+    The task family (:mod:`uav_snn_rl.envs.layouts`) supplies the same four hooks from a per-episode layout."""
+
+    walls = False
+
+    @staticmethod
+    def plane(xp, k, target):
+        return _plane(xp, k, target)
+
+    @staticmethod
+    def num_planes(xp, k):
+        return NUM_WINDOWS
+
+    @staticmethod
+    def stage_reward(xp, k, target):
+        return xp.take(k.window_rewards, xp.clamp_max(target, NUM_WINDOWS - 1))
+
+    @staticmethod
+    def opening(xp, k, state, target, y, z):
+        """(centre y, centre z, half width, half height) of the opening of plane ``target`` nearest (y, z)."""
+        w, h = xp.unbind(state.window)
+        return k.window_center_y, k.window_center_z, xp.scalar(0.5) * w, xp.scalar(0.5) * h  # see _inside
+
+    @staticmethod
+    def inside_plane(xp, k, state, target, dy, dz, half_w, half_h, y, z):
+        """Is (y, z) inside an opening of plane ``target`` (edges count as inside); ``dy, dz, half_*`` are
+        those of :meth:`opening`'s opening, which in the paper task is the only one."""
+        return (dy <= half_w) & (dz <= half_h)
+
+
+def step(state: TaskState, action, params: TaskParams, geometry=None, disturbance=None) -> StepOutcome:
     """One step of every episode in the batch, exactly as the spec's "One step, in order".
 
-    Torch: ``action`` is ``[B, 3]``. Numpy (one episode): 3 ``np.float32``; the outcome's fields are scalars."""
+    Torch: ``action`` is ``[B, 3]``. Numpy (one episode): 3 ``np.float32``; the outcome's fields are scalars.
+    ``geometry`` (None: the paper task's) and ``disturbance`` (an acceleration added to the action) are the task
+    family's hooks (torch only; ``docs/task.md``): walls end an episode with ``EVENT_HIT_WALL``."""
     xp = array_namespace(state.steps)
     k = xp.constants(params)
+    geo = _PaperGeometry if geometry is None else geometry
     x_prev = xp.unbind(state.pos)[0]
     # 1. count, clip, integrate
     steps = state.steps + 1
-    pos, vel, oob = _integrate(xp, k, state, action.to(torch.float32) if xp is _TorchOps else action)
+    pos, vel, oob = _integrate(xp, k, state, action.to(torch.float32) if xp is _TorchOps else action, disturbance)
     # 2. base step penalty
     reward = xp.full_like(x_prev, -k.step_penalty)
     # 3. out of bounds: penalty, clip back into the box (in _integrate), terminate; no environment terms
     x, y, z = xp.unbind(pos)
     reward = reward - k.out_of_bounds_penalty * oob
-    # 4. environment terms
+    # 4. environment terms (against the target opening before the step)
     _, vy, vz = xp.unbind(vel)
     lateral_speed = abs(vy) + abs(vz)
-    dy, dz = abs(y - k.window_center_y), abs(z - k.window_center_z)
+    cy, cz, half_w, half_h = geo.opening(xp, k, state, state.target, y, z)
+    dy, dz = abs(y - cy), abs(z - cz)
     env_terms = k.centering_coeff * (dy + dz)
     env_terms = env_terms + k.lateral_coeff * lateral_speed
     reward = reward - xp.where(oob, xp.zeros_like(env_terms), env_terms)
     # 5. window logic against the current target plane
-    plane = _plane(xp, k, state.target)
+    plane = geo.plane(xp, k, state.target)
     crossed = (x_prev < plane) & (x >= plane) & xp.logical_not(oob)
-    w, h = xp.unbind(state.window)
-    half_w, half_h = xp.scalar(0.5) * w, xp.scalar(0.5) * h  # np.float32 constant: see _inside
-    inside = (dy <= half_w) & (dz <= half_h)  # the opening (edges count as inside), also used in step 7
+    inside = geo.inside_plane(xp, k, state, state.target, dy, dz, half_w, half_h, y, z)
     passed_now = crossed & inside
     missed = crossed & xp.logical_not(inside)
-    stage_reward = xp.take(k.window_rewards, xp.clamp_max(state.target, NUM_WINDOWS - 1))
+    stage_reward = geo.stage_reward(xp, k, state.target)
     passed = state.passed + passed_now
     target = state.target + passed_now
-    success = passed_now & (passed >= NUM_WINDOWS)
+    success = passed_now & (passed >= geo.num_planes(xp, k))
     reward = reward + xp.where(passed_now, stage_reward, xp.zeros_like(stage_reward))
     reward = reward + k.success_reward * success - k.missed_window_penalty * missed
     terminated = oob | missed | success
+    hit_wall = None
+    if geo.walls:  # 5b. walls of the corridor the UAV is in (after step 5's target), task family only
+        hit_wall = geo.hit_wall(state, target, y, z) & xp.logical_not(terminated)
+        reward = reward - geo.hit_wall_penalty * hit_wall
+        terminated = terminated | hit_wall
     # 6. timeout: truncated; no penalty when a window was passed on that very step
     truncated = (steps >= k.max_steps) & xp.logical_not(terminated)
     reward = reward - k.timeout_penalty * (truncated & xp.logical_not(passed_now))
     # 7. shaping terms, on every step, against the target as it is after step 5
+    if geometry is not None:  # the family's next opening may differ from the one just crossed
+        cy, cz, half_w, half_h = geo.opening(xp, k, state, target, y, z)
+        dy, dz = abs(y - cy), abs(z - cz)
+        inside = geo.inside_plane(xp, k, state, target, dy, dz, half_w, half_h, y, z)
     misalign = dy / half_w + dz / half_h
-    progress, align, stability, corridor = _shaping(xp, k, x_prev, x, misalign, lateral_speed, inside, target)
+    plane_after = geo.plane(xp, k, target)
+    progress, align, stability, corridor = _shaping(xp, k, x_prev, x, misalign, lateral_speed, inside, plane_after)
     reward = reward + progress + align - stability + corridor
     event = _ending(xp, steps, truncated, passed_now, missed, success, oob)
+    if hit_wall is not None:
+        event = xp.where(hit_wall, EVENT_HIT_WALL, event)
     return StepOutcome(TaskState(pos, vel, target, passed, steps, state.window), reward, terminated, truncated, event)
 
 

@@ -132,6 +132,97 @@ class UAVWindowGymEnv(gym.Env):
         }
 
 
+def make_gym_env(task=None, **kwargs) -> gym.Env:
+    """``gymnasium.make("UAVWindow-v0", task=...)``'s entry point: the paper task (numpy fast path) for
+    ``task`` None or "paper", else :class:`UAVTaskGymEnv` for that level of the task family."""
+    from uav_snn_rl.envs.tasks import is_paper, task_from
+
+    if task is None or is_paper(task if isinstance(task, str) else task_from(task)):
+        return UAVWindowGymEnv(**kwargs)
+    return UAVTaskGymEnv(task=task, **kwargs)
+
+
+class UAVTaskGymEnv(gym.Env):
+    """Gymnasium view of a task-family level (``docs/task.md``): one row of :class:`UAVTaskEnv` (the same step).
+
+    Observation: the agent's normalised observation, exactly the TorchRL env's ``"observation"`` (the
+    level's features, noisy when the level adds sensor noise). Action: acceleration (clipped to
+    +-action_bound by the env). ``reset(options={"layout": TRACK})`` flies the given track (the yaml form of
+    ``docs/task.md``, checked first) in that episode; ``"state"`` starts from a given raw state.
+    ``info``: as ``UAVWindow-v0``'s, plus ``state`` (the true raw state) and ``layout`` (the episode's track).
+    """
+
+    metadata: ClassVar[dict] = {"render_modes": [], "render_fps": 10}
+    RESET_OPTIONS = ("layout", "state")
+
+    def __init__(self, task="offsets", ranges: str = "train", **overrides):
+        from uav_snn_rl.envs.task_env import UAVTaskEnv
+
+        self._env = UAVTaskEnv(num_envs=1, task=task, ranges=ranges, seed=0, **overrides)
+        self.task, self.params = self._env.task, self._env.params
+        n = self._env.observation_spec["features"].shape[-1]
+        self.observation_space = gym.spaces.Box(-5.0, 5.0, shape=(n,), dtype=np.float32)
+        b = self.params.action_bound
+        self.action_space = gym.spaces.Box(-b, b, shape=(3,), dtype=np.float32)
+        self._scale = self._env.scale_vector
+        self._done, self._started = False, False
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        from uav_snn_rl.envs.layouts import track_layout
+
+        super().reset(seed=seed)
+        if seed is not None:
+            self._env.set_seed(int(seed))
+        options = dict(options or {})
+        unknown = set(options) - set(self.RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; known: 'layout', 'state'")
+        fixed = self._env._fixed
+        if "layout" in options:
+            self._env._fixed = track_layout(options["layout"], self.task, 1, self._env.device, self.params.box)
+        try:
+            out = self._env.reset_all()
+        finally:
+            self._env._fixed = fixed
+        if "state" in options:
+            vec = torch.tensor(_start_vector(options["state"]), dtype=torch.float32).unsqueeze(0)
+            s = self._env._state
+            self._env._state = s._replace(pos=vec[:, :3].clone(), vel=vec[:, 3:].clone())
+            out = self._env._outputs(s.steps * 0, s.steps.bool() & False, None)
+        self._done, self._started = False, True
+        return self._obs(out), self._info(out)
+
+    def step(self, action):
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        if self._done:
+            raise RuntimeError("the episode has ended: call reset() before step()")
+        a = torch.tensor(_action(action), dtype=torch.float32).unsqueeze(0)
+        out = self._env.step_outputs(a)
+        terminated, truncated = bool(out["terminated"]), bool(out["truncated"])
+        self._done = terminated or truncated
+        info = self._info(out)
+        if self._done:
+            info["success"] = bool(out["success"])
+        return self._obs(out), float(out["reward"]), terminated, truncated, info
+
+    def _obs(self, out) -> np.ndarray:
+        obs = (out["features"][0] / self._scale).nan_to_num(nan=0.0, posinf=0.0, neginf=0.0).clamp(-5.0, 5.0)
+        return obs.numpy().astype(np.float32)
+
+    def _info(self, out) -> dict:
+        from uav_snn_rl.envs.layouts import layout_as_track
+
+        event = int(out["event"])
+        return {
+            "passed_windows": int(out["passed_windows"]),
+            "event": None if event == D.EVENT_NONE else D.EVENT_NAMES[event],
+            "steps": int(out["step_count"]),
+            "state": out["state"][0].numpy().copy(),
+            "layout": layout_as_track(self._env._layout, 0),
+        }
+
+
 def _action(action) -> tuple:
     """The action as 3 ``np.float32``; a wrong shape or a non-finite value is a ValueError naming it."""
     a = np.asarray(action, dtype=np.float32)

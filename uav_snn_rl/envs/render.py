@@ -57,20 +57,64 @@ def _wall_pieces(params: TaskParams, x: float, w: float, h: float) -> list[np.nd
     ]
 
 
-def draw_scene(ax, params: TaskParams, window_size) -> None:
+def opening_outline(o: dict, n: int = 41) -> tuple[np.ndarray, np.ndarray]:
+    """(ys, zs) of an opening's outline (a rectangle or the ellipse inscribed in it); ``o`` as in a track."""
+    cy, cz, hw, hh = o["y"], o["z"], o["w"] / 2, o["h"] / 2
+    if o.get("shape", "rectangle") == "ellipse":
+        t = np.linspace(0, 2 * np.pi, n)
+        return cy + hw * np.cos(t), cz + hh * np.sin(t)
+    return np.array([cy - hw, cy + hw, cy + hw, cy - hw, cy - hw]), np.array(
+        [cz - hh, cz - hh, cz + hh, cz + hh, cz - hh]
+    )
+
+
+def corridor_walls(track: list[dict]) -> list[tuple[float, float, str, float]]:
+    """``(x from, x to, side, position)`` of every wall of a track (docs/task.md: the outer edge, on that side,
+    of the openings of the two planes the corridor joins)."""
+    out = []
+    for k in range(1, len(track)):
+        both = track[k - 1]["openings"] + track[k]["openings"]
+        edges = {
+            "left": max(o["y"] + o["w"] / 2 for o in both),
+            "right": min(o["y"] - o["w"] / 2 for o in both),
+            "top": max(o["z"] + o["h"] / 2 for o in both),
+            "bottom": min(o["z"] - o["h"] / 2 for o in both),
+        }
+        out += [(track[k - 1]["x"], track[k]["x"], side, edges[side]) for side in track[k].get("walls", [])]
+    return out
+
+
+def draw_track(ax, track: list[dict], color: str = "tab:blue", lw: float = 1.4) -> None:
+    """A task-family track on the 3-D axis ``ax``: each opening's outline on its plane, each wall a translucent
+    strip along its corridor."""
+    for plane in track:
+        for o in plane["openings"]:
+            ys, zs = opening_outline(o)
+            ax.plot(np.full(len(ys), plane["x"]), ys, zs, color=color, lw=lw)
+    strips = []
+    for x0, x1, side, pos in corridor_walls(track):
+        lo, hi = 0.0, 100.0
+        if side in ("left", "right"):
+            strips.append(np.array([[x0, pos, lo], [x1, pos, lo], [x1, pos, hi], [x0, pos, hi]]))
+        else:
+            strips.append(np.array([[x0, lo, pos], [x1, lo, pos], [x1, hi, pos], [x0, hi, pos]]))
+    if strips:
+        ax.add_collection3d(Poly3DCollection(strips, facecolor="0.4", edgecolor="none", alpha=0.18))
+
+
+def draw_scene(ax, params: TaskParams, window_size, track: list[dict] | None = None) -> None:
     """Draw the box (edges), every window plane (a translucent wall) and its opening (an outline) on the
-    3-D axis ``ax``, and set the axis limits, labels and view."""
+    3-D axis ``ax``, and set the axis limits, labels and view. ``track`` (a task-family layout, docs/task.md):
+    draw its openings and walls instead of the paper task's windows."""
     if getattr(ax, "name", None) != "3d":
         raise ValueError("draw_scene needs a 3-D axis (fig.add_subplot(projection='3d'))")
+    if track is not None:
+        _draw_box(ax, params.box)
+        draw_track(ax, track)
+        return
     w, h = window_extent(params, window_size)
     b = params.box
-    for i in range(3):  # the 12 edges of the box
-        for u in (0.0, b):
-            for v in (0.0, b):
-                pts = np.zeros((2, 3))
-                pts[:, i] = (0.0, b)
-                pts[:, (i + 1) % 3], pts[:, (i + 2) % 3] = u, v
-                ax.plot(*pts.T, color="0.6", lw=0.6)
+    _draw_box(ax, b)
     walls = [piece for x in params.planes for piece in _wall_pieces(params, x, w, h)]
     ax.add_collection3d(Poly3DCollection(walls, facecolor="steelblue", edgecolor="none", alpha=0.22))
     cy, cz = params.window_center_y, params.window_center_z
@@ -78,6 +122,21 @@ def draw_scene(ax, params: TaskParams, window_size) -> None:
     zs = np.clip(np.array([cz - h / 2, cz - h / 2, cz + h / 2, cz + h / 2, cz - h / 2]), 0, b)
     for x in params.planes:
         ax.plot(np.full(5, x), ys, zs, color="tab:blue", lw=1.4)
+    _style_box(ax, b)
+
+
+def _draw_box(ax, b: float) -> None:
+    for i in range(3):  # the 12 edges of the box
+        for u in (0.0, b):
+            for v in (0.0, b):
+                pts = np.zeros((2, 3))
+                pts[:, i] = (0.0, b)
+                pts[:, (i + 1) % 3], pts[:, (i + 2) % 3] = u, v
+                ax.plot(*pts.T, color="0.6", lw=0.6)
+    _style_box(ax, b)
+
+
+def _style_box(ax, b: float) -> None:
     ticks = (0.0, b / 2, b)  # few tick labels: text is most of a 3-D frame's drawing time
     ax.set(
         xlim=(0, b),
@@ -189,7 +248,7 @@ def _check_trajectories(trajectories) -> list[dict]:
         if len(pts) == 0:
             raise ValueError(f"trajectories[{i}]['xyz'] is empty")
         event = str(t["event"])
-        flights.append({"xyz": pts, "success": bool(t["success"]), "event": event})
+        flights.append({"xyz": pts, "success": bool(t["success"]), "event": event, "layout": t.get("layout")})
     return flights
 
 
@@ -255,7 +314,12 @@ def write_flights_animation(
     flights = _check_trajectories(trajectories)
     gif, mp4 = _animation_paths(path)
     fig, ax = _figure(size)
-    draw_scene(ax, params, window_size)
+    if flights[0]["layout"] is None:
+        draw_scene(ax, params, window_size)
+    else:  # task-family flights: each its own track, in its flight's colour
+        draw_scene(ax, params, window_size, flights[0]["layout"])
+        for f in flights[1:]:
+            draw_track(ax, f["layout"], EVENT_COLORS.get(f["event"], "0.3"), lw=0.7)
     lines = [ax.plot([], [], [], color=EVENT_COLORS.get(f["event"], "0.3"), lw=1.3, alpha=0.9)[0] for f in flights]
     _legend(ax, flights)
     n_success = sum(f["success"] for f in flights)

@@ -49,6 +49,31 @@ class TaskObservationNorm(Transform):
         return observation_spec
 
 
+class FeatureNorm(Transform):
+    """The task family's observation: ``features / scale`` (lengths by the box, speeds by v_max), clipped to
+    [-5, 5], NaN/inf -> 0 -- the same normalisation as :class:`TaskObservationNorm`, on the level's features."""
+
+    def __init__(self, scale: torch.Tensor, in_key="features", out_key="observation"):
+        super().__init__(in_keys=[in_key], out_keys=[out_key])
+        self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float32))
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        f = next_tensordict.get(self.in_keys[0])
+        obs = (f / self.scale).nan_to_num(nan=0.0, posinf=0.0, neginf=0.0).clamp(-5.0, 5.0)
+        next_tensordict.set(self.out_keys[0], obs)
+        return next_tensordict
+
+    forward = _call
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        spec = observation_spec[self.in_keys[0]]
+        observation_spec[self.out_keys[0]] = Bounded(-5.0, 5.0, shape=spec.shape, dtype=spec.dtype, device=spec.device)
+        return observation_spec
+
+
 class TanhActionScaling(Transform):
     """The policy acts in an unbounded space; the env receives ``bound * tanh(u)``.
 

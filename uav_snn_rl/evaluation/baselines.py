@@ -24,6 +24,39 @@ class PDController:
         return torch.stack([ax, ay, az], -1).clamp(-p.action_bound, p.action_bound)
 
 
+class LayoutPlanner:
+    """The task family's upper reference: a PD planner that reads the true layout of each row of ``env`` (a
+    :class:`~uav_snn_rl.envs.UAVTaskEnv`), never the noisy observation.
+
+    It steers y and z to the centre of the target plane's nearest opening with a braking-limited lateral speed,
+    ``v* = sign(e) * min(v_max, sqrt(2 * a_lat * |e|))``, and flies x only as fast as the lateral error allows
+    the opening to be reached before its plane: ``vx* = clip(dx / (2 sqrt(|e| / a_lat) + t_margin), 0.5, v_max)``.
+    """
+
+    def __init__(self, env, a_lat: float = 0.4, kv: float = 1.0, t_margin: float = 1.0):
+        self.env, self.a_lat, self.kv, self.t_margin = env, a_lat, kv, t_margin
+        self.params = env.params
+
+    def __call__(self, state: torch.Tensor) -> torch.Tensor:
+        from uav_snn_rl.envs.layouts import nearest_opening
+
+        p, layout = self.params, self.env.layout
+        target = self.env._state.target
+        x, y, z = state[:, 0], state[:, 1], state[:, 2]
+        cy, cz, _, _, _ = nearest_opening(layout, target, y, z)
+        K = layout.planes.shape[1]
+        xt = layout.planes.gather(1, target.clamp(max=K - 1).unsqueeze(-1)).squeeze(-1)
+        lateral = []
+        t_need = torch.zeros_like(x)
+        for e, v in ((cy - y, state[:, 4]), (cz - z, state[:, 5])):
+            v_star = torch.sign(e) * torch.sqrt(2 * self.a_lat * e.abs()).clamp(max=p.v_max)
+            lateral.append(self.kv * (v_star - v))
+            t_need = torch.maximum(t_need, 2 * torch.sqrt(e.abs() / self.a_lat))
+        vx_star = ((xt - x) / (t_need + self.t_margin)).clamp(0.5, p.v_max)
+        ax = self.kv * (vx_star - state[:, 3])
+        return torch.stack([ax, *lateral], -1).clamp(-p.action_bound, p.action_bound)
+
+
 class RandomController:
     """Uniform accelerations in [-bound, bound]^3 from its own generator."""
 

@@ -12,9 +12,10 @@ import torch
 from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.envs.utils import step_mdp
 
-from uav_snn_rl.envs import make_env
+from uav_snn_rl.envs import is_paper, make_env, task_from
 from uav_snn_rl.envs.dynamics import ENDING_EVENTS, EVENT_NAMES, FINAL_WINDOW_SIZE, TaskParams
-from uav_snn_rl.evaluation.baselines import PDController, RandomController, time_optimal_steps
+from uav_snn_rl.envs.layouts import layout_as_track
+from uav_snn_rl.evaluation.baselines import LayoutPlanner, PDController, RandomController, time_optimal_steps
 from uav_snn_rl.evaluation.spikes import SpikeRecorder, energy_per_decision
 from uav_snn_rl.models import SpikingBody, network_body
 from uav_snn_rl.models.factory import TRAINS_KEY, with_spike_trains
@@ -36,26 +37,36 @@ def evaluate(
     deterministic: bool = True,
     trajectories: int = KEPT_TRAJECTORIES,
     progress: Callable[[int, int, int], None] | None = None,
+    task=None,
+    ranges: str = "heldout",
 ) -> dict:
     """Run ``episodes`` episodes of ``policy`` ("learned" needs ``actor``) and return the metrics dict.
 
     ``progress(step, episodes ended, successes so far)`` is called after every env step, if given.
+    ``task``: a level of the task family (None: the paper task), flown on its ``ranges`` ("train" or
+    "heldout"); there ``pd`` is the :class:`LayoutPlanner`, which reads each episode's true layout.
     """
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
-    env = make_env(num_envs=episodes, window_size=window_size, seed=seed, params=params)
+    task = task_from(task)
+    env = make_env(num_envs=episodes, window_size=window_size, seed=seed, params=params, task=task, ranges=ranges)
     body = network_body(actor) if policy == "learned" and actor is not None else None
-    act = _learned(actor, deterministic) if policy == "learned" else _baseline(policy, params, seed)
+    act = _learned(actor, deterministic) if policy == "learned" else _baseline(policy, params, seed, env.base_env)
     recorder = SpikeRecorder(body.num_hidden_neurons, body.num_steps) if isinstance(body, SpikingBody) else None
-    outcome, paths = _fly(env, act, params, episodes, min(trajectories, episodes), recorder, progress)
+    outcome, paths, layouts = _fly(env, act, params, episodes, min(trajectories, episodes), recorder, progress)
     out = _metrics(policy, deterministic, params, episodes, window_size, seed, outcome)
+    out["task"] = task.name
+    out["ranges"] = None if is_paper(task) else ranges
     succ = outcome["success"].bool()
     out["trajectories"] = [
         {"xyz": p, "success": bool(succ[i]), "event": EVENT_NAMES[int(outcome["event"][i])]}
         for i, p in enumerate(paths)
     ]
+    if layouts is not None:
+        for i, t in enumerate(out["trajectories"]):
+            t["layout"] = layout_as_track(layouts, i)
     if body is not None:
         out.update(_spike_metrics(body, recorder, out["mean_steps"]))
     return out
@@ -75,8 +86,11 @@ def _learned(actor, deterministic: bool):
     return act
 
 
-def _baseline(policy: str, params: TaskParams, seed: int):
-    controller = PDController(params) if policy == "pd" else RandomController(params, seed)
+def _baseline(policy: str, params: TaskParams, seed: int, base_env=None):
+    if policy == "pd":
+        controller = LayoutPlanner(base_env) if hasattr(base_env, "layout") else PDController(params)
+    else:
+        controller = RandomController(params, seed)
 
     def act(td):
         # baselines give env-scale accelerations; the env transform expects raw u with a = b*tanh(u)
@@ -94,6 +108,7 @@ def _fly(env, act, params: TaskParams, episodes: int, n_traj: int, recorder, pro
     outcome = {k: torch.zeros(episodes) for k in _OUTCOMES}
     outcome["event"] = torch.zeros(episodes, dtype=torch.long)
     td = env.reset()
+    layouts = env.base_env.layout if hasattr(env.base_env, "layout") else None  # each row flies one episode
     paths = [[p] for p in td["state"][:n_traj, :3].tolist()]
     for step in range(params.max_steps):
         td = act(td)
@@ -117,7 +132,7 @@ def _fly(env, act, params: TaskParams, episodes: int, n_traj: int, recorder, pro
         if not bool(active.any()):
             break
         td = step_mdp(td)
-    return outcome, paths
+    return outcome, paths, layouts
 
 
 def _metrics(policy, deterministic, params: TaskParams, episodes, window_size, seed, outcome) -> dict:
@@ -153,5 +168,5 @@ def _spike_metrics(body, recorder, mean_steps: float) -> dict:
         spikes = [out["spikes"][f"layer{i + 1}"]["spikes_per_decision"] for i in range(len(hidden))]
         for i in range(len(hidden)):
             out["spikes"][f"layer{i + 1}"]["spikes_per_episode"] = spikes[i] * mean_steps
-    out["energy"] = energy_per_decision(spikes, 6, hidden, sum(body.head_sizes))
+    out["energy"] = energy_per_decision(spikes, body.hidden[0].in_features, hidden, sum(body.head_sizes))
     return out

@@ -22,11 +22,20 @@ def evaluate_run(
     seed: int = 0,
     trajectories: int = KEPT_TRAJECTORIES,
     progress=None,
+    task=None,
+    ranges: str = "heldout",
 ) -> dict:
     """Evaluate ``policy`` (``learned`` needs ``checkpoint``) on ``episodes`` episodes at once; with
     ``baselines`` the PD and random controllers fly the same episodes beside it. Writes ``run_dir/eval.json``.
     ``window_size`` None: the checkpoint's own ``env.window_size`` (the task it was trained for), else the
-    spec's. ``progress``: see :func:`~uav_snn_rl.evaluation.evaluate.evaluate` (the learned pass only)."""
+    spec's. ``progress``: see :func:`~uav_snn_rl.evaluation.evaluate.evaluate` (the learned pass only).
+    ``task`` None: the checkpoint's level (the paper task for a baseline); ``ranges``: that level's
+    ``train`` or ``heldout`` ranges (the paper task has none)."""
+    from uav_snn_rl.envs import task_from
+    from uav_snn_rl.envs.tasks import RANGE_SETS
+
+    if ranges not in RANGE_SETS:
+        raise ValueError(f"ranges={ranges!r} is invalid: must be one of {', '.join(RANGE_SETS)}")
     if policy not in POLICIES:
         raise ValueError(f"policy={policy!r} is invalid: must be one of {', '.join(POLICIES)}")
     if episodes < 1:
@@ -35,14 +44,20 @@ def evaluate_run(
     if policy == "learned":
         if not checkpoint:
             raise ValueError("policy=learned needs checkpoint=PATH")
-        from uav_snn_rl.policy import load_actor
+        from uav_snn_rl.policy import checkpoint_task, load_actor
 
         actor, params, data = load_actor(checkpoint)
+        trained = checkpoint_task(data)
+        if task is not None and task_from(task).name != trained.name:
+            raise ValueError(f"task={task_from(task).name!r} but the checkpoint was trained on task={trained.name!r}")
+        task = trained
         if window_size is None:
             window_size = dict(data.get("env_config") or {}).get("window_size", FINAL_WINDOW_SIZE)
     window_size = FINAL_WINDOW_SIZE if window_size is None else float(window_size)
     params.check_window_size(window_size)
+    task = task_from(task)
     kw = dict(params=params, episodes=episodes, window_size=window_size, seed=seed, trajectories=trajectories)
+    kw.update(task=task, ranges=ranges)
     results = evaluate(policy, actor=actor, deterministic=deterministic, progress=progress, **kw)
     results["checkpoint"] = checkpoint
     if policy == "learned" and baselines:

@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from uav_snn_rl.envs.render import draw_scene, window_extent
+from uav_snn_rl.envs.render import corridor_walls, draw_scene, window_extent
 from uav_snn_rl.reporting.blocks import (
     BLOCKS,
     METRICS,
@@ -271,22 +271,26 @@ def plot_trajectories(trajectories: Sequence[Mapping], params: TaskParams, windo
     ax3d = fig.add_subplot(grid[0], projection="3d")
     ax_top = fig.add_subplot(grid[1])
     ax_side = fig.add_subplot(grid[2])
-    draw_scene(ax3d, params, window_size)  # the same scene as the env's frames and flights.gif
-    _draw_window_bars(ax_top, ax_side, params, window_size)
+    family = bool(trajectories) and trajectories[0].get("layout") is not None
+    if family:  # task-family flights: each drawn with its own openings and walls, in its colour
+        draw_scene(ax3d, params, window_size, trajectories[0]["layout"])
+        _draw_track_bars(ax_top, ax_side, trajectories)
+    else:
+        draw_scene(ax3d, params, window_size)  # the same scene as the env's frames and flights.gif
+        _draw_window_bars(ax_top, ax_side, params, window_size)
     counts = _draw_flights(ax3d, ax_top, ax_side, trajectories)
     _label_trajectory_axes(ax3d, ax_top, ax_side, params.box)
-    width, height = window_extent(params, window_size)
-    planes = ", ".join(f"{x:g}" for x in params.planes)
     handles = [
         Line2D([], [], color="tab:green", label=f"success ({counts[True]})"),
         Line2D([], [], color="tab:red", label=f"failure ({counts[False]})"),
-        Patch(
-            facecolor="steelblue",
-            alpha=0.3,
-            edgecolor="tab:blue",
-            label=f"windows {width:g} x {height:g} at x = {planes}",
-        ),
     ]
+    if family:
+        handles.append(Line2D([], [], color="0.3", lw=2.5, label="each flight's openings (bars) and walls (dashed)"))
+    else:
+        width, height = window_extent(params, window_size)
+        planes = ", ".join(f"{x:g}" for x in params.planes)
+        label = f"windows {width:g} x {height:g} at x = {planes}"
+        handles.append(Patch(facecolor="steelblue", alpha=0.3, edgecolor="tab:blue", label=label))
     fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=9)
     fig.suptitle(f"Evaluation trajectories ({sum(counts.values())} episodes; box [0, {params.box:g}]³)")
     save_figure(fig, path, trim=True)
@@ -299,6 +303,24 @@ def _draw_window_bars(ax_top, ax_side, params: TaskParams, window_size) -> None:
     for x in params.planes:
         ax_top.plot([x, x], [cy - width / 2, cy + width / 2], color="black", linewidth=3)
         ax_side.plot([x, x], [cz - height / 2, cz + height / 2], color="black", linewidth=3)
+
+
+def _draw_track_bars(ax_top, ax_side, trajectories: Sequence[Mapping]) -> None:
+    """Each flight's openings as bars across their planes (top: y, side: z) and its walls as dashed lines,
+    in the flight's colour (several flights of one level have different layouts)."""
+    for traj in trajectories:
+        color = "tab:green" if traj["success"] else "tab:red"
+        for plane in traj["layout"]:
+            for o in plane["openings"]:
+                ax_top.plot(
+                    [plane["x"]] * 2, [o["y"] - o["w"] / 2, o["y"] + o["w"] / 2], color=color, lw=2.5, alpha=0.5
+                )
+                ax_side.plot(
+                    [plane["x"]] * 2, [o["z"] - o["h"] / 2, o["z"] + o["h"] / 2], color=color, lw=2.5, alpha=0.5
+                )
+        for x0, x1, side, pos in corridor_walls(traj["layout"]):
+            ax = ax_top if side in ("left", "right") else ax_side
+            ax.plot([x0, x1], [pos, pos], color=color, lw=1, ls="--", alpha=0.6)
 
 
 def _draw_flights(ax3d, ax_top, ax_side, trajectories: Sequence[Mapping]) -> Counter:

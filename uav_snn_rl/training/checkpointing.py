@@ -53,6 +53,7 @@ class Checkpointing:
             "config": OmegaConf.to_container(self.cfg, resolve=True),
             "model_config": OmegaConf.to_container(self.cfg.model, resolve=True),
             "env_config": OmegaConf.to_container(self.cfg.env, resolve=True),
+            "task_config": OmegaConf.to_container(self.cfg.task, resolve=True),
         }
 
     @property

@@ -14,6 +14,7 @@ from hydra.core.config_store import ConfigStore
 
 from uav_snn_rl.envs.config import EnvConfig
 from uav_snn_rl.envs.curriculum import WindowCurriculum
+from uav_snn_rl.envs.tasks import RANGE_SETS, TaskConfig, task_from
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES
 from uav_snn_rl.models.config import BACKENDS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
 from uav_snn_rl.objectives.returns import ADVANTAGES, BATCH_CUTS
@@ -67,6 +68,7 @@ class TrainConfig:
     checkpoint_every: int = 100  # episodes between checkpoints (checkpoints/last.pt)
     eval_every: int = 0  # vector collector: updates between deterministic evaluations (0: none)
     eval_episodes: int = EVAL_EPISODES  # episodes per periodic evaluation (and per final evaluation)
+    eval_ranges: str = "heldout"  # task family: evaluate on the level's train or (wider) heldout ranges
     final_eval: bool = True  # evaluate final.pt deterministically at the end into RUN/eval.json (as uav-snn-eval)
     video: int = 8  # after the final evaluation: RUN/flights.gif of this many of its flights (0: none)
     progress: bool = True  # show a progress bar
@@ -100,6 +102,7 @@ class Config:
     resume: Any = False  # false | true (continue this run dir) | auto (skip if finished, else resume or start) | PATH
     experiment_name: str = "paper"  # set by the experiment group; names the output folder
     env: EnvConfig = field(default_factory=EnvConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)  # the level of the task family (conf/task/, docs/task.md)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
@@ -131,6 +134,10 @@ def validate(cfg) -> None:
     """Every value with a domain, checked before any work."""
     _validate_resume(cfg.resume)
     _validate_env(cfg.env, cfg.curriculum)
+    try:
+        task_from(cfg.task)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     _validate_model(cfg.model)
     _validate_algorithm(cfg.algorithm)
     c, t, r = cfg.collector, cfg.train, cfg.runtime
@@ -153,6 +160,7 @@ def validate(cfg) -> None:
     _check(t.max_frames >= 0, "train.max_frames", t.max_frames, ">= 0")
     _check(t.eval_every >= 0, "train.eval_every", t.eval_every, ">= 0")
     _check(t.eval_episodes >= 1, "train.eval_episodes", t.eval_episodes, ">= 1")
+    _choice(t.eval_ranges, "train.eval_ranges", RANGE_SETS)
     _check(t.video >= 0, "train.video", t.video, ">= 0 (0: no animation)")
     _choice(r.kernel, "runtime.kernel", KERNELS)
     _choice(r.inference, "runtime.inference", INFERENCE_MODES)

@@ -20,8 +20,9 @@ from omegaconf import OmegaConf
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from uav_snn_rl.envs import WindowCurriculum, make_env, task_params
+from uav_snn_rl.envs import WindowCurriculum, make_env, task_from, task_params
 from uav_snn_rl.envs.dynamics import EVENT_NAMES
+from uav_snn_rl.envs.tasks import feature_count
 from uav_snn_rl.models import Agent, make_agent
 from uav_snn_rl.objectives import MonteCarloReturn
 from uav_snn_rl.reporting.blocks import block_table
@@ -122,9 +123,16 @@ def build(cfg) -> Parts:
         seed=cfg.seed,
         device=cfg.env.device,
         params=params,
+        task=task_from(cfg.task),
     )
     r = cfg.runtime
-    agent = make_agent(cfg.model, action_bound=params.action_bound, kernel=r.kernel, inference=r.inference)
+    agent = make_agent(
+        cfg.model,
+        action_bound=params.action_bound,
+        in_features=feature_count(task_from(cfg.task)),
+        kernel=r.kernel,
+        inference=r.inference,
+    )
     maybe_compile(agent.actor_body, r.compile)
     maybe_compile(agent.critic_body, r.compile)
     a = cfg.algorithm
@@ -246,6 +254,8 @@ class Trainer(Checkpointing):
                 seed=PERIODIC_EVAL_SEED + self.updates,
                 actor=self.parts.actor,
                 trajectories=0,
+                task=task_from(self.cfg.task),
+                ranges=t.eval_ranges,
             )
 
     def progress(self) -> float:
@@ -266,6 +276,7 @@ class Trainer(Checkpointing):
             episodes=t.eval_episodes,
             window_size=self.cfg.env.window_size,
             trajectories=max(KEPT_TRAJECTORIES, t.video),
+            ranges=t.eval_ranges,
         )
         if t.video:
             from uav_snn_rl.envs.render import write_flights_animation

@@ -1,0 +1,31 @@
+# @package _global_
+# The task-family benchmark (docs/results.md, "Task family"): the fast preset on every level but the paper's
+# (its fast-preset seeds are in docs/results.md already), SNN and ANN, seeds 0-2 (30 jobs); each run's final
+# evaluation flies 1000 episodes of the level's held-out ranges with the layout planner and random beside it.
+#   make sweep SWEEP=task_family          # = uav-snn-train -m +sweep=task_family
+#   python tools/task_table.py multirun/task_family/<date>   # the benchmark table
+defaults:
+  - override /experiment: fast
+  - override /hydra/launcher: local  # joblib, 2 jobs at a time; hydra/launcher=slurm for a cluster
+
+resume: auto  # run again with the same hydra.sweep.dir: finished jobs skipped, killed ones resumed, the rest started
+logger:
+  group: task_family  # W&B group = the sweep's name
+train:
+  progress: false  # no progress bars from parallel jobs: one line per tenth of the run instead
+  video: 0
+runtime:
+  threads: 1  # one torch thread per job: jobs run side by side (runtime.threads=0: torch's default)
+
+hydra:
+  sweep:
+    dir: multirun/task_family/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    config:
+      override_dirname:
+        exclude_keys: [hydra.run.dir, hydra.sweep.dir, logger, train.progress, sweep, resume]  # subdir: the swept keys
+  sweeper:
+    params:
+      task: offsets,shapes,corridor,wind,full
+      seed: 0,1,2
+      model: snn,ann

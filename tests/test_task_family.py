@@ -1,0 +1,460 @@
+"""The task family (docs/task.md) against an independent float64 implementation of its rules, the paper task
+as its first member, bad input, and the level configs, the gymnasium adapter and a short training run."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import uav_snn_rl  # noqa: F401  (registers UAVWindow-v0)
+from uav_snn_rl.conf import TASK_LEVELS, load_task_yaml
+from uav_snn_rl.envs import UAVTaskEnv, UAVWindowEnv, make_env, task_from
+from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.envs.layouts import layout_as_track
+from uav_snn_rl.envs.tasks import TaskConfig, stage_rewards
+
+# ------------------------------------------------------------------------------------------------
+# An independent float64 reference: plain Python, one episode, written from docs/task.md
+# ------------------------------------------------------------------------------------------------
+BOX, DT, VMAX, BOUND, MAX_STEPS = 100.0, 0.5, 3.0, 0.7, 220
+EVENT = {
+    "none": 0,
+    "passed_window": 1,
+    "success": 2,
+    "missed_window": 3,
+    "out_of_bounds": 4,
+    "timeout": 5,
+    "hit_wall": 6,
+}
+
+
+def clip(v, lo, hi):
+    return min(max(v, lo), hi)
+
+
+def ref_inside(o, y, z):
+    dy, dz, hw, hh = abs(y - o["y"]), abs(z - o["z"]), o["w"] / 2, o["h"] / 2
+    if o.get("shape", "rectangle") == "ellipse":
+        return (dy / hw) ** 2 + (dz / hh) ** 2 <= 1.0
+    return dy <= hw and dz <= hh
+
+
+def ref_nearest(plane, y, z):
+    return min(plane["openings"], key=lambda o: abs(y - o["y"]) / (o["w"] / 2) + abs(z - o["z"]) / (o["h"] / 2))
+
+
+def ref_walls(track, k):
+    """(y_max, y_min, z_max, z_min) of the corridor into plane k: the outer edge of both planes' openings."""
+    both = track[k - 1]["openings"] + track[k]["openings"]
+    bounds = [
+        max(o["y"] + o["w"] / 2 for o in both),
+        min(o["y"] - o["w"] / 2 for o in both),
+        max(o["z"] + o["h"] / 2 for o in both),
+        min(o["z"] - o["h"] / 2 for o in both),
+    ]
+    sides = track[k].get("walls", [])
+    return [
+        b if s in sides else (math.inf if i % 2 == 0 else -math.inf)
+        for i, (s, b) in enumerate(zip(("left", "right", "top", "bottom"), bounds))
+    ]
+
+
+def ref_step(s, action, track, rewards, wind=(0.0, 0.0, 0.0), wall_penalty=50.0):
+    """One step of docs/task.md in float64; ``s`` = dict(pos, vel, target, passed, steps); returns
+    (new s, reward, terminated, truncated, event name)."""
+    K = len(track)
+    pos, vel, t = list(s["pos"]), list(s["vel"]), s["target"]
+    x_prev = pos[0]
+    steps = s["steps"] + 1
+    vel = [clip(v + (clip(a, -BOUND, BOUND) + w) * DT, -VMAX, VMAX) for v, a, w in zip(vel, action, wind)]
+    pos = [p + v * DT for p, v in zip(pos, vel)]
+    r = -0.1
+    oob = any(p < 0 or p > BOX for p in pos)
+    pos = [clip(p, 0.0, BOX) for p in pos]
+    x, y, z = pos
+    lat = abs(vel[1]) + abs(vel[2])
+    if oob:
+        r -= 50
+    else:
+        o = ref_nearest(track[min(t, K - 1)], y, z)
+        r -= 0.003 * (abs(y - o["y"]) + abs(z - o["z"])) + 0.02 * lat
+    plane = track[min(t, K - 1)]["x"]
+    crossed = x_prev < plane <= x and not oob
+    inside = any(ref_inside(o, y, z) for o in track[min(t, K - 1)]["openings"])
+    passed_now, missed, success = crossed and inside, crossed and not inside, False
+    passed = s["passed"]
+    if passed_now:
+        r += rewards[min(t, K - 1)]
+        passed, t = passed + 1, t + 1
+        if passed >= K:
+            r += 200
+            success = True
+    if missed:
+        r -= 50
+    terminated = oob or missed or success
+    hit = False
+    if not terminated and 1 <= t < K:
+        ymax, ymin, zmax, zmin = ref_walls(track, t)
+        hit = y > ymax or y < ymin or z > zmax or z < zmin
+        if hit:
+            r -= wall_penalty
+            terminated = True
+    truncated = steps >= MAX_STEPS and not terminated
+    if truncated and not passed_now:
+        r -= 10
+    ta = min(t, K - 1)
+    pa = track[ta]["x"]
+    o = ref_nearest(track[ta], y, z)
+    r += clip(0.25 * (abs(pa - x_prev) - abs(pa - x)), -0.4, 0.4)
+    r += clip(0.3 - 0.1 * (abs(y - o["y"]) / (o["w"] / 2) + abs(z - o["z"]) / (o["h"] / 2)), -0.3, 0.3)
+    r -= 0.02 * lat
+    if abs(x - pa) <= max(1.5, DT * VMAX + 0.5) and any(ref_inside(q, y, z) for q in track[ta]["openings"]):
+        r += 0.1
+    event = "none"
+    if truncated:
+        event = "timeout"
+    if passed_now:
+        event = "passed_window"
+    if missed:
+        event = "missed_window"
+    if success:
+        event = "success"
+    if oob:
+        event = "out_of_bounds"
+    if hit:
+        event = "hit_wall"
+    new = {"pos": pos, "vel": vel, "target": t, "passed": passed, "steps": steps}
+    return new, r, terminated, truncated, event
+
+
+def _compare_rollouts(task, steps=120, batch=64, seed=0, wind=False, delay=0, actions=None):
+    """Fly ``batch`` rows of the env and the float64 reference side by side with the same actions."""
+    env = UAVTaskEnv(num_envs=batch, task=task, seed=seed)
+    env.reset()
+    tracks = [layout_as_track(env.layout, i) for i in range(batch)]
+    winds = env._wind.double().tolist() if wind else [(0.0, 0.0, 0.0)] * batch
+    refs = [
+        {
+            "pos": env._state.pos[i].double().tolist(),
+            "vel": env._state.vel[i].double().tolist(),
+            "target": 0,
+            "passed": 0,
+            "steps": 0,
+        }
+        for i in range(batch)
+    ]
+    alive = [True] * batch
+    history = [[(0.0, 0.0, 0.0)] * delay for _ in range(batch)]
+    gen = torch.Generator().manual_seed(seed + 1)
+    rewards = stage_rewards(env.task)
+    seen = set()
+    for n in range(steps):
+        a = actions(n, env) if actions is not None else (torch.rand(batch, 3, generator=gen) * 2 - 1) * 0.9
+        if actions is None:
+            a[:, 0] = 0.2 + 0.6 * torch.rand(batch, generator=gen)
+        out = env.step_outputs(a)
+        for i in range(batch):
+            if not alive[i]:
+                continue
+            ai = a[i].double().tolist()
+            if delay:
+                history[i].append(ai)
+                ai = history[i].pop(0)
+            refs[i], r, term, trunc, event = ref_step(refs[i], ai, tracks[i], rewards, winds[i])
+            got = D.EVENT_NAMES[int(out["event"][i])]
+            ended = D.EVENT_NAMES[D.EVENT_TIMEOUT] if trunc else event
+            assert got == (ended if term or trunc else event), (n, i, got, event)
+            assert abs(float(out["reward"][i]) - r) < 2e-3 * max(1.0, abs(r)), (n, i, float(out["reward"][i]), r)
+            np.testing.assert_allclose(out["state"][i, :3].double().numpy(), refs[i]["pos"], atol=2e-3)
+            seen.add(event)
+            if term or trunc:
+                alive[i] = False
+        if not any(alive):
+            break
+    return seen
+
+
+def _fixed_task(track, **kw) -> TaskConfig:
+    return task_from({"name": "fixed", "num_planes": len(track), "track": track, **kw})
+
+
+def _plane(x, *openings, walls=None):
+    p = {"x": x, "openings": [dict(zip("yzwh", o[:4]), shape=o[4] if len(o) > 4 else "rectangle") for o in openings]}
+    if walls:
+        p["walls"] = walls
+    return p
+
+
+# ------------------------------------------------------------------------------------------------
+# Rules against the reference
+# ------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("level", ["offsets", "shapes", "corridor"])
+def test_each_level_matches_the_float64_reference(level):
+    seen = _compare_rollouts(level, steps=140, batch=96, seed=3)
+    assert {"missed_window", "passed_window"} <= seen
+
+
+def test_walls_on_each_side_end_the_episode_with_hit_wall_as_the_reference():
+    for side, push in (
+        ("left", (0.0, 0.7, 0.0)),
+        ("right", (0.0, -0.7, 0.0)),
+        ("top", (0.0, 0.0, 0.7)),
+        ("bottom", (0.0, 0.0, -0.7)),
+    ):
+        track = [_plane(40, (50, 50, 20, 20)), _plane(80, (50, 50, 20, 20), walls=[side])]
+        task = _fixed_task(track)
+
+        def actions(n, env, push=push):
+            # straight through the first opening, then push sideways inside the corridor
+            a = torch.tensor([[0.7, 0.0, 0.0]]).repeat(env.num_envs, 1)
+            after = env._state.target >= 1
+            a[after] = torch.tensor([0.1, *push[1:]])
+            return a - torch.cat([torch.zeros(env.num_envs, 1), env._state.vel[:, 1:] * (~after).unsqueeze(-1)], -1)
+
+        seen = _compare_rollouts(task, steps=120, batch=8, seed=5, actions=actions)
+        assert "hit_wall" in seen, side
+
+
+def test_ellipse_corners_miss_and_centres_pass():
+    """Inside the w x h rectangle but outside the inscribed ellipse is a miss; the rectangle passes there."""
+    for shape, expected in (("ellipse", D.EVENT_MISSED_WINDOW), ("rectangle", D.EVENT_PASSED_WINDOW)):
+        task = _fixed_task(
+            [_plane(60, (50, 50, 20, 20, shape)), _plane(70, (50, 50, 20, 20)), _plane(80, (50, 50, 20, 20))]
+        )
+        env = UAVTaskEnv(num_envs=2, task=task, seed=0)
+        env.reset()
+        # row 0 at a corner (9, 9) from the centre: (0.9^2 + 0.9^2) > 1; row 1 at the centre
+        env._state = env._state._replace(
+            pos=torch.tensor([[59.0, 59.0, 59.0], [59.0, 50.0, 50.0]]), vel=torch.tensor([[2.0, 0, 0], [2.0, 0, 0]])
+        )
+        out = env.step_outputs(torch.zeros(2, 3))
+        assert int(out["event"][0]) == expected
+        assert int(out["event"][1]) == D.EVENT_PASSED_WINDOW
+
+
+def test_a_second_opening_counts():
+    task = _fixed_task(
+        [_plane(60, (30, 50, 10, 10), (70, 50, 10, 10)), _plane(70, (50, 50, 20, 20)), _plane(80, (50, 50, 20, 20))]
+    )
+    env = UAVTaskEnv(num_envs=3, task=task, seed=0)
+    env.reset()
+    env._state = env._state._replace(
+        pos=torch.tensor([[59.0, 30.0, 50.0], [59.0, 70.0, 50.0], [59.0, 50.0, 50.0]]),
+        vel=torch.tensor([[2.0, 0, 0]] * 3),
+    )
+    out = env.step_outputs(torch.zeros(3, 3))
+    assert out["event"].squeeze(-1).tolist() == [D.EVENT_PASSED_WINDOW, D.EVENT_PASSED_WINDOW, D.EVENT_MISSED_WINDOW]
+
+
+def test_constant_wind_and_delay_match_the_reference():
+    task = task_from({"name": "w", "train": {"wind": 0.2, "delay": [2, 2]}})
+    seen = _compare_rollouts(task, steps=100, batch=32, seed=2, wind=True, delay=2)
+    assert seen
+
+
+def test_gust_is_an_ornstein_uhlenbeck_process_with_its_stationary_variance():
+    sigma, theta = 0.2, 0.5
+    task = task_from({"name": "g", "train": {"gust_sigma": sigma, "gust_theta": theta}})
+    env = UAVTaskEnv(num_envs=4096, task=task, seed=0, max_steps=10_000)
+    env.reset()
+    for _ in range(60):
+        env._disturb(torch.zeros(4096, 3))
+    phi = 1 - theta * DT
+    expected = sigma**2 * DT / (1 - phi**2) * (1 - phi ** (2 * 60))
+    assert abs(float(env._gust.var()) / expected - 1) < 0.08
+
+
+def test_observation_noise_leaves_the_true_state_exact():
+    """Sensor noise changes what the agent sees, never the state, reward or events: the same episodes flown with
+    and without it agree in everything but the features."""
+    from uav_snn_rl.envs.task_env import task_features
+
+    noisy_task = task_from({"name": "n", "train": {"obs_noise_pos": 2.0, "obs_noise_vel": 0.3}})
+    noisy, clean = (
+        UAVTaskEnv(num_envs=64, task=noisy_task, seed=4),
+        UAVTaskEnv(num_envs=64, task=task_from({"name": "n"}), seed=4),
+    )
+    noisy.reset()
+    clean._state, clean._layout = noisy._state, noisy._layout
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(30):
+        a = torch.rand(64, 3, generator=gen) - 0.3
+        on, oc = noisy.step_outputs(a), clean.step_outputs(a)
+        for k in ("state", "reward", "event", "done"):
+            assert torch.equal(on[k], oc[k]), k
+    exact = task_features(noisy._state, noisy._layout, noisy.task, noisy.params)
+    assert torch.equal(oc["features"], exact)
+    diff = on["features"] - exact
+    assert 0.2 < float(diff[:, 3:6].std()) < 0.4  # the velocity noise's std 0.3
+    assert 1.5 < float(diff[:, 1:3].std()) < 2.5  # the position noise's std 2
+
+
+def test_the_paper_layout_in_the_family_env_is_the_paper_task_bit_for_bit():
+    a = UAVWindowEnv(num_envs=128, seed=3)
+    b = UAVTaskEnv(num_envs=128, task=TaskConfig(name="paper_layout"), seed=3)
+    a.reset()
+    b._state, b._episode_reward = a._state, a._episode_reward.clone()
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(120):
+        act = (torch.rand(128, 3, generator=gen) * 2 - 1) * 0.9
+        act[:, 0] = 0.5
+        oa, ob = a.step_outputs(act), b.step_outputs(act)
+        for k in ("state", "reward", "done", "event", "passed_windows", "target_x", "episode_reward"):
+            assert torch.equal(oa[k], ob[k]), k
+
+
+def test_the_paper_task_keeps_its_six_dimensional_observation():
+    env = make_env(num_envs=2, task="paper")
+    assert env.observation_spec["observation"].shape[-1] == 6
+    assert isinstance(env.base_env, UAVWindowEnv) and not isinstance(env.base_env, UAVTaskEnv)
+
+
+# ------------------------------------------------------------------------------------------------
+# Levels, ranges, bad input
+# ------------------------------------------------------------------------------------------------
+def test_every_level_loads_and_its_heldout_ranges_contain_its_training_ranges():
+    for name in TASK_LEVELS:
+        task = task_from(load_task_yaml(name))
+        assert task.name == name
+        for key in ("entry_x", "spacing", "center_y", "center_z", "width", "height"):
+            tr, ho = getattr(task.train, key), getattr(task.heldout, key)
+            assert ho[0] <= tr[0] and tr[1] <= ho[1], (name, key)
+
+
+def test_layouts_are_drawn_per_row_within_their_ranges():
+    env = UAVTaskEnv(num_envs=512, task="shapes", ranges="heldout", seed=0)
+    env.reset()
+    lay, r = env.layout, env.task.heldout
+    assert lay.planes[:, 0].min() >= r.entry_x[0] and lay.planes[:, 0].max() <= r.entry_x[1]
+    assert (lay.planes.diff(dim=-1) >= r.spacing[0] - 1e-4).all()
+    w = 2 * lay.half[..., 0][lay.valid]
+    assert w.min() >= r.width[0] - 1e-4 and w.max() <= r.width[1] + 1e-4
+    assert 0.3 < float(lay.ellipse[..., 0].float().mean()) < 0.7
+    assert 0.35 < float(lay.valid[..., 1].float().mean()) < 0.65
+    assert len({tuple(p) for p in lay.planes.tolist()}) > 500  # per row, not one draw for the batch
+
+
+BAD_TASKS = [
+    ({"num_planes": 9}, "task.num_planes"),
+    ({"num_planes": 0}, "task.num_planes"),
+    ({"train": {"width": [30, 10]}}, "task.train.width"),
+    ({"train": {"width": [0, 10]}}, "task.train.width"),
+    ({"heldout": {"center_y": [-5, 50]}}, "task.heldout.center_y"),
+    ({"train": {"entry_x": [60, 90], "spacing": [10, 10]}}, "task.train.entry_x"),
+    ({"train": {"delay": [2, 1]}}, "task.train.delay"),
+    ({"train": {"wall_prob": 1.5}}, "task.train.wall_prob"),
+    ({"train": {"wind": -1.0}}, "task.train.wind"),
+    ({"max_openings": 1, "train": {"second_opening_prob": 0.5}}, "task.train.second_opening_prob"),
+    ({"trian": {}}, "task.trian"),
+    ({"window_rewards": [1.0, 2.0]}, "task.window_rewards"),
+]
+
+
+@pytest.mark.parametrize("override,key", BAD_TASKS)
+def test_bad_task_settings_are_refused_naming_the_key(override, key):
+    with pytest.raises(ValueError, match=key.replace(".", r"\.").replace("[", r"\[")):
+        task_from({"name": "bad", **override})
+
+
+BAD_TRACKS = [
+    ([_plane(70, (50, 50, 20, 20)), _plane(60, (50, 50, 20, 20)), _plane(80, (50, 50, 20, 20))], r"track\[1\]\.x"),
+    ([_plane(60, (50, 50, 20, 20)), _plane(70, (150, 50, 20, 20)), _plane(80, (50, 50, 20, 20))], r"openings\[0\]\.y"),
+    ([_plane(60, (50, 50, 0, 20)), _plane(70, (50, 50, 20, 20)), _plane(80, (50, 50, 20, 20))], r"openings\[0\]\.w"),
+    ([_plane(60, (50, 50, 20, 20)), _plane(70, (50, 50, 20, 20)), _plane(120, (50, 50, 20, 20))], r"track\[2\]\.x"),
+    ([_plane(60, (50, 50, 20, 20, "star")), _plane(70, (50, 50, 20, 20)), _plane(80, (50, 50, 20, 20))], "shape"),
+    (
+        [_plane(60, (50, 50, 20, 20)), _plane(70, (50, 50, 20, 20), walls=["front"]), _plane(80, (50, 50, 20, 20))],
+        "walls",
+    ),
+    ([_plane(60, (50, 50, 20, 20))], "task.num_planes=3"),
+]
+
+
+@pytest.mark.parametrize("track,key", BAD_TRACKS)
+def test_bad_tracks_are_refused_naming_the_key_and_so_is_a_layout_passed_to_reset(track, key):
+    with pytest.raises(ValueError, match=key):
+        task_from({"name": "bad", "track": track})
+    env = gym.make("UAVWindow-v0", task="offsets")
+    with pytest.raises(ValueError, match=key.replace("task.track", "task").replace("task.num", "task.num")):
+        env.reset(options={"layout": track})
+
+
+# ------------------------------------------------------------------------------------------------
+# Gymnasium, baselines, Hydra, training
+# ------------------------------------------------------------------------------------------------
+def test_gymnasium_make_takes_a_level_its_space_matches_and_a_layout_can_be_set():
+    env = gym.make("UAVWindow-v0", task="offsets")
+    torchrl_env = make_env(num_envs=1, task="offsets")
+    assert env.observation_space.shape == tuple(torchrl_env.observation_spec["observation"].shape[1:])
+    track = [_plane(60, (45, 55, 16, 12, "ellipse")), _plane(72, (52, 48, 20, 20)), _plane(84, (50, 50, 22, 18))]
+    obs, info = env.reset(seed=1, options={"layout": track})
+    assert env.observation_space.contains(obs)
+    assert [p["x"] for p in info["layout"]] == [60.0, 72.0, 84.0]
+    assert info["layout"][0]["openings"][0]["shape"] == "ellipse"
+    obs, _, _, _, info = env.step(np.array([0.7, 0.0, 0.0], dtype=np.float32))
+    assert obs.shape == (19,) and info["steps"] == 1
+    _, info = env.reset(seed=2)
+    assert [p["x"] for p in info["layout"]] != [60.0, 72.0, 84.0]  # the given layout was for one episode
+
+
+def test_the_layout_planner_flies_every_level():
+    from uav_snn_rl.envs import TaskParams
+    from uav_snn_rl.evaluation.evaluate import evaluate
+
+    for level in ("offsets", "corridor"):
+        r = evaluate("pd", TaskParams(), episodes=64, task=level, ranges="heldout", trajectories=2)
+        assert r["success_rate"] >= 0.95, level
+        assert r["task"] == level and r["ranges"] == "heldout" and "layout" in r["trajectories"][0]
+
+
+def test_hydra_composes_every_level_and_refuses_a_bad_range(compose):
+    from uav_snn_rl.training.config import ConfigError, validate
+
+    for name in TASK_LEVELS:
+        cfg = compose(f"task={name}")
+        validate(cfg)
+        assert cfg.task.name == name
+    with pytest.raises(ConfigError, match=r"task\.train\.width"):
+        validate(compose("task=offsets", "task.train.width=[30,10]"))
+
+
+def test_a_short_training_run_on_a_level_then_its_evaluation_on_either_ranges(compose, tmp_path):
+    """End to end on the task family: train the SNN on `full` for two batches, then evaluate its checkpoint on
+    the held-out and the training ranges (as uav-snn-eval ranges=...), the planner and random beside it."""
+    import json
+
+    from uav_snn_rl.cli.train import run
+    from uav_snn_rl.evaluation.run import evaluate_run
+
+    cfg = compose(
+        "experiment=fast",
+        "task=full",
+        "collector.num_envs=8",
+        "collector.frames_per_batch=128",
+        "algorithm.minibatch_size=64",
+        "train.max_frames=256",
+        "train.eval_every=1",
+        "logger=csv",
+        "train.progress=false",
+        "train.report=true",
+    )
+    run(cfg, str(tmp_path))
+    results = json.loads((tmp_path / "eval.json").read_text())
+    assert results["task"] == "full" and results["ranges"] == "heldout"
+    assert set(results["events"]) == {"success", "missed_window", "out_of_bounds", "timeout", "hit_wall"}
+    assert results["baselines"]["pd"]["success_rate"] > 0.8
+    assert (tmp_path / "figures" / "trajectories_3d.png").exists()
+    train = evaluate_run(
+        tmp_path / "train_ranges",
+        checkpoint=str(tmp_path / "checkpoints" / "final.pt"),
+        episodes=16,
+        ranges="train",
+        baselines=False,
+    )
+    assert train["task"] == "full" and train["ranges"] == "train" and train["episodes"] == 16
+    with pytest.raises(ValueError, match="trained on task='full'"):
+        evaluate_run(tmp_path / "x", checkpoint=str(tmp_path / "checkpoints" / "final.pt"), episodes=4, task="paper")

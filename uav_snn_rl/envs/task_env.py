@@ -1,0 +1,245 @@
+"""`UAVTaskEnv`: a level of the task family (``docs/task.md``) as a batch-locked TorchRL environment.
+
+The same step as the paper env (:func:`uav_snn_rl.envs.dynamics.step`), given a per-episode layout's geometry
+(:class:`~uav_snn_rl.envs.layouts.LayoutGeometry`) and a disturbance acceleration (wind + gust). Each row draws
+its own layout and disturbances at reset, from the level's training or held-out ranges (:meth:`set_ranges`),
+or flies a fixed track. Besides the paper env's entries it writes ``features``: what the agent observes in
+physical units (noisy when the level adds sensor noise); :class:`~uav_snn_rl.envs.transforms.FeatureNorm`
+scales them into ``observation``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Unbounded
+
+from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.envs import layouts as L
+from uav_snn_rl.envs.tasks import MAX_DELAY, RANGE_SETS, TaskConfig, feature_count, task_from
+from uav_snn_rl.envs.torchrl_env import UAVWindowEnv, observation_outputs
+
+
+class UAVTaskEnv(UAVWindowEnv):
+    """A task-family level; see :class:`UAVWindowEnv` for the common arguments and entries.
+
+    Args:
+        task: a :class:`~uav_snn_rl.envs.tasks.TaskConfig` (or a mapping / level name).
+        ranges: ``"train"`` or ``"heldout"``: which of the level's ranges new episodes are drawn from.
+        window_size: the reference opening size of the curriculum: :meth:`set_window_size` with size ``s``
+            scales the next episodes' openings by ``s / window_size`` and divides their centre offsets by it.
+    """
+
+    def __init__(self, num_envs: int = 1, task=None, ranges: str = "train", **kwargs):
+        self.task: TaskConfig = task_from(task if task is not None else "offsets")
+        self._fixed: L.Layout | None = None
+        self._ranges_name = "train"
+        super().__init__(num_envs=num_envs, **kwargs)
+        self.reference_size = float(self._next_window[0, 0])
+        self.set_ranges(ranges)
+        self.scale_vector = feature_scale(self.task, self.params).to(self.device)
+        B, dev = self.num_envs, self.device
+        self._wind = torch.zeros(B, 3, device=dev)
+        self._gust = torch.zeros(B, 3, device=dev)
+        self._queue = torch.zeros(B, MAX_DELAY, 3, device=dev)
+        self._delay = torch.zeros(B, dtype=torch.int64, device=dev)
+        self._layout = self._draw_layout()
+        if self.task.track is not None:
+            self.set_layout(self.task.track)
+
+    # ------------------------------------------------------------------------------------- settings
+    @property
+    def ranges(self):
+        return getattr(self.task, self._ranges_name)
+
+    def set_ranges(self, name: str) -> None:
+        """Draw the next episodes from the level's ``"train"`` or ``"heldout"`` ranges."""
+        if name not in RANGE_SETS:
+            raise ValueError(f"ranges must be one of {', '.join(RANGE_SETS)}, got {name!r}")
+        self._ranges_name = name
+        r = self.ranges
+        self._disturbed = any(
+            v > 0 for v in (r.wind, r.gust_sigma, r.obs_noise_pos, r.obs_noise_vel, r.action_noise, r.delay[1])
+        )
+
+    def set_layout(self, track, env_ids=None) -> None:
+        """Fly a fixed track (the yaml form, checked first) from the next episode on; ``None`` draws again."""
+        self._fixed = (
+            None if track is None else L.track_layout(track, self.task, self.num_envs, self.device, self.params.box)
+        )
+
+    @property
+    def layout(self) -> L.Layout:
+        """The running episodes' layouts (a copy)."""
+        return L.Layout(*(t.clone() for t in self._layout))
+
+    def _draw_layout(self) -> L.Layout:
+        if self._fixed is not None:
+            return self._fixed
+        scale = (
+            (self._next_window[:, 0] / self.reference_size).clamp(min=1e-6) if hasattr(self, "reference_size") else 1.0
+        )
+        nominal = (self.params.window_center_y, self.params.window_center_z)
+        return L.sample_layout(self.ranges, self.task, self.num_envs, self.rng, self.device, scale, nominal)
+
+    # --------------------------------------------------------------------------------------- specs
+    def _make_specs(self) -> None:
+        super()._make_specs()
+        B, dev = self.batch_size, self.device
+        self.observation_spec["features"] = Unbounded(shape=(*B, feature_count(self.task)), device=dev)
+        self.observation_spec["target_x"] = Unbounded(shape=(*B, 1), device=dev)
+        K = self.task.num_planes
+        self.observation_spec["passed_windows"] = Bounded(0, K, shape=(*B, 1), dtype=torch.int64, device=dev)
+
+    # ---------------------------------------------------------------------------------- state access
+    def get_task_state(self) -> dict:
+        out = super().get_task_state()
+        out["family"] = {
+            "layout": {k: v.clone() for k, v in self._layout._asdict().items()},
+            "wind": self._wind.clone(),
+            "gust": self._gust.clone(),
+            "queue": self._queue.clone(),
+            "delay": self._delay.clone(),
+            "ranges": self._ranges_name,
+        }
+        return out
+
+    def set_task_state(self, saved: dict) -> None:
+        super().set_task_state(saved)
+        f = saved["family"]
+        self._layout = L.Layout(**{k: v.to(self.device) for k, v in f["layout"].items()})
+        self._wind, self._gust = f["wind"].to(self.device), f["gust"].to(self.device)
+        self._queue, self._delay = f["queue"].to(self.device), f["delay"].to(self.device)
+        self.set_ranges(f["ranges"])
+
+    # ------------------------------------------------------------------------------------ reset/step
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(self.batch_size)
+        if mask is None:
+            mask = torch.ones(self.batch_size, dtype=torch.bool, device=self.device)
+        return TensorDict(self._reset_rows(mask), batch_size=self.batch_size, device=self.device)
+
+    def reset_all(self) -> dict:
+        return self._reset_rows(torch.ones(self.batch_size, dtype=torch.bool, device=self.device))
+
+    def _reset_rows(self, mask: torch.Tensor) -> dict:
+        B, dev, r = self.num_envs, self.device, self.ranges
+        noise = torch.randn((B, 5), generator=self.rng, device=dev, dtype=torch.float32)
+        layout = L.merge(mask, self._draw_layout(), self._layout)
+        first = layout.half[:, 0, 0] * 2.0  # the first plane's first opening: the episode's "window size"
+        fresh = D.start_state(first, noise, self.params)
+        x0 = (layout.planes[:, 0] - self.params.start_offset).clamp(min=0.0)  # the start is relative to the entry
+        fresh = fresh._replace(pos=torch.cat([x0.unsqueeze(-1), fresh.pos[:, 1:]], dim=-1))
+        m2 = mask.unsqueeze(-1)
+        self._state = D.TaskState(
+            *(torch.where(m2 if old.ndim == 2 else mask, new, old) for old, new in zip(self._state, fresh))
+        )
+        self._layout = layout
+        self._episode_reward = torch.where(mask, 0.0, self._episode_reward)
+        wind = (2.0 * torch.rand((B, 3), generator=self.rng, device=dev) - 1.0) * r.wind
+        delay = torch.randint(r.delay[0], r.delay[1] + 1, (B,), generator=self.rng, device=dev)
+        self._wind = torch.where(m2, wind, self._wind)
+        self._gust = torch.where(m2, 0.0, self._gust)
+        self._queue = torch.where(mask.view(-1, 1, 1), 0.0, self._queue)
+        self._delay = torch.where(mask, delay, self._delay)
+        zeros = torch.zeros(B, dtype=torch.int64, device=dev)
+        done = torch.zeros((B, 1), dtype=torch.bool, device=dev)
+        noise = self._observation_noise()  # only the new episodes' observation changes
+        out = self._outputs(zeros, zeros.bool(), None if noise is None else noise * m2)
+        out.update({"done": done, "terminated": done.clone(), "truncated": done.clone()})
+        return out
+
+    def _observation_noise(self) -> torch.Tensor | None:
+        r = self.ranges
+        if r.obs_noise_pos == 0 and r.obs_noise_vel == 0:
+            return None
+        n = torch.randn((self.num_envs, 6), generator=self.rng, device=self.device)
+        std = torch.tensor([r.obs_noise_pos] * 3 + [r.obs_noise_vel] * 3, device=self.device)
+        return n * std
+
+    def _outputs(self, event, success, obs_noise) -> dict:
+        out = observation_outputs(self._state, self._episode_reward, event, success, self.params)
+        geo = L.LayoutGeometry(self._layout, self.task)
+        out["target_x"] = geo.plane(None, None, self._state.target).unsqueeze(-1)
+        out["features"] = task_features(self._state, self._layout, self.task, self.params, obs_noise)
+        return out
+
+    def _disturb(self, action: torch.Tensor):
+        """The action the UAV's actuators apply (delayed, noisy) and the wind + gust acceleration."""
+        r, p = self.ranges, self.params
+        n = torch.randn((self.num_envs, 6), generator=self.rng, device=self.device)
+        applied = action
+        if r.delay[1] > 0:
+            delayed = self._queue.gather(1, (self._delay - 1).clamp(min=0).view(-1, 1, 1).expand(-1, 1, 3)).squeeze(1)
+            applied = torch.where((self._delay > 0).unsqueeze(-1), delayed, action)
+            self._queue = torch.cat([action.unsqueeze(1), self._queue[:, :-1]], dim=1)
+        if r.action_noise > 0:
+            applied = applied + r.action_noise * n[:, 3:]
+        self._gust = self._gust - r.gust_theta * self._gust * p.dt + r.gust_sigma * math.sqrt(p.dt) * n[:, :3]
+        return applied, self._wind + self._gust
+
+    def step_outputs(self, action: torch.Tensor, transition_fn=None) -> dict:
+        if self.validate_actions:
+            D.check_action(action, self.num_envs)
+        action = action.to(torch.float32)
+        disturbance = None
+        if self._disturbed:
+            action, disturbance = self._disturb(action)
+        geo = L.LayoutGeometry(self._layout, self.task)
+        out = D.step(self._state, action, self.params, geo, disturbance)
+        self._state = out.state
+        self._episode_reward = self._episode_reward + out.reward
+        done = out.terminated | out.truncated
+        event = torch.where(done, D.ending_event(out.event, out.truncated), out.event)
+        outputs = self._outputs(event, event == D.EVENT_SUCCESS, self._observation_noise())
+        outputs.update(
+            {
+                "reward": out.reward.unsqueeze(-1),
+                "done": done.unsqueeze(-1),
+                "terminated": out.terminated.unsqueeze(-1),
+                "truncated": out.truncated.unsqueeze(-1),
+            }
+        )
+        return outputs
+
+
+def feature_scale(task: TaskConfig, params: D.TaskParams) -> torch.Tensor:
+    """What :class:`FeatureNorm` divides each feature by (box for lengths, v_max for speeds, 1 for the shape)."""
+    box, v = params.box, params.v_max
+    scale = [box] * 3 + [v] * 3 + [box, box, 1.0] + [box] * 4
+    if task.observe_next:
+        scale += [box] * 5 + [1.0]
+    return torch.tensor(scale, dtype=torch.float32)
+
+
+def task_features(state: D.TaskState, layout: L.Layout, task: TaskConfig, params: D.TaskParams, noise=None):
+    """The agent's observation in physical units, ``[B, 13]`` (``[B, 19]`` with ``observe_next``):
+    ``[xt - x, y - cy, z - cz, vx, vy, vz, w, h, ellipse, left, right, top, bottom (, next plane's
+    x - x, y - cy, z - cz, w, h, ellipse)]``: the target plane's opening nearest the UAV, the clearance to
+    each wall of the corridor the UAV is in (the box size where that side is open). ``noise`` ([B, 6], the
+    sensor noise) is added to the observed position and velocity only."""
+    pos, vel = state.pos, state.vel
+    if noise is not None:
+        pos, vel = pos + noise[:, :3], vel + noise[:, 3:]
+    x, y, z = pos.unbind(-1)
+    K, box = layout.planes.shape[1], params.box
+    t = state.target.clamp(max=K - 1)
+    cols = _opening_features(layout, t, x, y, z)
+    walls = L._gather_plane(layout.walls, t)
+    in_corridor = ((state.target >= 1) & (state.target < K)).unsqueeze(-1)
+    clear = torch.stack([walls[:, 0] - y, y - walls[:, 1], walls[:, 2] - z, z - walls[:, 3]], -1)
+    clear = torch.where(in_corridor & torch.isfinite(clear), clear, box)
+    parts = [cols[:, :3], vel, cols[:, 3:], clear]
+    if task.observe_next:
+        parts.append(_opening_features(layout, (t + 1).clamp(max=K - 1), x, y, z))
+    return torch.cat(parts, dim=-1)
+
+
+def _opening_features(layout: L.Layout, t, x, y, z) -> torch.Tensor:
+    cy, cz, hw, hh, ell = L.nearest_opening(layout, t, y, z)
+    xt = L._gather_plane(layout.planes, t)
+    return torch.stack([xt - x, y - cy, z - cz, 2.0 * hw, 2.0 * hh, ell.to(torch.float32)], -1)
