@@ -279,14 +279,15 @@ def test_observation_noise_leaves_the_true_state_exact():
         UAVTaskEnv(num_envs=64, task=task_from({"name": "n"}), seed=4),
     )
     noisy.reset()
-    clean._state, clean._layout = noisy._state, noisy._layout
+    clean._state = noisy._state
+    clean._set_packed(noisy._packed)
     gen = torch.Generator().manual_seed(0)
     for _ in range(30):
         a = torch.rand(64, 3, generator=gen) - 0.3
         on, oc = noisy.step_outputs(a), clean.step_outputs(a)
         for k in ("state", "reward", "event", "done"):
             assert torch.equal(on[k], oc[k]), k
-    exact = task_features(noisy._state, noisy._layout, noisy.task, noisy.params)
+    exact = task_features(noisy._state, noisy._geometry(), noisy.task, noisy.params)
     assert torch.equal(oc["features"], exact)
     diff = on["features"] - exact
     assert 0.2 < float(diff[:, 3:6].std()) < 0.4  # the velocity noise's std 0.3
@@ -396,7 +397,7 @@ def test_gymnasium_make_takes_a_level_its_space_matches_and_a_layout_can_be_set(
     assert [p["x"] for p in info["layout"]] == [60.0, 72.0, 84.0]
     assert info["layout"][0]["openings"][0]["shape"] == "ellipse"
     obs, _, _, _, info = env.step(np.array([0.7, 0.0, 0.0], dtype=np.float32))
-    assert obs.shape == (19,) and info["steps"] == 1
+    assert obs.shape == (21,) and info["steps"] == 1
     _, info = env.reset(seed=2)
     assert [p["x"] for p in info["layout"]] != [60.0, 72.0, 84.0]  # the given layout was for one episode
 

@@ -10,6 +10,7 @@ automatic partial resets, as a collector drives the env.
     python tools/bench_env.py --compile       # also with the compiled transition, reset and observation transform
     python tools/bench_env.py --floor         # also TorchRL's own cost: a do-nothing env with the same specs
     python tools/bench_env.py --gym-only      # only the gym adapter beside the plain-numpy yardstick
+    python tools/bench_env.py --tasks paper full --sizes 1024 8192   # task-family levels beside the paper task
 
 The gym adapter (``UAVWindow-v0``) is measured beside a plain numpy implementation of the same task written
 here (:class:`NumpyWindowTask`, the yardstick; checked to give the same episodes first), in interleaved
@@ -63,8 +64,11 @@ def _null_env(num_envs: int):
     return env
 
 
-def bench_torchrl(num_envs: int, seconds: float, compiled: bool = False, null: bool = False) -> float:
-    env = _null_env(num_envs) if null else make_env(num_envs=num_envs, seed=0, compile_transition=compiled)
+def bench_torchrl(num_envs: int, seconds: float, compiled: bool = False, null: bool = False, task=None) -> float:
+    if null:
+        env = _null_env(num_envs)
+    else:
+        env = make_env(num_envs=num_envs, seed=0, compile_transition=compiled, task=task)
     td = env.reset()
     gen = torch.Generator().manual_seed(0)
 
@@ -238,6 +242,26 @@ def host() -> str:
     )
 
 
+def bench_tasks(tasks: list[str], sizes: list[int], seconds: float, rounds: int = 3) -> dict:
+    """Each level's throughput, measured in interleaved rounds (the median of ``rounds``) so all see the same
+    machine load, and each level's ratio to the paper task's at the same batch size."""
+    out = {}
+    for n in sizes:
+        rates = {t: [] for t in tasks}
+        for _ in range(rounds):
+            for t in tasks:
+                rates[t].append(bench_torchrl(n, seconds / rounds, task=t))
+        for t in tasks:
+            out[f"task_{t}_num_envs_{n}"] = statistics.median(rates[t])
+        if "paper" in tasks:
+            for t in tasks:
+                if t != "paper":
+                    out[f"ratio_{t}_to_paper_num_envs_{n}"] = (
+                        out[f"task_{t}_num_envs_{n}"] / out[f"task_paper_num_envs_{n}"]
+                    )
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 8192], help="num_envs to measure")
@@ -247,9 +271,14 @@ def main() -> None:
     ap.add_argument("--compile", action="store_true", help="also measure the compiled transition and reset")
     ap.add_argument("--floor", action="store_true", help="also measure a do-nothing env with the same specs")
     ap.add_argument("--gym-only", action="store_true", help="only the gym adapter and the numpy yardstick")
+    ap.add_argument("--tasks", nargs="+", help="only these levels of the task family (conf/task/), interleaved")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     results = {}
+    if args.tasks:
+        results = bench_tasks(args.tasks, args.sizes, args.seconds * 3)
+        _print(results, args.json)
+        return
     if not args.gym_only:
         results.update({f"torchrl_num_envs_{n}": bench_torchrl(n, args.seconds) for n in args.sizes})
     if args.compile and not args.gym_only:  # the first steps (warm-up) hold the one-time compile, excluded
@@ -257,7 +286,11 @@ def main() -> None:
     if args.floor and not args.gym_only:
         results.update({f"torchrl_num_envs_{n}_floor": bench_torchrl(n, args.seconds, null=True) for n in args.sizes})
     results.update(bench_gym_vs_numpy(args.seconds))
-    if args.json:
+    _print(results, args.json)
+
+
+def _print(results: dict, as_json: bool) -> None:
+    if as_json:
         print(
             json.dumps(
                 {"host": host(), **{k: round(v, 2) if k.startswith("ratio") else round(v) for k, v in results.items()}}

@@ -1,5 +1,5 @@
 # @package _global_
-# The task-family benchmark (docs/results.md, "Task family"): the fast preset on every level but the paper's
+# The task-family benchmark (docs/results.md, "Task family"): the fast preset, 1M frames, on every level but the paper's
 # (its fast-preset seeds are in docs/results.md already), SNN and ANN, seeds 0-2 (30 jobs); each run's final
 # evaluation flies 1000 episodes of the level's held-out ranges with the layout planner and random beside it.
 #   make sweep SWEEP=task_family          # = uav-snn-train -m +sweep=task_family
@@ -12,6 +12,8 @@ resume: auto  # run again with the same hydra.sweep.dir: finished jobs skipped, 
 logger:
   group: task_family  # W&B group = the sweep's name
 train:
+  max_frames: 1000000  # the fast preset's 600k leaves the held-out success still climbing on every level
+  eval_every: 2  # a held-out evaluation (1000 episodes) every 2 updates (32,768 frames): the learning curve
   progress: false  # no progress bars from parallel jobs: one line per tenth of the run instead
   video: 0
 runtime:

@@ -1,6 +1,7 @@
 # Corridor walls between consecutive planes, each side on or off per corridor ("closed on one side"); docs/task.md.
 name: corridor
 observe_next: true
+max_openings: 1          # one opening per plane on this level
 train:
   spacing: [10, 14]
   center_y: [42, 58]

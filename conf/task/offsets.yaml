@@ -1,6 +1,7 @@
 # Per-plane centre offsets and sizes (docs/task.md). The held-out ranges are wider than the training ones.
 name: offsets
 observe_next: true       # the next plane's opening is in the observation: offsets differ from plane to plane
+max_openings: 1          # one opening per plane on this level
 train:
   entry_x: [55, 65]
   spacing: [10, 14]

@@ -1,5 +1,6 @@
 # The paper's layout with wind (constant + Ornstein-Uhlenbeck gusts), sensor and action noise, actuation delay.
 name: wind
+max_openings: 1          # one opening per plane on this level
 train:
   wind: 0.1
   gust_sigma: 0.05

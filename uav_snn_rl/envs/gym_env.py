@@ -149,7 +149,8 @@ class UAVTaskGymEnv(gym.Env):
     level's features, noisy when the level adds sensor noise). Action: acceleration (clipped to
     +-action_bound by the env). ``reset(options={"layout": TRACK})`` flies the given track (the yaml form of
     ``docs/task.md``, checked first) in that episode; ``"state"`` starts from a given raw state.
-    ``info``: as ``UAVWindow-v0``'s, plus ``state`` (the true raw state) and ``layout`` (the episode's track).
+    ``info``: as ``UAVWindow-v0``'s, plus ``state`` (the true raw state); at reset also ``layout`` (the
+    episode's track).
     """
 
     metadata: ClassVar[dict] = {"render_modes": [], "render_fps": 10}
@@ -168,7 +169,7 @@ class UAVTaskGymEnv(gym.Env):
         self._done, self._started = False, False
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        from uav_snn_rl.envs.layouts import track_layout
+        from uav_snn_rl.envs.layouts import layout_as_track, track_layout
 
         super().reset(seed=seed)
         if seed is not None:
@@ -190,7 +191,9 @@ class UAVTaskGymEnv(gym.Env):
             self._env._state = s._replace(pos=vec[:, :3].clone(), vel=vec[:, 3:].clone())
             out = self._env._outputs(s.steps * 0, s.steps.bool() & False, None)
         self._done, self._started = False, True
-        return self._obs(out), self._info(out)
+        info = self._info(out)
+        info["layout"] = layout_as_track(self._env.layout, 0)
+        return self._obs(out), info
 
     def step(self, action):
         if not self._started:
@@ -211,15 +214,12 @@ class UAVTaskGymEnv(gym.Env):
         return obs.numpy().astype(np.float32)
 
     def _info(self, out) -> dict:
-        from uav_snn_rl.envs.layouts import layout_as_track
-
         event = int(out["event"])
         return {
             "passed_windows": int(out["passed_windows"]),
             "event": None if event == D.EVENT_NONE else D.EVENT_NAMES[event],
             "steps": int(out["step_count"]),
             "state": out["state"][0].numpy().copy(),
-            "layout": layout_as_track(self._env._layout, 0),
         }
 
 

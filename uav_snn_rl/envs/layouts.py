@@ -36,84 +36,137 @@ def merge(mask: torch.Tensor, new: Layout, old: Layout) -> Layout:
     return Layout(*(torch.where(mask.view(-1, *([1] * (o.ndim - 1))), n, o) for n, o in zip(new, old)))
 
 
-def _gather_plane(t: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """``t[b, index[b]]`` for a ``[B, K, ...]`` tensor."""
-    idx = index.view(-1, *([1] * (t.ndim - 1))).expand(-1, 1, *t.shape[2:])
-    return t.gather(1, idx).squeeze(1)
+class PlaneView(NamedTuple):
+    """One plane per row (the target, say): what the step's rules read of it."""
+
+    x: torch.Tensor  # [B]
+    center: torch.Tensor  # [B, M, 2]
+    half: torch.Tensor  # [B, M, 2]
+    ellipse: torch.Tensor  # [B, M] bool
+    valid: torch.Tensor  # [B, M] bool
+    walls: torch.Tensor  # [B, 4] the corridor into this plane
 
 
-def nearest_opening(layout: Layout, target: torch.Tensor, y: torch.Tensor, z: torch.Tensor):
-    """``(cy, cz, half_w, half_h, ellipse)`` of the opening of plane ``target`` (clamped to the last) that is
-    nearest (y, z) in units of its half sizes, |y - cy|/half_w + |z - cz|/half_h (the alignment term's measure)."""
-    k = target.clamp(max=layout.planes.shape[1] - 1)
-    center, half = _gather_plane(layout.center, k), _gather_plane(layout.half, k)  # [B, M, 2]
-    valid, ellipse = _gather_plane(layout.valid, k), _gather_plane(layout.ellipse, k)  # [B, M]
-    misalign = (y.unsqueeze(-1) - center[..., 0]).abs() / half[..., 0] + (
-        z.unsqueeze(-1) - center[..., 1]
-    ).abs() / half[..., 1]
-    j = torch.where(valid, misalign, INF).argmin(-1, keepdim=True)  # ties: the first
-    pick = lambda t: t.gather(1, j).squeeze(1)  # noqa: E731
-    return pick(center[..., 0]), pick(center[..., 1]), pick(half[..., 0]), pick(half[..., 1]), pick(ellipse)
+def pack(layout: Layout) -> torch.Tensor:
+    """``[B, K, 1 + 6M + 4]``: each plane's numbers in one row, so a row's plane is one gather."""
+    B, K, M, _ = layout.center.shape
+    parts = [
+        layout.planes.unsqueeze(-1),
+        layout.center.reshape(B, K, 2 * M),
+        layout.half.reshape(B, K, 2 * M),
+        layout.ellipse.to(torch.float32),
+        layout.valid.to(torch.float32),
+        layout.walls,
+    ]
+    return torch.cat(parts, dim=-1)
 
 
-def inside_any(layout: Layout, target: torch.Tensor, y: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """Is (y, z) inside any opening of plane ``target``: rectangle |dy| <= w/2 and |dz| <= h/2, ellipse
+def plane_view(packed: torch.Tensor, target: torch.Tensor, num_openings: int) -> PlaneView:
+    """Plane ``target`` (clamped to the last) of each row of a :func:`pack`ed layout."""
+    K, M, B = packed.shape[1], num_openings, packed.shape[0]
+    row = packed[torch.arange(B, device=packed.device), target.clamp(max=K - 1)]  # [B, F]; faster than gather
+    c, h = 1 + 2 * M, 1 + 4 * M
+    return PlaneView(
+        row[:, 0],
+        row[:, 1:c].view(B, M, 2),
+        row[:, c:h].view(B, M, 2),
+        row[:, h : h + M] > 0.5,
+        row[:, h + M : h + 2 * M] > 0.5,
+        row[:, h + 2 * M :],
+    )
+
+
+def unpack(packed: torch.Tensor, num_openings: int) -> Layout:
+    """The :class:`Layout` of a :func:`pack`ed tensor."""
+    B, K, M = packed.shape[0], packed.shape[1], num_openings
+    c, h = 1 + 2 * M, 1 + 4 * M
+    return Layout(
+        packed[..., 0].clone(),
+        packed[..., 1:c].reshape(B, K, M, 2).clone(),
+        packed[..., c:h].reshape(B, K, M, 2).clone(),
+        packed[..., h : h + M] > 0.5,
+        packed[..., h + M : h + 2 * M] > 0.5,
+        packed[..., h + 2 * M :].clone(),
+    )
+
+
+def view_of(layout: Layout, target: torch.Tensor) -> PlaneView:
+    return plane_view(pack(layout), target, layout.center.shape[2])
+
+
+def nearest_opening(view: PlaneView, y: torch.Tensor, z: torch.Tensor):
+    """``(cy, cz, half_w, half_h, ellipse)`` of the plane's opening nearest (y, z) in units of its half sizes,
+    |y - cy|/half_w + |z - cz|/half_h (the alignment term's measure); ties: the first. A plane has 1 or 2
+    openings (``task.max_openings``), so the pick is one ``where``."""
+    center, half, ell = view.center, view.half, view.ellipse
+    first = (center[:, 0, 0], center[:, 0, 1], half[:, 0, 0], half[:, 0, 1], ell[:, 0])
+    if center.shape[1] == 1:
+        return first
+    m = (y.unsqueeze(-1) - center[..., 0]).abs() / half[..., 0] + (z.unsqueeze(-1) - center[..., 1]).abs() / half[
+        ..., 1
+    ]
+    second = view.valid[:, 1] & (m[:, 1] < m[:, 0])
+    other = (center[:, 1, 0], center[:, 1, 1], half[:, 1, 0], half[:, 1, 1], ell[:, 1])
+    return tuple(torch.where(second, b, a) for a, b in zip(first, other))
+
+
+def inside_any(view: PlaneView, y: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """Is (y, z) inside any opening of the plane: rectangle |dy| <= w/2 and |dz| <= h/2, ellipse
     (dy/(w/2))^2 + (dz/(h/2))^2 <= 1; edges count as inside."""
-    k = target.clamp(max=layout.planes.shape[1] - 1)
-    center, half = _gather_plane(layout.center, k), _gather_plane(layout.half, k)
-    valid, ellipse = _gather_plane(layout.valid, k), _gather_plane(layout.ellipse, k)
-    dy = (y.unsqueeze(-1) - center[..., 0]).abs()
-    dz = (z.unsqueeze(-1) - center[..., 1]).abs()
-    rect = (dy <= half[..., 0]) & (dz <= half[..., 1])
-    ell = (dy / half[..., 0]).square() + (dz / half[..., 1]).square() <= 1.0
-    return (valid & torch.where(ellipse, ell, rect)).any(-1)
+    dy = (y.unsqueeze(-1) - view.center[..., 0]).abs()
+    dz = (z.unsqueeze(-1) - view.center[..., 1]).abs()
+    hw, hh = view.half[..., 0], view.half[..., 1]
+    rect = (dy <= hw) & (dz <= hh)
+    ell = (dy / hw).square() + (dz / hh).square() <= 1.0
+    return (view.valid & torch.where(view.ellipse, ell, rect)).any(-1)
 
 
-def hit_wall(layout: Layout, target: torch.Tensor, y: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+def hit_wall(view: PlaneView, target: torch.Tensor, num_planes: int, y: torch.Tensor, z: torch.Tensor):
     """Beyond a wall of the corridor the UAV is in: the one leading into plane ``target`` for 1 <= target < K
     (a UAV that has passed plane k-1 and not yet plane k); a position on the wall itself is allowed."""
-    K = layout.planes.shape[1]
-    inside_corridor = (target >= 1) & (target < K)
-    w = _gather_plane(layout.walls, target.clamp(max=K - 1))  # [B, 4]
+    w = view.walls
     beyond = (y > w[:, 0]) | (y < w[:, 1]) | (z > w[:, 2]) | (z < w[:, 3])
-    return inside_corridor & beyond
+    return (target >= 1) & (target < num_planes) & beyond
 
 
 class LayoutGeometry:
-    """The geometry hooks of :func:`uav_snn_rl.envs.dynamics.step` for a batch of layouts (torch only)."""
+    """The geometry hooks of :func:`uav_snn_rl.envs.dynamics.step` for a batch of :func:`pack`ed layouts
+    (torch only). Each target tensor's plane is gathered once and kept (the step asks about the target before
+    and after its window logic, the observation about the target and the next plane)."""
 
-    def __init__(self, layout: Layout, task: TaskConfig):
-        self.layout, self.walls = layout, bool(torch.isfinite(layout.walls).any())
+    def __init__(self, packed: torch.Tensor, num_openings: int, task: TaskConfig, walls: bool):
+        self.packed, self.num_openings, self.walls = packed, num_openings, walls
         self.hit_wall_penalty = float(task.hit_wall_penalty)
         self._rewards = stage_rewards(task)
+        self._views: dict = {}
+
+    def view(self, target: torch.Tensor) -> PlaneView:
+        hit = self._views.get(id(target))
+        if hit is None or hit[0] is not target:
+            hit = self._views[id(target)] = (target, plane_view(self.packed, target, self.num_openings))
+        return hit[1]
 
     def plane(self, xp, k, target):
-        return _gather_plane(self.layout.planes, target.clamp(max=self.layout.planes.shape[1] - 1))
+        return self.view(target).x
 
     def num_planes(self, xp, k):
-        return self.layout.planes.shape[1]
+        return self.packed.shape[1]
 
     def stage_reward(self, xp, k, target):
         return xp.take(self._rewards, target.clamp(max=len(self._rewards) - 1))
 
     def opening(self, xp, k, state, target, y, z):
-        cy, cz, hw, hh, _ = nearest_opening(self.layout, target, y, z)
+        cy, cz, hw, hh, _ = nearest_opening(self.view(target), y, z)
         return cy, cz, hw, hh
 
     def inside_plane(self, xp, k, state, target, dy, dz, half_w, half_h, y, z):
-        return inside_any(self.layout, target, y, z)
+        return inside_any(self.view(target), y, z)
 
     def hit_wall(self, state, target, y, z):
-        return hit_wall(self.layout, target, y, z)
+        return hit_wall(self.view(target), target, self.packed.shape[1], y, z)
 
 
 # --------------------------------------------------------------------------------------------- drawing
-
-
-def _uniform(lo_hi, shape, gen, device) -> torch.Tensor:
-    lo, hi = float(lo_hi[0]), float(lo_hi[1])
-    u = torch.rand(shape, generator=gen, device=device)
-    return lo + (hi - lo) * u
 
 
 def sample_layout(
@@ -125,22 +178,28 @@ def sample_layout(
     scale: float | torch.Tensor = 1.0,
     nominal: tuple[float, float] = (50.0, 50.0),
 ) -> Layout:
-    """``batch`` layouts drawn from ``ranges``. ``scale`` >= 1 is the curriculum: sizes times ``scale``, centre
-    offsets from ``nominal`` divided by it (``scale`` = 1 is the level itself)."""
+    """``batch`` layouts drawn from ``ranges`` (one uniform draw for all their numbers). ``scale`` >= 1 is the
+    curriculum: sizes times ``scale``, centre offsets from ``nominal`` divided by it (1: the level itself)."""
     K, M = task.num_planes, task.max_openings
     if isinstance(scale, torch.Tensor):
         scale = scale.view(-1, 1, 1)  # one curriculum factor per row
-    entry = _uniform(ranges.entry_x, (batch, 1), gen, device)
-    gaps = _uniform(ranges.spacing, (batch, K - 1), gen, device)
+    sizes = (1, K - 1, K * M, K * M, K * M, K * M, K * M, K * M, 4 * K)
+    u = torch.rand((batch, sum(sizes)), generator=gen, device=device).split(sizes, dim=-1)
+
+    def between(lo_hi, x):
+        return float(lo_hi[0]) + (float(lo_hi[1]) - float(lo_hi[0])) * x
+
+    entry, gaps = between(ranges.entry_x, u[0]), between(ranges.spacing, u[1])
     planes = torch.cat([entry, entry + gaps.cumsum(-1)], dim=-1)
-    cy = nominal[0] + (_uniform(ranges.center_y, (batch, K, M), gen, device) - nominal[0]) / scale
-    cz = nominal[1] + (_uniform(ranges.center_z, (batch, K, M), gen, device) - nominal[1]) / scale
-    hw = 0.5 * scale * _uniform(ranges.width, (batch, K, M), gen, device)
-    hh = 0.5 * scale * _uniform(ranges.height, (batch, K, M), gen, device)
-    ellipse = torch.rand((batch, K, M), generator=gen, device=device) < ranges.ellipse_prob
-    valid = torch.rand((batch, K, M), generator=gen, device=device) < ranges.second_opening_prob
+    grid = lambda x: x.view(batch, K, M)  # noqa: E731
+    cy = nominal[0] + (between(ranges.center_y, grid(u[2])) - nominal[0]) / scale
+    cz = nominal[1] + (between(ranges.center_z, grid(u[3])) - nominal[1]) / scale
+    hw = 0.5 * scale * between(ranges.width, grid(u[4]))
+    hh = 0.5 * scale * between(ranges.height, grid(u[5]))
+    ellipse = grid(u[6]) < ranges.ellipse_prob
+    valid = grid(u[7]) < ranges.second_opening_prob
     valid[..., 0] = True
-    sides = torch.rand((batch, K, 4), generator=gen, device=device) < ranges.wall_prob
+    sides = u[8].view(batch, K, 4) < ranges.wall_prob
     center, half = torch.stack([cy, cz], -1), torch.stack([hw, hh], -1)
     return Layout(planes, center, half, ellipse, valid, wall_bounds(center, half, valid, sides))
 

@@ -45,7 +45,7 @@ class UAVTaskEnv(UAVWindowEnv):
         self._gust = torch.zeros(B, 3, device=dev)
         self._queue = torch.zeros(B, MAX_DELAY, 3, device=dev)
         self._delay = torch.zeros(B, dtype=torch.int64, device=dev)
-        self._layout = self._draw_layout()
+        self._set_packed(L.pack(self._draw_layout()))
         if self.task.track is not None:
             self.set_layout(self.task.track)
 
@@ -73,16 +73,26 @@ class UAVTaskEnv(UAVWindowEnv):
     @property
     def layout(self) -> L.Layout:
         """The running episodes' layouts (a copy)."""
-        return L.Layout(*(t.clone() for t in self._layout))
+        return L.unpack(self._packed, self.task.max_openings)
 
-    def _draw_layout(self) -> L.Layout:
+    def _set_packed(self, packed: torch.Tensor) -> None:
+        self._packed = packed
+        if self._fixed is not None or self.ranges.wall_prob > 0 or not hasattr(self, "_has_walls"):
+            self._has_walls = bool(torch.isfinite(packed[..., -4:]).any())  # a sync: only where walls can be
+        # else: drawn from ranges without walls; the running episodes keep theirs until they end
+
+    def _geometry(self) -> L.LayoutGeometry:
+        return L.LayoutGeometry(self._packed, self.task.max_openings, self.task, self._has_walls)
+
+    def _draw_layout(self, rows: torch.Tensor | None = None) -> L.Layout:
+        """Layouts for the next episodes of ``rows`` (indices; None: every row)."""
         if self._fixed is not None:
-            return self._fixed
-        scale = (
-            (self._next_window[:, 0] / self.reference_size).clamp(min=1e-6) if hasattr(self, "reference_size") else 1.0
-        )
+            return self._fixed if rows is None else L.Layout(*(t[rows] for t in self._fixed))
+        size = self._next_window[:, 0] if rows is None else self._next_window[rows, 0]
+        scale = (size / self.reference_size).clamp(min=1e-6) if hasattr(self, "reference_size") else 1.0
         nominal = (self.params.window_center_y, self.params.window_center_z)
-        return L.sample_layout(self.ranges, self.task, self.num_envs, self.rng, self.device, scale, nominal)
+        n = self.num_envs if rows is None else int(rows.shape[0])
+        return L.sample_layout(self.ranges, self.task, n, self.rng, self.device, scale, nominal)
 
     # --------------------------------------------------------------------------------------- specs
     def _make_specs(self) -> None:
@@ -97,7 +107,7 @@ class UAVTaskEnv(UAVWindowEnv):
     def get_task_state(self) -> dict:
         out = super().get_task_state()
         out["family"] = {
-            "layout": {k: v.clone() for k, v in self._layout._asdict().items()},
+            "layout": self._packed.clone(),
             "wind": self._wind.clone(),
             "gust": self._gust.clone(),
             "queue": self._queue.clone(),
@@ -109,7 +119,7 @@ class UAVTaskEnv(UAVWindowEnv):
     def set_task_state(self, saved: dict) -> None:
         super().set_task_state(saved)
         f = saved["family"]
-        self._layout = L.Layout(**{k: v.to(self.device) for k, v in f["layout"].items()})
+        self._set_packed(f["layout"].to(self.device))
         self._wind, self._gust = f["wind"].to(self.device), f["gust"].to(self.device)
         self._queue, self._delay = f["queue"].to(self.device), f["delay"].to(self.device)
         self.set_ranges(f["ranges"])
@@ -127,29 +137,29 @@ class UAVTaskEnv(UAVWindowEnv):
         return self._reset_rows(torch.ones(self.batch_size, dtype=torch.bool, device=self.device))
 
     def _reset_rows(self, mask: torch.Tensor) -> dict:
+        """New episodes in the rows of ``mask``: draws (start noise, layout, wind, delay) for those rows only."""
         B, dev, r = self.num_envs, self.device, self.ranges
-        noise = torch.randn((B, 5), generator=self.rng, device=dev, dtype=torch.float32)
-        layout = L.merge(mask, self._draw_layout(), self._layout)
-        first = layout.half[:, 0, 0] * 2.0  # the first plane's first opening: the episode's "window size"
+        rows = mask.nonzero().squeeze(-1)
+        n = int(rows.shape[0])
+        noise = torch.randn((n, 5), generator=self.rng, device=dev, dtype=torch.float32)
+        drawn = self._draw_layout(rows)
+        self._set_packed(self._packed.index_copy(0, rows, L.pack(drawn)))
+        first = drawn.half[:, 0, 0] * 2.0  # the first plane's first opening: the episode's "window size"
         fresh = D.start_state(first, noise, self.params)
-        x0 = (layout.planes[:, 0] - self.params.start_offset).clamp(min=0.0)  # the start is relative to the entry
+        x0 = (drawn.planes[:, 0] - self.params.start_offset).clamp(min=0.0)  # the start is relative to the entry
         fresh = fresh._replace(pos=torch.cat([x0.unsqueeze(-1), fresh.pos[:, 1:]], dim=-1))
-        m2 = mask.unsqueeze(-1)
-        self._state = D.TaskState(
-            *(torch.where(m2 if old.ndim == 2 else mask, new, old) for old, new in zip(self._state, fresh))
-        )
-        self._layout = layout
-        self._episode_reward = torch.where(mask, 0.0, self._episode_reward)
-        wind = (2.0 * torch.rand((B, 3), generator=self.rng, device=dev) - 1.0) * r.wind
-        delay = torch.randint(r.delay[0], r.delay[1] + 1, (B,), generator=self.rng, device=dev)
-        self._wind = torch.where(m2, wind, self._wind)
-        self._gust = torch.where(m2, 0.0, self._gust)
-        self._queue = torch.where(mask.view(-1, 1, 1), 0.0, self._queue)
-        self._delay = torch.where(mask, delay, self._delay)
+        self._state = D.TaskState(*(old.index_copy(0, rows, new) for old, new in zip(self._state, fresh)))
+        self._episode_reward = self._episode_reward.index_fill(0, rows, 0.0)
+        wind = (2.0 * torch.rand((n, 3), generator=self.rng, device=dev) - 1.0) * r.wind
+        delay = torch.randint(r.delay[0], r.delay[1] + 1, (n,), generator=self.rng, device=dev)
+        self._wind = self._wind.index_copy(0, rows, wind)
+        self._gust = self._gust.index_fill(0, rows, 0.0)
+        self._queue = self._queue.index_fill(0, rows, 0.0)
+        self._delay = self._delay.index_copy(0, rows, delay)
         zeros = torch.zeros(B, dtype=torch.int64, device=dev)
         done = torch.zeros((B, 1), dtype=torch.bool, device=dev)
         noise = self._observation_noise()  # only the new episodes' observation changes
-        out = self._outputs(zeros, zeros.bool(), None if noise is None else noise * m2)
+        out = self._outputs(zeros, zeros.bool(), None if noise is None else noise * mask.unsqueeze(-1))
         out.update({"done": done, "terminated": done.clone(), "truncated": done.clone()})
         return out
 
@@ -161,11 +171,11 @@ class UAVTaskEnv(UAVWindowEnv):
         std = torch.tensor([r.obs_noise_pos] * 3 + [r.obs_noise_vel] * 3, device=self.device)
         return n * std
 
-    def _outputs(self, event, success, obs_noise) -> dict:
+    def _outputs(self, event, success, obs_noise, geo: L.LayoutGeometry | None = None) -> dict:
         out = observation_outputs(self._state, self._episode_reward, event, success, self.params)
-        geo = L.LayoutGeometry(self._layout, self.task)
+        geo = geo or self._geometry()
         out["target_x"] = geo.plane(None, None, self._state.target).unsqueeze(-1)
-        out["features"] = task_features(self._state, self._layout, self.task, self.params, obs_noise)
+        out["features"] = task_features(self._state, geo, self.task, self.params, obs_noise)
         return out
 
     def _disturb(self, action: torch.Tensor):
@@ -189,13 +199,13 @@ class UAVTaskEnv(UAVWindowEnv):
         disturbance = None
         if self._disturbed:
             action, disturbance = self._disturb(action)
-        geo = L.LayoutGeometry(self._layout, self.task)
+        geo = self._geometry()
         out = D.step(self._state, action, self.params, geo, disturbance)
         self._state = out.state
         self._episode_reward = self._episode_reward + out.reward
         done = out.terminated | out.truncated
         event = torch.where(done, D.ending_event(out.event, out.truncated), out.event)
-        outputs = self._outputs(event, event == D.EVENT_SUCCESS, self._observation_noise())
+        outputs = self._outputs(event, event == D.EVENT_SUCCESS, self._observation_noise(), geo)
         outputs.update(
             {
                 "reward": out.reward.unsqueeze(-1),
@@ -208,38 +218,43 @@ class UAVTaskEnv(UAVWindowEnv):
 
 
 def feature_scale(task: TaskConfig, params: D.TaskParams) -> torch.Tensor:
-    """What :class:`FeatureNorm` divides each feature by (box for lengths, v_max for speeds, 1 for the shape)."""
+    """What :class:`FeatureNorm` divides each feature by (box for lengths, v_max for speeds, 1 for the shape and
+    for offsets already in units of the opening's half size)."""
     box, v = params.box, params.v_max
-    scale = [box] * 3 + [v] * 3 + [box, box, 1.0] + [box] * 4
+    scale = [box] * 3 + [v] * 3 + [box, box, 1.0, 1.0, 1.0] + [box] * 4
     if task.observe_next:
         scale += [box] * 5 + [1.0]
     return torch.tensor(scale, dtype=torch.float32)
 
 
-def task_features(state: D.TaskState, layout: L.Layout, task: TaskConfig, params: D.TaskParams, noise=None):
-    """The agent's observation in physical units, ``[B, 13]`` (``[B, 19]`` with ``observe_next``):
-    ``[xt - x, y - cy, z - cz, vx, vy, vz, w, h, ellipse, left, right, top, bottom (, next plane's
-    x - x, y - cy, z - cz, w, h, ellipse)]``: the target plane's opening nearest the UAV, the clearance to
-    each wall of the corridor the UAV is in (the box size where that side is open). ``noise`` ([B, 6], the
-    sensor noise) is added to the observed position and velocity only."""
+def task_features(state: D.TaskState, geo: L.LayoutGeometry, task: TaskConfig, params: D.TaskParams, noise=None):
+    """The agent's observation in physical units, ``[B, 15]`` (``[B, 21]`` with ``observe_next``):
+    ``[xt - x, y - cy, z - cz, vx, vy, vz, w, h, ellipse, (y - cy)/(w/2), (z - cz)/(h/2), left, right, top,
+    bottom (, next plane's x - x, y - cy, z - cz, w, h, ellipse)]``: the target plane's opening nearest the
+    UAV, the offset in units of its half size (what decides a pass), the clearance to each wall of the
+    corridor the UAV is in (the box size where that side is open). ``noise`` ([B, 6], the sensor noise) is
+    added to the observed position and velocity only."""
     pos, vel = state.pos, state.vel
     if noise is not None:
         pos, vel = pos + noise[:, :3], vel + noise[:, 3:]
     x, y, z = pos.unbind(-1)
-    K, box = layout.planes.shape[1], params.box
-    t = state.target.clamp(max=K - 1)
-    cols = _opening_features(layout, t, x, y, z)
-    walls = L._gather_plane(layout.walls, t)
-    in_corridor = ((state.target >= 1) & (state.target < K)).unsqueeze(-1)
-    clear = torch.stack([walls[:, 0] - y, y - walls[:, 1], walls[:, 2] - z, z - walls[:, 3]], -1)
-    clear = torch.where(in_corridor & torch.isfinite(clear), clear, box)
-    parts = [cols[:, :3], vel, cols[:, 3:], clear]
+    K, box = geo.num_planes(None, None), params.box
+    view = geo.view(state.target)
+    cols, dy, dz, hw, hh = _opening_features(view, x, y, z)
+    if geo.walls:
+        walls = view.walls
+        in_corridor = ((state.target >= 1) & (state.target < K)).unsqueeze(-1)
+        clear = torch.stack([walls[:, 0] - y, y - walls[:, 1], walls[:, 2] - z, z - walls[:, 3]], -1)
+        clear = torch.where(in_corridor & torch.isfinite(clear), clear, box)
+    else:  # no wall in any row: every side open
+        clear = x.new_full((x.shape[0], 4), box)
+    parts = [cols[:, :3], vel, cols[:, 3:], torch.stack([dy / hw, dz / hh], -1), clear]
     if task.observe_next:
-        parts.append(_opening_features(layout, (t + 1).clamp(max=K - 1), x, y, z))
+        parts.append(_opening_features(geo.view((state.target + 1).clamp(max=K - 1)), x, y, z)[0])
     return torch.cat(parts, dim=-1)
 
 
-def _opening_features(layout: L.Layout, t, x, y, z) -> torch.Tensor:
-    cy, cz, hw, hh, ell = L.nearest_opening(layout, t, y, z)
-    xt = L._gather_plane(layout.planes, t)
-    return torch.stack([xt - x, y - cy, z - cz, 2.0 * hw, 2.0 * hh, ell.to(torch.float32)], -1)
+def _opening_features(view: L.PlaneView, x, y, z):
+    cy, cz, hw, hh, ell = L.nearest_opening(view, y, z)
+    dy, dz = y - cy, z - cz
+    return torch.stack([view.x - x, dy, dz, 2.0 * hw, 2.0 * hh, ell.to(torch.float32)], -1), dy, dz, hw, hh

@@ -112,7 +112,7 @@ def feature_count(task: TaskConfig) -> int:
     """Width of the agent's observation for a level (6 for the paper task)."""
     if is_paper(task):
         return 6
-    return 13 + (6 if task.observe_next else 0)
+    return 15 + (6 if task.observe_next else 0)
 
 
 # ----------------------------------------------------------------------------------------------- checks

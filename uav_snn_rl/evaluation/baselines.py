@@ -40,12 +40,11 @@ class LayoutPlanner:
     def __call__(self, state: torch.Tensor) -> torch.Tensor:
         from uav_snn_rl.envs.layouts import nearest_opening
 
-        p, layout = self.params, self.env.layout
-        target = self.env._state.target
+        p = self.params
+        view = self.env._geometry().view(self.env._state.target)
         x, y, z = state[:, 0], state[:, 1], state[:, 2]
-        cy, cz, _, _, _ = nearest_opening(layout, target, y, z)
-        K = layout.planes.shape[1]
-        xt = layout.planes.gather(1, target.clamp(max=K - 1).unsqueeze(-1)).squeeze(-1)
+        cy, cz, _, _, _ = nearest_opening(view, y, z)
+        xt = view.x
         lateral = []
         t_need = torch.zeros_like(x)
         for e, v in ((cy - y, state[:, 4]), (cz - z, state[:, 5])):
