@@ -27,12 +27,15 @@ from uav_snn_rl.training.config import validate
 SWEEPS = sorted(p.stem for p in (ROOT / "conf" / "sweep").glob("*.yaml"))
 # the swept parameter (beside seed) of each sweep and its values
 SWEPT = {
-    "default": ("model", ["snn", "ann"]),
-    "ablate_T": ("model.num_steps", ["5", "10", "20"]),
-    "ablate_beta": ("model.beta", ["0.8", "0.9", "0.95"]),
-    "ablate_curriculum": ("curriculum", ["paper", "none"]),
-    "ablate_shaping": ("env", ["default", "no_shaping"]),
+    "default": {"model": ["snn", "ann"]},
+    "ablate_T": {"model.num_steps": ["5", "10", "20"]},
+    "ablate_beta": {"model.beta": ["0.8", "0.9", "0.95"]},
+    "ablate_curriculum": {"curriculum": ["paper", "none"]},
+    "ablate_shaping": {"env": ["default", "no_shaping"]},
+    "task_family": {"task": ["offsets", "shapes", "corridor", "wind", "full"], "model": ["snn", "ann"]},
 }
+SEEDS = {"task_family": ["0", "1", "2"]}  # the others: 0-4
+FAST_SWEEPS = {"task_family"}  # on the fast preset (the others: the paper protocol)
 JOBLIB = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
 SLURM = "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
 SHAPING = ("progress_coeff", "align_max", "align_coeff", "stability_coeff", "corridor_bonus")
@@ -54,26 +57,29 @@ def test_all_sweeps_are_tested():
 def test_sweep_config_composes(name):
     cfg = compose_hydra(f"+sweep={name}")
     h = OmegaConf.to_container(cfg.hydra, resolve=False)
-    key, values = SWEPT[name]
     params = h["sweeper"]["params"]
-    assert set(params) == {"seed", key}
-    assert [s.strip() for s in str(params["seed"]).split(",")] == ["0", "1", "2", "3", "4"]
-    assert [s.strip() for s in str(params[key]).split(",")] == values
+    assert set(params) == {"seed", *SWEPT[name]}
+    assert [s.strip() for s in str(params["seed"]).split(",")] == SEEDS.get(name, ["0", "1", "2", "3", "4"])
+    for key, values in SWEPT[name].items():
+        assert [s.strip() for s in str(params[key]).split(",")] == values
     assert h["launcher"]["_target_"] == JOBLIB and h["launcher"]["n_jobs"] == 2
     assert h["runtime"]["choices"]["hydra/launcher"] == "local"
     assert h["sweep"]["dir"].startswith(f"multirun/{name}/")
     assert {"sweep", "resume", "logger"} <= set(h["job"]["config"]["override_dirname"]["exclude_keys"])
     assert cfg.logger.group == name and cfg.train.progress is False
     assert cfg.resume == "auto"  # run again in the same sweep dir: finished jobs skipped, the rest resumed or started
-    # the paper protocol underneath
-    assert cfg.experiment_name == "paper" and cfg.train.episodes == 3000 and cfg.collector.kind == "episode"
+    if name in FAST_SWEEPS:  # the fast preset underneath, with the budget the sweep states
+        assert cfg.experiment_name == "fast" and cfg.collector.kind == "vector" and cfg.train.max_frames == 1_000_000
+    else:  # the paper protocol underneath
+        assert cfg.experiment_name == "paper" and cfg.train.episodes == 3000 and cfg.collector.kind == "episode"
 
 
 @pytest.mark.parametrize("name", SWEEPS)
 def test_every_swept_job_config_is_valid(name):
-    key, values = SWEPT[name]
-    for value, seed in itertools.product(values, ("0", "4")):
-        cfg = compose_hydra(f"+sweep={name}", f"{key}={value}", f"seed={seed}")
+    keys = list(SWEPT[name])
+    seeds = (SEEDS.get(name, ["0", "4"])[0], SEEDS.get(name, ["0", "4"])[-1])
+    for *values, seed in itertools.product(*SWEPT[name].values(), seeds):
+        cfg = compose_hydra(f"+sweep={name}", *(f"{k}={v}" for k, v in zip(keys, values)), f"seed={seed}")
         validate(cfg)
         assert cfg.seed == int(seed)
     assert compose_hydra(f"+sweep={name}", "curriculum=none").curriculum.enabled is False

@@ -459,3 +459,16 @@ def test_a_short_training_run_on_a_level_then_its_evaluation_on_either_ranges(co
     assert train["task"] == "full" and train["ranges"] == "train" and train["episodes"] == 16
     with pytest.raises(ValueError, match="trained on task='full'"):
         evaluate_run(tmp_path / "x", checkpoint=str(tmp_path / "checkpoints" / "final.pt"), episodes=4, task="paper")
+
+
+def test_the_curriculum_size_scales_sizes_up_and_offsets_down():
+    env = UAVTaskEnv(num_envs=2048, task="offsets", seed=0)
+    env.set_window_size(60.0)  # the paper curriculum's first size: 3x the level's openings
+    env.reset()
+    big = env.layout
+    env.set_window_size(20.0)
+    env.reset()
+    own = env.layout
+    assert 2.8 < float(big.half.mean() / own.half.mean()) < 3.2
+    off = lambda lay: float((lay.center - 50.0).abs().mean())  # noqa: E731
+    assert 2.8 < off(own) / off(big) < 3.2

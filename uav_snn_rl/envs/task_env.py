@@ -28,8 +28,8 @@ class UAVTaskEnv(UAVWindowEnv):
     Args:
         task: a :class:`~uav_snn_rl.envs.tasks.TaskConfig` (or a mapping / level name).
         ranges: ``"train"`` or ``"heldout"``: which of the level's ranges new episodes are drawn from.
-        window_size: the reference opening size of the curriculum: :meth:`set_window_size` with size ``s``
-            scales the next episodes' openings by ``s / window_size`` and divides their centre offsets by it.
+        window_size: the curriculum's opening size ``s`` (also :meth:`set_window_size`): the next episodes'
+            openings are scaled by ``s / 20`` and their centre offsets divided by it (20: the level itself).
     """
 
     def __init__(self, num_envs: int = 1, task=None, ranges: str = "train", **kwargs):
@@ -37,7 +37,6 @@ class UAVTaskEnv(UAVWindowEnv):
         self._fixed: L.Layout | None = None
         self._ranges_name = "train"
         super().__init__(num_envs=num_envs, **kwargs)
-        self.reference_size = float(self._next_window[0, 0])
         self.set_ranges(ranges)
         self.scale_vector = feature_scale(self.task, self.params).to(self.device)
         B, dev = self.num_envs, self.device
@@ -89,7 +88,7 @@ class UAVTaskEnv(UAVWindowEnv):
         if self._fixed is not None:
             return self._fixed if rows is None else L.Layout(*(t[rows] for t in self._fixed))
         size = self._next_window[:, 0] if rows is None else self._next_window[rows, 0]
-        scale = (size / self.reference_size).clamp(min=1e-6) if hasattr(self, "reference_size") else 1.0
+        scale = (size / D.FINAL_WINDOW_SIZE).clamp(min=1e-6)  # the curriculum's size s: sizes x s/20
         nominal = (self.params.window_center_y, self.params.window_center_z)
         n = self.num_envs if rows is None else int(rows.shape[0])
         return L.sample_layout(self.ranges, self.task, n, self.rng, self.device, scale, nominal)

@@ -1,0 +1,170 @@
+#!/usr/bin/env python
+"""The task-family benchmark table from a sweep directory (``make sweep SWEEP=task_family``).
+
+    python tools/task_table.py multirun/task_family/<date>                 # markdown tables
+    python tools/task_table.py multirun/task_family/<date> --train-ranges  # also each final policy on the
+                                                                           # level's training ranges (cached
+                                                                           # as RUN/eval_train.json)
+    python tools/task_table.py DIR --json                                  # one JSON object
+
+Each run directory's ``eval.json`` is its final deterministic evaluation (1000 episodes of the level's
+held-out ranges, the layout planner and random beside it); ``eval_history.csv`` its periodic held-out
+evaluations. "Frames / s to its final level": the first periodic evaluation within 1 point of the final
+one, with the training seconds until then (evaluation time excluded).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import statistics
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+LEVEL_ORDER = ("paper", "offsets", "shapes", "corridor", "wind", "full")
+
+
+def _key(run: Path) -> dict:
+    return dict(kv.split("=", 1) for kv in run.name.split(",") if "=" in kv)
+
+
+def _time_to_final(run: Path, final: float) -> tuple[int | None, float | None]:
+    path = run / "eval_history.csv"
+    if not path.is_file():
+        return None, None
+    for row in csv.DictReader(path.open()):
+        if float(row["success_rate"]) >= final - 0.01:
+            return int(row["frames"]), float(row["train_time_s"])
+    return None, None
+
+
+def _train_ranges(run: Path) -> float | None:
+    cached = run / "eval_train.json"
+    if not cached.is_file():
+        from uav_snn_rl.evaluation.run import evaluate_run
+
+        out = evaluate_run(
+            run / "train_ranges",
+            checkpoint=str(run / "checkpoints" / "final.pt"),
+            ranges="train",
+            baselines=False,
+            trajectories=0,
+        )
+        cached.write_text(json.dumps({k: out[k] for k in ("success_rate", "events", "mean_steps_success")}))
+    return json.loads(cached.read_text())["success_rate"]
+
+
+def collect(sweep: Path, train_ranges: bool = False) -> list[dict]:
+    rows = []
+    for run in sorted(p for p in sweep.iterdir() if p.is_dir() and (p / "eval.json").is_file()):
+        k, ev = _key(run), json.loads((run / "eval.json").read_text())
+        frames, seconds = _time_to_final(run, ev["success_rate"])
+        energy = ev.get("energy", {})
+        rows.append(
+            {
+                "run": run.name,
+                "level": ev.get("task") or k.get("task", "paper"),
+                "model": k.get("model", "snn"),
+                "seed": int(k.get("seed", -1)),
+                "success": ev["success_rate"],
+                "events": ev["events"],
+                "steps_success": ev["mean_steps_success"],
+                "pd": ev["baselines"]["pd"]["success_rate"],
+                "pd_steps": ev["baselines"]["pd"]["mean_steps_success"],
+                "random": ev["baselines"]["random"]["success_rate"],
+                "frames_to_final": frames,
+                "seconds_to_final": seconds,
+                "energy_nj": (energy.get("snn_pj_per_decision") or energy.get("ann_pj_per_decision") or 0) / 1000,
+                "train_success": _train_ranges(run) if train_ranges else None,
+            }
+        )
+    return rows
+
+
+def _pct(values) -> str:
+    v = [100 * x for x in values]
+    if len(v) == 1:
+        return f"{v[0]:.1f}%"
+    return f"{statistics.mean(v):.1f}% [{min(v):.1f}, {max(v):.1f}]"
+
+
+HEAD = (
+    "level",
+    "PD oracle (layout planner)",
+    "ANN",
+    "SNN (T=20)",
+    "SNN - ANN (points)",
+    "SNN frames / s to its final level",
+)
+RUN_HEAD = (
+    "run",
+    "held-out success",
+    "training-ranges success",
+    "ending events (of 1000)",
+    "steps (successful)",
+    "energy / decision",
+    "PD steps",
+)
+
+
+def _row(cells) -> str:
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def _level_row(lv: str, ann: list[dict], snn: list[dict]) -> str:
+    pd = [r["pd"] for r in ann + snn]
+    gap = "-"
+    if ann and snn:
+        diff = statistics.mean(r["success"] for r in snn) - statistics.mean(r["success"] for r in ann)
+        gap = f"{100 * diff:+.1f}"
+    tf = [(r["frames_to_final"], r["seconds_to_final"]) for r in snn if r["frames_to_final"] is not None]
+    when = ", ".join(f"{f / 1000:.0f}k / {s:.0f} s" for f, s in tf) or "-"
+    cells = [lv, _pct([statistics.mean(pd)]) if pd else "-"]
+    cells += [_pct([r["success"] for r in group]) if group else "-" for group in (ann, snn)]
+    return _row(cells + [gap, when])
+
+
+def _run_row(r: dict) -> str:
+    events = ", ".join(f"{k} {v}" for k, v in r["events"].items() if v)
+    train = f"{100 * r['train_success']:.1f}%" if r["train_success"] is not None else "-"
+    steps = f"{r['steps_success']:.1f}" if r["steps_success"] is not None else "-"
+    name = f"{r['level']} {r['model'].upper()} seed {r['seed']}"
+    return _row(
+        [name, f"{100 * r['success']:.1f}%", train, events, steps, f"{r['energy_nj']:.1f} nJ", f"{r['pd_steps']:.1f}"]
+    )
+
+
+def _order(r: dict) -> tuple:
+    return (LEVEL_ORDER.index(r["level"]) if r["level"] in LEVEL_ORDER else 99, r["model"] != "snn", r["seed"])
+
+
+def tables(rows: list[dict]) -> str:
+    by = defaultdict(list)
+    for r in rows:
+        by[(r["level"], r["model"])].append(r)
+    levels = [lv for lv in LEVEL_ORDER if any(k[0] == lv for k in by)]
+    out = [_row(HEAD), _row(["---"] + ["---:"] * (len(HEAD) - 1))]
+    out += [_level_row(lv, by.get((lv, "ann"), []), by.get((lv, "snn"), [])) for lv in levels]
+    out += ["", _row(RUN_HEAD), _row(["---", "---:", "---:", "---"] + ["---:"] * 3)]
+    out += [_run_row(r) for r in sorted(rows, key=_order)]
+    return "\n".join(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("sweep", type=Path, help="a sweep directory of task-family runs")
+    ap.add_argument("--train-ranges", action="store_true", help="also evaluate each final policy on training ranges")
+    ap.add_argument("--json", action="store_true", help="print the rows as JSON")
+    args = ap.parse_args()
+    if not args.sweep.is_dir():
+        sys.exit(f"{args.sweep} is not a directory")
+    rows = collect(args.sweep, args.train_ranges)
+    if not rows:
+        sys.exit(f"no finished runs (eval.json) under {args.sweep}")
+    print(json.dumps(rows, indent=1) if args.json else tables(rows))
+
+
+if __name__ == "__main__":
+    main()
