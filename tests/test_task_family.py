@@ -472,3 +472,16 @@ def test_the_curriculum_size_scales_sizes_up_and_offsets_down():
     assert 2.8 < float(big.half.mean() / own.half.mean()) < 3.2
     off = lambda lay: float((lay.center - 50.0).abs().mean())  # noqa: E731
     assert 2.8 < off(own) / off(big) < 3.2
+
+
+@pytest.mark.slow
+def test_the_compiled_family_step_is_the_eager_one_bit_for_bit():
+    """compile_transition=True (a one-time compile of tens of seconds) gives the same episodes."""
+    eager, compiled = (UAVTaskEnv(num_envs=32, task="full", seed=1, compile_transition=c) for c in (False, True))
+    eager.reset(), compiled.reset()
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(40):
+        a = torch.rand(32, 3, generator=gen) - 0.3
+        oe, oc = eager.step_outputs(a), compiled.step_outputs(a)
+        for k in ("state", "reward", "event", "done", "features"):
+            assert torch.equal(oe[k], oc[k]), k

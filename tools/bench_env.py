@@ -11,6 +11,7 @@ automatic partial resets, as a collector drives the env.
     python tools/bench_env.py --floor         # also TorchRL's own cost: a do-nothing env with the same specs
     python tools/bench_env.py --gym-only      # only the gym adapter beside the plain-numpy yardstick
     python tools/bench_env.py --tasks paper full --sizes 1024 8192   # task-family levels beside the paper task
+    python tools/bench_env.py --tasks paper full --compile           # ... also compiled against compiled
 
 The gym adapter (``UAVWindow-v0``) is measured beside a plain numpy implementation of the same task written
 here (:class:`NumpyWindowTask`, the yardstick; checked to give the same episodes first), in interleaved
@@ -277,6 +278,8 @@ def main() -> None:
     results = {}
     if args.tasks:
         results = bench_tasks(args.tasks, args.sizes, args.seconds * 3)
+        if args.compile:  # the one-time compiles happen in each env's warm-up steps, excluded
+            results.update(bench_tasks(args.tasks, args.sizes, args.seconds * 3, compiled=True))
         _print(results, args.json)
         return
     if not args.gym_only:

@@ -62,7 +62,6 @@ def make_env(
     if not is_paper(task if task is None or isinstance(task, str) else task_from(task)):
         from uav_snn_rl.envs.task_env import feature_scale
 
-        overrides.pop("compile_transition", None)  # the family env runs eager
         base = UAVTaskEnv(
             num_envs, task=task, ranges=ranges, device=device, window_size=window_size, seed=seed, **overrides
         )

@@ -34,6 +34,8 @@ class UAVTaskEnv(UAVWindowEnv):
 
     def __init__(self, num_envs: int = 1, task=None, ranges: str = "train", **kwargs):
         self.task: TaskConfig = task_from(task if task is not None else "offsets")
+        compiled = bool(kwargs.get("compile_transition", False))
+        self._family_transition = torch.compile(family_transition, dynamic=False) if compiled else family_transition
         self._fixed: L.Layout | None = None
         self._ranges_name = "train"
         super().__init__(num_envs=num_envs, **kwargs)
@@ -198,22 +200,42 @@ class UAVTaskEnv(UAVWindowEnv):
         disturbance = None
         if self._disturbed:
             action, disturbance = self._disturb(action)
-        geo = self._geometry()
-        out = D.step(self._state, action, self.params, geo, disturbance)
-        self._state = out.state
-        self._episode_reward = self._episode_reward + out.reward
-        done = out.terminated | out.truncated
-        event = torch.where(done, D.ending_event(out.event, out.truncated), out.event)
-        outputs = self._outputs(event, event == D.EVENT_SUCCESS, self._observation_noise(), geo)
-        outputs.update(
-            {
-                "reward": out.reward.unsqueeze(-1),
-                "done": done.unsqueeze(-1),
-                "terminated": out.terminated.unsqueeze(-1),
-                "truncated": out.truncated.unsqueeze(-1),
-            }
+        state, reward, outputs = self._family_transition(
+            self._state,
+            self._episode_reward,
+            self._packed,
+            action,
+            disturbance,
+            self._observation_noise(),
+            self.params,
+            self.task,
+            self._has_walls,
         )
+        self._state, self._episode_reward = state, reward
         return outputs
+
+
+def family_transition(state, episode_reward, packed, action, disturbance, obs_noise, params, task, has_walls):
+    """The family env's step as one pure function (compilable with static shapes): the shared
+    :func:`~uav_snn_rl.envs.dynamics.step` on the packed layouts' geometry, then the observation entries;
+    returns ``(new state, new episode reward, step outputs)``."""
+    geo = L.LayoutGeometry(packed, task.max_openings, task, has_walls)
+    out = D.step(state, action, params, geo, disturbance)
+    episode_reward = episode_reward + out.reward
+    done = out.terminated | out.truncated
+    event = torch.where(done, D.ending_event(out.event, out.truncated), out.event)
+    outputs = observation_outputs(out.state, episode_reward, event, event == D.EVENT_SUCCESS, params)
+    outputs["target_x"] = geo.plane(None, None, out.state.target).unsqueeze(-1)
+    outputs["features"] = task_features(out.state, geo, task, params, obs_noise)
+    outputs.update(
+        {
+            "reward": out.reward.unsqueeze(-1),
+            "done": done.unsqueeze(-1),
+            "terminated": out.terminated.unsqueeze(-1),
+            "truncated": out.truncated.unsqueeze(-1),
+        }
+    )
+    return out.state, episode_reward, outputs
 
 
 def feature_scale(task: TaskConfig, params: D.TaskParams) -> torch.Tensor:
