@@ -485,3 +485,25 @@ def test_the_compiled_family_step_is_the_eager_one_bit_for_bit():
         oe, oc = eager.step_outputs(a), compiled.step_outputs(a)
         for k in ("state", "reward", "event", "done", "features"):
             assert torch.equal(oe[k], oc[k]), k
+
+
+def test_a_saved_family_env_state_continues_exactly():
+    """Checkpoints hold the running layouts, wind, gust, delay queue and RNG: a restored env flies on the same."""
+    a = UAVTaskEnv(num_envs=16, task="full", seed=3)
+    b = UAVTaskEnv(num_envs=16, task="full", seed=99)
+    a.reset(), b.reset()
+    gen = torch.Generator().manual_seed(0)
+    actions = [torch.rand(16, 3, generator=gen) - 0.3 for _ in range(60)]
+    for act in actions[:10]:
+        a.step_outputs(act)
+    b.set_task_state(a.get_task_state())
+    for act in actions[10:]:
+        oa, ob = a.step_outputs(act), b.step_outputs(act)
+        for k in ("state", "reward", "event", "features"):
+            assert torch.equal(oa[k], ob[k]), k
+        if bool(oa["done"].any()):  # new episodes draw the same layouts from the restored generator
+            m = oa["done"].squeeze(-1)
+            from tensordict import TensorDict
+
+            ra, rb = (e._reset(TensorDict({"_reset": m.unsqueeze(-1)}, [16])) for e in (a, b))
+            assert torch.equal(ra["features"], rb["features"])
