@@ -1,6 +1,7 @@
 # uav-snn-eval: fields documented in uav_snn_rl/cli/evaluate.py (EvalConfig)
 defaults:
   - eval_schema
+  - task: null  # task=NAME picks a level of conf/task/ (default: the checkpoint's own; paper for a baseline)
   - _self_
 
 hydra:

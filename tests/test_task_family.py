@@ -507,3 +507,16 @@ def test_a_saved_family_env_state_continues_exactly():
 
             ra, rb = (e._reset(TensorDict({"_reset": m.unsqueeze(-1)}, [16])) for e in (a, b))
             assert torch.equal(ra["features"], rb["features"])
+
+
+def test_uav_snn_eval_takes_a_level_and_its_ranges(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    args = ["policy=pd", "task=corridor", "ranges=train", "episodes=16", "progress=false", f"hydra.run.dir={tmp_path}"]
+    done = subprocess.run([sys.executable, "-m", "uav_snn_rl.cli.evaluate", *args], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    results = json.loads((tmp_path / "eval.json").read_text())
+    assert (results["task"], results["ranges"], results["episodes"]) == ("corridor", "train", 16)
+    assert "hit_wall" in done.stdout

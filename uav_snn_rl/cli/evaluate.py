@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import hydra
 from hydra.core.config_store import ConfigStore
@@ -32,7 +32,7 @@ class EvalConfig:
     deterministic: bool = True  # learned policy: the mean action (true) or a sample (false)
     baselines: bool = True  # also evaluate pd and random beside the learned policy
     seed: int = 0  # seeds the evaluation env (start states) and the random baseline
-    task: Optional[str] = None  # level of the task family (None: the checkpoint's; paper for a baseline)
+    task: Optional[Any] = None  # task=NAME: a level of conf/task/ (None: the checkpoint's; paper for a baseline)
     ranges: str = "heldout"  # task family: the level's train or (wider, never trained on) heldout ranges
     trajectories: int = KEPT_TRAJECTORIES  # trajectories kept for the 3-D plot
     video: int = 0  # > 0: write RUN/flights.gif (and flights.mp4 when ffmpeg is present) of this many flights
