@@ -243,23 +243,22 @@ def host() -> str:
     )
 
 
-def bench_tasks(tasks: list[str], sizes: list[int], seconds: float, rounds: int = 3) -> dict:
+def bench_tasks(tasks: list[str], sizes: list[int], seconds: float, rounds: int = 3, compiled: bool = False) -> dict:
     """Each level's throughput, measured in interleaved rounds (the median of ``rounds``) so all see the same
-    machine load, and each level's ratio to the paper task's at the same batch size."""
-    out = {}
+    machine load, and each level's ratio to the paper task's at the same batch size (eager against eager, or
+    with ``compiled`` compiled against compiled)."""
+    out, tag = {}, "_compiled" if compiled else ""
     for n in sizes:
         rates = {t: [] for t in tasks}
         for _ in range(rounds):
             for t in tasks:
-                rates[t].append(bench_torchrl(n, seconds / rounds, task=t))
+                rates[t].append(bench_torchrl(n, seconds / rounds, compiled=compiled, task=t))
         for t in tasks:
-            out[f"task_{t}_num_envs_{n}"] = statistics.median(rates[t])
-        if "paper" in tasks:
-            for t in tasks:
-                if t != "paper":
-                    out[f"ratio_{t}_to_paper_num_envs_{n}"] = (
-                        out[f"task_{t}_num_envs_{n}"] / out[f"task_paper_num_envs_{n}"]
-                    )
+            out[f"task_{t}_num_envs_{n}{tag}"] = statistics.median(rates[t])
+        paper = out.get(f"task_paper_num_envs_{n}{tag}")
+        for t in tasks:
+            if paper and t != "paper":
+                out[f"ratio_{t}_to_paper_num_envs_{n}{tag}"] = out[f"task_{t}_num_envs_{n}{tag}"] / paper
     return out
 
 

@@ -119,8 +119,9 @@ def _level_row(lv: str, ann: list[dict], snn: list[dict]) -> str:
     if ann and snn:
         diff = statistics.mean(r["success"] for r in snn) - statistics.mean(r["success"] for r in ann)
         gap = f"{100 * diff:+.1f}"
-    tf = [(r["frames_to_final"], r["seconds_to_final"]) for r in snn if r["frames_to_final"] is not None]
-    when = ", ".join(f"{f / 1000:.0f}k / {s:.0f} s" for f, s in tf) or "-"
+    tf = [(r["frames_to_final"], r["seconds_to_final"]) for r in sorted(snn, key=_order)]
+    when = ", ".join("never in a periodic evaluation" if f is None else f"{f / 1000:.0f}k / {s:.0f} s" for f, s in tf)
+    when = when or "-"
     cells = [lv, _pct([statistics.mean(pd)]) if pd else "-"]
     cells += [_pct([r["success"] for r in group]) if group else "-" for group in (ann, snn)]
     return _row(cells + [gap, when])

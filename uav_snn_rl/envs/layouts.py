@@ -141,6 +141,8 @@ class LayoutGeometry:
         self._views: dict = {}
 
     def view(self, target: torch.Tensor) -> PlaneView:
+        if torch.compiler.is_compiling():  # the compiler merges repeated gathers itself; an id() key would guard
+            return plane_view(self.packed, target, self.num_openings)
         hit = self._views.get(id(target))
         if hit is None or hit[0] is not target:
             hit = self._views[id(target)] = (target, plane_view(self.packed, target, self.num_openings))
