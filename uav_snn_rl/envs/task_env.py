@@ -19,7 +19,7 @@ from torchrl.data import Bounded, Unbounded
 from uav_snn_rl.envs import dynamics as D
 from uav_snn_rl.envs import layouts as L
 from uav_snn_rl.envs.tasks import MAX_DELAY, RANGE_SETS, TaskConfig, feature_count, task_from
-from uav_snn_rl.envs.torchrl_env import UAVWindowEnv, observation_outputs
+from uav_snn_rl.envs.torchrl_env import UAVWindowEnv, observation_outputs, step_outputs_of
 
 
 class UAVTaskEnv(UAVWindowEnv):
@@ -221,20 +221,9 @@ def family_transition(state, episode_reward, packed, action, disturbance, obs_no
     returns ``(new state, new episode reward, step outputs)``."""
     geo = L.LayoutGeometry(packed, task.max_openings, task, has_walls)
     out = D.step(state, action, params, geo, disturbance)
-    episode_reward = episode_reward + out.reward
-    done = out.terminated | out.truncated
-    event = torch.where(done, D.ending_event(out.event, out.truncated), out.event)
-    outputs = observation_outputs(out.state, episode_reward, event, event == D.EVENT_SUCCESS, params)
+    episode_reward, outputs = step_outputs_of(out, episode_reward, params)
     outputs["target_x"] = geo.plane(None, None, out.state.target).unsqueeze(-1)
     outputs["features"] = task_features(out.state, geo, task, params, obs_noise)
-    outputs.update(
-        {
-            "reward": out.reward.unsqueeze(-1),
-            "done": done.unsqueeze(-1),
-            "terminated": out.terminated.unsqueeze(-1),
-            "truncated": out.truncated.unsqueeze(-1),
-        }
-    )
     return out.state, episode_reward, outputs
 
 

@@ -232,6 +232,13 @@ def transition(
 ) -> tuple[D.TaskState, torch.Tensor, dict]:
     """The env's whole step as one pure function: ``(new state, new episode reward, step outputs)``."""
     out = D.step(state, action, params)
+    episode_reward, outputs = step_outputs_of(out, episode_reward, params)
+    return out.state, episode_reward, outputs
+
+
+def step_outputs_of(out: D.StepOutcome, episode_reward: torch.Tensor, params: D.TaskParams) -> tuple:
+    """``(new episode reward, step outputs)`` of a step's outcome: the observation entries of its new state, its
+    reward, done flags and ending event (the paper env's and the task family env's)."""
     episode_reward = episode_reward + out.reward
     done = out.terminated | out.truncated
     event = torch.where(done, D.ending_event(out.event, out.truncated), out.event)
@@ -245,4 +252,4 @@ def transition(
             "truncated": out.truncated.unsqueeze(-1),
         }
     )
-    return out.state, episode_reward, outputs
+    return episode_reward, outputs
