@@ -520,3 +520,13 @@ def test_uav_snn_eval_takes_a_level_and_its_ranges(tmp_path):
     results = json.loads((tmp_path / "eval.json").read_text())
     assert (results["task"], results["ranges"], results["episodes"]) == ("corridor", "train", 16)
     assert "hit_wall" in done.stdout
+
+
+def test_gymnasium_reset_can_start_a_level_from_a_given_state():
+    env = gym.make("UAVWindow-v0", task="offsets")
+    _, info = env.reset(seed=0, options={"state": [20.0, 45.0, 55.0, 1.0, 0.0, 0.0]})
+    assert info["state"].tolist() == [20.0, 45.0, 55.0, 1.0, 0.0, 0.0]
+    _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    assert info["state"][0] == pytest.approx(20.5) and info["steps"] == 1
+    with pytest.raises(ValueError, match="options\\['state'\\]"):
+        env.reset(options={"state": [1.0, 2.0]})

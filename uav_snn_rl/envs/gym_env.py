@@ -187,9 +187,9 @@ class UAVTaskGymEnv(gym.Env):
             self._env._fixed = fixed
         if "state" in options:
             vec = torch.tensor(_start_vector(options["state"]), dtype=torch.float32).unsqueeze(0)
-            s = self._env._state
-            self._env._state = s._replace(pos=vec[:, :3].clone(), vel=vec[:, 3:].clone())
-            out = self._env._outputs(s.steps * 0, s.steps.bool() & False, None)
+            self._env._state = self._env._state._replace(pos=vec[:, :3].clone(), vel=vec[:, 3:].clone())
+            no_event = torch.zeros(1, dtype=torch.int64)
+            out = self._env._outputs(no_event, no_event.bool(), None)  # the reset's entries, from that state
         self._done, self._started = False, True
         info = self._info(out)
         info["layout"] = layout_as_track(self._env.layout, 0)
