@@ -530,3 +530,17 @@ def test_gymnasium_reset_can_start_a_level_from_a_given_state():
     assert info["state"][0] == pytest.approx(20.5) and info["steps"] == 1
     with pytest.raises(ValueError, match="options\\['state'\\]"):
         env.reset(options={"state": [1.0, 2.0]})
+
+
+def test_the_drawn_walls_are_the_env_walls_of_the_reference():
+    from uav_snn_rl.envs.render import corridor_walls
+
+    track = [
+        _plane(60, (45, 50, 20, 16)),
+        _plane(72, (55, 48, 14, 20), (30, 60, 8, 8), walls=["left", "bottom"]),
+        _plane(84, (50, 50, 20, 20), walls=["right", "top"]),
+    ]
+    drawn = {(x1, side): pos for _, x1, side, pos in corridor_walls(track)}
+    sides = ("left", "right", "top", "bottom")
+    expected = {(track[k]["x"], s): b for k in (1, 2) for s, b in zip(sides, ref_walls(track, k)) if math.isfinite(b)}
+    assert drawn.keys() == expected.keys() and all(drawn[k] == pytest.approx(v) for k, v in expected.items())

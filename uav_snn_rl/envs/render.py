@@ -69,19 +69,19 @@ def opening_outline(o: dict, n: int = 41) -> tuple[np.ndarray, np.ndarray]:
 
 
 def corridor_walls(track: list[dict]) -> list[tuple[float, float, str, float]]:
-    """``(x from, x to, side, position)`` of every wall of a track (docs/task.md: the outer edge, on that side,
-    of the openings of the two planes the corridor joins)."""
-    out = []
-    for k in range(1, len(track)):
-        both = track[k - 1]["openings"] + track[k]["openings"]
-        edges = {
-            "left": max(o["y"] + o["w"] / 2 for o in both),
-            "right": min(o["y"] - o["w"] / 2 for o in both),
-            "top": max(o["z"] + o["h"] / 2 for o in both),
-            "bottom": min(o["z"] - o["h"] / 2 for o in both),
-        }
-        out += [(track[k - 1]["x"], track[k]["x"], side, edges[side]) for side in track[k].get("walls", [])]
-    return out
+    """``(x from, x to, side, position)`` of every wall of a track, as the env places them
+    (:func:`~uav_snn_rl.envs.layouts.track_layout`; docs/task.md)."""
+    from uav_snn_rl.envs.layouts import track_layout
+    from uav_snn_rl.envs.tasks import WALL_SIDES, TaskConfig
+
+    task = TaskConfig(name="track", num_planes=len(track), max_openings=max(len(p["openings"]) for p in track))
+    walls = track_layout(track, task, 1).walls[0].tolist()  # [K, 4]; +-inf where a side is open
+    return [
+        (track[k - 1]["x"], track[k]["x"], side, walls[k][i])
+        for k in range(1, len(track))
+        for i, side in enumerate(WALL_SIDES)
+        if math.isfinite(walls[k][i])
+    ]
 
 
 def draw_track(ax, track: list[dict], color: str = "tab:blue", lw: float = 1.4) -> None:
@@ -114,7 +114,7 @@ def draw_scene(ax, params: TaskParams, window_size, track: list[dict] | None = N
         return
     w, h = window_extent(params, window_size)
     b = params.box
-    _draw_box(ax, b)
+    _draw_box(ax, b)  # also sets the limits, labels and view
     walls = [piece for x in params.planes for piece in _wall_pieces(params, x, w, h)]
     ax.add_collection3d(Poly3DCollection(walls, facecolor="steelblue", edgecolor="none", alpha=0.22))
     cy, cz = params.window_center_y, params.window_center_z
@@ -122,7 +122,6 @@ def draw_scene(ax, params: TaskParams, window_size, track: list[dict] | None = N
     zs = np.clip(np.array([cz - h / 2, cz - h / 2, cz + h / 2, cz + h / 2, cz - h / 2]), 0, b)
     for x in params.planes:
         ax.plot(np.full(5, x), ys, zs, color="tab:blue", lw=1.4)
-    _style_box(ax, b)
 
 
 def _draw_box(ax, b: float) -> None:

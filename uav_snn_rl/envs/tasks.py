@@ -118,14 +118,23 @@ def feature_count(task: TaskConfig) -> int:
 # ----------------------------------------------------------------------------------------------- checks
 
 
+def _track_error(key: str, value, rule: str):
+    """The one wording of every refusal here (the config validator's): ``KEY=VALUE is invalid: must be RULE``."""
+    raise ValueError(f"{key}={value!r} is invalid: must be {rule}")
+
+
+def _number(key, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        _track_error(key, value, "a finite number")
+    return float(value)
+
+
 def _fail(key: str, value, rule: str):
-    raise ValueError(f"task.{key}={value!r} is invalid: must be {rule}")
+    _track_error(f"task.{key}", value, rule)
 
 
 def _finite(key: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        _fail(key, value, "a finite number")
-    return float(value)
+    return _number(f"task.{key}", value)
 
 
 def _check_range(key: str, value, lo_bound: float, hi_bound: float, positive: bool = False) -> None:
@@ -198,16 +207,6 @@ def check_task(task: TaskConfig, box: float = 100.0) -> None:
 
 
 # ------------------------------------------------------------------------------------ fixed tracks
-
-
-def _track_error(key: str, value, rule: str):
-    raise ValueError(f"{key}={value!r} is invalid: must be {rule}")
-
-
-def _number(key, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        _track_error(key, value, "a finite number")
-    return float(value)
 
 
 def check_track(track, task: TaskConfig, box: float = 100.0, prefix: str = "task.track") -> None:
