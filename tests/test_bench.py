@@ -25,3 +25,11 @@ def test_the_roofline_fraction_is_throughput_over_the_measured_matmul_rate(monke
 
 def test_the_matmul_rate_is_measured_at_small_shapes():
     assert bench.matmul_flops_per_s(0.01, T=2, batch=8) > 0
+
+
+def test_the_update_fraction_is_one_update_of_16384_frames_over_the_matmul_rate(monkeypatch):
+    monkeypatch.setattr(bench, "matmul_flops_per_s", lambda seconds: 50e9)
+    out = bench.roofline(train_frames_per_s=1000.0, seconds=0.0, update_s=4.0)
+    flops = 16384 * bench.snn_update_flops_per_frame()
+    assert out["snn_update_roofline_fraction"] == pytest.approx(flops / 4.0 / 50e9)
+    assert "snn_update_roofline_fraction" not in bench.roofline(1000.0, 0.0)

@@ -156,9 +156,9 @@ def test_event_inference_is_a_config_choice():
 @pytest.mark.parametrize("B", [30, 200, 4096])
 def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_thread_count(B):
     """Training's fused layer 1 + synapses (spikes and membranes recomputed in the backward): the same
-    layer-2 currents and counts as lif_layer then spike_linear, bit for bit; the input gradient bit for bit;
-    weight and bias gradients to float rounding; and the same bits on 1 or 2 threads (the weight gradient's
-    rows in 1, 7 or 16 blocks)."""
+    layer-2 currents and counts as lif_layer then spike_linear, bit for bit; the input gradient (its g_c2 @ w2
+    formed row by row in the kernel, not by torch's matmul), weight and bias gradients to float rounding; and
+    the same bits on 1 or 2 threads (the weight gradient's rows in 1, 7 or 16 blocks)."""
     torch.manual_seed(5)
     N1, N2, T = 48, 10, 12
     cur = (torch.randn(B, N1) * 1.5 + 0.6).requires_grad_()
@@ -179,7 +179,7 @@ def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_t
         torch.set_num_threads(before)
     out, counts, g_cur, g_w, g_b = results[0]
     assert torch.equal(out, ref) and torch.equal(counts, cnt.sum(-1))
-    assert torch.equal(g_cur, g_ref[0])
+    torch.testing.assert_close(g_cur, g_ref[0], rtol=1e-5, atol=1e-6 * float(g_ref[0].abs().max()))
     # the weight gradient is a sum over T*B terms in another order than the matmul's: both lie within the
     # worst-case bound of float32 summation, (n - 1) * 2^-24 * sum|terms|, of the exact (float64) sum
     s64, g64 = spk.detach().double().reshape(-1, N1), g_out.double().reshape(-1, N2)
@@ -191,11 +191,52 @@ def test_fused_first_layer_is_bit_equal_forward_and_its_gradients_match_on_any_t
         assert torch.equal(x, y)
 
 
-def _training_body(cur, w2, b2, wh, bh):
+@pytest.mark.parametrize("head_reset", [False, True])
+@pytest.mark.parametrize(("B", "N1", "N2", "H"), [(1, 48, 10, 6), (45, 37, 13, 1), (300, 64, 24, 6)])
+def test_row_by_row_training_body_is_the_layer_by_layer_body(B, N1, N2, H, head_reset):
+    """Training's whole body row by row (native.snn_train_body): the outputs and counts of the layer-by-layer
+    ops bit for bit; every gradient (input current, w2, b2, head weights and bias) to float rounding; the
+    same bits on 1 or 2 threads (weight gradients summed in blocks fixed by B)."""
+    torch.manual_seed(B + N1)
+    args = [
+        torch.randn(B, N1) * 1.5 + 0.3,
+        torch.randn(N2, N1) * 0.3,
+        torch.randn(N2) * 0.1 + 0.3,
+        torch.randn(H, N2) * 0.3,
+        torch.randn(H),
+    ]
+    args = [a.requires_grad_() for a in args]
+    ref_out, ref_counts = _training_body(*args, head_reset=head_reset)
+    g_out = torch.randn_like(ref_out)
+    ref_grads = torch.autograd.grad(ref_out, args, g_out)
+    assert 0 < float(ref_counts[:, 1].sum()) < B * N2 * 12  # layer 2 fires, but not always
+    before, results = torch.get_num_threads(), []
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            out, counts = native.snn_train_body(*args, 12, 0.9, 1.0, 25.0, head_reset)
+            results.append((out, counts, *torch.autograd.grad(out, args, g_out)))
+    finally:
+        torch.set_num_threads(before)
+    out, counts, *grads = results[0]
+    assert torch.equal(out, ref_out) and torch.equal(counts, ref_counts)
+    for g, ref in zip(grads, ref_grads):
+        torch.testing.assert_close(g, ref, rtol=1e-5, atol=1e-6 * float(ref.abs().max()))
+    for x, y in zip(*results):
+        assert torch.equal(x, y)
+
+
+def test_training_body_rejects_a_gradient_of_another_shape():
+    args = [torch.randn(4, 8), torch.randn(3, 8), torch.randn(3), torch.randn(2, 3)]
+    with pytest.raises(ValueError, match=r"snn_train_backward: grad_out must be .* of shape \[4, 2\]"):
+        torch.ops.uav_snn_rl.snn_train_backward(args[0], torch.randn(4, 3), *args[1:], 5, 0.9, 1.0, 25.0)
+
+
+def _training_body(cur, w2, b2, wh, bh, head_reset=False):
     """A two-layer body's training forward through the differentiable ops."""
     c2, n1 = native.lif_spike_linear(cur, w2, b2, 12, 0.9, 1.0, 25.0)
     s2, n2 = native.lif_layer(c2, 12, 0.9, 1.0, 25.0, False)
-    out = native.lif_final_forward(native.spike_linear(s2, wh, bh), 0.9, 1.0, False)
+    out = native.lif_final_forward(native.spike_linear(s2, wh, bh), 0.9, 1.0, head_reset)
     return out, torch.stack([n1, n2.sum(-1)], -1)
 
 
@@ -222,6 +263,13 @@ def test_ops_compile_in_one_graph_with_the_eager_bits():
         assert torch.equal(x, y)
     torch.testing.assert_close(g_b2, ref[4], rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(g_bh, ref[6], rtol=1e-5, atol=1e-5)
+    row_body = lambda *a: native.snn_train_body(*a, 12, 0.9, 1.0, 25.0, False)  # noqa: E731
+    eager, compiled = [], []
+    for fn, into in ((row_body, eager), (torch.compile(row_body, fullgraph=True), compiled)):
+        out, counts = fn(*args)
+        into.extend((out, counts, *torch.autograd.grad(out.square().sum(), args)))
+    for x, y in zip(eager, compiled):
+        assert torch.equal(x, y)
     event = torch.compile(native.snn_event_forward, fullgraph=True)
     with torch.no_grad():
         for x, y in zip(event(*args, 12, 0.9, 1.0, False), native.snn_event_forward(*args, 12, 0.9, 1.0, False)):
@@ -238,9 +286,9 @@ def test_ops_reject_wrong_inputs_before_any_pointer_reaches_c():
         native.spike_linear(spikes, w, torch.randn(4))
     with pytest.raises(ValueError, match=r"current must be .* of shape \[5, \.\.\.\]"):  # T steps of current
         native.lif_forward(torch.randn(4, 3), 5, 0.9, 1.0, False, False)
-    with pytest.raises(ValueError, match="grad_spikes"):
+    with pytest.raises(ValueError, match=r"weight must be .* of shape \[3, 8\]"):
         torch.ops.uav_snn_rl.lif_spike_linear_backward(
-            torch.randn(4, 8), torch.randn(2, 4, 7), torch.randn(2, 4, 3), 0.9, 1.0, 25.0
+            torch.randn(4, 8), torch.randn(2, 4, 3), torch.randn(3, 7), 0.9, 1.0, 25.0
         )
     with pytest.raises(ValueError, match="num_steps must be >= 1"):
         native.lif_final_backward(torch.randn(3), 0, 0.9)

@@ -8,7 +8,9 @@
 
 The training figures carry a roofline: ``snn_train_roofline_fraction`` is the SNN's fast-preset training
 throughput in dense-equivalent FLOPs (:func:`snn_update_flops_per_frame`) over the host's float32 matmul rate at
-the same shapes, measured in the same run (``host_matmul_gflops``).
+the same shapes, measured in the same run (``host_matmul_gflops``); ``snn_update_roofline_fraction`` the same
+for one PPO update alone (``snn_update_s``), printed beside the batch's firing rates (``snn_firing_rate_layer*``)
+and the SNN/ANN time ratio per update (``snn_ann_update_time_ratio``).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from tensordict.nn import InteractionType, set_interaction_type
 from uav_snn_rl.models import make_actor, network_body
 
 BATCHES = (1, 256, 4096)
+UPDATE_FRAMES = 16384  # the fast preset's frames per batch (conf/collector/vector.yaml), one update's data
 # a training run that only trains: no logger, progress bar, report or final evaluation
 QUIET = ["logger=none", "train.progress=false", "train.report=false", "train.final_eval=false"]
 
@@ -80,6 +83,32 @@ def train_frames_per_second(name: str, frames: int) -> float:
         trainer = Trainer(cfg, d)
         summary = trainer.run()
     return summary["frames"] / summary["wall_time_s"]
+
+
+def update_seconds(name: str, repeats: int = 3) -> dict[str, float]:
+    """One fast-preset PPO update (4 epochs x 4 minibatches of 4096, actor and critic) on one collected batch of
+    16,384 frames: the fastest of ``repeats`` (each on a copy of the same batch); for the SNN also the actor's
+    firing rates in that batch (spikes per neuron and step, per hidden layer)."""
+    from uav_snn_rl.models.factory import SPIKES_KEY
+    from uav_snn_rl.training.trainer import Trainer
+
+    cfg = compose_config(["experiment=fast", f"model={name}", "train.max_frames=16384", "train.eval_every=0"])
+    with tempfile.TemporaryDirectory() as d:
+        trainer = Trainer(cfg, d)
+        batch = trainer.make_collector().collect_one()
+        best = float("inf")
+        for _ in range(repeats):
+            copy = batch.clone()
+            t0 = time.perf_counter()
+            trainer.update(copy)
+            best = min(best, time.perf_counter() - t0)
+    out = {f"{name}_update_s": best}
+    if SPIKES_KEY in batch.keys():
+        body = trainer.parts.agent.actor_body
+        per_step = batch.get(SPIKES_KEY).reshape(-1, len(body.num_hidden_neurons)).mean(0) / body.num_steps
+        for i, (rate, n) in enumerate(zip(per_step.tolist(), body.num_hidden_neurons), start=1):
+            out[f"{name}_firing_rate_layer{i}"] = rate / n
+    return out
 
 
 def paper_protocol(episodes: int) -> dict[str, float]:
@@ -144,14 +173,19 @@ def snn_update_flops_per_frame(T: int = 20, n1: int = 256, n2: int = 64, epochs:
     return epochs * 2 * 3 * 2 * T * n1 * n2
 
 
-def roofline(train_frames_per_s: float, seconds: float) -> dict[str, float]:
+def roofline(train_frames_per_s: float, seconds: float, update_s: float | None = None) -> dict[str, float]:
+    """The SNN's training throughput in dense-equivalent FLOPs over the host's matmul rate: of the whole
+    training loop (collection + update) and, given one update's seconds, of the update alone."""
     peak = matmul_flops_per_s(seconds)
     per_frame = snn_update_flops_per_frame()
-    return {
+    out = {
         "host_matmul_gflops": peak / 1e9,
         "snn_update_mflop_per_frame": per_frame / 1e6,
         "snn_train_roofline_fraction": train_frames_per_s * per_frame / peak,
     }
+    if update_s is not None:
+        out["snn_update_roofline_fraction"] = UPDATE_FRAMES * per_frame / update_s / peak
+    return out
 
 
 def print_table(out: dict[str, float]) -> None:
@@ -177,8 +211,10 @@ def main() -> None:
     out = inference_rates(0.5 if args.quick else 2.0, args.compile)
     for name in ("snn", "ann"):
         out[f"{name}_fast_train_frames_per_s"] = train_frames_per_second(name, 16384 if args.quick else 65536)
+        out.update(update_seconds(name, 1 if args.quick else 3))
+    out["snn_ann_update_time_ratio"] = out["snn_update_s"] / out["ann_update_s"]
     # the fraction of the host's dense float32 rate the SNN update runs at (same run, so hosts compare)
-    out.update(roofline(out["snn_fast_train_frames_per_s"], 0.5 if args.quick else 2.0))
+    out.update(roofline(out["snn_fast_train_frames_per_s"], 0.5 if args.quick else 2.0, out["snn_update_s"]))
     n_ep = 5 if args.quick else 100
     out.update(paper_protocol(n_ep))
     out["paper_episodes_measured"] = n_ep

@@ -121,23 +121,26 @@ class SpikingBody(nn.Module):
         # add only the weight rows of the inputs that spiked (native.spike_linear)
         beta, thr, grad = min(max(self.beta, 0.0), 1.0), self.threshold, torch.is_grad_enabled()
         reset = self.head_reset == "subtract"
-        if self.inference == "event" and not grad and not return_trains and len(self.hidden) == 2 and obs.ndim == 2:
-            return native.snn_event_forward(
-                self.hidden[0](obs),
-                self.hidden[1].weight,
-                self.hidden[1].bias,
-                *self._head_weights(),
-                self.num_steps,
-                beta,
-                thr,
-                reset,
-            )
+        if len(self.hidden) == 2 and not return_trains and (grad or self.inference == "event"):
+            # the whole body row by row, leading dims flattened: without gradient the event-driven inference,
+            # in training its differentiable twin, whose backward recomputes each row in cache, so no
+            # [T, B, N] spike train, membrane or gradient is stored (docs/performance.md, "Sparse training")
+            rows = obs.reshape(-1, obs.shape[-1])
+            weights = (self.hidden[1].weight, self.hidden[1].bias, *self._head_weights())
+            if grad:
+                out, counts = native.snn_train_body(
+                    self.hidden[0](rows), *weights, self.num_steps, beta, thr, self.surrogate_slope, reset
+                )
+            else:
+                out, counts = native.snn_event_forward(self.hidden[0](rows), *weights, self.num_steps, beta, thr, reset)
+            lead = obs.shape[:-1]
+            return out.reshape(*lead, out.shape[-1]), counts.reshape(*lead, 2), []
         counts, trains, spikes, constant = [], [], obs, True
         hidden = list(self.hidden)
         if grad and len(hidden) >= 2 and obs.ndim == 2 and not return_trains:
-            # training: layer 1 and its synapses in one kernel that never stores layer 1's [T, B, N1] spike
-            # train or membranes (the backward recomputes them from the constant input current); an update
-            # step runs ~1.4x faster than layer by layer (native/_ops.py, python tools/bench_fused_layer.py)
+            # training with more hidden layers: layer 1 and its synapses in one kernel that never stores
+            # layer 1's [T, B, N1] spike train or membranes (the backward recomputes them from the constant
+            # input current); ~1.4x faster than layer by layer (native/_ops.py, tools/bench_fused_layer.py)
             cur, cnt = native.lif_spike_linear(
                 hidden[0](obs), hidden[1].weight, hidden[1].bias, self.num_steps, beta, thr, self.surrogate_slope
             )

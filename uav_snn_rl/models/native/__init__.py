@@ -36,6 +36,7 @@ __all__ = [
     "lif_layer",
     "lif_spike_linear",
     "snn_event_forward",
+    "snn_train_body",
     "spike_linear",
     "supports",
     "unavailable_reason",
@@ -119,3 +120,23 @@ def lif_spike_linear(
     :func:`spike_linear`. Layer 1's spikes and membranes ([T, B, N1] each) are never stored: the backward
     recomputes them from the current, row by row."""
     return _ops.LIFSpikeLinear.apply(current, weight, bias, num_steps, beta, threshold, slope)
+
+
+def snn_train_body(
+    current1: torch.Tensor,
+    w2: torch.Tensor,
+    b2: torch.Tensor,
+    w_head: torch.Tensor,
+    b_head: torch.Tensor,
+    num_steps: int,
+    beta: float,
+    threshold: float,
+    slope: float,
+    head_reset: bool = True,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Training's two-hidden-layer spiking body from its layer-1 current ``[B, N1]``, row by row:
+    ``(head final membranes [B, H], hidden spike counts [B, 2])``, the same bits as :func:`snn_event_forward`
+    (and the layer-by-layer kernels), differentiable with the fast-sigmoid surrogate. The backward recomputes
+    each row's forward in cache, so no ``[T, B, N]`` tensor is stored (the gradients agree with the layer-by-layer
+    path to float rounding)."""
+    return _ops.SNNTrainBody.apply(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, slope, head_reset)

@@ -355,23 +355,23 @@ _define(
 )
 
 
-def _fused_backward_shapes(current, grad_spikes, grad_out, beta, threshold, slope) -> list:
+def _fused_backward_shapes(current, grad_out, weight, beta, threshold, slope) -> list:
     op = "lif_spike_linear_backward"
     _require(op, "current", current, (None, None))
     _require(op, "grad_out", grad_out, (None, current.shape[0], None))
     _require_steps(op, grad_out.shape[0])
-    _require(op, "grad_spikes", grad_spikes, (grad_out.shape[0], *current.shape))
+    _require(op, "weight", weight, (grad_out.shape[2], current.shape[1]))
     return [list(current.shape), [current.shape[1], grad_out.shape[2]]]
 
 
-def _fused_backward_fill(current, grad_spikes, grad_out, beta, threshold, slope, grad_current, grad_w_t) -> None:
+def _fused_backward_fill(current, grad_out, weight, beta, threshold, slope, grad_current, grad_w_t) -> None:
     # the C splits the weight gradient's rows into blocks fixed by B and uses at most one thread per block
     (B, N1), (T, _, N2) = current.shape, grad_out.shape
     _call(
         "lif_spike_linear_backward",
         current.contiguous(),
-        grad_spikes.contiguous(),
         grad_out.contiguous(),
+        weight.contiguous(),
         B,
         N1,
         N2,
@@ -386,7 +386,7 @@ def _fused_backward_fill(current, grad_spikes, grad_out, beta, threshold, slope,
 
 
 _define(
-    "lif_spike_linear_backward(Tensor current, Tensor grad_spikes, Tensor grad_out, float beta, "
+    "lif_spike_linear_backward(Tensor current, Tensor grad_out, Tensor weight, float beta, "
     "float threshold, float slope) -> (Tensor, Tensor)",
     _fused_backward_shapes,
     _fused_backward_fill,
@@ -407,7 +407,81 @@ class LIFSpikeLinear(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_out, _grad_counts):
         current, weight = ctx.saved_tensors
-        grad_out = grad_out.contiguous()
-        grad_spikes = grad_out @ weight.detach()  # [T, B, N1], torch's matmul as in SpikeLinear's backward
-        grad_current, grad_w_t = _OPS.lif_spike_linear_backward.default(current, grad_spikes, grad_out, *ctx.consts)
+        # the gradient reaching layer 1's spikes (grad_out @ weight) is formed row by row inside the kernel,
+        # never as a [T, B, N1] tensor: writing and reading it back cost more than its arithmetic
+        grad_current, grad_w_t = _OPS.lif_spike_linear_backward.default(
+            current, grad_out.contiguous(), weight.detach(), *ctx.consts
+        )
         return grad_current, grad_w_t.t(), grad_out.sum((0, 1)), None, None, None, None
+
+
+# --- training's whole two-hidden-layer body, row by row: the forward is snn_event_forward (the same bits as
+# layer by layer); the backward recomputes each row's forward in cache and runs the gradient back through the
+# heads, layer 2, w2 and layer 1 of that row, so no [T, B, N] spike train, membrane or gradient is ever
+# written to memory (python tools/bench.py: snn_train_roofline_fraction).
+
+
+def _train_backward_shapes(current1, grad_out, w2, b2, w_head, num_steps, beta, threshold, slope) -> list:
+    op = "snn_train_backward"
+    _require_steps(op, num_steps)
+    _require(op, "current1", current1, (None, None))
+    _require(op, "w2", w2, (None, current1.shape[1]))
+    _require(op, "b2", b2, (w2.shape[0],))
+    _require(op, "w_head", w_head, (None, w2.shape[0]))
+    _require(op, "grad_out", grad_out, (current1.shape[0], w_head.shape[0]))
+    (N2, N1), H = w2.shape, w_head.shape[0]
+    return [list(current1.shape), [N1, N2], [N2], [N2, H], [H]]
+
+
+def _train_backward_fill(current1, grad_out, w2, b2, w_head, num_steps, beta, threshold, slope, *outs) -> None:
+    (B, N1), (N2, H) = current1.shape, (w2.shape[0], w_head.shape[0])
+    w2, w2t = w2.contiguous(), w2.t().contiguous()
+    _call(
+        "snn_train_backward",
+        current1.contiguous(),
+        grad_out.contiguous(),
+        B,
+        N1,
+        N2,
+        H,
+        num_steps,
+        w2,
+        w2t,
+        b2.contiguous(),
+        w_head.contiguous(),
+        beta,
+        threshold,
+        slope,
+        *outs,
+        torch.get_num_threads(),
+    )
+
+
+_define(
+    "snn_train_backward(Tensor current1, Tensor grad_out, Tensor w2, Tensor b2, Tensor w_head, int num_steps, "
+    "float beta, float threshold, float slope) -> (Tensor, Tensor, Tensor, Tensor, Tensor)",
+    _train_backward_shapes,
+    _train_backward_fill,
+)
+
+
+class SNNTrainBody(torch.autograd.Function):
+    """A two-hidden-layer body from its layer-1 current [B, N1]: (head final membranes [B, H], counts [B, 2])."""
+
+    @staticmethod
+    def forward(ctx, current1, w2, b2, w_head, b_head, num_steps, beta, threshold, slope, head_reset):
+        out, counts = _OPS.snn_event_forward.default(
+            current1, w2, b2, w_head, b_head, num_steps, beta, threshold, head_reset
+        )
+        ctx.save_for_backward(current1, w2, b2, w_head)
+        ctx.consts = (num_steps, beta, threshold, slope)
+        ctx.mark_non_differentiable(counts)
+        return out, counts
+
+    @staticmethod
+    def backward(ctx, grad_out, _grad_counts):
+        current1, w2, b2, w_head = ctx.saved_tensors
+        g_c1, g_w2t, g_b2, g_wht, g_bh = _OPS.snn_train_backward.default(
+            current1, grad_out.contiguous(), w2.detach(), b2.detach(), w_head.detach(), *ctx.consts
+        )
+        return g_c1, g_w2t.t(), g_b2, g_wht.t(), g_bh, None, None, None, None, None

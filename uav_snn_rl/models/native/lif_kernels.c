@@ -10,7 +10,7 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-#if defined(__AVX512F__)
+#if defined(__AVX2__)
 #include <immintrin.h>
 #endif
 
@@ -103,23 +103,43 @@ void lif_final_backward(const float *restrict g_mem, int64_t T, int64_t M, float
         for (int64_t m = 0; m < M; ++m) g_cur[t * M + m] = beta * g_cur[(t + 1) * M + m];
 }
 
-/* The indices k < n with x[k] != 0, ascending (the events of a spike vector). With AVX-512, 16 compares give
- * one bit mask and the set bits are walked; elsewhere a branch-free scalar pass. Integers only: no float
- * result depends on which path ran. */
-static inline int64_t spike_events(const float *restrict x, int64_t n, int64_t *restrict events) {
+/* Event lists: the indices of the presynaptic neurons that spiked, ascending. A list has room for n +
+ * EVENT_SLACK entries (the AVX2 pass below writes 8 at a time). */
+typedef int32_t event_t;
+#define EVENT_SLACK 8
+#define EVENTS_BYTES(n) ((size_t)((n) + EVENT_SLACK) * sizeof(event_t))
+
+#if defined(__AVX2__)
+/* pack_lut[m]: the positions of the set bits of the 8-bit mask m, ascending (then zeros) */
+static int32_t pack_lut[256][8];
+static void __attribute__((constructor)) build_pack_lut(void) {
+    for (int m = 0; m < 256; ++m) {
+        int c = 0;
+        for (int q = 0; q < 8; ++q)
+            if ((m >> q) & 1) pack_lut[m][c++] = q;
+        while (c < 8) pack_lut[m][c++] = 0;
+    }
+}
+#endif
+
+/* The indices k < n with x[k] != 0, ascending (the events of a spike vector). With AVX2, 8 compares give one
+ * bit mask whose set positions are stored at once from a table (no branch per spike: a branch per spike
+ * mispredicted on most of them and cost more than the synapses); elsewhere a branch-free scalar pass.
+ * Integers only: no float result depends on which path ran. */
+static inline int64_t spike_events(const float *restrict x, int64_t n, event_t *restrict events) {
     int64_t count = 0, k = 0;
-#if defined(__AVX512F__)
-    const __m512 zero = _mm512_setzero_ps();
-    for (; k + 16 <= n; k += 16) {
-        unsigned mask = (unsigned)_mm512_cmp_ps_mask(_mm512_loadu_ps(x + k), zero, _CMP_NEQ_UQ);
-        while (mask) {
-            events[count++] = k + __builtin_ctz(mask);
-            mask &= mask - 1;
-        }
+#if defined(__AVX2__)
+    const __m256 zero = _mm256_setzero_ps();
+    for (; k + 8 <= n; k += 8) {
+        unsigned mask = (unsigned)_mm256_movemask_ps(_mm256_cmp_ps(_mm256_loadu_ps(x + k), zero, _CMP_NEQ_UQ));
+        __m256i at = _mm256_add_epi32(_mm256_loadu_si256((const __m256i *)pack_lut[mask]),
+                                      _mm256_set1_epi32((int32_t)k));
+        _mm256_storeu_si256((__m256i *)(events + count), at);
+        count += __builtin_popcount(mask);
     }
 #endif
     for (; k < n; ++k) {
-        events[count] = k;
+        events[count] = (event_t)k;
         count += (x[k] != 0.0f);
     }
     return count;
@@ -127,7 +147,7 @@ static inline int64_t spike_events(const float *restrict x, int64_t n, int64_t *
 
 /* One LIF step of n neurons (a vectorisable pass), then the list of those that fired (the events). */
 static inline int64_t lif_step_events(float *restrict u, float *restrict r, const float *restrict cur, int64_t n,
-                                      float beta, float thr, int64_t *restrict events) {
+                                      float beta, float thr, event_t *restrict events) {
     for (int64_t k = 0; k < n; ++k) {
         float v = beta * u[k] + cur[k];
         v = v - r[k] * thr;
@@ -140,13 +160,33 @@ static inline int64_t lif_step_events(float *restrict u, float *restrict r, cons
 /* Postsynaptic currents: bias plus the weight row (w_t [pre, n_post]) of every presynaptic event, in
  * ascending presynaptic order. Every synaptic current in this file is this sum, so the layer-by-layer
  * kernels and the row-by-row inference below give the same bits (a spike is 0 or 1: s*w is w or an exact 0,
- * and adding 0 changes nothing, so this is also the dense sum of s*w taken in that order). */
+ * and adding 0 changes nothing, so this is also the dense sum of s*w taken in that order). With AVX2 the
+ * outputs are summed 64 (then 8) at a time in registers, each output's sum in the same order (a vector add
+ * rounds as the scalar one): gcc vectorised the plain loop across events with gathers, 10x slower. */
 static inline void synaptic_events(float *restrict cur, const float *restrict bias, const float *restrict w_t,
-                                   const int64_t *restrict events, int64_t n_events, int64_t n_post) {
-    for (int64_t j = 0; j < n_post; ++j) cur[j] = bias[j];
+                                   const event_t *restrict events, int64_t n_events, int64_t n_post) {
+    int64_t j0 = 0;
+#if defined(__AVX2__)
+    for (; j0 + 64 <= n_post; j0 += 64) {
+        __m256 acc[8];
+        for (int q = 0; q < 8; ++q) acc[q] = _mm256_loadu_ps(bias + j0 + 8 * q);
+        for (int64_t a = 0; a < n_events; ++a) {
+            const float *restrict w = w_t + (int64_t)events[a] * n_post + j0;
+            for (int q = 0; q < 8; ++q) acc[q] = _mm256_add_ps(acc[q], _mm256_loadu_ps(w + 8 * q));
+        }
+        for (int q = 0; q < 8; ++q) _mm256_storeu_ps(cur + j0 + 8 * q, acc[q]);
+    }
+    for (; j0 + 8 <= n_post; j0 += 8) {
+        __m256 acc = _mm256_loadu_ps(bias + j0);
+        for (int64_t a = 0; a < n_events; ++a)
+            acc = _mm256_add_ps(acc, _mm256_loadu_ps(w_t + (int64_t)events[a] * n_post + j0));
+        _mm256_storeu_ps(cur + j0, acc);
+    }
+#endif
+    for (int64_t j = j0; j < n_post; ++j) cur[j] = bias[j];
     for (int64_t a = 0; a < n_events; ++a) {
-        const float *restrict w = w_t + events[a] * n_post;
-        for (int64_t j = 0; j < n_post; ++j) cur[j] += w[j];
+        const float *restrict w = w_t + (int64_t)events[a] * n_post;
+        for (int64_t j = j0; j < n_post; ++j) cur[j] += w[j];
     }
 }
 
@@ -158,7 +198,7 @@ void spike_linear(const float *restrict s, int64_t M, int64_t K, const float *re
                   const float *restrict bias, int64_t N, float *restrict out, int nthreads) {
 #pragma omp parallel num_threads(nthreads)
     {
-    int64_t *restrict events = (int64_t *)malloc((size_t)K * sizeof(int64_t));
+    event_t *restrict events = (event_t *)malloc(EVENTS_BYTES(K));
 #pragma omp for schedule(static)
     for (int64_t m = 0; m < M; ++m) {
         int64_t count = spike_events(s + m * K, K, events);
@@ -189,8 +229,8 @@ void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t 
     float *restrict i2 = (float *)malloc((size_t)N2 * sizeof(float));
     float *restrict rh = (float *)malloc((size_t)H * sizeof(float));
     float *restrict ih = (float *)malloc((size_t)H * sizeof(float));
-    int64_t *restrict act1 = (int64_t *)malloc((size_t)N1 * sizeof(int64_t));
-    int64_t *restrict act2 = (int64_t *)malloc((size_t)N2 * sizeof(int64_t));
+    event_t *restrict act1 = (event_t *)malloc(EVENTS_BYTES(N1));
+    event_t *restrict act2 = (event_t *)malloc(EVENTS_BYTES(N2));
 #pragma omp for schedule(static)
     for (int64_t b = 0; b < B; ++b) {
         const float *restrict c = c1 + b * N1;
@@ -232,7 +272,7 @@ void lif_spike_linear_forward(const float *restrict c1, int64_t B, int64_t N1, i
     {
     float *restrict u = (float *)malloc((size_t)N1 * sizeof(float));
     float *restrict r = (float *)malloc((size_t)N1 * sizeof(float));
-    int64_t *restrict events = (int64_t *)malloc((size_t)N1 * sizeof(int64_t));
+    event_t *restrict events = (event_t *)malloc(EVENTS_BYTES(N1));
 #pragma omp for schedule(static)
     for (int64_t b = 0; b < B; ++b) {
         memset(u, 0, (size_t)N1 * sizeof(float)); memset(r, 0, (size_t)N1 * sizeof(float));
@@ -253,11 +293,66 @@ void lif_spike_linear_forward(const float *restrict c1, int64_t B, int64_t N1, i
 #define GRAD_BLOCKS 16
 static inline int64_t grad_blocks(int64_t B) { return B <= 32 ? 1 : min64(GRAD_BLOCKS, (B + 31) / 32); }
 
-/* Backward of lif_spike_linear_forward. g_s1 [T, B, N1]: the gradient reaching layer 1's spikes (g_c2 @ W2,
- * computed by torch); g_c2 [T, B, N2]. Out: g_c1 [B, N1] (the same arithmetic as lif_backward with a
- * constant input), gw2t [N1, N2] = sum over every spike (t, b, k) of g_c2[t, b, :] into row k, summed per
- * block of rows in row order, then over the blocks in block order. Threads: at most one per block. */
-void lif_spike_linear_backward(const float *restrict c1, const float *restrict g_s1, const float *restrict g_c2,
+/* P [R, N1] = G [R, N2] (rows ldg apart) @ W [N2, N1] (row-major), for R <= 6 rows: the input gradient of a
+ * layer for R steps of one row. With AVX2 and FMA, a register tile of R x 16 outputs is accumulated over N2
+ * with fused multiply-adds (the one place in this file that uses them: a gradient, compared with torch's
+ * matmul to float rounding, not bit for bit); elsewhere, and for the last N1 % 16 columns, plain loops. */
+static inline __attribute__((always_inline)) void gemm_rows(const float *restrict G, int64_t ldg,
+                                                            const float *restrict W, int64_t N2, int64_t N1,
+                                                            float *restrict P, const int R) {
+    int64_t k0 = 0;
+#if defined(__AVX2__) && defined(__FMA__)
+    for (; k0 + 16 <= N1; k0 += 16) {
+        __m256 acc[6][2];
+        for (int r = 0; r < R; ++r) acc[r][0] = acc[r][1] = _mm256_setzero_ps();
+        for (int64_t j = 0; j < N2; ++j) {
+            const __m256 w0 = _mm256_loadu_ps(W + j * N1 + k0), w1 = _mm256_loadu_ps(W + j * N1 + k0 + 8);
+            for (int r = 0; r < R; ++r) {
+                const __m256 g = _mm256_broadcast_ss(G + r * ldg + j);
+                acc[r][0] = _mm256_fmadd_ps(g, w0, acc[r][0]);
+                acc[r][1] = _mm256_fmadd_ps(g, w1, acc[r][1]);
+            }
+        }
+        for (int r = 0; r < R; ++r) {
+            _mm256_storeu_ps(P + r * N1 + k0, acc[r][0]);
+            _mm256_storeu_ps(P + r * N1 + k0 + 8, acc[r][1]);
+        }
+    }
+#endif
+    for (int r = 0; r < R; ++r) {
+        float *restrict out = P + r * N1;
+        for (int64_t k = k0; k < N1; ++k) out[k] = 0.0f;
+        for (int64_t j = 0; j < N2; ++j) {
+            const float g = G[r * ldg + j], *restrict w = W + j * N1;
+            for (int64_t k = k0; k < N1; ++k) out[k] += g * w[k];
+        }
+    }
+}
+
+/* P [T, N1] = G [T, N2] @ W [N2, N1] in tiles of up to 6 rows (each tile size its own unrolled copy). */
+static void gemm_steps(const float *restrict G, int64_t ldg, const float *restrict W, int64_t T, int64_t N2,
+                       int64_t N1, float *restrict P) {
+    for (int64_t t = 0; t < T; t += 6) {
+        const float *g = G + t * ldg;
+        float *out = P + t * N1;
+        switch (min64(6, T - t)) {
+            case 6: gemm_rows(g, ldg, W, N2, N1, out, 6); break;
+            case 5: gemm_rows(g, ldg, W, N2, N1, out, 5); break;
+            case 4: gemm_rows(g, ldg, W, N2, N1, out, 4); break;
+            case 3: gemm_rows(g, ldg, W, N2, N1, out, 3); break;
+            case 2: gemm_rows(g, ldg, W, N2, N1, out, 2); break;
+            default: gemm_rows(g, ldg, W, N2, N1, out, 1); break;
+        }
+    }
+}
+
+/* Backward of lif_spike_linear_forward. g_c2 [T, B, N2]: the gradient of layer 2's currents; w2 [N2, N1]: its
+ * weights (nn.Linear layout). Per row, the gradient reaching layer 1's spikes, g_s1 [T, N1] = g_c2 @ w2, is
+ * computed into a scratch row (never a [T, B, N1] tensor in memory). Out: g_c1 [B, N1] (lif_backward's
+ * arithmetic with a constant input), gw2t [N1, N2] = sum over every spike (t, b, k) of g_c2[t, b, :] into row
+ * k, summed per block of rows in row order, then over the blocks in block order. Threads: at most one per
+ * block. */
+void lif_spike_linear_backward(const float *restrict c1, const float *restrict g_c2, const float *restrict w2,
                                int64_t B, int64_t N1, int64_t N2, int64_t T, float beta, float thr, float slope,
                                float *restrict g_c1, float *gw2t, int nthreads) {
     const int64_t nblocks = grad_blocks(B), per = (B + nblocks - 1) / nblocks;
@@ -271,7 +366,8 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
     float *restrict r = (float *)malloc((size_t)N1 * sizeof(float));
     float *restrict gu = (float *)malloc((size_t)N1 * sizeof(float));
     float *restrict acc = (float *)malloc((size_t)N1 * sizeof(float));
-    int64_t *restrict events = (int64_t *)malloc((size_t)N1 * sizeof(int64_t));
+    float *restrict g_s1 = (float *)malloc((size_t)(T * N1) * sizeof(float));
+    event_t *restrict events = (event_t *)malloc(EVENTS_BYTES(N1));
 #pragma omp for schedule(static)
     for (int64_t blk = 0; blk < nblocks; ++blk) {
         float *restrict part = partials + blk * N1 * N2;
@@ -286,14 +382,16 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
                 /* the weight gradient: every spike adds its step's postsynaptic gradient to its row */
                 const float *restrict g = g_c2 + (t * B + b) * N2;
                 for (int64_t a = 0; a < count; ++a) {
-                    float *restrict row = part + events[a] * N2;
+                    float *restrict row = part + (int64_t)events[a] * N2;
                     for (int64_t j = 0; j < N2; ++j) row[j] += g[j];
                 }
             }
-            /* surrogate backward through the steps (lif_backward's arithmetic, constant input) */
+            /* the gradient reaching this row's spikes, then the surrogate backward through the steps
+             * (lif_backward's arithmetic, constant input) */
+            gemm_steps(g_c2 + b * N2, B * N2, w2, T, N2, N1, g_s1);
             for (int64_t k = 0; k < N1; ++k) gu[k] = acc[k] = 0.0f;
             for (int64_t t = T - 1; t >= 0; --t) {
-                const float *restrict g = g_s1 + (t * B + b) * N1, *restrict v = mem + t * N1;
+                const float *restrict g = g_s1 + t * N1, *restrict v = mem + t * N1;
                 for (int64_t k = 0; k < N1; ++k) {
                     float val = surrogate_step(g[k], v[k], gu[k], beta, thr, slope);
                     gu[k] = val;
@@ -303,7 +401,7 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
             memcpy(g_c1 + b * N1, acc, (size_t)N1 * sizeof(float));
         }
     }
-    free(mem); free(u); free(r); free(gu); free(acc); free(events);
+    free(mem); free(u); free(r); free(gu); free(acc); free(g_s1); free(events);
     }
     if (nblocks == 1) return;
     /* the blocks' sums, in block order (each element on its own: any split over threads gives the same bits) */
@@ -312,6 +410,123 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
         float s = 0.0f;
         for (int64_t blk = 0; blk < nblocks; ++blk) s += partials[blk * N1 * N2 + e];
         gw2t[e] = s;
+    }
+    free(partials);
+}
+
+/* Backward of a whole two-hidden-layer body trained row by row: the forward is snn_event_forward (c1 [B, N1]
+ * -> LIF -> w2 -> LIF -> heads read out as their final membranes), g_out [B, H] the gradient of those
+ * membranes. Per row, the forward is recomputed (its membranes and event lists kept in per-thread scratch,
+ * never a [T, B, N] tensor in memory), then the gradient runs back through the heads (dU_T/dI_t =
+ * beta^(T-1-t), the reset detached), layer 2 (lif_backward's arithmetic), the synapses w2 (g_s1 = g_c2 @ w2
+ * by gemm_steps) and layer 1 (constant input). Weight and bias gradients are summed per block of rows as in
+ * lif_spike_linear_backward (b, then t, then events ascending), then over the blocks in block order, so any
+ * thread count gives the same bits. Weights: w2 [N2, N1] and wh [H, N2] (nn.Linear layout), w2t [N1, N2] and
+ * wht [N2, H] (transposed, as the forward reads them). Out: g_c1 [B, N1], gw2t [N1, N2], gb2 [N2],
+ * gwht [N2, H], gbh [H]. */
+void snn_train_backward(const float *restrict c1, const float *restrict g_out, int64_t B, int64_t N1, int64_t N2,
+                        int64_t H, int64_t T, const float *restrict w2, const float *restrict w2t,
+                        const float *restrict b2, const float *restrict wh, float beta, float thr, float slope,
+                        float *restrict g_c1, float *restrict gw2t, float *restrict gb2, float *restrict gwht,
+                        float *restrict gbh, int nthreads) {
+    const int64_t nblocks = grad_blocks(B), per = (B + nblocks - 1) / nblocks;
+    const int64_t P = N1 * N2 + N2 + N2 * H + H; /* one block's weight and bias gradients */
+    const int64_t L1 = N1 + EVENT_SLACK, L2 = N2 + EVENT_SLACK;
+    if (nthreads > nblocks) nthreads = (int)nblocks;
+    float *partials = (float *)malloc((size_t)(nblocks * P) * sizeof(float));
+#pragma omp parallel num_threads(nthreads)
+    {
+    float *restrict mem1 = (float *)malloc((size_t)(T * N1) * sizeof(float));
+    float *restrict mem2 = (float *)malloc((size_t)(T * N2) * sizeof(float));
+    float *restrict u1 = (float *)malloc((size_t)N1 * sizeof(float)), *restrict r1 = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict u2 = (float *)malloc((size_t)N2 * sizeof(float)), *restrict r2 = (float *)malloc((size_t)N2 * sizeof(float));
+    float *restrict i2 = (float *)malloc((size_t)N2 * sizeof(float)), *restrict gu2 = (float *)malloc((size_t)N2 * sizeof(float));
+    float *restrict gu1 = (float *)malloc((size_t)N1 * sizeof(float)), *restrict acc1 = (float *)malloc((size_t)N1 * sizeof(float));
+    float *restrict gch = (float *)malloc((size_t)(T * H) * sizeof(float));
+    float *restrict gc2 = (float *)malloc((size_t)(T * N2) * sizeof(float));
+    float *restrict gs1 = (float *)malloc((size_t)(T * N1) * sizeof(float));
+    event_t *restrict ev1 = (event_t *)malloc((size_t)(T * L1) * sizeof(event_t));
+    event_t *restrict ev2 = (event_t *)malloc((size_t)(T * L2) * sizeof(event_t));
+    int64_t *restrict n1 = (int64_t *)malloc((size_t)T * sizeof(int64_t)), *restrict n2 = (int64_t *)malloc((size_t)T * sizeof(int64_t));
+#pragma omp for schedule(static)
+    for (int64_t blk = 0; blk < nblocks; ++blk) {
+        float *restrict pw2t = partials + blk * P, *restrict pb2 = pw2t + N1 * N2;
+        float *restrict pwht = pb2 + N2, *restrict pbh = pwht + N2 * H;
+        memset(pw2t, 0, (size_t)P * sizeof(float));
+        for (int64_t b = blk * per; b < min64(B, (blk + 1) * per); ++b) {
+            /* the row's forward again (snn_event_forward's steps), keeping membranes and events */
+            memset(u1, 0, (size_t)N1 * sizeof(float)); memset(r1, 0, (size_t)N1 * sizeof(float));
+            memset(u2, 0, (size_t)N2 * sizeof(float)); memset(r2, 0, (size_t)N2 * sizeof(float));
+            for (int64_t t = 0; t < T; ++t) {
+                n1[t] = lif_step_events(u1, r1, c1 + b * N1, N1, beta, thr, ev1 + t * L1);
+                memcpy(mem1 + t * N1, u1, (size_t)N1 * sizeof(float));
+                synaptic_events(i2, b2, w2t, ev1 + t * L1, n1[t], N2);
+                n2[t] = lif_step_events(u2, r2, i2, N2, beta, thr, ev2 + t * L2);
+                memcpy(mem2 + t * N2, u2, (size_t)N2 * sizeof(float));
+            }
+            /* heads: the gradient of each step's head current (lif_final_backward's arithmetic) */
+            for (int64_t h = 0; h < H; ++h) gch[(T - 1) * H + h] = g_out[b * H + h];
+            for (int64_t t = T - 2; t >= 0; --t)
+                for (int64_t h = 0; h < H; ++h) gch[t * H + h] = beta * gch[(t + 1) * H + h];
+            for (int64_t t = 0; t < T; ++t) {
+                const float *restrict g = gch + t * H;
+                for (int64_t a = 0; a < n2[t]; ++a) {
+                    float *restrict row = pwht + (int64_t)ev2[t * L2 + a] * H;
+                    for (int64_t h = 0; h < H; ++h) row[h] += g[h];
+                }
+                for (int64_t h = 0; h < H; ++h) pbh[h] += g[h];
+            }
+            /* layer 2: the spikes' gradient g_ch @ wh, then the surrogate back through the steps */
+            memset(gu2, 0, (size_t)N2 * sizeof(float));
+            for (int64_t t = T - 1; t >= 0; --t) {
+                const float *restrict g = gch + t * H, *restrict v = mem2 + t * N2;
+                float *restrict out = gc2 + t * N2;
+                for (int64_t k = 0; k < N2; ++k) out[k] = 0.0f;
+                for (int64_t h = 0; h < H; ++h)
+                    for (int64_t k = 0; k < N2; ++k) out[k] += g[h] * wh[h * N2 + k];
+                for (int64_t k = 0; k < N2; ++k) {
+                    float val = surrogate_step(out[k], v[k], gu2[k], beta, thr, slope);
+                    gu2[k] = val;
+                    out[k] = val;
+                }
+            }
+            /* synapses w2: every layer-1 spike adds its step's layer-2 current gradient to its row */
+            for (int64_t t = 0; t < T; ++t) {
+                const float *restrict g = gc2 + t * N2;
+                for (int64_t a = 0; a < n1[t]; ++a) {
+                    float *restrict row = pw2t + (int64_t)ev1[t * L1 + a] * N2;
+                    for (int64_t j = 0; j < N2; ++j) row[j] += g[j];
+                }
+                for (int64_t j = 0; j < N2; ++j) pb2[j] += g[j];
+            }
+            /* layer 1: its spikes' gradient g_c2 @ w2, then the surrogate back through the steps (constant
+             * input: the current's gradient is the sum over steps) */
+            gemm_steps(gc2, N2, w2, T, N2, N1, gs1);
+            memset(gu1, 0, (size_t)N1 * sizeof(float)); memset(acc1, 0, (size_t)N1 * sizeof(float));
+            for (int64_t t = T - 1; t >= 0; --t) {
+                const float *restrict g = gs1 + t * N1, *restrict v = mem1 + t * N1;
+                for (int64_t k = 0; k < N1; ++k) {
+                    float val = surrogate_step(g[k], v[k], gu1[k], beta, thr, slope);
+                    gu1[k] = val;
+                    acc1[k] += val;
+                }
+            }
+            memcpy(g_c1 + b * N1, acc1, (size_t)N1 * sizeof(float));
+        }
+    }
+    free(mem1); free(mem2); free(u1); free(r1); free(u2); free(r2); free(i2); free(gu2); free(gu1); free(acc1);
+    free(gch); free(gc2); free(gs1); free(ev1); free(ev2); free(n1); free(n2);
+    }
+    /* the blocks' sums in block order, each element on its own (the first block's value, then the others
+     * added: one block is its sum exactly) */
+#pragma omp parallel for num_threads(nthreads) schedule(static)
+    for (int64_t e = 0; e < P; ++e) {
+        float s = partials[e];
+        for (int64_t blk = 1; blk < nblocks; ++blk) s += partials[blk * P + e];
+        if (e < N1 * N2) gw2t[e] = s;
+        else if (e < N1 * N2 + N2) gb2[e - N1 * N2] = s;
+        else if (e < N1 * N2 + N2 + N2 * H) gwht[e - N1 * N2 - N2] = s;
+        else gbh[e - N1 * N2 - N2 - N2 * H] = s;
     }
     free(partials);
 }
