@@ -65,7 +65,7 @@ def make_env(
         base = UAVTaskEnv(
             num_envs, task=task, ranges=ranges, device=device, window_size=window_size, seed=seed, **overrides
         )
-        norm = FeatureNorm(feature_scale(base.task, base.params))
+        norm = FeatureNorm(feature_scale(base.task, base.params).to(base.device))
         return TransformedEnv(base, Compose(norm, TanhActionScaling(base.params.action_bound)))
     base = UAVWindowEnv(num_envs=num_envs, device=device, window_size=window_size, seed=seed, **overrides)
     norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))

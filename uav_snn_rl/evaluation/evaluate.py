@@ -51,7 +51,10 @@ def evaluate(
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
     task = task_from(task)
-    env = make_env(num_envs=episodes, window_size=window_size, seed=seed, params=params, task=task, ranges=ranges)
+    device = _device_of(actor) if policy == "learned" and actor is not None else torch.device("cpu")
+    env = make_env(
+        num_envs=episodes, window_size=window_size, seed=seed, params=params, task=task, ranges=ranges, device=device
+    )
     body = network_body(actor) if policy == "learned" and actor is not None else None
     act = _learned(actor, deterministic) if policy == "learned" else _baseline(policy, params, seed, env.base_env)
     recorder = SpikeRecorder(body.num_hidden_neurons, body.num_steps) if isinstance(body, SpikingBody) else None
@@ -70,6 +73,11 @@ def evaluate(
     if body is not None:
         out.update(_spike_metrics(body, recorder, out["mean_steps"]))
     return out
+
+
+def _device_of(module) -> torch.device:
+    """Where a module's parameters live (the evaluation env is built there: one device switch)."""
+    return next(module.parameters()).device
 
 
 def _learned(actor, deterministic: bool):
@@ -104,9 +112,9 @@ def _baseline(policy: str, params: TaskParams, seed: int, base_env=None):
 @torch.no_grad()
 def _fly(env, act, params: TaskParams, episodes: int, n_traj: int, recorder, progress):
     """Every row flies one episode to its end; returns (per-episode outcomes, the first rows' xyz paths)."""
-    active = torch.ones(episodes, dtype=torch.bool)
-    outcome = {k: torch.zeros(episodes) for k in _OUTCOMES}
-    outcome["event"] = torch.zeros(episodes, dtype=torch.long)
+    active = torch.ones(episodes, dtype=torch.bool, device=env.device)
+    outcome = {k: torch.zeros(episodes, device=env.device) for k in _OUTCOMES}
+    outcome["event"] = torch.zeros(episodes, dtype=torch.long, device=env.device)
     td = env.reset()
     layouts = env.base_env.layout if hasattr(env.base_env, "layout") else None  # each row flies one episode
     paths = [[p] for p in td["state"][:n_traj, :3].tolist()]
@@ -132,7 +140,7 @@ def _fly(env, act, params: TaskParams, episodes: int, n_traj: int, recorder, pro
         if not bool(active.any()):
             break
         td = step_mdp(td)
-    return outcome, paths, layouts
+    return {k: v.cpu() for k, v in outcome.items()}, paths, layouts
 
 
 def _metrics(policy, deterministic, params: TaskParams, episodes, window_size, seed, outcome) -> dict:

@@ -24,13 +24,15 @@ def evaluate_run(
     progress=None,
     task=None,
     ranges: str = "heldout",
+    device: str = "cpu",
 ) -> dict:
     """Evaluate ``policy`` (``learned`` needs ``checkpoint``) on ``episodes`` episodes at once; with
     ``baselines`` the PD and random controllers fly the same episodes beside it. Writes ``run_dir/eval.json``.
     ``window_size`` None: the checkpoint's own ``env.window_size`` (the task it was trained for), else the
     spec's. ``progress``: see :func:`~uav_snn_rl.evaluation.evaluate.evaluate` (the learned pass only).
     ``task`` None: the checkpoint's level (the paper task for a baseline); ``ranges``: that level's
-    ``train`` or ``heldout`` ranges (the paper task has none)."""
+    ``train`` or ``heldout`` ranges (the paper task has none); ``device``: where the learned policy and its
+    env run (the baselines fly on the CPU)."""
     from uav_snn_rl.envs import task_from
     from uav_snn_rl.envs.tasks import RANGE_SETS
 
@@ -47,6 +49,7 @@ def evaluate_run(
         from uav_snn_rl.policy import checkpoint_task, load_actor
 
         actor, params, data = load_actor(checkpoint)
+        actor.to(device)
         trained = checkpoint_task(data)
         if task is not None and task_from(task).name != trained.name:
             raise ValueError(f"task={task_from(task).name!r} but the checkpoint was trained on task={trained.name!r}")

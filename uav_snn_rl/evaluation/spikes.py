@@ -68,7 +68,7 @@ class SpikeRecorder:
             s = s[:, mask]
             self.total[i] += float(s.sum())
             self.silent_steps[i] += float((s.sum(-1) == 0).sum())
-            self.ever_fired[i] |= s.sum((0, 1)) > 0
+            self.ever_fired[i] = self.ever_fired[i].to(s.device) | (s.sum((0, 1)) > 0)  # the trains' device
 
     def summary(self) -> dict:
         out = {}

@@ -197,7 +197,7 @@ class VectorCollector:
         c.load_state_dict(saved["collector"], strict=False)
         if "traj_pool" in saved["collector"]:  # load_state_dict drew new ids for a fresh carrier: undo that
             c._traj_pool.load_state_dict(saved["collector"]["traj_pool"])
-        c._carrier = saved["carrier"].clone()
+        c._carrier = saved["carrier"].clone().to(self.env.device)  # checkpoints load onto the CPU
 
     def shutdown(self) -> None:
         self.collector.shutdown()

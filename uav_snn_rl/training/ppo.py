@@ -99,7 +99,7 @@ class PPOUpdate:
         gn_c = torch.nn.utils.clip_grad_norm_(p.critic.parameters(), a.max_grad_norm)
         p.opt_actor.step()
         p.opt_critic.step()
-        zero = torch.zeros(())
+        zero = torch.zeros((), device=out["loss_objective"].device)
         return {
             "loss/objective": out["loss_objective"].detach(),
             "loss/critic": out["loss_critic"].detach(),

@@ -133,6 +133,10 @@ def build(cfg) -> Parts:
         kernel=r.kernel,
         inference=r.inference,
     )
+    # one device switch (env.device): the networks live where the env does; off the CPU the bodies run torch
+    # ops (the native kernels take CPU tensors), and check_devices fails loudly on anything left behind
+    agent.actor.to(cfg.env.device)
+    agent.critic.to(cfg.env.device)
     maybe_compile(agent.actor_body, r.compile)
     maybe_compile(agent.critic_body, r.compile)
     a = cfg.algorithm
@@ -152,7 +156,33 @@ def build(cfg) -> Parts:
     fused = cfg.env.device == "cpu" or str(cfg.env.device).startswith("cuda")
     opt_actor = torch.optim.Adam(agent.actor.parameters(), lr=a.actor_lr, fused=fused)
     opt_critic = torch.optim.Adam(agent.critic.parameters(), lr=a.critic_lr, fused=fused)
-    return Parts(env, agent, make_returns(a, agent.critic), loss, opt_actor, opt_critic, curriculum)
+    parts = Parts(env, agent, make_returns(a, agent.critic), loss, opt_actor, opt_critic, curriculum)
+    check_devices(parts, cfg.env.device)
+    return parts
+
+
+def _on(t: torch.Tensor, want: torch.device) -> bool:
+    return t.device.type == want.type and (want.index is None or t.device.index == want.index)
+
+
+def check_devices(parts: Parts, device) -> None:
+    """The env (its specs and state tensors) and every parameter and buffer of the actor, the critic and the
+    loss on ``device``, else one error naming what is elsewhere: nothing silently stays on the CPU."""
+    want = torch.device(device)
+    base = parts.env.base_env if hasattr(parts.env, "base_env") else parts.env
+    named = [("env", torch.empty(0, device=parts.env.device))]
+    named += [(f"env.{k}", v) for k, v in vars(base).items() if isinstance(v, torch.Tensor)]
+    state = getattr(base, "_state", None)
+    named += [(f"env.state.{k}", getattr(state, k)) for k in getattr(state, "_fields", ())]  # a TaskState
+    modules = [("actor", parts.actor), ("critic", parts.critic), ("loss", parts.loss)]
+    if isinstance(getattr(parts.env, "transform", None), torch.nn.Module):
+        modules.append(("env.transform", parts.env.transform))  # e.g. FeatureNorm's scale
+    for owner, module in modules:
+        named += [(f"{owner}.{k}", v) for k, v in (*module.named_parameters(), *module.named_buffers())]
+    stray = [f"{name} ({t.device})" for name, t in named if isinstance(t, torch.Tensor) and not _on(t, want)]
+    if stray:
+        more = f" and {len(stray) - 4} more" if len(stray) > 4 else ""
+        raise RuntimeError(f"env.device={device} but {', '.join(stray[:4])}{more} live elsewhere")
 
 
 def episode_rows(batch, start_episode: int, wall_time: float) -> list[dict]:
@@ -277,6 +307,7 @@ class Trainer(Checkpointing):
             window_size=self.cfg.env.window_size,
             trajectories=max(KEPT_TRAJECTORIES, t.video),
             ranges=t.eval_ranges,
+            device=self.cfg.env.device,
         )
         if t.video:
             from uav_snn_rl.envs.render import write_flights_animation
