@@ -371,3 +371,20 @@ def test_without_a_bar_progress_is_one_line_per_tenth_with_the_success_rate(caps
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 10 and lines[0].startswith("[train] 5/50 episodes") and lines[-1].startswith("[train] 50/50")
     assert lines[-1].endswith("success (last 100 episodes) 98%")
+
+
+def test_the_lean_grad_clip_is_torchs_bit_for_bit():
+    from uav_snn_rl.training.ppo import clip_grad_norm
+
+    torch.manual_seed(0)
+    for scale in (0.01, 10.0):  # below the limit (no clipping) and above it
+        a = [torch.nn.Parameter(torch.randn(s)) for s in ((64, 256), (64,), (6, 64), (6,))]
+        b = [torch.nn.Parameter(t.detach().clone()) for t in a]
+        for x, y in zip(a, b):
+            x.grad = torch.randn_like(x) * scale
+            y.grad = x.grad.clone()
+        assert torch.equal(clip_grad_norm(a, 1.0), torch.nn.utils.clip_grad_norm_(b, 1.0))
+        assert all(torch.equal(x.grad, y.grad) for x, y in zip(a, b))
+    meta = [torch.nn.Parameter(torch.zeros(3, device="meta"))]
+    meta[0].grad = torch.zeros(3, device="meta")
+    assert clip_grad_norm(meta, 1.0).device.type == "meta"  # another device: torch's own

@@ -27,6 +27,21 @@ STAT_KEYS = (
 )
 
 
+def clip_grad_norm(parameters, max_norm: float) -> torch.Tensor:
+    """``torch.nn.utils.clip_grad_norm_`` (2-norm) with the same ops in the same order, so the same bits, without
+    its per-call grouping of the gradients by device and dtype (one group here): the paper protocol clips
+    twice per pass over ~45 samples, where that bookkeeping cost about as much as the arithmetic. Other
+    layouts (several devices or dtypes) go to torch's own."""
+    params = list(parameters)
+    grads = [q.grad for q in params if q.grad is not None]
+    if not grads or len({(g.device, g.dtype) for g in grads}) > 1 or grads[0].device.type not in ("cpu", "cuda"):
+        return torch.nn.utils.clip_grad_norm_(params, max_norm)
+    with torch.no_grad():
+        total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
+        torch._foreach_mul_(grads, torch.clamp(float(max_norm) / (total + 1e-6), max=1.0))
+    return total
+
+
 class PPOUpdate:
     """``update(batch, progress) -> dict of named statistics`` for the agent's loss and optimisers.
 
@@ -95,8 +110,8 @@ class PPOUpdate:
         p.opt_actor.zero_grad(set_to_none=True)
         p.opt_critic.zero_grad(set_to_none=True)
         total.backward()
-        gn_a = torch.nn.utils.clip_grad_norm_(p.actor.parameters(), a.max_grad_norm)
-        gn_c = torch.nn.utils.clip_grad_norm_(p.critic.parameters(), a.max_grad_norm)
+        gn_a = clip_grad_norm(p.actor.parameters(), a.max_grad_norm)
+        gn_c = clip_grad_norm(p.critic.parameters(), a.max_grad_norm)
         p.opt_actor.step()
         p.opt_critic.step()
         zero = torch.zeros((), device=out["loss_objective"].device)
