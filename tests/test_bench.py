@@ -33,3 +33,20 @@ def test_the_update_fraction_is_one_update_of_16384_frames_over_the_matmul_rate(
     flops = 16384 * bench.snn_update_flops_per_frame()
     assert out["snn_update_roofline_fraction"] == pytest.approx(flops / 4.0 / 50e9)
     assert "snn_update_roofline_fraction" not in bench.roofline(1000.0, 0.0)
+
+
+def test_the_paper_implementation_bench_names_a_missing_checkout(tmp_path):
+    import subprocess
+
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "bench_paper_impl.py"), "--paper-repo", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert out.returncode == 2
+    assert out.stderr.strip() == (
+        f"error: --paper-repo {tmp_path}: no snn_ac_algo.py there "
+        "(clone https://github.com/noahwalugembe/3D-UAV_bridge_drone_project)"
+    )
