@@ -36,6 +36,11 @@ class EvalConfig:
     ranges: str = "heldout"  # task family: the level's train or (wider, never trained on) heldout ranges
     trajectories: int = KEPT_TRAJECTORIES  # trajectories kept for the 3-D plot
     video: int = 0  # > 0: write RUN/flights.gif (and flights.mp4 when ffmpeg is present) of this many flights
+    nir: Optional[str] = None  # policy=nir: an exported .nir graph (uav-snn-export-nir form=norse|rockpool)
+    # policy=nir: the runtime that flies it (norse | rockpool); given as runtime=NAME on the command line (main()
+    # renames it: conf/runtime is the training's config group of the same name, which Hydra would look up)
+    nir_runtime: Optional[str] = None
+    quantize: str = "none"  # int8: also int8 weights (and 16-bit fixed-point states for our own actor)
     threads: int = 0  # torch threads (0: torch's default)
     progress: bool = True  # show a progress bar with the success rate so far
 
@@ -77,10 +82,47 @@ def print_table(results: dict) -> None:
         print(f"\nenergy per decision (estimate): {snn}ANN {e['ann_pj_per_decision']:.0f} pJ\n  {e['formula']}")
 
 
+def print_rows(rows: list[dict]) -> None:
+    """The deployment table: one row per runtime/precision on the same episodes."""
+    print(
+        f"\n{'policy':<18}{'success':>9}{'steps(succ)':>12}{'spikes/decision':>18}{'SynOps':>9}{'pJ':>7}{'max|da|':>10}"
+    )
+    for r in rows:
+        spikes = r.get("spikes", {})
+        per = " / ".join(f"{v['spikes_per_decision']:.1f}" for k, v in spikes.items() if k.startswith("layer"))
+        e, ss, d = r.get("energy", {}), r.get("mean_steps_success"), r.get("max_action_diff")
+        print(
+            f"{r['policy']:<18}{100 * r['success_rate']:>8.1f}%{(f'{ss:.2f}' if ss is not None else '-'):>12}"
+            f"{per:>18}{e.get('snn_synops', float('nan')):>9.1f}{e.get('snn_pj_per_decision', float('nan')):>7.0f}"
+            f"{(f'{d:.2e}' if d is not None else '-'):>10}"
+        )
+        if "runtime_synops_per_decision" in r:
+            print(f"  {'':<16}SynOps counted inside the runtime: {r['runtime_synops_per_decision']:.1f}")
+
+
+def run_nir_eval(cfg, run_dir: str) -> dict:
+    from uav_snn_rl.export.deploy import evaluate_nir
+
+    if not cfg.nir or not cfg.nir_runtime:
+        raise ValueError("policy=nir needs nir=PATH and runtime=NAME (norse | rockpool)")
+    results = evaluate_nir(
+        run_dir, cfg.nir, cfg.nir_runtime, cfg.checkpoint, cfg.quantize, cfg.episodes, cfg.seed, cfg.ranges
+    )
+    print(f"task {results['task']}, {results['episodes']} episodes, seed {results['seed']}")
+    print_rows(results["rows"])
+    print(f"\nwrote {results['path']}")
+    return results
+
+
 def run_eval(cfg, run_dir: str) -> dict:
     from uav_snn_rl.evaluation.run import evaluate_run
+    from uav_snn_rl.export.quantize import check_quantize
     from uav_snn_rl.runtime import apply_runtime
 
+    check_quantize(cfg.quantize)
+    if cfg.policy == "nir":
+        apply_runtime(cfg.threads)
+        return run_nir_eval(cfg, run_dir)
     if cfg.video < 0:
         raise ValueError(f"video={cfg.video!r} is invalid: must be >= 0 (flights in the animation)")
     apply_runtime(cfg.threads)  # and the allocator tuning: the batched evaluation's large activations
@@ -104,9 +146,24 @@ def run_eval(cfg, run_dir: str) -> dict:
         if bar is not None:
             bar.close()
     print_table(results)
+    if cfg.quantize == "int8" and cfg.policy == "learned":
+        results = _add_int8(cfg, results)
     print(f"\nwrote {results['path']}")
     if cfg.video:
         write_video(results, run_dir, cfg.video)
+    return results
+
+
+def _add_int8(cfg, results: dict) -> dict:
+    """quantize=int8: the same episodes with int8 weights and fixed-point states, beside float32 (in eval.json)."""
+    import json
+
+    from uav_snn_rl.export.deploy import quantized_rows, result_row
+
+    rows = [result_row("pytorch float32", results)] + quantized_rows(cfg.checkpoint, cfg.episodes, cfg.seed, cfg.ranges)
+    print_rows(rows)
+    results["quantized"] = rows
+    Path(results["path"]).write_text(json.dumps({k: v for k, v in results.items() if k != "path"}, indent=1))
     return results
 
 
@@ -148,15 +205,17 @@ class _EvalBar:
 @hydra.main(version_base="1.3", config_path="pkg://uav_snn_rl.conf", config_name="eval")
 def _main(cfg) -> None:
     from uav_snn_rl.checkpoint import CheckpointError
+    from uav_snn_rl.export.nir_export import MissingDependencyError
 
     try:
         run_eval(cfg, HydraConfig.get().runtime.output_dir)
-    except (ValueError, CheckpointError) as exc:
+    except (ValueError, CheckpointError, MissingDependencyError) as exc:  # the last: a runtime not installed
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
 
 
 def main() -> None:
+    sys.argv[1:] = [("nir_" + a if a.startswith("runtime=") else a) for a in sys.argv[1:]]
     _main()
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 from tensordict.nn import InteractionType, set_interaction_type
@@ -54,8 +55,55 @@ def evaluate(
     env = make_env(num_envs=episodes, window_size=window_size, seed=seed, params=params, task=task, ranges=ranges)
     body = network_body(actor) if policy == "learned" and actor is not None else None
     act = _learned(actor, deterministic) if policy == "learned" else _baseline(policy, params, seed, env.base_env)
-    recorder = SpikeRecorder(body.num_hidden_neurons, body.num_steps) if isinstance(body, SpikingBody) else None
-    outcome, paths, layouts = _fly(env, act, params, episodes, min(trajectories, episodes), recorder, progress)
+    layout = SpikeLayout.of(body) if isinstance(body, SpikingBody) else None
+    fly = dict(episodes=episodes, window_size=window_size, seed=seed, trajectories=trajectories, progress=progress)
+    out = _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, **fly)
+    if body is not None and layout is None:  # an ANN: the energy of the same shape as MACs
+        out.update(_spike_metrics(body, None, out["mean_steps"]))
+    return out
+
+
+@dataclass(frozen=True)
+class SpikeLayout:
+    """The shape of a spiking policy's network, for spike statistics and the energy estimate."""
+
+    in_features: int
+    hidden: tuple[int, ...]
+    outputs: int
+    num_steps: int
+
+    @classmethod
+    def of(cls, body) -> SpikeLayout:
+        return cls(body.hidden[0].in_features, tuple(body.num_hidden_neurons), sum(body.head_sizes), body.num_steps)
+
+
+def evaluate_act(
+    act,
+    layout: SpikeLayout | None,
+    params: TaskParams,
+    label: str = "learned",
+    episodes: int = EVAL_EPISODES,
+    window_size: float = FINAL_WINDOW_SIZE,
+    seed: int = 0,
+    trajectories: int = KEPT_TRAJECTORIES,
+    progress: Callable[[int, int, int], None] | None = None,
+    task=None,
+    ranges: str = "heldout",
+) -> dict:
+    """:func:`evaluate` for any deterministic policy ``act`` (tensordict -> tensordict writing ``"action"``, the
+    raw ``u``; with a ``layout`` also the hidden spike trains under ``("spike_trains", "layerL")``, ``[B, T, N]``)
+    flown on the same episodes as :func:`evaluate` with the same arguments."""
+    task = task_from(task)
+    env = make_env(num_envs=episodes, window_size=window_size, seed=seed, params=params, task=task, ranges=ranges)
+    fly = dict(episodes=episodes, window_size=window_size, seed=seed, trajectories=trajectories, progress=progress)
+    return _evaluate_in(env, act, layout, label, True, params, task, ranges, **fly)
+
+
+def _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, **fly) -> dict:
+    episodes, window_size, seed = fly["episodes"], fly["window_size"], fly["seed"]
+    recorder = SpikeRecorder(layout.hidden, layout.num_steps) if layout is not None else None
+    n_traj = min(fly["trajectories"], episodes)
+    outcome, paths, layouts = _fly(env, act, params, episodes, n_traj, recorder, fly["progress"])
     out = _metrics(policy, deterministic, params, episodes, window_size, seed, outcome)
     out["task"] = task.name
     out["ranges"] = None if is_paper(task) else ranges
@@ -67,8 +115,8 @@ def evaluate(
     if layouts is not None:
         for i, t in enumerate(out["trajectories"]):
             t["layout"] = layout_as_track(layouts, i)
-    if body is not None:
-        out.update(_spike_metrics(body, recorder, out["mean_steps"]))
+    if layout is not None:
+        out.update(_spike_metrics(layout, recorder, out["mean_steps"]))
     return out
 
 
@@ -161,12 +209,16 @@ def _metrics(policy, deterministic, params: TaskParams, episodes, window_size, s
 
 
 def _spike_metrics(body, recorder, mean_steps: float) -> dict:
-    hidden = list(body.num_hidden_neurons)
+    """Spike statistics and the energy estimate of a :class:`SpikeLayout` (or an ANN body: energy only)."""
+    if isinstance(body, SpikeLayout):
+        hidden, in_features, outputs = list(body.hidden), body.in_features, body.outputs
+    else:
+        hidden, in_features, outputs = list(body.num_hidden_neurons), body.hidden[0].in_features, sum(body.head_sizes)
     out, spikes = {}, None
     if recorder is not None:
         out["spikes"] = recorder.summary()
         spikes = [out["spikes"][f"layer{i + 1}"]["spikes_per_decision"] for i in range(len(hidden))]
         for i in range(len(hidden)):
             out["spikes"][f"layer{i + 1}"]["spikes_per_episode"] = spikes[i] * mean_steps
-    out["energy"] = energy_per_decision(spikes, body.hidden[0].in_features, hidden, sum(body.head_sizes))
+    out["energy"] = energy_per_decision(spikes, in_features, hidden, outputs)
     return out

@@ -40,24 +40,32 @@ Both store the read-out in ``graph.metadata`` (``readout``, ``num_steps``, ``act
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import importlib
 import io
+import json
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from uav_snn_rl.export.runtime_forms import NEVER_FIRES, RUNTIME_FORMS
 
 try:
     import nir
 except ImportError:  # the CLI says what to install; the functions below need it
     nir = None
 
-FORMS = ("lif", "exact")
-NEVER_FIRES = float(np.finfo(np.float32).max)  # threshold of a form=lif output layer with head_reset=none
+FORMS = ("lif", "exact", *RUNTIME_FORMS)  # the last two: runtime_forms.py (for those runtimes' importers)
 DT = 1e-4  # the time step snnTorch's NIR exporter/importer assume: tau = DT / (1 - beta)
 USAGE = f"usage: uav-snn-export-nir checkpoint=PATH [out=policy.nir] [form={'|'.join(FORMS)}]"
 NIR_PACKAGES = ("nir", "nirtorch")  # the export's optional dependencies
 NIR_INSTALL = 'pip install "uav-snn-rl[nir]"'
+OBSERVATION_NOTE = (
+    "the env's 'observation': paper task [(x_target - x)/box, (y - cy)/box, (z - cz)/box, v/v_max], clipped to "
+    "[-5, 5]; a task-family level: its features / scale (uav_snn_rl.envs.FeatureNorm); env_config/task_config "
+    "give the task"
+)
 
 
 # ---------------------------------------------------------------------------------------------------- graph
@@ -108,11 +116,7 @@ def _layers(body) -> list[tuple[np.ndarray, np.ndarray]]:
 def readout_metadata(head, form: str) -> dict:
     body, a = head.body, head.action_dim
     mean = f"mean = {head.action_bound:g}*tanh(m[:{a}])" if head.squash_mean else f"mean = m[:{a}]"
-    where = (
-        "the graph output after step T"
-        if form == "exact"
-        else "the membrane of node 'lif_out' after step T (the graph output is its spikes, unused)"
-    )
+    where = _READOUT_WHERE[form]
     return {
         "producer": "uav_snn_rl.export.nir_export",
         "form": form,
@@ -128,17 +132,35 @@ def readout_metadata(head, form: str) -> dict:
         "max_std": float(head.max_std),
         "beta": float(body.beta),
         "threshold": float(body.threshold),
-        "dt": DT,
+        "dt": 1.0 if form == "rockpool" else DT,  # rockpool: the dt its importer derives (tau_mem/(1+r))
         "reset_mechanism": "subtract",
         "reset_delay": True,
         # "none": the output layer is a leaky integrator (it never fires; written with v_threshold=NEVER_FIRES in
         # form=lif, as an LI node without Threshold in form=exact)
         "head_reset": _head_reset(body),
+        "runtime": _RUNTIME_NOTES[form],
+        "max_spikes_per_step": 1,
+        "env_action": f"deterministic u = mean; the env applies a = {head.action_bound:g}*tanh(u)",
         "neuron_model": (
             "snntorch.Leaky per step: reset_t = H(v_{t-1} - thr); v_t = beta*v_{t-1} + I_t - thr*reset_t;"
             " s_t = H(v_t - thr); membranes start at 0"
         ),
     }
+
+
+_READOUT_WHERE = {
+    "lif": "the membrane of node 'lif_out' after step T (the graph output is its spikes, unused)",
+    "exact": "the graph output after step T",
+    "norse": "the pre-reset membrane of node 'lif_out' after step T (Norse's state v + thr * its spikes)",
+    "rockpool": "the synaptic current of node 'lif_out' after step T (= its pre-reset membrane; an LI: its output)",
+}
+# how each form's importer must be run (nothing else is needed to fly the policy)
+_RUNTIME_NOTES = {
+    "lif": "snnTorch import_from_nir; then every Leaky to reset_mechanism='subtract', reset_delay=True",
+    "exact": "any NIR reader of Affine/LI/Threshold/Linear with a cycle delivered one step later",
+    "norse": "norse.torch.from_nir(graph, dt=metadata['dt'], reset_method=norse reset_subtract); one call per step",
+    "rockpool": "rockpool from_nir(graph); every LIFTorch with max_spikes_per_dt=1; input [B, T, in] in one call",
+}
 
 
 def _leaky_params(n: int, beta: float) -> tuple[np.ndarray, np.ndarray]:
@@ -234,14 +256,22 @@ def export_actor_to_nir(actor, form: str = "lif") -> nir.NIRGraph:
     head = _policy_head(actor)
     body = head.body
     layers = _layers(body)
-    graph = (_lif_graph if form == "lif" else _exact_graph)(body, layers)
+    if form in ("lif", "exact"):
+        graph = (_lif_graph if form == "lif" else _exact_graph)(body, layers)
+    else:
+        from uav_snn_rl.export import runtime_forms
+
+        build = runtime_forms.norse_graph if form == "norse" else runtime_forms.rockpool_graph
+        graph = build(layers, body.beta, body.threshold, _leaky_readout(body))
     graph.metadata = readout_metadata(head, form)
     return graph
 
 
-def write_nir(actor, path, form: str = "lif") -> Path:
+def write_nir(actor, path, form: str = "lif", metadata: dict | None = None) -> Path:
+    """Write the actor's graph to ``path``; ``metadata`` adds entries (export_checkpoint: the task, as JSON)."""
     path = Path(path)
     graph = export_actor_to_nir(actor, form)
+    graph.metadata.update(metadata or {})
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         nir.write(path, graph)
@@ -318,7 +348,11 @@ def export_checkpoint(checkpoint: str, out: str = "policy.nir", form: str = "lif
     name = (load_checkpoint(checkpoint).get("model_config") or {}).get("name", "snn")
     if name != "snn":
         raise ValueError(f"only spiking actors can be exported: checkpoint {checkpoint!r} has model {name!r}")
-    from uav_snn_rl.policy import load_actor
+    from uav_snn_rl.policy import checkpoint_task, load_actor
 
-    actor, _, _ = load_actor(checkpoint)
-    return write_nir(actor, out, form)
+    actor, _, data = load_actor(checkpoint)
+    task = dataclasses.asdict(checkpoint_task(data))
+    # the task the policy flies (the env's parameters and level), so the graph alone can be flown
+    extra = {"env_config": json.dumps(dict(data["env_config"])), "task_config": json.dumps(task)}
+    extra["observation"] = OBSERVATION_NOTE
+    return write_nir(actor, out, form, extra)

@@ -1,0 +1,210 @@
+"""Fly an exported ``.nir`` policy in another runtime through our env, beside the PyTorch policy on the same
+episodes; optionally with int8 weights (and, for our own actor, 16-bit fixed-point states). What
+``uav-snn-eval policy=nir nir=PATH runtime=NAME [checkpoint=PATH] [quantize=int8]`` runs; prints nothing.
+
+Every row flies the same deterministic episodes (same seed, same start states and layouts). Per row: success,
+flight length, spikes per layer per decision (counted from the row's own spike trains) and the energy estimate;
+for a runtime also the synaptic operations per decision counted inside it (its spikes times the fan-out of the
+runtime's own weight modules) and, with ``checkpoint``, the largest difference between the runtime's env action
+and the float32 PyTorch policy's on every observation the runtime flew.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES, SpikeLayout, evaluate_act
+from uav_snn_rl.export.nir_export import action_from_membrane
+from uav_snn_rl.export.quantize import FixedPointBody, check_quantize, quantize_graph
+from uav_snn_rl.export.runtimes import NirFileError, RuntimePolicy, load_runtime, metadata_json
+from uav_snn_rl.models.factory import TRAINS_KEY
+from uav_snn_rl.runfiles import EVAL_JSON
+
+DEPLOY_JSON = EVAL_JSON  # uav-snn-eval policy=nir writes its rows to RUN/eval.json as every evaluation does
+
+
+class _Act:
+    """A deterministic policy for :func:`evaluate_act`: ``net(obs) -> (m, trains)``, the mean action as the
+    graph's metadata prescribes; with ``reference`` (a ``GaussianPolicyHead``) it tracks the largest env-action
+    difference to it over the live rows."""
+
+    def __init__(self, net, meta: dict, reference=None):
+        self.net, self.meta, self.reference = net, meta, reference
+        self.bound = float(meta["action_bound"])
+        self.max_diff, self.decisions, self.neuron_spikes, self.active = 0.0, 0, None, None
+
+    def __call__(self, td):
+        obs = td["observation"]
+        m, trains = self.net(obs)
+        mean, _ = action_from_membrane(m, self.meta)
+        td["action"] = mean
+        for i, t in enumerate(trains):
+            td[(TRAINS_KEY, f"layer{i + 1}")] = t
+        # the rows still flying: an ended row stays ended (as evaluate's own count of decisions)
+        live = torch.ones(obs.shape[0], dtype=torch.bool) if self.active is None else self.active
+        if "done" in td.keys():
+            live = live & ~td["done"].squeeze(-1)
+        self.active = live
+        self._count(trains, live)
+        if self.reference is not None:
+            with torch.no_grad():
+                ref = self.reference(obs)[0]
+            diff = (self.bound * (torch.tanh(mean) - torch.tanh(ref))).abs()[live]
+            if diff.numel():
+                self.max_diff = max(self.max_diff, float(diff.max()))
+        return td
+
+    def _count(self, trains, live) -> None:
+        """Spikes per neuron over the live rows' decisions (for the synaptic operations counted per synapse)."""
+        counts = [t[live].sum(dim=(0, 1)) for t in trains]
+        if self.neuron_spikes is not None:
+            counts = [a + c for a, c in zip(self.neuron_spikes, counts)]
+        self.neuron_spikes = counts
+        self.decisions += int(live.sum())
+
+    def synops(self, rt: RuntimePolicy) -> float:
+        """Synaptic operations per decision inside the runtime: each spike of neuron j costs one operation per
+        non-zero outgoing weight in the runtime's own weight module (int8 rounds some weights to 0)."""
+        total = sum(float(s @ nnz.to(s.dtype)) for s, nnz in zip(self.neuron_spikes, rt.nonzero_fanouts()))
+        return total / max(self.decisions, 1)
+
+
+class _OwnNet:
+    """Our actor's body as ``obs -> (m, trains [B, T, N])`` (float32 or int8 + fixed point)."""
+
+    def __init__(self, body):
+        self.body = body
+
+    def __call__(self, obs):
+        with torch.no_grad():
+            m, _, trains = self.body(obs)
+        return m, [t.movedim(0, -2) for t in trains]
+
+
+def _task_of(meta: dict, path):
+    from uav_snn_rl.envs import task_params
+
+    env_cfg, task_cfg = metadata_json(meta, "env_config"), metadata_json(meta, "task_config")
+    if env_cfg is None or task_cfg is None:
+        raise NirFileError(
+            f"nir={str(path)!r} does not say which task it flies (no env_config/task_config): "
+            "export it from a checkpoint with uav-snn-export-nir"
+        )
+    return task_params(env_cfg), task_cfg, float(env_cfg.get("window_size", 20.0))
+
+
+def _check_shape(rt: RuntimePolicy, in_features: int, meta: dict, path) -> None:
+    outputs = 2 * int(meta["action_dim"])
+    if (rt.in_features, rt.out_features) != (in_features, outputs):
+        raise NirFileError(
+            f"nir={str(path)!r} maps {rt.in_features} inputs to {rt.out_features} outputs, but its task observes "
+            f"{in_features} features and its read-out needs {outputs}"
+        )
+
+
+def result_row(label: str, result: dict, act: _Act | None = None, rt: RuntimePolicy | None = None) -> dict:
+    keep = ("success_rate", "success_ci95", "mean_steps", "mean_steps_success", "events", "spikes", "energy")
+    row = {"policy": label, **{k: result[k] for k in keep if k in result}}
+    if rt is not None and act is not None:
+        row["runtime_synops_per_decision"] = act.synops(rt)
+        row["runtime_decisions"] = act.decisions  # equals spikes.decisions: the same live rows
+    if act is not None and act.reference is not None:
+        row["max_action_diff"] = act.max_diff
+    return row
+
+
+def evaluate_nir(
+    run_dir,
+    nir: str,
+    runtime: str,
+    checkpoint: str | None = None,
+    quantize: str = "none",
+    episodes: int = EVAL_EPISODES,
+    seed: int = 0,
+    ranges: str = "heldout",
+    progress=None,
+) -> dict:
+    """Rows (runtime float32 [, runtime int8] [, PyTorch float32 [, PyTorch int8+fixed point]]) on the same
+    episodes; writes ``run_dir/eval.json``. ValueError / NirFileError / MissingDependencyError on bad input."""
+    from uav_snn_rl.envs.tasks import feature_count, task_from
+
+    check_quantize(quantize)
+    if episodes < 1:
+        raise ValueError(f"episodes={episodes!r} is invalid: must be >= 1")
+    rt = load_runtime(nir, runtime)
+    meta = rt.metadata
+    params, task_cfg, window = _task_of(meta, nir)
+    task = task_from(task_cfg)
+    _check_shape(rt, feature_count(task), meta, nir)
+    reference = _reference(checkpoint, rt) if checkpoint else None
+    layout = SpikeLayout(rt.in_features, tuple(rt.hidden_sizes), rt.out_features, rt.num_steps)
+    fly = dict(episodes=episodes, window_size=window, seed=seed, task=task, ranges=ranges, progress=progress)
+    rows = []
+    nets = [("float32", rt)]
+    if quantize == "int8":
+        nets.append(("int8", RuntimePolicy(runtime, quantize_graph(rt.graph), meta)))
+    for precision, net in nets:
+        act = _Act(net, meta, reference.head if reference is not None else None)
+        result = evaluate_act(act, layout, params, label=f"{runtime} {precision}", **fly)
+        rows.append(result_row(f"{runtime} {precision}", result, act, net))
+    if reference is not None:
+        rows += _own_rows(reference, meta, layout, params, quantize, fly)
+    out = {"nir": str(nir), "runtime": runtime, "checkpoint": checkpoint, "quantize": quantize, "task": task.name}
+    out.update(ranges=fly["ranges"], episodes=episodes, seed=seed, window_size=window, rows=rows, metadata=meta)
+    path = Path(run_dir) / DEPLOY_JSON
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=1, default=str))
+    out["path"] = str(path)
+    return out
+
+
+def _own_rows(reference, meta, layout, params, quantize, fly) -> list[dict]:
+    """The PyTorch policy itself (the checkpoint's actor, as uav-snn-eval flies it), and with int8 our neuron
+    with int8 weights and 16-bit fixed-point states."""
+    from uav_snn_rl.evaluation.evaluate import evaluate
+
+    rows = [result_row("pytorch float32", evaluate("learned", params, actor=reference.actor, **fly))]
+    if quantize == "int8":
+        act = _Act(_OwnNet(FixedPointBody(reference.head.body)), meta, reference.head)
+        rows.append(result_row("pytorch int8", evaluate_act(act, layout, params, label="pytorch int8", **fly), act))
+    return rows
+
+
+class _Reference:
+    def __init__(self, actor, head):
+        self.actor, self.head = actor, head
+
+
+def _reference(checkpoint: str, rt: RuntimePolicy) -> _Reference:
+    from uav_snn_rl.models import policy_head
+    from uav_snn_rl.policy import load_actor
+
+    actor, _, _ = load_actor(checkpoint)
+    head = policy_head(actor)
+    if head.body.hidden[0].in_features != rt.in_features:
+        raise ValueError(
+            f"checkpoint={checkpoint!r} reads {head.body.hidden[0].in_features} features, the graph {rt.in_features}"
+        )
+    return _Reference(actor, head)
+
+
+def quantized_rows(checkpoint: str, episodes: int = EVAL_EPISODES, seed: int = 0, ranges: str = "heldout"):
+    """``uav-snn-eval checkpoint=PATH quantize=int8``: the checkpoint's actor with int8 weights and 16-bit
+    fixed-point states, as a row beside the float32 evaluation (same episodes)."""
+    from uav_snn_rl.models import SpikingBody, policy_head
+    from uav_snn_rl.policy import checkpoint_task, load_actor
+
+    actor, params, data = load_actor(checkpoint)
+    head = policy_head(actor)
+    if not isinstance(head.body, SpikingBody):
+        raise ValueError(f"quantize=int8 needs a spiking actor: checkpoint {checkpoint!r} is an ANN")
+    window = float(dict(data.get("env_config") or {}).get("window_size", 20.0))
+    fly = dict(episodes=episodes, window_size=window, seed=seed, task=checkpoint_task(data), ranges=ranges)
+    meta = {"action_dim": head.action_dim, "action_bound": head.action_bound, "squash_mean": head.squash_mean}
+    meta.update(min_std=head.min_std, max_std=head.max_std)
+    act = _Act(_OwnNet(FixedPointBody(head.body)), meta, head)
+    result = evaluate_act(act, SpikeLayout.of(head.body), params, label="pytorch int8", **fly)
+    return [result_row("pytorch int8", result, act)]
