@@ -12,7 +12,8 @@ install: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
-	$(PY) -m pip install -e ".[dev]"
+	$(PY) -m pip install -e ".[dev,deploy]"
+	$(PY) -m pip install --no-deps "norse==1.1.0"  # deploy's second runtime, without its unused torchvision
 	touch $(STAMP)
 
 # The main job: the spiking actor-critic on the fast preset (256 envs, minibatch PPO), ending with a
