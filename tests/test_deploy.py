@@ -92,7 +92,8 @@ def test_runtime_flies_the_episodes_as_the_pytorch_policy(runtime, head_reset, t
     rows = {r["policy"]: r for r in out["rows"]}
     rt, ours = rows[f"{runtime} float32"], rows["pytorch float32"]
     assert rt["success_rate"] == ours["success_rate"] and rt["mean_steps"] == ours["mean_steps"]
-    assert rt["max_action_diff"] <= ACTION_TOLERANCE
+    assert rt["max_action_diff"] <= ACTION_TOLERANCE and rt["mean_action_diff"] <= rt["max_action_diff"]
+    assert sum(rt["spike_flips"]) <= 4  # of ~6 x 30 x 20 x 320 spike slots: rounding-borderline ones only
     for layer in ("layer1", "layer2"):
         theirs, mine = rt["spikes"][layer]["spikes_per_decision"], ours["spikes"][layer]["spikes_per_decision"]
         assert theirs == pytest.approx(mine, rel=1e-3)  # a rounding-borderline spike may flip (module docstring)

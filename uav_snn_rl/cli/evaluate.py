@@ -98,6 +98,9 @@ def print_rows(rows: list[dict]) -> None:
         )
         if "runtime_synops_per_decision" in r:
             print(f"  {'':<16}SynOps counted inside the runtime: {r['runtime_synops_per_decision']:.1f}")
+        if r.get("spike_flips") is not None:
+            flips = ", ".join(f"layer{i + 1} {n}" for i, n in enumerate(r["spike_flips"]))
+            print(f"  {'':<16}mean |da| {r['mean_action_diff']:.2e}; spikes unlike PyTorch's: {flips}")
 
 
 def run_nir_eval(cfg, run_dir: str) -> dict:

@@ -35,6 +35,7 @@ class _Act:
         self.net, self.meta, self.reference = net, meta, reference
         self.bound = float(meta["action_bound"])
         self.max_diff, self.decisions, self.neuron_spikes, self.active = 0.0, 0, None, None
+        self.diff_sum, self.diff_n, self.flips = 0.0, 0, None
 
     def __call__(self, td):
         obs = td["observation"]
@@ -50,12 +51,19 @@ class _Act:
         self.active = live
         self._count(trains, live)
         if self.reference is not None:
-            with torch.no_grad():
-                ref = self.reference(obs)[0]
-            diff = (self.bound * (torch.tanh(mean) - torch.tanh(ref))).abs()[live]
-            if diff.numel():
-                self.max_diff = max(self.max_diff, float(diff.max()))
+            self._compare(obs, mean, trains, live)
         return td
+
+    def _compare(self, obs, mean, trains, live) -> None:
+        """Against the PyTorch policy on the same observations: env-action differences and spikes that differ."""
+        with torch.no_grad():
+            ref, _, _, ref_trains = self.reference(obs, return_trains=True)
+        diff = (self.bound * (torch.tanh(mean) - torch.tanh(ref))).abs()[live]
+        if diff.numel():
+            self.max_diff = max(self.max_diff, float(diff.max()))
+            self.diff_sum, self.diff_n = self.diff_sum + float(diff.sum()), self.diff_n + diff.numel()
+        flips = [int((r.movedim(0, -2)[live] != t[live]).sum()) for r, t in zip(ref_trains, trains)]
+        self.flips = flips if self.flips is None else [a + b for a, b in zip(self.flips, flips)]
 
     def _count(self, trains, live) -> None:
         """Spikes per neuron over the live rows' decisions (for the synaptic operations counted per synapse)."""
@@ -113,6 +121,10 @@ def result_row(label: str, result: dict, act: _Act | None = None, rt: RuntimePol
         row["runtime_decisions"] = act.decisions  # equals spikes.decisions: the same live rows
     if act is not None and act.reference is not None:
         row["max_action_diff"] = act.max_diff
+        row["mean_action_diff"] = act.diff_sum / max(act.diff_n, 1)
+        # per hidden layer: (neuron, step, decision) slots where this row spiked and the PyTorch policy did not, or
+        # the reverse, on the same observations
+        row["spike_flips"] = act.flips
     return row
 
 
