@@ -6,6 +6,8 @@ uav-snn-eval checkpoint=PATH deterministic=false        # the stochastic policy
 uav-snn-eval checkpoint=PATH video=8                    # also flights.gif (and .mp4 with ffmpeg) of 8 flights
 uav-snn-eval checkpoint=PATH ranges=train               # a task-family level on its training ranges
 uav-snn-eval policy=pd task=offsets                     # the layout planner on a level's held-out ranges
+uav-snn-eval checkpoint=PATH quantize=int8              # also int8 weights + 16-bit fixed-point states
+uav-snn-eval policy=nir nir=P.nir runtime=norse checkpoint=PATH quantize=int8   # another runtime (docs/deploy.md)
 """
 
 from __future__ import annotations

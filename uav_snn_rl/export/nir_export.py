@@ -2,6 +2,7 @@
 
     uav-snn-export-nir checkpoint=outputs/.../checkpoints/final.pt out=policy.nir
     uav-snn-export-nir checkpoint=PATH out=policy_exact.nir form=exact
+    uav-snn-export-nir checkpoint=PATH out=policy_norse.nir form=norse      # or form=rockpool
 
 The actor body is Linear(6->256)+LIF, Linear(256->64)+LIF, and the two output heads (mean, sigma) merged into one
 Linear(64->6)+LIF whose rows 0-2 are the mean head and 3-5 the sigma head. Every step gets the same input; after
@@ -34,7 +35,12 @@ Two forms of graph (``form=``):
     The output layer's LI feeds the graph output, so the output after step T *is* ``m``. snnTorch's importer
     cannot read LI/Threshold nodes; ``nirtorch.nir_to_torch`` with a node map for them can (see the tests).
 
-Both store the read-out in ``graph.metadata`` (``readout``, ``num_steps``, ``action_bound``, ``min_std``, ...).
+``norse`` / ``rockpool``
+    The same dynamics written for those runtimes' importers, which read NIR with other conventions (time step,
+    reset, synapse): :mod:`uav_snn_rl.export.runtime_forms`; :mod:`uav_snn_rl.export.runtimes` flies them.
+
+All store the read-out in ``graph.metadata`` (``readout``, ``num_steps``, ``action_bound``, ``min_std``, ...);
+from a checkpoint also the task (``env_config``, ``task_config``).
 """
 
 from __future__ import annotations
