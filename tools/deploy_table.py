@@ -51,10 +51,16 @@ def main(dirs: list[str]) -> None:
     ]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
+    seen = set()
     for d in dirs:
         run = json.loads((Path(d) / "eval.json").read_text())
         for r in run["rows"]:
-            print("| " + " | ".join(_cells(run, r)) + " |")
+            cells = _cells(run, r)
+            key = (run["checkpoint"], r["policy"])
+            if r["policy"].startswith("pytorch") and key in seen:
+                continue  # the PyTorch rows of another runtime's run on the same checkpoint (the same numbers)
+            seen.add(key)
+            print("| " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
