@@ -195,3 +195,20 @@ def test_the_deploy_extra_is_installed_by_make_and_leaves_torch_alone():
     assert '".[dev,deploy]"' in makefile and '--no-deps "norse==1.1.0"' in makefile
     assert (version("rockpool"), version("norse")) == ("3.1.0", "1.1.0")
     assert version("torch").startswith("2.13.0")
+
+
+def test_int8_straight_through_rounds_forward_and_passes_the_gradient():
+    from uav_snn_rl.export.qat import Int8STE, int8_student
+
+    w = torch.randn(8, 5, generator=torch.Generator().manual_seed(3), requires_grad=True)
+    q = Int8STE()(w)
+    assert torch.equal(q.detach(), quantize_weight(w.detach()))
+    (q * torch.arange(40.0).reshape(8, 5)).sum().backward()
+    assert torch.equal(w.grad, torch.arange(40.0).reshape(8, 5))  # straight through: d q / d w = 1
+    actor, _ = _actor("none")
+    student = int8_student(actor)
+    obs = torch.randn(16, 6, generator=torch.Generator().manual_seed(4))
+    with torch.no_grad():
+        m_student = policy_head(student).body(obs)[0]
+    m_int8 = FixedPointBody(policy_head(actor).body, int8=True, fmt=None)(obs)[0]
+    torch.testing.assert_close(m_student, m_int8, atol=1e-5, rtol=0)  # the student runs the int8 network

@@ -1,0 +1,85 @@
+"""Quantisation-aware fine-tuning: the actor's int8 weights taught to act as its float32 self.
+
+The student is a copy of the actor whose every weight is seen through straight-through int8 rounding
+(``W + (q(W) - W).detach()``, :func:`~uav_snn_rl.export.quantize.quantize_weight`'s per-layer symmetric scheme):
+the forward pass runs the int8 network, the gradient reaches the float weights as if there were no rounding.
+It is trained by distillation, DAgger style: each round flies the *student* (deterministic, int8) through the
+level's **training** ranges, and its loss is the squared difference of its env action ``b*tanh(u)`` to the float32
+actor's on those observations (so it learns to recover on the states its own errors lead to). The held-out
+ranges are never seen. The result is a checkpoint whose float weights quantise to the fine-tuned int8 policy.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+from torch import nn
+from torch.nn.utils import parametrize
+
+
+class Int8STE(nn.Module):
+    """Straight-through per-layer symmetric int8 rounding of a weight."""
+
+    def forward(self, w: torch.Tensor) -> torch.Tensor:
+        scale = (w.detach().abs().max() / 127).clamp_min(1e-12)
+        q = torch.clamp(torch.round(w / scale), -127, 127) * scale
+        return w + (q - w).detach()
+
+
+def int8_student(actor):
+    """A copy of ``actor`` whose body's and heads' Linear weights pass through :class:`Int8STE`."""
+    from uav_snn_rl.models import policy_head
+
+    student = copy.deepcopy(actor)
+    body = policy_head(student).body
+    for layer in [*body.hidden, *body.heads]:
+        parametrize.register_parametrization(layer, "weight", Int8STE())
+    return student
+
+
+def _observations(student, params, task, episodes: int, seed: int) -> torch.Tensor:
+    """The observations the deterministic student meets on the level's training ranges, [N, F]."""
+    from tensordict.nn import InteractionType, set_interaction_type
+    from torchrl.envs.utils import step_mdp
+
+    from uav_snn_rl.envs import make_env
+
+    env = make_env(num_envs=episodes, seed=seed, params=params, task=task, ranges="train")
+    td, seen, active = env.reset(), [], torch.ones(episodes, dtype=torch.bool)
+    with torch.no_grad(), set_interaction_type(InteractionType.DETERMINISTIC):
+        for _ in range(params.max_steps):
+            seen.append(td["observation"][active])
+            td = env.step(student(td))
+            active &= ~td["next", "done"].squeeze(-1)
+            if not bool(active.any()):
+                break
+            td = step_mdp(td)
+    return torch.cat(seen)
+
+
+def finetune_int8(actor, params, task, rounds: int = 4, episodes: int = 256, steps: int = 150, lr: float = 1e-4):
+    """Distil ``actor`` into its int8 student (see the module docstring); returns (fine-tuned actor with plain
+    float weights, per-round mean squared action difference on that round's observations before its steps)."""
+    from uav_snn_rl.models import policy_head
+
+    student = int8_student(actor)
+    teacher, head = policy_head(actor), policy_head(student)
+    bound = teacher.action_bound
+    opt = torch.optim.Adam(head.parameters(), lr=lr)
+    gen, history = torch.Generator().manual_seed(0), []
+    for r in range(rounds):
+        obs = _observations(student, params, task, episodes, seed=1000 + r)
+        with torch.no_grad():
+            target = bound * torch.tanh(teacher(obs)[0])
+            history.append(float(((bound * torch.tanh(head(obs)[0]) - target) ** 2).mean()))
+        for _ in range(steps):
+            idx = torch.randint(0, obs.shape[0], (min(2048, obs.shape[0]),), generator=gen)
+            loss = ((bound * torch.tanh(head(obs[idx])[0]) - target[idx]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    body = head.body
+    for layer in [*body.hidden, *body.heads]:
+        parametrize.remove_parametrizations(layer, "weight", leave_parametrized=False)
+    return student.eval(), history
