@@ -202,7 +202,7 @@ def test_int8_straight_through_rounds_forward_and_passes_the_gradient():
 
     w = torch.randn(8, 5, generator=torch.Generator().manual_seed(3), requires_grad=True)
     q = Int8STE()(w)
-    assert torch.equal(q.detach(), quantize_weight(w.detach()))
+    torch.testing.assert_close(q.detach(), quantize_weight(w.detach()), atol=1e-6, rtol=0)  # w + (q - w): to 1 ulp
     (q * torch.arange(40.0).reshape(8, 5)).sum().backward()
     assert torch.equal(w.grad, torch.arange(40.0).reshape(8, 5))  # straight through: d q / d w = 1
     actor, _ = _actor("none")

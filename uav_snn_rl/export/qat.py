@@ -19,23 +19,38 @@ from torch.nn.utils import parametrize
 
 
 class Int8STE(nn.Module):
-    """Straight-through per-layer symmetric int8 rounding of a weight."""
+    """Straight-through per-layer symmetric int8 rounding of a weight. ``group``: layers that are one layer when
+    deployed (the two output heads, merged into one NIR node): the scale is the largest weight of them all."""
+
+    def __init__(self, group: list[nn.Linear] | None = None):
+        super().__init__()
+        self._group = group or []  # a plain list: not submodules (no cycle in the module tree)
 
     def forward(self, w: torch.Tensor) -> torch.Tensor:
-        scale = (w.detach().abs().max() / 127).clamp_min(1e-12)
+        peaks = [w.detach().abs().max()] + [_latent(g).detach().abs().max() for g in self._group]
+        scale = (torch.stack(peaks).max() / 127).clamp_min(1e-12)
         q = torch.clamp(torch.round(w / scale), -127, 127) * scale
         return w + (q - w).detach()
 
 
 def int8_student(actor):
-    """A copy of ``actor`` whose body's and heads' Linear weights pass through :class:`Int8STE`."""
+    """A copy of ``actor`` whose body's and heads' Linear weights pass through :class:`Int8STE` (the heads with
+    one scale, as :func:`~uav_snn_rl.export.quantize.quantize_graph` and ``FixedPointBody`` quantise them)."""
     from uav_snn_rl.models import policy_head
 
     student = copy.deepcopy(actor)
     body = policy_head(student).body
-    for layer in [*body.hidden, *body.heads]:
+    for layer in body.hidden:
         parametrize.register_parametrization(layer, "weight", Int8STE())
+    heads = list(body.heads)
+    for layer in heads:
+        parametrize.register_parametrization(layer, "weight", Int8STE([h for h in heads if h is not layer]))
     return student
+
+
+def _latent(layer: nn.Linear) -> torch.Tensor:
+    """A layer's float weight (under a parametrization: the original it rounds)."""
+    return layer.parametrizations.weight.original if parametrize.is_parametrized(layer, "weight") else layer.weight
 
 
 def _observations(student, params, task, episodes: int, seed: int) -> torch.Tensor:
