@@ -30,9 +30,9 @@ def main(argv: list[str]) -> None:
     tuned, history = finetune_int8(actor, params, checkpoint_task(data), **kw)
     raw = load_checkpoint(src)
     raw["actor"] = tuned.state_dict()
-    raw["qat"] = {"source": src, **kw, "mse_before_each_round": history}
+    raw["qat"] = {"source": src, **kw, "mse_before_after_each_round": history}
     save_checkpoint(out, raw)
-    print(f"mean squared env-action difference to float32 before each round: {history}")
+    print(f"mean squared env-action difference to float32, before/after each round: {history}")
     print(f"wrote {out} ({time.time() - start:.0f} s)")
 
 

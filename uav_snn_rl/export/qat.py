@@ -75,7 +75,8 @@ def _observations(student, params, task, episodes: int, seed: int) -> torch.Tens
 
 def finetune_int8(actor, params, task, rounds: int = 4, episodes: int = 256, steps: int = 150, lr: float = 1e-4):
     """Distil ``actor`` into its int8 student (see the module docstring); returns (fine-tuned actor with plain
-    float weights, per-round mean squared action difference on that round's observations before its steps)."""
+    float weights, per round the mean squared env-action difference on its observations before and after its
+    steps)."""
     from uav_snn_rl.models import policy_head
 
     student = int8_student(actor)
@@ -87,14 +88,20 @@ def finetune_int8(actor, params, task, rounds: int = 4, episodes: int = 256, ste
         obs = _observations(student, params, task, episodes, seed=1000 + r)
         with torch.no_grad():
             target = bound * torch.tanh(teacher(obs)[0])
-            history.append(float(((bound * torch.tanh(head(obs)[0]) - target) ** 2).mean()))
+        history.append([_mse(head, obs, target, bound)])
         for _ in range(steps):
             idx = torch.randint(0, obs.shape[0], (min(2048, obs.shape[0]),), generator=gen)
             loss = ((bound * torch.tanh(head(obs[idx])[0]) - target[idx]) ** 2).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
+        history[-1].append(_mse(head, obs, target, bound))
     body = head.body
-    for layer in [*body.hidden, *body.heads]:
+    for layer in [*body.hidden, *body.heads]:  # keep the float weights (their int8 rounding is the policy)
         parametrize.remove_parametrizations(layer, "weight", leave_parametrized=False)
     return student.eval(), history
+
+
+@torch.no_grad()
+def _mse(head, obs, target, bound: float) -> float:
+    return float(((bound * torch.tanh(head(obs)[0]) - target) ** 2).mean())
