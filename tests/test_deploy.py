@@ -212,3 +212,16 @@ def test_int8_straight_through_rounds_forward_and_passes_the_gradient():
         m_student = policy_head(student).body(obs)[0]
     m_int8 = FixedPointBody(policy_head(actor).body, int8=True, fmt=None)(obs)[0]
     torch.testing.assert_close(m_student, m_int8, atol=1e-5, rtol=0)  # the student runs the int8 network
+
+
+def test_quantize_and_runtime_options_need_a_policy_that_uses_them():
+    from uav_snn_rl.cli.evaluate import EvalConfig, run_eval
+
+    for kw, match in (
+        (dict(policy="pd", quantize="int8"), "quantize=int8 needs a spiking policy"),
+        (dict(policy="pd", nir_runtime="norse"), "nir= and runtime= are for policy=nir"),
+        (dict(policy="nir", nir="p.nir"), "policy=nir needs nir=PATH and runtime=NAME"),
+        (dict(policy="learned", quantize="int4"), "quantize='int4' is invalid: must be one of none, int8"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            run_eval(OmegaConf.structured(EvalConfig(progress=False, **kw)), "/nonexistent/never-written")

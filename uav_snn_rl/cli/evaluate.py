@@ -125,6 +125,10 @@ def run_eval(cfg, run_dir: str) -> dict:
     from uav_snn_rl.runtime import apply_runtime
 
     check_quantize(cfg.quantize)
+    if cfg.quantize != "none" and cfg.policy not in ("learned", "nir"):
+        raise ValueError(f"quantize={cfg.quantize} needs a spiking policy (learned or nir), not policy={cfg.policy}")
+    if (cfg.nir or cfg.nir_runtime) and cfg.policy != "nir":
+        raise ValueError(f"nir= and runtime= are for policy=nir, not policy={cfg.policy}")
     if cfg.policy == "nir":
         apply_runtime(cfg.threads)
         return run_nir_eval(cfg, run_dir)

@@ -89,7 +89,7 @@ class RuntimePolicy:
         self.in_features, self.out_features = graph_shape(graph)
         self.hidden = sorted(k for k in graph.nodes if k.startswith("lif") and k != "lif_out")
         with warnings_quiet():
-            self.net = _NORSE_IMPORT(graph, meta) if name == "norse" else _rockpool_import(graph)
+            self.net = _norse_import(graph, meta) if name == "norse" else _rockpool_import(graph)
         self.hidden_sizes = [int(graph.nodes[f"fc{k[3:]}"].weight.shape[0]) for k in self.hidden]
         self._next = [f"fc{k[3:]}" for k in self.hidden[1:]] + ["fc_out"]  # the layer each hidden layer feeds
 
@@ -112,7 +112,7 @@ def _nonzero_fanout(mod) -> torch.Tensor:
     return (w != 0).sum(0) if isinstance(mod, torch.nn.Linear) else (w != 0).sum(1)
 
 
-def _NORSE_IMPORT(graph, meta):
+def _norse_import(graph, meta):
     from norse.torch import from_nir
     from norse.torch.functional.reset import reset_subtract
 
