@@ -86,3 +86,26 @@ def test_evaluation_flies_on_the_actor_device(monkeypatch):
         except _Seen:
             pass
     assert seen == [torch.device("cpu"), META]
+
+
+def test_a_device_this_machine_lacks_is_one_line_before_any_work():
+    from uav_snn_rl.runtime import device_problem
+
+    assert device_problem("cpu") is None
+    assert "torch device name" in device_problem("gpu0")
+    if not torch.cuda.is_available():
+        assert "torch.cuda.is_available() is False" in device_problem("cuda")
+    assert device_problem("meta") == "cpu, cuda[:N] or mps"
+
+
+def test_training_and_evaluation_refuse_an_unusable_device(compose):
+    import pytest
+    from omegaconf import OmegaConf
+
+    from uav_snn_rl.cli.evaluate import EvalConfig, run_eval
+    from uav_snn_rl.training.config import ConfigError, validate
+
+    with pytest.raises(ConfigError, match=r"env.device='gpu0' is invalid: must be a torch device name"):
+        validate(compose("env.device=gpu0"))
+    with pytest.raises(ValueError, match=r"device='gpu0' is invalid: must be a torch device name"):
+        run_eval(OmegaConf.structured(EvalConfig(policy="pd", device="gpu0", progress=False)), "/nonexistent/never")

@@ -39,3 +39,22 @@ def apply_runtime(threads: int = 0, malloc: bool = True) -> None:
         torch.set_num_threads(int(threads))
     if malloc:
         tune_malloc()
+
+
+def device_problem(device: str) -> str | None:
+    """Why torch cannot run on ``device`` here (not a device name, or its backend absent), or None."""
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        return "a torch device name (cpu, cuda, cuda:1, mps, ...)"
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        return "a device this machine has: torch.cuda.is_available() is False (a CPU build of torch, or no GPU)"
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        return f"a device this machine has: {torch.cuda.device_count()} CUDA device(s)"
+    if dev.type == "mps" and not torch.backends.mps.is_available():
+        return "a device this machine has: torch.backends.mps.is_available() is False"
+    if dev.type not in ("cpu", "cuda", "mps"):
+        return "cpu, cuda[:N] or mps"
+    return None

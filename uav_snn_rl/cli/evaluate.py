@@ -23,6 +23,7 @@ from hydra.core.hydra_config import HydraConfig
 
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES, KEPT_TRAJECTORIES
 from uav_snn_rl.runfiles import FLIGHTS_GIF
+from uav_snn_rl.runtime import device_problem
 
 
 @dataclass
@@ -44,6 +45,7 @@ class EvalConfig:
     nir_runtime: Optional[str] = None
     quantize: str = "none"  # int8: also int8 weights (and 16-bit fixed-point states for our own actor)
     threads: int = 0  # torch threads (0: torch's default)
+    device: str = "cpu"  # torch device of the learned policy and its env (e.g. cuda); baselines fly on the CPU
     progress: bool = True  # show a progress bar with the success rate so far
 
 
@@ -124,6 +126,9 @@ def run_eval(cfg, run_dir: str) -> dict:
     from uav_snn_rl.export.quantize import check_quantize
     from uav_snn_rl.runtime import apply_runtime
 
+    problem = device_problem(cfg.device)
+    if problem:
+        raise ValueError(f"device={cfg.device!r} is invalid: must be {problem}")
     check_quantize(cfg.quantize)
     if cfg.quantize != "none" and cfg.policy not in ("learned", "nir"):
         raise ValueError(f"quantize={cfg.quantize} needs a spiking policy (learned or nir), not policy={cfg.policy}")
@@ -150,6 +155,7 @@ def run_eval(cfg, run_dir: str) -> dict:
             progress=bar,
             task=cfg.task,
             ranges=cfg.ranges,
+            device=cfg.device,
         )
     finally:
         if bar is not None:

@@ -18,6 +18,7 @@ from uav_snn_rl.envs.tasks import RANGE_SETS, TaskConfig, task_from
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES
 from uav_snn_rl.models.config import BACKENDS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
 from uav_snn_rl.objectives.returns import ADVANTAGES, BATCH_CUTS
+from uav_snn_rl.runtime import device_problem
 
 COLLECTOR_KINDS = ("episode", "vector")  # one whole episode per update (paper) | TorchRL Collector, many envs
 LR_SCHEDULES = ("constant", "linear", "adaptive")
@@ -165,6 +166,8 @@ def validate(cfg) -> None:
     _choice(r.kernel, "runtime.kernel", KERNELS)
     _choice(r.inference, "runtime.inference", INFERENCE_MODES)
     _check(r.threads >= 0, "runtime.threads", r.threads, ">= 0 (0: torch's default)")
+    problem = device_problem(str(cfg.env.device))
+    _check(problem is None, "env.device", str(cfg.env.device), problem or "")
     _choice(cfg.logger.name, "logger.name", LOGGERS)
     name = str(cfg.experiment_name)
     _check(
