@@ -19,8 +19,10 @@ from uav_snn_rl.models.config import INFERENCE_MODES, KERNELS, model_config
 from uav_snn_rl.models.spiking import AnnBody, GaussianPolicyHead, SpikingBody, ValueHead
 
 # the actor's distribution over the raw action u (the env's transform squashes it): ProbabilisticActor builds it
-# from (loc, scale), and the paper collector's lean loop samples the same class the same way
-ACTION_DISTRIBUTION = (IndependentNormal, {"tanh_loc": False})
+# from (loc, scale), and the paper collector's lean loop samples the same class the same way. No argument
+# validation in its Normal: GaussianPolicyHead already maps NaN to finite values and clamps the scale, so the
+# checks never fire, and they cost about as much as the sampling (a paper-protocol decision builds one)
+ACTION_DISTRIBUTION = (IndependentNormal, {"tanh_loc": False, "validate_args": False})
 SPIKES_KEY = "actor_spikes"  # per-layer spike counts of each decision, [..., L]
 TRAINS_KEY = "spike_trains"  # with_spike_trains: the hidden layers' trains, ("spike_trains", "layerL") [..., T, N]
 
