@@ -270,14 +270,18 @@ class SpikeLinear(torch.autograd.Function):
         return grad_spikes, grad_weight, grad_bias
 
 
-def _event_shapes(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, head_reset) -> list:
-    op = "snn_event_forward"
+def _require_body(op: str, current1, w2, b2, w_head, num_steps) -> None:
+    """The checks of a two-hidden-layer body's inputs: layer-1 current [B, N1], w2 [N2, N1], b2 [N2], heads [H, N2]."""
     _require_steps(op, num_steps)
     _require(op, "current1", current1, (None, None))
     _require(op, "w2", w2, (None, current1.shape[1]))
     _require(op, "b2", b2, (w2.shape[0],))
     _require(op, "w_head", w_head, (None, w2.shape[0]))
-    _require(op, "b_head", b_head, (w_head.shape[0],))
+
+
+def _event_shapes(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, head_reset) -> list:
+    _require_body("snn_event_forward", current1, w2, b2, w_head, num_steps)
+    _require("snn_event_forward", "b_head", b_head, (w_head.shape[0],))
     return [[current1.shape[0], w_head.shape[0]], [current1.shape[0], 2]]
 
 
@@ -422,13 +426,8 @@ class LIFSpikeLinear(torch.autograd.Function):
 
 
 def _train_backward_shapes(current1, grad_out, w2, b2, w_head, num_steps, beta, threshold, slope) -> list:
-    op = "snn_train_backward"
-    _require_steps(op, num_steps)
-    _require(op, "current1", current1, (None, None))
-    _require(op, "w2", w2, (None, current1.shape[1]))
-    _require(op, "b2", b2, (w2.shape[0],))
-    _require(op, "w_head", w_head, (None, w2.shape[0]))
-    _require(op, "grad_out", grad_out, (current1.shape[0], w_head.shape[0]))
+    _require_body("snn_train_backward", current1, w2, b2, w_head, num_steps)
+    _require("snn_train_backward", "grad_out", grad_out, (current1.shape[0], w_head.shape[0]))
     (N2, N1), H = w2.shape, w_head.shape[0]
     return [list(current1.shape), [N1, N2], [N2], [N2, H], [H]]
 

@@ -56,6 +56,23 @@ static inline float surrogate_step(float g, float v, float gu, float beta, float
     return g / (d * d) + beta * gu;
 }
 
+/* The surrogate backward of one row of a layer with a constant input current, through its T steps: g [T, n]
+ * the gradient reaching its spikes, v [T, n] its membranes; out [n] the current's gradient (the sum over
+ * steps); gu, acc [n] scratch. lif_backward's arithmetic, in its order. */
+static inline void surrogate_backward_constant(const float *restrict g, const float *restrict v, int64_t T,
+                                               int64_t n, float beta, float thr, float slope, float *restrict gu,
+                                               float *restrict acc, float *restrict out) {
+    for (int64_t k = 0; k < n; ++k) gu[k] = acc[k] = 0.0f;
+    for (int64_t t = T - 1; t >= 0; --t) {
+        for (int64_t k = 0; k < n; ++k) {
+            float val = surrogate_step(g[t * n + k], v[t * n + k], gu[k], beta, thr, slope);
+            gu[k] = val;
+            acc[k] += val;
+        }
+    }
+    memcpy(out, acc, (size_t)n * sizeof(float));
+}
+
 /* Hidden layer backward. g_spk, mem: [T, M]. g_cur: [T, M], or [M] (summed over steps) when constant. */
 void lif_backward(const float *restrict g_spk, const float *restrict mem, int constant, int64_t T, int64_t M,
                   float beta, float thr, float slope, float *restrict g_cur, int nthreads) {
@@ -389,16 +406,7 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
             /* the gradient reaching this row's spikes, then the surrogate backward through the steps
              * (lif_backward's arithmetic, constant input) */
             gemm_steps(g_c2 + b * N2, B * N2, w2, T, N2, N1, g_s1);
-            for (int64_t k = 0; k < N1; ++k) gu[k] = acc[k] = 0.0f;
-            for (int64_t t = T - 1; t >= 0; --t) {
-                const float *restrict g = g_s1 + t * N1, *restrict v = mem + t * N1;
-                for (int64_t k = 0; k < N1; ++k) {
-                    float val = surrogate_step(g[k], v[k], gu[k], beta, thr, slope);
-                    gu[k] = val;
-                    acc[k] += val;
-                }
-            }
-            memcpy(g_c1 + b * N1, acc, (size_t)N1 * sizeof(float));
+            surrogate_backward_constant(g_s1, mem, T, N1, beta, thr, slope, gu, acc, g_c1 + b * N1);
         }
     }
     free(mem); free(u); free(r); free(gu); free(acc); free(g_s1); free(events);
@@ -502,16 +510,7 @@ void snn_train_backward(const float *restrict c1, const float *restrict g_out, i
             /* layer 1: its spikes' gradient g_c2 @ w2, then the surrogate back through the steps (constant
              * input: the current's gradient is the sum over steps) */
             gemm_steps(gc2, N2, w2, T, N2, N1, gs1);
-            memset(gu1, 0, (size_t)N1 * sizeof(float)); memset(acc1, 0, (size_t)N1 * sizeof(float));
-            for (int64_t t = T - 1; t >= 0; --t) {
-                const float *restrict g = gs1 + t * N1, *restrict v = mem1 + t * N1;
-                for (int64_t k = 0; k < N1; ++k) {
-                    float val = surrogate_step(g[k], v[k], gu1[k], beta, thr, slope);
-                    gu1[k] = val;
-                    acc1[k] += val;
-                }
-            }
-            memcpy(g_c1 + b * N1, acc1, (size_t)N1 * sizeof(float));
+            surrogate_backward_constant(gs1, mem1, T, N1, beta, thr, slope, gu1, acc1, g_c1 + b * N1);
         }
     }
     free(mem1); free(mem2); free(u1); free(r1); free(u2); free(r2); free(i2); free(gu2); free(gu1); free(acc1);
