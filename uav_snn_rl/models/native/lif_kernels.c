@@ -422,6 +422,17 @@ void lif_spike_linear_backward(const float *restrict c1, const float *restrict g
     free(partials);
 }
 
+/* One step's share of a spike-fed layer's weight and bias gradients: every presynaptic event adds the step's
+ * postsynaptic gradient g [n_post] to its row of gw_t [pre, n_post] (ascending), and g is added to gb. */
+static inline void spike_gradient(float *restrict gw_t, float *restrict gb, const float *restrict g,
+                                  const event_t *restrict events, int64_t n_events, int64_t n_post) {
+    for (int64_t a = 0; a < n_events; ++a) {
+        float *restrict row = gw_t + (int64_t)events[a] * n_post;
+        for (int64_t j = 0; j < n_post; ++j) row[j] += g[j];
+    }
+    for (int64_t j = 0; j < n_post; ++j) gb[j] += g[j];
+}
+
 /* Backward of a whole two-hidden-layer body trained row by row: the forward is snn_event_forward (c1 [B, N1]
  * -> LIF -> w2 -> LIF -> heads read out as their final membranes), g_out [B, H] the gradient of those
  * membranes. Per row, the forward is recomputed (its membranes and event lists kept in per-thread scratch,
@@ -476,14 +487,7 @@ void snn_train_backward(const float *restrict c1, const float *restrict g_out, i
             for (int64_t h = 0; h < H; ++h) gch[(T - 1) * H + h] = g_out[b * H + h];
             for (int64_t t = T - 2; t >= 0; --t)
                 for (int64_t h = 0; h < H; ++h) gch[t * H + h] = beta * gch[(t + 1) * H + h];
-            for (int64_t t = 0; t < T; ++t) {
-                const float *restrict g = gch + t * H;
-                for (int64_t a = 0; a < n2[t]; ++a) {
-                    float *restrict row = pwht + (int64_t)ev2[t * L2 + a] * H;
-                    for (int64_t h = 0; h < H; ++h) row[h] += g[h];
-                }
-                for (int64_t h = 0; h < H; ++h) pbh[h] += g[h];
-            }
+            for (int64_t t = 0; t < T; ++t) spike_gradient(pwht, pbh, gch + t * H, ev2 + t * L2, n2[t], H);
             /* layer 2: the spikes' gradient g_ch @ wh, then the surrogate back through the steps */
             memset(gu2, 0, (size_t)N2 * sizeof(float));
             for (int64_t t = T - 1; t >= 0; --t) {
@@ -499,14 +503,7 @@ void snn_train_backward(const float *restrict c1, const float *restrict g_out, i
                 }
             }
             /* synapses w2: every layer-1 spike adds its step's layer-2 current gradient to its row */
-            for (int64_t t = 0; t < T; ++t) {
-                const float *restrict g = gc2 + t * N2;
-                for (int64_t a = 0; a < n1[t]; ++a) {
-                    float *restrict row = pw2t + (int64_t)ev1[t * L1 + a] * N2;
-                    for (int64_t j = 0; j < N2; ++j) row[j] += g[j];
-                }
-                for (int64_t j = 0; j < N2; ++j) pb2[j] += g[j];
-            }
+            for (int64_t t = 0; t < T; ++t) spike_gradient(pw2t, pb2, gc2 + t * N2, ev1 + t * L1, n1[t], N2);
             /* layer 1: its spikes' gradient g_c2 @ w2, then the surrogate back through the steps (constant
              * input: the current's gradient is the sum over steps) */
             gemm_steps(gc2, N2, w2, T, N2, N1, gs1);
