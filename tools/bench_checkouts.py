@@ -4,13 +4,13 @@
     git worktree add ../before <commit>
     python tools/bench_checkouts.py ../before . [--rounds 2] [--threads 1] [--json]
 
-Each round runs, in each checkout in turn (a fresh subprocess with that checkout first on ``sys.path``), the
-measurements its own ``tools/bench.py`` offers since the roofline was added: the host's matmul rate at the
-SNN's shapes (before and after, averaged), fast-preset training frames/s of the SNN and the ANN over 65,536
-frames, and one PPO update of each on one collected batch of 16,384 frames (the fastest of 3). It prints per
-run the roofline fraction of the training loop and of the update alone and the SNN/ANN time per update, so a
-speed change is measured against the code before it on the same host in the same session (hosts differ 3-4x
-from day to day).
+Each round runs, in each checkout in turn (a fresh subprocess with that checkout's package first on
+``sys.path``), this checkout's ``tools/bench.py`` measurements, so only the code measured differs: the host's
+matmul rate at the SNN's shapes (before and after, averaged), fast-preset training frames/s of the SNN and the
+ANN over 65,536 frames, and one PPO update of each on one collected batch of 16,384 frames (the fastest of 3).
+It prints per run the roofline fraction of the training loop and of the update alone and the SNN/ANN time per
+update, so a speed change is measured against the code before it on the same host in the same session
+(hosts differ 3-4x from day to day).
 """
 
 from __future__ import annotations
@@ -22,32 +22,23 @@ import subprocess
 import sys
 from pathlib import Path
 
-# Runs in the checkout (cwd); prints one JSON line. Only functions bench.py has had since the roofline.
+TOOLS = Path(__file__).resolve().parent
+
+# Runs with the measured checkout's package first on sys.path and THIS checkout's tools/bench.py (argv[2]), so
+# both checkouts are timed by the same measuring code; prints one JSON line.
 DRIVER = r"""
-import json, sys, tempfile, time
+import json, sys
 import torch
-sys.path.insert(0, "tools")
+sys.path.insert(0, sys.argv[2])
 import bench
 from uav_snn_rl.runtime import tune_malloc
-from uav_snn_rl.training.trainer import Trainer
 tune_malloc()
 torch.set_num_threads(int(sys.argv[1]))
-def update_s(name, repeats=3):
-    cfg = bench.compose_config(["experiment=fast", f"model={name}", "train.max_frames=16384", "train.eval_every=0"])
-    with tempfile.TemporaryDirectory() as d:
-        trainer = Trainer(cfg, d)
-        batch = trainer.make_collector().collect_one()
-        best = float("inf")
-        for _ in range(repeats):
-            copy = batch.clone()
-            t0 = time.perf_counter()
-            trainer.update(copy)
-            best = min(best, time.perf_counter() - t0)
-    return best
 out = {"matmul_before": bench.matmul_flops_per_s(2.0)}
 out["snn_frames_per_s"] = bench.train_frames_per_second("snn", 65536)
 out["ann_frames_per_s"] = bench.train_frames_per_second("ann", 65536)
-out["snn_update_s"], out["ann_update_s"] = update_s("snn"), update_s("ann")
+out["snn_update_s"] = bench.update_seconds("snn")["snn_update_s"]
+out["ann_update_s"] = bench.update_seconds("ann")["ann_update_s"]
 out["matmul_after"] = bench.matmul_flops_per_s(2.0)
 peak, flops = (out["matmul_before"] + out["matmul_after"]) / 2, bench.snn_update_flops_per_frame()
 out["host_matmul_gflops"] = peak / 1e9
@@ -61,7 +52,12 @@ print(json.dumps(out))
 def run(checkout: Path, threads: int) -> dict:
     env = dict(os.environ, PYTHONPATH=str(checkout), OMP_NUM_THREADS=str(threads))
     proc = subprocess.run(
-        [sys.executable, "-c", DRIVER, str(threads)], cwd=checkout, env=env, capture_output=True, text=True, check=False
+        [sys.executable, "-c", DRIVER, str(threads), str(TOOLS)],
+        cwd=checkout,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
     )
     if proc.returncode != 0:
         tail = "\n".join(proc.stderr.strip().splitlines()[-10:])
