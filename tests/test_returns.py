@@ -5,7 +5,13 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
-from uav_snn_rl.objectives import MonteCarloReturn, discounted_returns, normalize_advantage
+from uav_snn_rl.objectives import (
+    MonteCarloReturn,
+    NormalizedReturns,
+    RunningAdvantageNorm,
+    discounted_returns,
+    normalize_advantage,
+)
 
 
 def test_discounted_returns_restart_after_done():
@@ -125,3 +131,52 @@ def test_monte_carlo_return_equals_torchrls_td1_and_reward2go_where_both_apply()
     torch.testing.assert_close(
         ours["value_target"][:3][..., :7, :], reward2go(ends["next", "reward"], ends["next", "done"], 0.97)[..., :7, :]
     )
+
+
+def adv_batch(values, valid=None):
+    td = TensorDict({"advantage": torch.tensor(values).reshape(1, -1, 1)}, [1, len(values)])
+    if valid is not None:
+        td.set("mc_valid", torch.tensor(valid).reshape(1, -1))
+    return td
+
+
+def test_running_norm_first_batch_is_the_batch_normalisation():
+    values = [1.0, 2.0, 3.0, 4.0]
+    out = RunningAdvantageNorm(decay=0.9)(adv_batch(values))["advantage"].flatten()
+    torch.testing.assert_close(out, normalize_advantage(torch.tensor(values)))
+
+
+def test_running_norm_keeps_the_sign_of_a_batch_that_beat_the_running_mean():
+    norm = RunningAdvantageNorm(decay=0.9)
+    for _ in range(20):  # many batches centred on 0 with std 1
+        norm(adv_batch([-1.0, 1.0]))
+    out = norm(adv_batch([2.0, 3.0]))["advantage"].flatten()
+    assert (out > 0).all()  # the batch's own normalisation would make 2.0 negative
+    # mean and second moment: EMAs with Adam's bias correction, this batch included
+    n, d = 21, 0.9
+    w = torch.tensor([(1 - d) * d ** (n - 1 - k) for k in range(n)], dtype=torch.float64)
+    m = torch.tensor([0.0] * 20 + [2.5], dtype=torch.float64)
+    s = torch.tensor([1.0] * 20 + [6.5], dtype=torch.float64)
+    mean = (w * m).sum() / (1 - d**n)
+    std = ((w * s).sum() / (1 - d**n) - mean**2).sqrt()
+    torch.testing.assert_close(out, ((torch.tensor([2.0, 3.0], dtype=torch.float64) - mean) / (std + 1e-8)).float())
+
+
+def test_running_norm_reads_only_valid_steps_and_round_trips_its_state():
+    norm = RunningAdvantageNorm(decay=0.5)
+    norm(adv_batch([1.0, 3.0, 1000.0], valid=[True, True, False]))
+    assert float(norm.mean) == pytest.approx(0.5 * 2.0)  # the tail left out of the moments
+    again = RunningAdvantageNorm(decay=0.5)
+    again.load_state_dict(norm.state_dict())
+    a, b = norm(adv_batch([0.0, 5.0])), again(adv_batch([0.0, 5.0]))
+    assert torch.equal(a["advantage"], b["advantage"])
+    with pytest.raises(ValueError, match="decay"):
+        RunningAdvantageNorm(decay=1.0)
+
+
+def test_normalized_returns_runs_the_estimator_then_the_norm():
+    td = batch(done_last=True)
+    est = MonteCarloReturn(gamma=0.5, value_network=critic(), average_adv=False)
+    out = NormalizedReturns(est, RunningAdvantageNorm())(td)
+    adv = torch.tensor([1.5, 1.0, 1.5, 1.0]) - 10.0  # the returns of test_bootstrap_at_batch_cut, both ends done
+    torch.testing.assert_close(out["advantage"].flatten(), normalize_advantage(adv))

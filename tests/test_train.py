@@ -3,6 +3,7 @@
 import csv
 import json
 import platform
+import re
 import sys
 
 import pytest
@@ -115,11 +116,34 @@ def test_same_seed_same_episodes(compose, tmp_path):
         ("runtime.kernel=gpu", "runtime.kernel='gpu' is invalid: must be one of auto, native, torch"),
         ("model.backend=loihi", "model.backend='loihi' is invalid: must be one of fused, snntorch"),
         ("env.max_steps=0", "env.max_steps=0 is invalid: must be >= 1"),
+        ("algorithm.advantage_stats=ema", "algorithm.advantage_stats='ema' is invalid: must be one of batch, running"),
+        ("algorithm.advantage_decay=1", "algorithm.advantage_decay=1.0 is invalid: must be in [0, 1)"),
+        ("algorithm.final_max_std=2", "algorithm.final_max_std=2.0 is invalid: must be 0 or in [model.min_std"),
     ],
 )
 def test_bad_values_are_rejected_with_their_key(compose, override, needle):
-    with pytest.raises(ConfigError, match=needle.replace(".", r"\.").replace("=", "=")):
+    with pytest.raises(ConfigError, match=re.escape(needle)):
         validate(compose(override))
+
+
+def test_std_schedule_caps_the_policy_std_linearly(compose):
+    from uav_snn_rl.training.ppo import PPOUpdate
+    from uav_snn_rl.training.trainer import build
+
+    cfg = compose("experiment=online")  # the cap falls from model.max_std = 1.0 to algorithm.final_max_std = 0.2
+    parts = build(cfg)
+    ppo = PPOUpdate(parts, cfg.algorithm)
+    obs = torch.randn(64, 6)
+    for progress, cap in ((0.0, 1.0), (0.5, 0.6), (1.0, 0.2), (1.5, 0.2)):
+        ppo.schedule_exploration(progress)
+        assert parts.agent.head.max_std == pytest.approx(cap)
+        with torch.no_grad():
+            _, scale, _ = parts.agent.head(obs)
+        assert float(scale.max()) <= cap + 1e-6
+    still = PPOUpdate(parts, compose().algorithm)  # final_max_std = 0 (the paper): the cap is never touched
+    parts.agent.head.max_std = 0.7
+    still.schedule_exploration(0.5)
+    assert parts.agent.head.max_std == 0.7
 
 
 def test_cli_runs_and_rejects_bad_input_without_traceback(tmp_path):

@@ -15,6 +15,7 @@ from torchrl.objectives.value import ValueEstimatorBase
 
 BATCH_CUTS = ("bootstrap", "drop")  # where a batch cuts an episode: bootstrap from the critic | drop the tail
 ADVANTAGES = ("mc", "gae")  # Monte Carlo return (MonteCarloReturn) | TorchRL's GAE
+ADVANTAGE_STATS = ("batch", "running")  # normalise the advantage by this batch's moments | by running ones
 
 
 def discounted_returns(
@@ -112,3 +113,50 @@ class MonteCarloReturn(ValueEstimatorBase):
         tensordict.set(keys.value_target, returns)
         tensordict.set(keys.advantage, advantage)
         return tensordict
+
+
+class RunningAdvantageNorm(torch.nn.Module):
+    """Normalises ``"advantage"`` by exponential moving averages of its mean and second moment over the run's
+    batches (bias-corrected as Adam's), this batch included, instead of by this batch's own moments.
+
+    Why: with one episode per batch, the batch's own normalisation makes half of every episode's steps
+    "worse than expected" even when the whole flight beat the critic; running moments keep that sign and
+    still put the advantage on a steady scale. The moments are buffers, so they go into checkpoints.
+    """
+
+    def __init__(self, decay: float = 0.99, eps: float = 1e-8):
+        super().__init__()
+        if not 0 <= decay < 1:
+            raise ValueError(f"decay must lie in [0, 1), got {decay!r}")
+        self.decay, self.eps = float(decay), float(eps)
+        self.register_buffer("mean", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("second", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.int64))
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        adv = tensordict.get("advantage")
+        sel = adv[tensordict.get("mc_valid")] if "mc_valid" in tensordict.keys() else adv
+        if sel.numel() == 0:
+            return tensordict
+        d = self.decay
+        x = sel.double()
+        self.mean.mul_(d).add_((1 - d) * x.mean())
+        self.second.mul_(d).add_((1 - d) * x.square().mean())
+        self.count.add_(1)
+        correction = 1 - d ** int(self.count)
+        mean = self.mean / correction
+        std = (self.second / correction - mean.square()).clamp_min(0).sqrt()
+        scale = std + self.eps if std >= 1e-6 else 1.0  # only centred while the moments say "constant" (as above)
+        tensordict.set("advantage", ((adv - mean) / scale).to(adv.dtype))
+        return tensordict
+
+
+class NormalizedReturns:
+    """An advantage module followed by :class:`RunningAdvantageNorm`: called as the module alone is."""
+
+    def __init__(self, estimator, norm: RunningAdvantageNorm):
+        self.estimator, self.norm = estimator, norm
+
+    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.norm(self.estimator(tensordict))

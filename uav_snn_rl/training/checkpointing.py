@@ -9,6 +9,7 @@ from omegaconf import OmegaConf
 
 from uav_snn_rl import checkpoint as ckpt
 from uav_snn_rl.runfiles import EVAL_HISTORY_CSV, LAST_CHECKPOINT, METRICS_CSV
+from uav_snn_rl.training.config import Config
 
 # the config sections a resumed run must share with its checkpoint (runtime, train, logger may change)
 SCIENCE_SECTIONS = ("model", "env", "algorithm", "collector", "curriculum")
@@ -38,6 +39,7 @@ class Checkpointing:
             "critic": p.critic.state_dict(),
             "opt_actor": p.opt_actor.state_dict(),
             "opt_critic": p.opt_critic.state_dict(),
+            "advantage_norm": p.returns.norm.state_dict() if hasattr(p.returns, "norm") else None,
             "episode": self.episode,
             "frames": self.frames,
             "updates": self.updates,
@@ -69,8 +71,10 @@ class Checkpointing:
 
     def _check_same_science(self, theirs: dict, path: Path) -> None:
         mine = OmegaConf.to_container(self.cfg, resolve=True)
+        defaults = OmegaConf.to_container(OmegaConf.structured(Config), resolve=True)
         for section in SCIENCE_SECTIONS:
-            a, b = mine[section], theirs.get(section, {})
+            # a setting added after the checkpoint was made counts as its default there
+            a, b = mine[section], {**defaults.get(section, {}), **theirs.get(section, {})}
             diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
             if diff:
                 raise ckpt.CheckpointError(
@@ -86,6 +90,8 @@ class Checkpointing:
         ckpt.load_state_checked(p.critic, data["critic"], "critic", path)
         p.opt_actor.load_state_dict(data["opt_actor"])
         p.opt_critic.load_state_dict(data["opt_critic"])
+        if hasattr(p.returns, "norm"):  # the running advantage moments (same science: the checkpoint has them)
+            p.returns.norm.load_state_dict(data["advantage_norm"])
         p.env.base_env.set_task_state(data["env"])
         ckpt.set_rng_states(data["rng"])
         self.episode, self.frames, self.updates = data["episode"], data["frames"], data["updates"]

@@ -17,7 +17,7 @@ from uav_snn_rl.envs.curriculum import WindowCurriculum
 from uav_snn_rl.envs.tasks import RANGE_SETS, TaskConfig, task_from
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES
 from uav_snn_rl.models.config import BACKENDS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
-from uav_snn_rl.objectives.returns import ADVANTAGES, BATCH_CUTS
+from uav_snn_rl.objectives.returns import ADVANTAGE_STATS, ADVANTAGES, BATCH_CUTS
 from uav_snn_rl.runtime import device_problem
 
 COLLECTOR_KINDS = ("episode", "vector")  # one whole episode per update (paper) | TorchRL Collector, many envs
@@ -46,12 +46,15 @@ class AlgorithmConfig:
     lr_schedule: str = "constant"  # constant | linear (to 0 over the budget, CleanRL) | adaptive (rl_games: KL-steered)
     kl_target: float = 0.01  # adaptive: lrs /1.5 when a minibatch's k3 KL > 2x this, x1.5 (up to the set lr) when < 1/2
     entropy_coeff: float = 0.0005  # entropy bonus
+    final_max_std: float = 0.0  # > 0: the policy's std cap falls linearly from model.max_std to this over the budget
     critic_coeff: float = 0.5  # value-loss weight (squared error)
     max_grad_norm: float = 1.0  # grad-norm clip, per network
     advantage: str = "mc"  # mc (Monte Carlo return) | gae
     gae_lambda: float = 0.95  # only for advantage=gae
     batch_cut: str = "bootstrap"  # where a batch cuts an episode: bootstrap (from the critic) | drop
-    normalize_advantage: bool = True  # over the batch (= the episode in the paper protocol)
+    normalize_advantage: bool = True  # by the moments of advantage_stats (batch: the episode in the paper protocol)
+    advantage_stats: str = "batch"  # batch: this batch's mean/std | running: moving averages over updates
+    advantage_decay: float = 0.99  # running: the moving averages' decay per update (memory ~1/(1-decay) updates)
     min_update_steps: int = 2  # batches shorter than this skip the update (the paper)
 
 
@@ -141,6 +144,13 @@ def validate(cfg) -> None:
         raise ConfigError(str(exc)) from None
     _validate_model(cfg.model)
     _validate_algorithm(cfg.algorithm)
+    fs, m = cfg.algorithm.final_max_std, cfg.model
+    _check(
+        fs == 0 or m.min_std <= fs <= m.max_std,
+        "algorithm.final_max_std",
+        fs,
+        f"0 or in [model.min_std={m.min_std}, model.max_std={m.max_std}]",
+    )
     c, t, r = cfg.collector, cfg.train, cfg.runtime
     _choice(c.kind, "collector.kind", COLLECTOR_KINDS)
     _check(c.num_envs >= 1, "collector.num_envs", c.num_envs, ">= 1")
@@ -228,8 +238,11 @@ def _validate_algorithm(a) -> None:
     _check(a.kl_target > 0, "algorithm.kl_target", a.kl_target, "> 0")
     _choice(a.lr_schedule, "algorithm.lr_schedule", LR_SCHEDULES)
     _check(a.entropy_coeff >= 0, "algorithm.entropy_coeff", a.entropy_coeff, ">= 0")
+    _check(a.final_max_std >= 0, "algorithm.final_max_std", a.final_max_std, ">= 0 (0: the cap stays model.max_std)")
     _check(a.critic_coeff >= 0, "algorithm.critic_coeff", a.critic_coeff, ">= 0")
     _check(a.max_grad_norm > 0, "algorithm.max_grad_norm", a.max_grad_norm, "> 0")
     _choice(a.advantage, "algorithm.advantage", ADVANTAGES)
     _check(0 <= a.gae_lambda <= 1, "algorithm.gae_lambda", a.gae_lambda, "in [0, 1]")
     _choice(a.batch_cut, "algorithm.batch_cut", BATCH_CUTS)
+    _choice(a.advantage_stats, "algorithm.advantage_stats", ADVANTAGE_STATS)
+    _check(0 <= a.advantage_decay < 1, "algorithm.advantage_decay", a.advantage_decay, "in [0, 1)")

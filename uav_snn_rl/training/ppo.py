@@ -50,6 +50,15 @@ class PPOUpdate:
 
     def __init__(self, parts, algorithm):
         self.p, self.a = parts, algorithm
+        self._max_std = parts.agent.head.max_std  # the model's std cap, where a std schedule starts
+
+    def schedule_exploration(self, progress: float) -> None:
+        """With ``final_max_std`` > 0, the policy's std cap at ``progress`` (linear from the model's cap). The
+        trainer calls it before each collection, so the policy that flies a batch and the update on it share
+        one cap, and a resumed run sets the same cap as the uninterrupted one."""
+        if self.a.final_max_std > 0:
+            end = self.a.final_max_std
+            self.p.agent.head.max_std = self._max_std + (end - self._max_std) * min(max(progress, 0.0), 1.0)
 
     def __call__(self, batch, progress: float) -> dict:
         p, a = self.p, self.a

@@ -24,7 +24,7 @@ from uav_snn_rl.envs import WindowCurriculum, make_env, task_from, task_params
 from uav_snn_rl.envs.dynamics import EVENT_NAMES
 from uav_snn_rl.envs.tasks import feature_count
 from uav_snn_rl.models import Agent, make_agent
-from uav_snn_rl.objectives import MonteCarloReturn
+from uav_snn_rl.objectives import MonteCarloReturn, NormalizedReturns, RunningAdvantageNorm
 from uav_snn_rl.reporting.blocks import block_table
 from uav_snn_rl.reporting.blocks import summary as block_summary
 from uav_snn_rl.reporting.report import read_episodes, write_report
@@ -83,7 +83,7 @@ def maybe_compile(module: torch.nn.Module, enabled: bool) -> None:
 class Parts:
     env: object
     agent: Agent
-    returns: object  # MonteCarloReturn or GAE
+    returns: object  # MonteCarloReturn or GAE, or either in NormalizedReturns (running moments)
     loss: ClipPPOLoss
     opt_actor: torch.optim.Optimizer
     opt_critic: torch.optim.Optimizer
@@ -99,19 +99,23 @@ class Parts:
 
 
 def make_returns(a, critic):
-    """The advantage module of ``algorithm.advantage``: our Monte Carlo return (the paper) or TorchRL's GAE."""
+    """The advantage module of ``algorithm.advantage`` (our Monte Carlo return, the paper, or TorchRL's GAE),
+    normalising over the batch or, with ``advantage_stats=running``, followed by running moments."""
+    per_batch = a.normalize_advantage and a.advantage_stats == "batch"
     if a.advantage == "gae":
         # vmap off because snnTorch-style surrogates do not support it
-        return GAE(
+        estimator = GAE(
             gamma=a.gamma,
             lmbda=a.gae_lambda,
             value_network=critic,
-            average_gae=a.normalize_advantage,
+            average_gae=per_batch,
             deactivate_vmap=True,
         )
-    return MonteCarloReturn(
-        gamma=a.gamma, value_network=critic, batch_cut=a.batch_cut, average_adv=a.normalize_advantage
-    )
+    else:
+        estimator = MonteCarloReturn(gamma=a.gamma, value_network=critic, batch_cut=a.batch_cut, average_adv=per_batch)
+    if a.normalize_advantage and a.advantage_stats == "running":
+        return NormalizedReturns(estimator, RunningAdvantageNorm(a.advantage_decay))
+    return estimator
 
 
 def build(cfg) -> Parts:
@@ -383,6 +387,7 @@ class Trainer(Checkpointing):
     def iteration(self, s: _Session) -> None:
         """Collect one batch, update on it, log its episodes; evaluate and checkpoint when due."""
         episodes_before = self.episode
+        self.ppo.schedule_exploration(self.progress())
         t0 = time.perf_counter()
         batch = s.collector.collect_one()
         t_collect = time.perf_counter() - t0
