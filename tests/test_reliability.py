@@ -31,12 +31,17 @@ def episodes(path):
         return [{k: v for k, v in r.items() if k != "wall_time"} for r in csv.DictReader(f)]
 
 
-def test_sigkill_then_resume_gives_the_uninterrupted_episodes(tmp_path):
-    ref = run_cli([*COMMON, f"hydra.run.dir={tmp_path}/ref"], ROOT)
+# the online preset keeps more state between episodes: running advantage moments, the KL stop, lr and std schedules
+@pytest.mark.parametrize(
+    "preset", [[], ["experiment=online", "train.episodes=8", "train.eval_every=3"]], ids=["paper", "online"]
+)
+def test_sigkill_then_resume_gives_the_uninterrupted_episodes(tmp_path, preset):
+    common = [*COMMON, *preset]
+    ref = run_cli([*common, f"hydra.run.dir={tmp_path}/ref"], ROOT)
     assert ref.returncode == 0, ref.stderr
     run_dir = tmp_path / "killed"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "uav_snn_rl.cli.train", *COMMON, f"hydra.run.dir={run_dir}"],
+        [sys.executable, "-m", "uav_snn_rl.cli.train", *common, f"hydra.run.dir={run_dir}"],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -50,9 +55,16 @@ def test_sigkill_then_resume_gives_the_uninterrupted_episodes(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert len(episodes(log)) < 8, "the run finished before it could be killed"
-    resumed = run_cli([*COMMON, f"hydra.run.dir={run_dir}", "resume=true"], ROOT)
+    resumed = run_cli([*common, f"hydra.run.dir={run_dir}", "resume=true"], ROOT)
     assert resumed.returncode == 0, resumed.stderr
     assert episodes(log) == episodes(tmp_path / "ref" / "episodes.csv")
+    if preset:  # the periodic evaluations and the per-update statistics continue as well
+        for name in ("eval_history.csv", "metrics.csv"):
+            ref_rows = rows_without(tmp_path / "ref" / name, "train_time_s")
+            got = rows_without(run_dir / name, "train_time_s")
+            assert [r for r in got if not r.get("key", "").startswith("time/")] == [
+                r for r in ref_rows if not r.get("key", "").startswith("time/")
+            ], name
 
 
 FAST = [
@@ -169,6 +181,18 @@ def test_truncated_and_mismatched_checkpoints(tmp_path):
     assert out.returncode == 2 and "trunc.pt" in out.stderr and "Traceback" not in out.stderr
     out = run_cli(["logger=none", f"resume={good}", f"hydra.run.dir={tmp_path}/m"], ROOT)
     assert out.returncode == 2 and "model.hidden" in out.stderr and "Traceback" not in out.stderr
+    # a checkpoint from before a setting existed: the setting counts as its default there, so the run resumes
+    data = load_checkpoint(good)
+    for key in ("advantage_stats", "advantage_decay", "final_max_std"):
+        del data["config"]["algorithm"][key]
+    data.pop("advantage_norm")
+    older = tmp_path / "older.pt"
+    save_checkpoint(older, data)
+    args = ["train.episodes=2", "logger=none", "train.progress=false", "model.hidden=[16,8]"]
+    out = run_cli([*args, f"resume={older}", f"hydra.run.dir={tmp_path}/o"], ROOT)
+    assert out.returncode == 0, out.stderr
+    out = run_cli([*args, "algorithm.advantage_stats=running", f"resume={older}", f"hydra.run.dir={tmp_path}/p"], ROOT)
+    assert out.returncode == 2 and "algorithm.advantage_stats" in out.stderr and "Traceback" not in out.stderr
 
 
 def test_resume_true_without_checkpoint(tmp_path):

@@ -5,6 +5,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from uav_snn_rl.cli import report as cli
@@ -364,3 +365,44 @@ def test_cli_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
     assert cli.main([str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "episodes.csv" in err and err.count("\n") == 1
+
+
+# ------------------------------------------------------------------------------------------ data efficiency
+
+
+def test_eval_curve_is_a_step_function_of_frames(tmp_path):
+    from uav_snn_rl.reporting.efficiency import eval_curve
+
+    (tmp_path / "eval_history.csv").write_text(
+        "updates,frames,train_time_s,success_rate,mean_steps_success\n1,100,1.0,0.2,40\n2,300,2.0,0.9,40\n"
+    )
+    c = eval_curve(tmp_path)
+    got = c.at(np.array([50.0, 100.0, 299.0, 300.0, 301.0]))
+    assert np.isnan(got[0]) and np.isnan(got[-1])  # before the first and after the last evaluation
+    assert got[1:4].tolist() == [0.2, 0.2, 0.9]
+    assert c.first_frames(0.9) == 300.0 and c.first_frames(0.95) is None
+    with pytest.raises(ValueError, match="eval_every"):
+        eval_curve(tmp_path / "missing")
+
+
+def test_training_curve_starts_at_the_first_full_window():
+    from uav_snn_rl.reporting.efficiency import training_curve
+
+    rows = [{"steps": 10, "success": int(i % 2 == 0)} for i in range(5)]
+    c = training_curve(rows, window=2)
+    assert c.frames.tolist() == [20.0, 30.0, 40.0, 50.0]
+    assert c.success.tolist() == [0.5, 0.5, 0.5, 0.5]
+    with pytest.raises(ValueError, match="window"):
+        training_curve(rows[:1], window=2)
+
+
+def test_efficiency_table_reads_each_group_at_the_budgets_and_first_marks(tmp_path):
+    from uav_snn_rl.reporting.efficiency import Curve, Group, plot_efficiency, table_rows
+
+    a = Curve(np.array([10e3, 20e3, 30e3]), np.array([0.5, 0.95, 1.0]))
+    b = Curve(np.array([10e3, 20e3]), np.array([0.7, 0.9]))
+    rows = table_rows([Group("g", [a, b])], budgets=(15_000, 20_000, 30_000))
+    # at 15k: 50 and 70; at 20k: 95 and 90; at 30k: b has ended, so no value; first 90%: both at 20k
+    assert rows[0] == ["g", "2", "60.0 (50-70)", "92.5 (90-95)", "-", "20k, 20k", "20k, -"]
+    plot_efficiency([Group("g", [a, b])], tmp_path / "e.png")
+    assert (tmp_path / "e.png").stat().st_size > 0

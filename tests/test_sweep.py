@@ -33,7 +33,21 @@ SWEPT = {
     "ablate_curriculum": {"curriculum": ["paper", "none"]},
     "ablate_shaping": {"env": ["default", "no_shaping"]},
     "task_family": {"task": ["offsets", "shapes", "corridor", "wind", "full"], "model": ["snn", "ann"]},
+    "online": {"model": ["snn", "ann"]},
+    "ablate_online": {
+        "+online_ablation": [
+            "full",
+            "paper_readout",
+            "learned_std",
+            "batch_advantage",
+            "no_reward_scale",
+            "no_kl_stop",
+            "constant_lr",
+            "paper_lr",
+        ]
+    },
 }
+ONLINE_SWEEPS = {"online", "ablate_online"}  # on the online preset
 SEEDS = {"task_family": ["0", "1", "2"]}  # the others: 0-4
 FAST_SWEEPS = {"task_family"}  # on the fast preset (the others: the paper protocol)
 JOBLIB = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
@@ -70,8 +84,9 @@ def test_sweep_config_composes(name):
     assert cfg.resume == "auto"  # run again in the same sweep dir: finished jobs skipped, the rest resumed or started
     if name in FAST_SWEEPS:  # the fast preset underneath, with the budget the sweep states
         assert cfg.experiment_name == "fast" and cfg.collector.kind == "vector" and cfg.train.max_frames == 1_000_000
-    else:  # the paper protocol underneath
-        assert cfg.experiment_name == "paper" and cfg.train.episodes == 3000 and cfg.collector.kind == "episode"
+    else:  # the paper protocol underneath, or its online preset
+        name_of = "online" if name in ONLINE_SWEEPS else "paper"
+        assert cfg.experiment_name == name_of and cfg.train.episodes == 3000 and cfg.collector.kind == "episode"
 
 
 @pytest.mark.parametrize("name", SWEEPS)
@@ -124,6 +139,23 @@ def test_episodes_to_threshold_needs_a_full_window():
     assert agg.episodes_to_threshold(rows) is None  # no full window of 100 yet
     rows = [{"episode": i + 1, "success": int(i >= 10)} for i in range(200)]
     assert agg.episodes_to_threshold(rows) == 100  # 90 of episodes 1-100
+
+
+def test_lowest_rolling_success_after_first_reaching_90():
+    assert agg.lowest_after_threshold([{"episode": i + 1, "success": 0} for i in range(300)]) is None
+    # 100 successes, then 30 failures, then successes: the window ending at episode 130 holds 70 of 100
+    succ = [1] * 100 + [0] * 30 + [1] * 170
+    rows = [{"episode": i + 1, "success": s} for i, s in enumerate(succ)]
+    assert agg.lowest_after_threshold(rows) == pytest.approx(70.0)
+    # failures before the first 90% window do not count
+    rows = [{"episode": i + 1, "success": s} for i, s in enumerate([0] * 50 + [1] * 250)]
+    assert agg.lowest_after_threshold(rows) == pytest.approx(90.0)  # the first window at 90%, then higher
+
+
+def test_final_opening_rows_are_the_episodes_after_the_curriculum():
+    rows = [{"episode": i + 1, "success": 1, "window_size": w} for i, w in enumerate([60.0, 40.0, 20.0, 20.0])]
+    assert [r["episode"] for r in agg.at_final_opening(rows)] == [3, 4]
+    assert agg.at_final_opening([]) == []
 
 
 # ----------------------------------------------------------------------------------------- synthetic sweep
@@ -417,3 +449,25 @@ def test_a_missing_slurm_launcher_is_one_line_naming_the_extra(monkeypatch):
     )
     message = missing_launcher(["-m", "+sweep=default", "hydra/launcher=slurm"])
     assert message == 'error: hydra/launcher=slurm needs the submitit launcher: pip install "uav-snn-rl[slurm]"'
+
+
+def _science(cfg) -> dict:
+    return {f"{s}.{k}": v for s in ("model", "algorithm", "collector", "curriculum", "env") for k, v in cfg[s].items()}
+
+
+def test_each_online_ablation_puts_back_the_papers_setting_and_nothing_else():
+    online = _science(compose_hydra("experiment=online"))
+    paper = _science(compose_hydra("experiment=paper"))
+    preset_changes = {k for k in online if online[k] != paper[k]}
+    assert preset_changes  # the preset differs from the paper protocol
+    seen = set()
+    for name in SWEPT["ablate_online"]["+online_ablation"]:
+        ablated = _science(compose_hydra("experiment=online", f"+online_ablation={name}"))
+        changed = {k for k in ablated if ablated[k] != online[k]}
+        if name == "full":
+            assert not changed
+            continue
+        assert changed and changed <= preset_changes, name
+        assert all(ablated[k] == paper[k] for k in changed), name
+        seen |= changed
+    assert seen == preset_changes  # every change of the preset has its ablation

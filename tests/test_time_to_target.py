@@ -37,3 +37,22 @@ def test_first_hits_lowest_after_99_and_final_eval(tmp_path):
 def test_missing_history_is_a_clear_error(tmp_path):
     bad = subprocess.run([sys.executable, str(TOOL), str(tmp_path)], capture_output=True, text=True)
     assert bad.returncode != 0 and "eval_history.csv not found" in bad.stderr and "Traceback" not in bad.stderr
+
+
+EFFICIENCY = TOOL.parent / "data_efficiency.py"
+
+
+def test_data_efficiency_tool_table_and_bad_input(tmp_path):
+    write_run(tmp_path / "s0", [0.5, 0.93, 0.991])
+    write_run(tmp_path / "s1", [0.7, 0.95, 0.97, 0.99])
+    args = [sys.executable, str(EFFICIENCY), "--reference", "--budgets", "1000,2000,4000", "--out", str(tmp_path / "e")]
+    out = subprocess.run([*args, "--group", f"online SNN={tmp_path}/s*"], capture_output=True, text=True, check=True)
+    row = next(line for line in out.stdout.splitlines() if line.startswith("| online SNN |"))
+    # at 1k: 50 and 70; at 2k: 93 and 95; at 4k: s0 has ended (3k frames); first 90%: 2k both; first 95%: 3k, 2k
+    assert row == "| online SNN | 2 | 60.0 (50-70) | 94.0 (93-95) | - | 2k, 2k | 3k, 2k |"
+    assert any(line.startswith("| reference log") for line in out.stdout.splitlines())
+    assert (tmp_path / "e.png").stat().st_size > 0 and (tmp_path / "e.md").read_text() in out.stdout
+    bad = subprocess.run([*args, "--group", f"x={tmp_path}/nothing"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "eval_every" in bad.stderr and "Traceback" not in bad.stderr
+    bad = subprocess.run([*args, "--group", "no-label"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "LABEL=DIR" in bad.stderr

@@ -9,6 +9,8 @@ by their overrides without ``seed`` (nor ``resume``, ``logger*``, ``train.progre
 * evaluation success (%) from ``RUN/eval.json`` when present;
 * episodes to 90% rolling success: the first episode e >= 100 where episodes e-99..e succeed >= 90% of the
   time (averaged over the seeds that got there; blank when none did);
+* the lowest rolling success (%) after that episode: how far a run falls back once it has flown well; and the
+  same over the episodes at the final opening size only (after the curriculum);
 * wall time (``summary.json`` ``wall_time_s``);
 * spikes per decision (summed over the hidden layers) and estimated energy per decision (SNN pJ, else ANN pJ),
   from ``eval.json``.
@@ -87,6 +89,8 @@ METRICS: tuple[tuple[str, str, str, float], ...] = (
     ("train_success_pct", "Train success, last block (%)", "{:.1f}", 1.0),
     ("eval_success_pct", "Eval success (%)", "{:.1f}", 1.0),
     ("episodes_to_90", "Episodes to 90% rolling success", "{:.0f}", 1.0),
+    ("lowest_after_90_pct", "Lowest rolling success after 90% (%)", "{:.0f}", 1.0),
+    ("lowest_after_90_final_pct", "Same, at the final opening (%)", "{:.0f}", 1.0),
     ("wall_time_s", "Wall time (min)", "{:.1f}", 1 / 60),
     ("spikes_per_decision", "Spikes / decision", "{:.1f}", 1.0),
     ("energy_pj_per_decision", "Energy / decision (pJ)", "{:.0f}", 1.0),
@@ -186,6 +190,26 @@ def episodes_to_threshold(
     return int(rows[window - 1 + int(hits[0])]["episode"]) if hits.size else None
 
 
+def lowest_after_threshold(
+    rows: Sequence[dict], window: int = ROLLING_WINDOW, threshold: float = SUCCESS_THRESHOLD
+) -> float | None:
+    """The lowest rolling training success (%) over full windows from the first one >= threshold to the end
+    (None if none reached it): how far a run falls back after it first flew well."""
+    if len(rows) < window:
+        return None
+    rate = rolling_mean([int(r["success"]) for r in rows], window)[window - 1 :]
+    hits = np.nonzero(rate >= threshold - 1e-9)[0]
+    return 100.0 * float(rate[int(hits[0]) :].min()) if hits.size else None
+
+
+def at_final_opening(rows: Sequence[dict]) -> list[dict]:
+    """The episodes flown at the run's last opening size: after the curriculum, the task proper."""
+    if not rows:
+        return []
+    final = float(rows[-1]["window_size"])
+    return [r for r in rows if abs(float(r["window_size"]) - final) < 1e-9]
+
+
 def eval_metrics(result: dict) -> tuple[dict, str]:
     """(success %, spikes per decision summed over layers, energy per decision) from an eval.json, and
     which energy estimate was used."""
@@ -234,6 +258,8 @@ def load_run(path: Path) -> Run | None:
     )
     run.metrics["train_success_pct"], run.train_basis = last_block_success(rows)
     run.metrics["episodes_to_90"] = episodes_to_threshold(rows)
+    run.metrics["lowest_after_90_pct"] = lowest_after_threshold(rows)
+    run.metrics["lowest_after_90_final_pct"] = lowest_after_threshold(at_final_opening(rows))
     run.metrics["wall_time_s"] = _wall_time(path / SUMMARY_JSON)
     ev, run.energy_basis = _eval_part(path / EVAL_JSON)
     run.metrics.update(ev)
@@ -451,6 +477,9 @@ def _column_notes() -> list[str]:
         f"* **Episodes to 90% rolling success**: the first episode e ≥ {ROLLING_WINDOW} at which training episodes "
         f"e−{ROLLING_WINDOW - 1}…e succeeded ≥ {SUCCESS_THRESHOLD:.0%} of the time; averaged over the seeds that "
         "reached it (the others have no value).",
+        "* **Lowest rolling success after 90%**: from that episode to the run's end, the lowest success rate of a "
+        f"full window of {ROLLING_WINDOW} training episodes (the others have no value); **Same, at the final "
+        "opening**: the same over the episodes flown at the run's last opening size only (after the curriculum).",
         f"* **Wall time**: `wall_time_s` of `{SUMMARY_JSON}` (training only).",
         f"* **Spikes / decision**: spikes per decision summed over the hidden layers (`{EVAL_JSON}` `spikes`); "
         "**Energy / decision**: the SNN estimate `energy.snn_pj_per_decision` when present, else the ANN "
