@@ -316,6 +316,32 @@ def test_target_kl_stops_the_epochs_early(compose, tmp_path, target_kl, epochs):
     assert ran == [epochs, epochs]  # any update moves the policy by more than 1e-12 in its first epoch
 
 
+@pytest.mark.parametrize("critic_after", [False, True])
+def test_kl_stop_stops_the_actor_and_optionally_not_the_critic(compose, tmp_path, critic_after):
+    from uav_snn_rl.training.ppo import PPOUpdate
+    from uav_snn_rl.training.trainer import Trainer
+
+    cfg = compose(
+        "experiment=online",
+        "algorithm.target_kl=1e-12",
+        "algorithm.epochs=5",
+        f"algorithm.critic_after_kl_stop={critic_after}",
+        "logger=none",
+        *QUIET,
+    )
+    trainer = Trainer(cfg, tmp_path)
+    collector = trainer.make_collector()
+    batch = collector.collect_one()
+    stats = PPOUpdate(trainer.parts, cfg.algorithm)(batch, 0.0)
+
+    def steps(opt):
+        return {int(state["step"]) for state in opt.state.values()}
+
+    # full-batch epochs: the second one's KL (after one step) stops the actor after two
+    assert stats["train/epochs"] == 2 and steps(trainer.parts.opt_actor) == {2}
+    assert steps(trainer.parts.opt_critic) == ({5} if critic_after else {2})
+
+
 @pytest.mark.parametrize("kl_target", [1e9, 1e-12])
 def test_adaptive_lr_follows_the_kl(compose, tmp_path, kl_target):
     cfg = compose(

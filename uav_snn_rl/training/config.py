@@ -43,6 +43,7 @@ class AlgorithmConfig:
     epochs: int = 10  # PPO epochs per update
     minibatch_size: int = 0  # 0: the whole batch each epoch (the paper)
     target_kl: float = 0.0  # stop an update's epochs once one ends with mean k3 KL (approx_kl_k3) above this (0: off)
+    critic_after_kl_stop: bool = False  # when target_kl stops the actor, the critic still runs all `epochs` alone
     lr_schedule: str = "constant"  # constant | linear (to 0 over the budget, CleanRL) | adaptive (rl_games: KL-steered)
     kl_target: float = 0.01  # adaptive: lrs /1.5 when a minibatch's k3 KL > 2x this, x1.5 (up to the set lr) when < 1/2
     entropy_coeff: float = 0.0005  # entropy bonus

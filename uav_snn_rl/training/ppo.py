@@ -93,14 +93,30 @@ class PPOUpdate:
         per_epoch = len(range(0, n - mb + 1, mb))  # minibatches per epoch
         stats: list[dict] = []
         epochs_run = 0
+        actor_stopped = False
         for _ in range(a.epochs):
-            if a.target_kl > 0 and stats and self._last_epoch_kl(stats, per_epoch) > a.target_kl:
-                break  # that epoch moved the policy too far from the one that collected the batch
-            epochs_run += 1
+            if not actor_stopped and a.target_kl > 0 and stats and self._last_epoch_kl(stats, per_epoch) > a.target_kl:
+                if not a.critic_after_kl_stop:
+                    break  # that epoch moved the policy too far from the one that collected the batch
+                actor_stopped = True  # the policy stays; the critic goes on fitting this batch's returns
+            epochs_run += not actor_stopped
             order = torch.randperm(n) if mb < n else torch.arange(n)
             for start in range(0, n - mb + 1, mb):
-                stats.append(self._step(flat[order[start : start + mb]]))
+                minibatch = flat[order[start : start + mb]]
+                if actor_stopped:
+                    self._critic_step(minibatch)
+                else:
+                    stats.append(self._step(minibatch))
         return stats, epochs_run
+
+    def _critic_step(self, minibatch) -> None:
+        """One gradient step of the critic alone (its squared error, as in :meth:`_step`)."""
+        p, a = self.p, self.a
+        loss = p.loss.loss_critic(minibatch)[0].mean()
+        p.opt_critic.zero_grad(set_to_none=True)
+        loss.backward()
+        clip_grad_norm(p.critic.parameters(), a.max_grad_norm)
+        p.opt_critic.step()
 
     @staticmethod
     def _last_epoch_kl(stats: list[dict], per_epoch: int) -> float:
