@@ -109,3 +109,15 @@ def test_training_and_evaluation_refuse_an_unusable_device(compose):
         validate(compose("env.device=gpu0"))
     with pytest.raises(ValueError, match=r"device='gpu0' is invalid: must be a torch device name"):
         run_eval(OmegaConf.structured(EvalConfig(policy="pd", device="gpu0", progress=False)), "/nonexistent/never")
+
+
+def test_the_running_advantage_moments_are_checked_with_the_rest(compose):
+    parts = build(compose("experiment=online"))
+    check_devices(parts, "cpu")
+    parts.returns.norm.to(META)
+    try:
+        check_devices(parts, "cpu")
+    except RuntimeError as exc:
+        assert "returns.norm.mean (meta)" in str(exc)
+    else:
+        raise AssertionError("running moments left on another device passed the check")

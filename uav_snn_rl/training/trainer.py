@@ -160,7 +160,10 @@ def build(cfg) -> Parts:
     fused = cfg.env.device == "cpu" or str(cfg.env.device).startswith("cuda")
     opt_actor = torch.optim.Adam(agent.actor.parameters(), lr=a.actor_lr, fused=fused)
     opt_critic = torch.optim.Adam(agent.critic.parameters(), lr=a.critic_lr, fused=fused)
-    parts = Parts(env, agent, make_returns(a, agent.critic), loss, opt_actor, opt_critic, curriculum)
+    returns = make_returns(a, agent.critic)
+    if isinstance(returns, NormalizedReturns):
+        returns.norm.to(cfg.env.device)  # its moments live beside the advantages
+    parts = Parts(env, agent, returns, loss, opt_actor, opt_critic, curriculum)
     check_devices(parts, cfg.env.device)
     return parts
 
@@ -170,8 +173,9 @@ def _on(t: torch.Tensor, want: torch.device) -> bool:
 
 
 def check_devices(parts: Parts, device) -> None:
-    """The env (its specs and state tensors) and every parameter and buffer of the actor, the critic and the
-    loss on ``device``, else one error naming what is elsewhere: nothing silently stays on the CPU."""
+    """The env (its specs and state tensors) and every parameter and buffer of the actor, the critic, the
+    loss and the advantage normalisation on ``device``, else one error naming what is elsewhere: nothing
+    silently stays on the CPU."""
     want = torch.device(device)
     base = parts.env.base_env if hasattr(parts.env, "base_env") else parts.env
     named = [("env", torch.empty(0, device=parts.env.device))]
@@ -181,6 +185,8 @@ def check_devices(parts: Parts, device) -> None:
     modules = [("actor", parts.actor), ("critic", parts.critic), ("loss", parts.loss)]
     if isinstance(getattr(parts.env, "transform", None), torch.nn.Module):
         modules.append(("env.transform", parts.env.transform))  # e.g. FeatureNorm's scale
+    if isinstance(getattr(parts.returns, "norm", None), torch.nn.Module):
+        modules.append(("returns.norm", parts.returns.norm))  # the running advantage moments
     for owner, module in modules:
         named += [(f"{owner}.{k}", v) for k, v in (*module.named_parameters(), *module.named_buffers())]
     stray = [f"{name} ({t.device})" for name, t in named if isinstance(t, torch.Tensor) and not _on(t, want)]
