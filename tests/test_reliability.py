@@ -58,13 +58,15 @@ def test_sigkill_then_resume_gives_the_uninterrupted_episodes(tmp_path, preset):
     resumed = run_cli([*common, f"hydra.run.dir={run_dir}", "resume=true"], ROOT)
     assert resumed.returncode == 0, resumed.stderr
     assert episodes(log) == episodes(tmp_path / "ref" / "episodes.csv")
-    if preset:  # the periodic evaluations and the per-update statistics continue as well
+    if preset:  # the periodic evaluations and the per-update statistics continue as well (wall clock aside)
+
+        def same_science(rows):
+            return [r for r in rows if not r.get("key", "").startswith("time/") and r.get("key") != "eval/train_time_s"]
+
         for name in ("eval_history.csv", "metrics.csv"):
             ref_rows = rows_without(tmp_path / "ref" / name, "train_time_s")
             got = rows_without(run_dir / name, "train_time_s")
-            assert [r for r in got if not r.get("key", "").startswith("time/")] == [
-                r for r in ref_rows if not r.get("key", "").startswith("time/")
-            ], name
+            assert same_science(got) == same_science(ref_rows), name
 
 
 FAST = [

@@ -106,6 +106,10 @@ def write_table(groups: Sequence[Group], path: str | Path, budgets: Sequence[int
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
+def _seeds(n: int) -> str:
+    return f"{n} seed" + ("s" if n != 1 else "")
+
+
 def plot_efficiency(groups: Sequence[Group], path: str | Path, title: str = "") -> None:
     """One line per group (mean over seeds) with its min-max band; training-success curves dashed."""
     fig = Figure(figsize=(9.5, 5.4), layout="constrained")
@@ -114,9 +118,9 @@ def plot_efficiency(groups: Sequence[Group], path: str | Path, title: str = "") 
         x, mean, low, high = g.band()
         color = f"C{i % 10}"
         style = "--" if g.kind == "train" else "-"
-        ax.plot(x / 1000, mean, style, color=color, lw=1.6, label=f"{g.label} ({len(g.curves)})")
+        ax.plot(x / 1000, mean, style, color=color, lw=1.9, label=f"{g.label} ({_seeds(len(g.curves))})")
         if len(g.curves) > 1:
-            ax.fill_between(x / 1000, low, high, color=color, alpha=0.15, lw=0)
+            ax.fill_between(x / 1000, low, high, color=color, alpha=0.07, lw=0)
     ax.set_xlabel("environment frames (thousands)")
     ax.set_ylabel("success (%)")
     ax.set_ylim(-2, 102)
