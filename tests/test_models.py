@@ -9,7 +9,7 @@ from snntorch import surrogate
 from tensordict import TensorDict
 
 from uav_snn_rl.models import make_actor, make_critic, native, policy_head
-from uav_snn_rl.models.lif import compilable_spike_fn
+from uav_snn_rl.models.lif import FastSigmoid, StraightThroughFastSigmoid
 from uav_snn_rl.models.spiking import SpikingBody
 
 
@@ -97,9 +97,22 @@ def test_backends_agree_and_no_grad_path_is_identical(kernel):
     assert torch.equal(c1, c3) and torch.equal(c2, c3)
 
 
+def test_our_surrogate_is_snntorchs_bit_for_bit_and_keeps_the_dtype():
+    """FastSigmoid (picklable, functorch-ready) against snnTorch's own closure, forward and backward."""
+    x = torch.randn(1000, requires_grad=True) * 0.3
+    x.retain_grad()
+    g_out = torch.randn(1000)
+    ours, theirs = FastSigmoid(25.0)(x), surrogate.fast_sigmoid(slope=25)(x)
+    assert torch.equal(ours, theirs)
+    (g1,) = torch.autograd.grad(ours, x, g_out)
+    (g2,) = torch.autograd.grad(theirs, x, g_out)
+    assert torch.equal(g1, g2)
+    assert FastSigmoid(25.0)(x.double()).dtype == torch.float64  # snnTorch's would be float32
+
+
 def test_compilable_surrogate_matches_snntorch_gradient():
     x = torch.linspace(-2, 2, 101, requires_grad=True)
-    ours = compilable_spike_fn(25.0)(x)
+    ours = StraightThroughFastSigmoid(25.0)(x)
     theirs = surrogate.fast_sigmoid(slope=25)(x)
     assert torch.equal(ours.detach(), theirs.detach())
     (g1,) = torch.autograd.grad(ours.sum(), x)

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from uav_snn_rl.models import native
-from uav_snn_rl.models.lif import lif_final_membrane, lif_over_time, snntorch_spike_fn
+from uav_snn_rl.models.lif import FastSigmoid, lif_final_membrane, lif_over_time
 from uav_snn_rl.models.native import _loader, _ops
 from uav_snn_rl.models.spiking import SpikingBody
 
@@ -21,7 +21,7 @@ def test_hidden_layer_forward_is_bit_equal_and_gradient_matches(constant):
     torch.manual_seed(0)
     shape = (7, 33) if constant else (12, 7, 33)
     cur = (torch.randn(shape) * 1.5 + 0.6).requires_grad_()
-    ref_spk, _ = lif_over_time(cur, 12, 0.9, 1.0, snntorch_spike_fn(25.0), constant_input=constant)
+    ref_spk, _ = lif_over_time(cur, 12, 0.9, 1.0, FastSigmoid(25.0), constant_input=constant)
     spk, cnt = native.lif_layer(cur, 12, 0.9, 1.0, 25.0, constant)
     assert 0 < ref_spk.mean() < 1, "the input must make some neurons spike and some not"
     assert torch.equal(spk, ref_spk)
@@ -50,7 +50,7 @@ def test_hidden_layer_kernels_are_bit_equal_on_any_thread_count(constant):
             results.append((spk, mem, cnt, native.lif_backward(grad, mem, 0.9, 1.0, 25.0, constant)))
     finally:
         torch.set_num_threads(before)
-    ref_spk, ref_mem = lif_over_time(cur, 4, 0.9, 1.0, snntorch_spike_fn(25.0), constant_input=constant)
+    ref_spk, ref_mem = lif_over_time(cur, 4, 0.9, 1.0, FastSigmoid(25.0), constant_input=constant)
     assert torch.equal(results[0][0], ref_spk) and torch.equal(results[0][1][-1], ref_mem)
     for a, b in zip(*results):
         assert torch.equal(a, b)

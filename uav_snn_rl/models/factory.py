@@ -12,9 +12,11 @@ from typing import Any
 from tensordict.nn import InteractionType, TensorDictModule
 from torch import nn
 from torchrl.data import Unbounded
+from torchrl.envs import Compose
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from uav_snn_rl.envs.dynamics import TaskParams
+from uav_snn_rl.envs.transforms import TanhActionScaling
 from uav_snn_rl.models.config import INFERENCE_MODES, KERNELS, model_config
 from uav_snn_rl.models.spiking import AnnBody, GaussianPolicyHead, SpikingBody, ValueHead
 
@@ -57,15 +59,19 @@ def make_body(
 
 def make_actor(
     cfg: Any = None,
-    action_dim: int = 3,
-    action_bound: float = TaskParams.action_bound,
-    in_features: int = 6,
+    action_dim: int | None = None,
+    action_bound: float | None = None,
+    in_features: int | None = None,
     obs_key: str = "observation",
+    env: Any = None,
     **runtime,
 ) -> ProbabilisticActor:
     """Gaussian policy over the raw action u ~ Normal(loc, scale); the sampled u's log-prob is stored as
     ``"action_log_prob"``. A spiking actor also writes its per-layer spike counts to ``"actor_spikes"``.
+    ``env`` (a TorchRL env, e.g. ``make_env(task="full")``): the sizes and the action bound not given are
+    read from it (:func:`env_shapes`); without it they are the paper task's (6 inputs, 3 actions).
     ``**runtime``: ``kernel``, ``inference`` (see :func:`make_body`)."""
+    in_features, action_dim, action_bound = env_shapes(env, obs_key, in_features, action_dim, action_bound)
     m = model_config(cfg)
     body = make_body(m, (action_dim, action_dim), in_features, **runtime)
     head = GaussianPolicyHead(
@@ -75,6 +81,27 @@ def make_actor(
     out_keys = ["loc", "scale", SPIKES_KEY] if spiking else ["loc", "scale"]
     module = TensorDictModule(_DropSpikes(head) if not spiking else head, in_keys=[obs_key], out_keys=out_keys)
     return _probabilistic(module, action_dim)
+
+
+def env_shapes(env: Any, obs_key: str = "observation", in_features=None, action_dim=None, action_bound=None):
+    """``(in_features, action_dim, action_bound)``: each given value as it is, the rest from ``env`` (the last
+    dim of its ``obs_key`` and action specs; the bound of its :class:`TanhActionScaling`) or, without an env,
+    the paper task's (6, 3, its action bound)."""
+    if env is not None:
+        if in_features is None:
+            in_features = env.observation_spec[obs_key].shape[-1]
+        if action_dim is None:
+            action_dim = env.action_spec.shape[-1]
+        if action_bound is None:
+            transform = getattr(env, "transform", None)
+            parts = list(transform) if isinstance(transform, Compose) else [transform]
+            scaling = [t for t in parts if isinstance(t, TanhActionScaling)]
+            action_bound = scaling[0].bound if scaling else None
+    return (
+        6 if in_features is None else int(in_features),
+        3 if action_dim is None else int(action_dim),
+        TaskParams.action_bound if action_bound is None else float(action_bound),
+    )
 
 
 def with_spike_trains(actor: ProbabilisticActor) -> ProbabilisticActor:
@@ -102,8 +129,12 @@ def _probabilistic(module: TensorDictModule, action_dim: int) -> ProbabilisticAc
     )
 
 
-def make_critic(cfg: Any = None, in_features: int = 6, obs_key: str = "observation", **runtime) -> ValueOperator:
-    """State-value critic writing ``"state_value"`` (the value head's final membrane for the SNN)."""
+def make_critic(
+    cfg: Any = None, in_features: int | None = None, obs_key: str = "observation", env: Any = None, **runtime
+) -> ValueOperator:
+    """State-value critic writing ``"state_value"`` (the value head's final membrane for the SNN); ``env``: the
+    input size, if not given, from its ``obs_key`` spec (else 6)."""
+    in_features = env_shapes(env, obs_key, in_features)[0]
     return ValueOperator(ValueHead(make_body(cfg, (1,), in_features, **runtime)), in_keys=[obs_key])
 
 
@@ -119,10 +150,16 @@ class Agent:
 
 
 def make_agent(
-    cfg: Any = None, action_bound: float = TaskParams.action_bound, action_dim: int = 3, in_features: int = 6, **runtime
+    cfg: Any = None,
+    action_bound: float | None = None,
+    action_dim: int | None = None,
+    in_features: int | None = None,
+    env: Any = None,
+    **runtime,
 ) -> Agent:
-    """The actor and the critic of ``cfg`` (a model config; None: the paper's defaults); ``**runtime``:
-    ``kernel``, ``inference`` (see :func:`make_body`)."""
+    """The actor and the critic of ``cfg`` (a model config; None: the paper's defaults); sizes not given come
+    from ``env`` as in :func:`make_actor`; ``**runtime``: ``kernel``, ``inference`` (see :func:`make_body`)."""
+    in_features, action_dim, action_bound = env_shapes(env, "observation", in_features, action_dim, action_bound)
     actor = make_actor(cfg, action_dim, action_bound, in_features, **runtime)
     critic = make_critic(cfg, in_features, **runtime)
     head = policy_head(actor)

@@ -17,28 +17,58 @@ variable -- never snnTorch's process-global hidden state.
 from __future__ import annotations
 
 import torch
-from snntorch import surrogate
 
 
-def snntorch_spike_fn(slope: float = 25.0):
-    """snnTorch's own fast-sigmoid surrogate: forward ``x > 0``, backward ``1 / (slope*|x| + 1)^2``."""
-    return surrogate.fast_sigmoid(slope=slope)
+class _FastSigmoidSpike(torch.autograd.Function):
+    """snnTorch's ``FastSigmoid`` with the same arithmetic (forward ``x > 0``, backward
+    ``grad / (slope*|x| + 1)^2``), written in the ``setup_context`` form so that it runs under torch.func
+    transforms (``grad``, ``vmap``, TorchRL's functional losses and ensembles); its vmap rule is generated
+    from its own torch ops. The spikes keep the input's dtype (snnTorch's are always float32)."""
+
+    generate_vmap_rule = True
+
+    @staticmethod
+    def forward(x: torch.Tensor, slope: float) -> torch.Tensor:
+        return (x > 0).to(x.dtype)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output) -> None:
+        x, slope = inputs
+        ctx.save_for_backward(x)
+        ctx.slope = slope
+
+    @staticmethod
+    def backward(ctx, grad_output):
+        (x,) = ctx.saved_tensors
+        return grad_output.clone() / (ctx.slope * torch.abs(x) + 1.0) ** 2, None
 
 
-def compilable_spike_fn(slope: float = 25.0):
-    """The same surrogate as a straight-through expression, for ``torch.compile`` (snnTorch's
-    ``autograd.Function`` keeps ``slope`` on ``ctx``, which dynamic-shape compilation rejects).
+class FastSigmoid:
+    """The spike function with the fast-sigmoid surrogate gradient, as a picklable callable (snnTorch's
+    ``surrogate.fast_sigmoid`` returns a closure, which ``pickle`` and TorchRL's multiprocess collectors
+    cannot send). The same bits as snnTorch's in forward and backward (tests/test_models.py)."""
+
+    def __init__(self, slope: float = 25.0):
+        self.slope = float(slope)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        return _FastSigmoidSpike.apply(x, self.slope)
+
+    def __repr__(self) -> str:
+        return f"FastSigmoid(slope={self.slope})"
+
+
+class StraightThroughFastSigmoid(FastSigmoid):
+    """The same surrogate as a straight-through expression, for ``torch.compile`` (an ``autograd.Function``
+    keeping ``slope`` on ``ctx`` is rejected by dynamic-shape compilation).
 
     Forward: ``x > 0`` exactly. Backward: the gradient of ``x / (1 + slope*|x|)``, i.e.
     ``1 / (slope*|x| + 1)^2`` up to float rounding (a test checks it against snnTorch's).
     """
-    slope = float(slope)
 
-    def spike(x: torch.Tensor) -> torch.Tensor:
-        soft = x / (1.0 + slope * x.abs())
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        soft = x / (1.0 + self.slope * x.abs())
         return (x > 0).to(x.dtype) + (soft - soft.detach())
-
-    return spike
 
 
 def _membrane_step(

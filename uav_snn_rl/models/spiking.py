@@ -18,7 +18,7 @@ from torch.nn import functional as F
 from uav_snn_rl.envs.dynamics import TaskParams
 from uav_snn_rl.models import native
 from uav_snn_rl.models.config import BACKENDS, DEFAULTS, HEAD_RESETS, INFERENCE_MODES, KERNELS
-from uav_snn_rl.models.lif import compilable_spike_fn, lif_final_membrane, lif_over_time, snntorch_spike_fn
+from uav_snn_rl.models.lif import FastSigmoid, StraightThroughFastSigmoid, lif_final_membrane, lif_over_time
 
 _D = DEFAULTS  # every default below is the model config's (uav_snn_rl/models/config.py)
 
@@ -83,18 +83,7 @@ class SpikingBody(nn.Module):
         self.hidden = nn.ModuleList(init_linear(nn.Linear(a, b), init_std, init_bias) for a, b in zip(sizes, sizes[1:]))
         self.heads = nn.ModuleList(init_linear(nn.Linear(sizes[-1], h), init_std, init_bias) for h in self.head_sizes)
         self.surrogate_slope = float(surrogate_slope)
-        self.spike_fn = snntorch_spike_fn(surrogate_slope)
-        # snnTorch neurons for the reference backend (stateless use: membranes are passed explicitly)
-        self._leaky = nn.ModuleList(
-            snn.Leaky(
-                beta=beta,
-                threshold=threshold,
-                spike_grad=snntorch_spike_fn(surrogate_slope),
-                init_hidden=False,
-                reset_mechanism="subtract" if i < len(self.hidden) else head_reset,
-            )
-            for i in range(len(self.hidden) + len(self.heads))
-        )
+        self.spike_fn = FastSigmoid(surrogate_slope)  # snnTorch's surrogate, picklable and functorch-ready
 
     @property
     def num_hidden_neurons(self) -> tuple[int, ...]:
@@ -104,7 +93,7 @@ class SpikingBody(nn.Module):
         """Prepare the fused backend for ``torch.compile`` of the pure-torch loop: the torch LIF loop with the
         straight-through surrogate (snnTorch's surrogate does not compile). The native kernels need none of this:
         they are ``torch.library`` ops that compile as they are (tests/test_native_kernels.py)."""
-        self.spike_fn = compilable_spike_fn(self.surrogate_slope)
+        self.spike_fn = StraightThroughFastSigmoid(self.surrogate_slope)
         self.kernel = "torch"
 
     def forward(self, obs: torch.Tensor, return_trains: bool = False):
@@ -182,21 +171,43 @@ class SpikingBody(nn.Module):
         out = lif_final_membrane(head_current, self.beta, self.threshold, reset=self.head_reset == "subtract")
         return out, torch.stack(counts, dim=-1), [t.detach() for t in trains]
 
+    def _snntorch_neurons(self) -> list:
+        """The reference backend's snnTorch neurons, built per call: they hold only constants of this body, and
+        as submodules they would stop the body from being built on ``meta`` (snnTorch's constructor reads
+        ``.item()``) and put snnTorch's buffers into every state_dict."""
+        return [
+            snn.Leaky(
+                beta=self.beta,
+                threshold=self.threshold,
+                spike_grad=self.spike_fn,
+                init_hidden=False,
+                reset_mechanism="subtract" if i < len(self.hidden) else self.head_reset,
+            )
+            for i in range(len(self.hidden) + len(self.heads))
+        ]
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # checkpoints written before the neurons were built per call hold their constant buffers: not state
+        for key in [k for k in state_dict if k.startswith(prefix + "_leaky.")]:
+            del state_dict[key]
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     def _forward_snntorch(self, obs: torch.Tensor, return_trains: bool = False):
         n_hidden = len(self.hidden)
-        mems = [lif.init_leaky() for lif in self._leaky]
+        leaky = [neuron.to(device=obs.device, dtype=obs.dtype) for neuron in self._snntorch_neurons()]
+        mems = [lif.init_leaky() for lif in leaky]
         counts = [obs.new_zeros(obs.shape[:-1]) for _ in range(n_hidden)]
         trains: list[list[torch.Tensor]] = [[] for _ in range(n_hidden)]
         head_mems = [None] * len(self.heads)
         for _ in range(self.num_steps):
             x = obs
             for i, layer in enumerate(self.hidden):
-                x, mems[i] = self._leaky[i](layer(x), mems[i])
+                x, mems[i] = leaky[i](layer(x), mems[i])
                 counts[i] = counts[i] + x.sum(-1)
                 if return_trains:
                     trains[i].append(x.detach())
             for j, head in enumerate(self.heads):
-                _, mems[n_hidden + j] = self._leaky[n_hidden + j](head(x), mems[n_hidden + j])
+                _, mems[n_hidden + j] = leaky[n_hidden + j](head(x), mems[n_hidden + j])
                 head_mems[j] = mems[n_hidden + j]
         stacked = [torch.stack(t) for t in trains] if return_trains else []
         return torch.cat(head_mems, dim=-1), torch.stack(counts, dim=-1), stacked

@@ -63,7 +63,8 @@ def lif_layer(
     current: torch.Tensor, num_steps: int, beta: float, threshold: float, slope: float, constant: bool
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """A hidden LIF layer over T steps with the fast-sigmoid surrogate gradient: (spikes, counts)."""
-    return _ops.LIFLayer.apply(current, num_steps, beta, threshold, slope, constant)
+    spikes, counts, _ = _ops.LIFLayer.apply(current, num_steps, beta, threshold, slope, constant)
+    return spikes, counts
 
 
 def lif_backward(

@@ -9,6 +9,11 @@ this host (1 thread, min of 15 interleaved rounds, the former module loaded besi
 training pass (the paper protocol's update size) costs +150-200 us over the former ctypes-only code this
 way and +390-415 us with register_autograd (its Python autograd kernel redispatches, fills defaults and
 wraps every call); a paper-protocol episode runs ~20 such passes.
+
+They are written in the ``setup_context`` form, so torch.func transforms (``grad``, ``vmap``: TorchRL's
+functional losses, differentiable estimators, critic ensembles) can run them; a kernel has no batched form, so
+under ``vmap`` each op and each Function runs once per slice of the vmapped dim (:func:`_vmap_by_slices`: what
+torch's fallback would do, without its warning). Eager calls are unchanged.
 """
 
 from __future__ import annotations
@@ -81,6 +86,27 @@ def _synapses(weight: torch.Tensor, bias: torch.Tensor) -> tuple[torch.Tensor, t
     return weight.t().contiguous(), bias.contiguous()
 
 
+def _vmap_by_slices(function, info, in_dims, *args):
+    """A batching rule for a kernel with no batched form: one call of ``function`` per slice of the vmapped
+    dim, the outputs stacked at dim 0 (``vmap``'s rule signature: ``(outputs, out_dims)``)."""
+    slices = [
+        function(*(a.select(d, i) if d is not None else a for a, d in zip(args, in_dims)))
+        for i in range(info.batch_size)
+    ]
+    if isinstance(slices[0], tuple):
+        outs = tuple(torch.stack(parts) for parts in zip(*slices))
+        return outs, (0,) * len(outs)
+    return torch.stack(slices), 0
+
+
+class _KernelFunction(torch.autograd.Function):
+    """An autograd.Function over the kernels: under ``vmap`` it runs once per slice (:func:`_vmap_by_slices`)."""
+
+    @classmethod
+    def vmap(cls, info, in_dims, *args):
+        return _vmap_by_slices(cls.apply, info, in_dims, *args)
+
+
 def _define(schema: str, spec, fill) -> None:
     """Define an op: the CPU kernel allocates the outputs spec gives and fills them; the fake kernel makes
     the same checks and shapes without running anything."""
@@ -98,6 +124,10 @@ def _define(schema: str, spec, fill) -> None:
 
     LIB.impl(name, kernel, "CPU")
     torch.library.register_fake(f"uav_snn_rl::{name}", fake, lib=LIB)
+    op = getattr(_OPS, name).default
+    torch.library.register_vmap(
+        f"uav_snn_rl::{name}", lambda info, dims, *args: _vmap_by_slices(op, info, dims, *args), lib=LIB
+    )
 
 
 # --- hidden layers
@@ -166,19 +196,25 @@ _define(
 )
 
 
-class LIFLayer(torch.autograd.Function):
-    """A hidden LIF layer over T steps with the fast-sigmoid surrogate; returns (spikes, counts)."""
+class LIFLayer(_KernelFunction):
+    """A hidden LIF layer over T steps with the fast-sigmoid surrogate; returns (spikes, counts, membranes):
+    the membranes are the backward's (an output, as setup_context wants an intermediate it saves)."""
 
     @staticmethod
-    def forward(ctx, current, num_steps, beta, threshold, slope, constant):
+    def forward(current, num_steps, beta, threshold, slope, constant):
         spikes, mem, counts = _OPS.lif_forward.default(current, num_steps, beta, threshold, constant, True)
+        return spikes, counts, mem
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        _, _, beta, threshold, slope, constant = inputs
+        _, counts, mem = output
         ctx.save_for_backward(mem)
         ctx.consts = (beta, threshold, slope, constant)
-        ctx.mark_non_differentiable(counts)
-        return spikes, counts
+        ctx.mark_non_differentiable(counts, mem)
 
     @staticmethod
-    def backward(ctx, grad_spikes, _grad_counts):
+    def backward(ctx, grad_spikes, _grad_counts, _grad_mem):
         (mem,) = ctx.saved_tensors
         beta, threshold, slope, constant = ctx.consts
         if grad_spikes is None:  # only the counts were used downstream
@@ -218,13 +254,17 @@ _define(
 )
 
 
-class LIFFinal(torch.autograd.Function):
+class LIFFinal(_KernelFunction):
     """An output-head LIF layer read out as its final membrane (``reset=False``: a leaky integrator)."""
 
     @staticmethod
-    def forward(ctx, current, beta, threshold, reset):
-        ctx.consts = (current.shape[0], beta)
+    def forward(current, beta, threshold, reset):
         return _OPS.lif_final_forward.default(current, beta, threshold, reset)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        current, beta, _, _ = inputs
+        ctx.consts = (current.shape[0], beta)
 
     @staticmethod
     def backward(ctx, grad_mem):
@@ -252,13 +292,17 @@ def _spike_linear_fill(spikes, weight, bias, out) -> None:
 _define("spike_linear(Tensor spikes, Tensor weight, Tensor bias) -> Tensor", _spike_linear_shapes, _spike_linear_fill)
 
 
-class SpikeLinear(torch.autograd.Function):
+class SpikeLinear(_KernelFunction):
     """The spike_linear op with the gradient of a linear layer (the backward is dense: torch's matmuls)."""
 
     @staticmethod
-    def forward(ctx, spikes, weight, bias):
-        ctx.save_for_backward(spikes, weight)
+    def forward(spikes, weight, bias):
         return _OPS.spike_linear.default(spikes, weight, bias)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        spikes, weight, _ = inputs
+        ctx.save_for_backward(spikes, weight)
 
     @staticmethod
     def backward(ctx, grad_out):
@@ -397,16 +441,19 @@ _define(
 )
 
 
-class LIFSpikeLinear(torch.autograd.Function):
+class LIFSpikeLinear(_KernelFunction):
     """Layer 1 (constant input current [B, N1]) and its synapses: (layer-2 currents [T, B, N2], counts [B])."""
 
     @staticmethod
-    def forward(ctx, current, weight, bias, num_steps, beta, threshold, slope):
-        out, counts = _OPS.lif_spike_linear_forward.default(current, weight, bias, num_steps, beta, threshold)
+    def forward(current, weight, bias, num_steps, beta, threshold, slope):
+        return _OPS.lif_spike_linear_forward.default(current, weight, bias, num_steps, beta, threshold)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        current, weight, _, _, beta, threshold, slope = inputs
         ctx.save_for_backward(current, weight)
         ctx.consts = (beta, threshold, slope)
-        ctx.mark_non_differentiable(counts)
-        return out, counts
+        ctx.mark_non_differentiable(output[1])
 
     @staticmethod
     def backward(ctx, grad_out, _grad_counts):
@@ -464,18 +511,19 @@ _define(
 )
 
 
-class SNNTrainBody(torch.autograd.Function):
+class SNNTrainBody(_KernelFunction):
     """A two-hidden-layer body from its layer-1 current [B, N1]: (head final membranes [B, H], counts [B, 2])."""
 
     @staticmethod
-    def forward(ctx, current1, w2, b2, w_head, b_head, num_steps, beta, threshold, slope, head_reset):
-        out, counts = _OPS.snn_event_forward.default(
-            current1, w2, b2, w_head, b_head, num_steps, beta, threshold, head_reset
-        )
+    def forward(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, slope, head_reset):
+        return _OPS.snn_event_forward.default(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, head_reset)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        current1, w2, b2, w_head, _, num_steps, beta, threshold, slope, _ = inputs
         ctx.save_for_backward(current1, w2, b2, w_head)
         ctx.consts = (num_steps, beta, threshold, slope)
-        ctx.mark_non_differentiable(counts)
-        return out, counts
+        ctx.mark_non_differentiable(output[1])
 
     @staticmethod
     def backward(ctx, grad_out, _grad_counts):
