@@ -130,7 +130,7 @@ class GymRunner:
 
     def reset(self, state, window=20.0):
         obs, info = self.env.reset(options={"state": list(state), "window_size": window})
-        assert info["event"] is None and info["steps"] == 0 and info["passed_windows"] == 0
+        assert info["event"] == 0 and info["steps"] == 0 and info["passed_windows"] == 0
         np.testing.assert_array_equal(obs, np.asarray(state, dtype=np.float32))
         return obs
 
@@ -141,7 +141,7 @@ class GymRunner:
             reward=r,
             terminated=term,
             truncated=trunc,
-            event=info["event"],
+            event=None if info["event"] == 0 else EVENT_NAMES[info["event"]],  # the runners' common form
             passed=info["passed_windows"],
             steps=info["steps"],
             info=info,
@@ -268,7 +268,7 @@ def test_pass_all_three_windows(runner_cls):
         rest = sum(v for k, v in recs[i]["terms"].items() if k != "window")
         assert recs[i]["out"]["reward"] - rest == pytest.approx(expected, abs=1e-4)
     if runner_cls is GymRunner:
-        assert last["out"]["info"]["success"] is True
+        assert last["out"]["info"]["success"].item() is True
     else:
         assert last["out"]["done"]
         assert last["out"]["episode_reward"] == pytest.approx(total, abs=1e-3)
@@ -396,7 +396,7 @@ def test_timeout_step_with_window_pass(runner_cls):
     assert last["out"]["reward"] == pytest.approx(last["ref_reward"], abs=1e-4)
     if runner_cls is GymRunner:
         assert last["out"]["event"] == "passed_window"
-        assert last["out"]["info"]["success"] is False
+        assert last["out"]["info"]["success"].item() is False
     else:
         # the TorchRL env reports the episode's *ending* event on a done step (see its docstring)
         assert last["out"]["event"] in ("passed_window", "timeout")

@@ -8,7 +8,7 @@ import re
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.data import Bounded, Unbounded
+from torchrl.data import Bounded
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from uav_snn_rl.envs import TaskObservationNorm, TaskParams, UAVWindowEnv, make_env
@@ -71,8 +71,13 @@ def test_check_env_specs_raw(num_envs):
 def test_check_env_specs_make_env(num_envs):
     env = make_env(num_envs=num_envs, seed=0)
     check_env_specs(env)
-    assert isinstance(env.action_spec, Unbounded)
-    assert env.action_spec.shape == (num_envs, 3)
+    # the raw action u: bounded where tanh still moves in float32, and its bounds squash onto the env's range
+    spec = env.action_spec
+    assert isinstance(spec, Bounded) and spec.shape == (num_envs, 3)
+    limit = spec.space.high[0, 0]
+    assert torch.all(spec.space.high == limit) and torch.all(spec.space.low == -limit) and 8 < limit < 9
+    squashed = env.transform[-1].squash(spec.space.high)
+    assert torch.all(squashed <= 0.7) and torch.all(squashed > 0.7 * (1 - 2 * torch.finfo(torch.float32).eps))
     obs_spec = env.observation_spec["observation"]
     assert obs_spec.shape == (num_envs, 6)
     assert torch.all(obs_spec.space.low == -5.0) and torch.all(obs_spec.space.high == 5.0)

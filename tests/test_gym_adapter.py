@@ -70,7 +70,8 @@ def test_reset_distribution_and_seed():
     assert not np.array_equal(a, c)
     d, _ = env.reset()  # continues the seeded stream: a new start
     assert not np.array_equal(d, b)
-    assert info == {"passed_windows": 0, "event": None, "window_size": 20.0, "steps": 0}
+    assert info == {"passed_windows": 0, "event": 0, "window_size": 20.0, "steps": 0}
+    assert [type(v) for v in info.values()] == [np.int64, np.int64, np.float64, np.int64]  # what TorchRL's readers read
 
 
 def test_reset_options_state_and_window():
@@ -91,7 +92,7 @@ def test_normalized_observation_is_spec_formula():
     np.testing.assert_allclose(obs, [0.005, -0.05, 0.08, 0.5, -0.2, 0.3], atol=1e-6)
     obs, _, _, _, info = env.step([0, 0, 0])
     # passed the first window: x' = 60.25, y' = 44.7, z' = 58.45; the target is now plane 70
-    assert info["event"] == "passed_window"
+    assert EVENT_NAMES[info["event"]] == "passed_window"
     np.testing.assert_allclose(obs, [(70 - 60.25) / 100, -0.053, 0.0845, 0.5, -0.2, 0.3], atol=1e-6)
 
 
@@ -99,7 +100,7 @@ def test_step_after_end_raises():
     env = make()
     env.reset(options={"state": [0.5, 50, 50, -3, 0, 0]})
     *_, term, _, info = env.step([-0.7, 0, 0])
-    assert term and info["event"] == "out_of_bounds" and info["success"] is False
+    assert term and EVENT_NAMES[info["event"]] == "out_of_bounds" and info["success"].item() is False
     with pytest.raises(RuntimeError):
         env.step([0, 0, 0])
 
@@ -199,7 +200,7 @@ def run_gym(start, actions, window=20.0, **overrides):
     rows = []
     for a in actions:
         obs, r, term, trunc, info = env.step(a)
-        rows.append((obs.copy(), r, term, trunc, info["event"], info["passed_windows"], info["steps"]))
+        rows.append((obs.copy(), r, term, trunc, EVENT_NAMES[info["event"]], info["passed_windows"], info["steps"]))
         if term or trunc:
             break
     return rows
@@ -220,7 +221,7 @@ def test_torchrl_single_env_matches_gym_exactly(case_seed):
         assert bool(nxt["terminated"][0, 0]) == term and bool(nxt["truncated"][0, 0]) == trunc
         assert bool(nxt["done"][0, 0]) == (term or trunc)
         code = int(nxt["event"][0, 0])
-        assert (None if code == 0 else EVENT_NAMES[code]) == gym_event_as_torchrl(event, term, trunc)
+        assert EVENT_NAMES[code] == gym_event_as_torchrl(event, term, trunc)
         assert int(nxt["passed_windows"][0, 0]) == passed and int(nxt["step_count"][0, 0]) == steps
 
 
@@ -267,7 +268,7 @@ def test_torchrl_batch_of_8_matches_8_gym_runs():
             assert float(nxt["reward"][b, 0]) == r
             assert (bool(nxt["terminated"][b, 0]), bool(nxt["truncated"][b, 0])) == (term, trunc)
             code = int(nxt["event"][b, 0])
-            assert (None if code == 0 else EVENT_NAMES[code]) == gym_event_as_torchrl(event, term, trunc)
+            assert EVENT_NAMES[code] == gym_event_as_torchrl(event, term, trunc)
             assert int(nxt["passed_windows"][b, 0]) == passed
             assert nxt["window_size"][b].tolist() == [windows[b], windows[b]]
             checked += 1
@@ -340,13 +341,13 @@ def test_adapter_bit_equal_to_torchrl_over_whole_episodes(name):
         assert bits(r) == bits(nxt["reward"][0, 0]) and r == nr == float(nxt["reward"][0, 0]), t
         assert (term, trunc) == (bool(nxt["terminated"][0, 0]), bool(nxt["truncated"][0, 0])), t
         code = int(nxt["event"][0, 0])
-        assert (None if code == 0 else EVENT_NAMES[code]) == gym_event_as_torchrl(info["event"], term, trunc), t
+        assert EVENT_NAMES[code] == gym_event_as_torchrl(EVENT_NAMES[info["event"]], term, trunc), t
         assert info["passed_windows"] == int(nxt["passed_windows"][0, 0]) and info["steps"] == t + 1
         total += r
         if term or trunc:
             break
     assert term or trunc, "the case must end within its actions"
-    assert info["event"] == ending and info["success"] == (ending == "success")
+    assert EVENT_NAMES[info["event"]] == ending and info["success"] == (ending == "success")
     assert float(nxt["episode_reward"][0, 0]) == pytest.approx(total, abs=1e-3)
 
 

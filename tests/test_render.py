@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 import uav_snn_rl  # noqa: F401  (registers UAVWindow-v0)
-from uav_snn_rl.envs import TaskParams
+from uav_snn_rl.envs import EVENT_NAMES, TaskParams
 from uav_snn_rl.envs import render as R
 from uav_snn_rl.envs.gym_env import UAVWindowGymEnv
 
@@ -113,7 +113,7 @@ def flights(n=8):
     out = []
     for i in range(n):
         path, info = fly(env, seed=i, lateral=0.0 if i % 3 else 0.5)
-        out.append({"xyz": path, "success": info["success"], "event": info["event"]})
+        out.append({"xyz": path, "success": info["success"], "event": EVENT_NAMES[info["event"]]})
     return out
 
 

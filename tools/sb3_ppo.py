@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 import uav_snn_rl  # noqa: F401  (registers UAVWindow-v0)
+from uav_snn_rl.envs import EVENT_NAMES
 
 INSTALL_HINT = 'stable-baselines3 is not installed: pip install "uav-snn-rl[sb3]"  (or: pip install stable-baselines3)'
 
@@ -76,7 +77,8 @@ def evaluate(model, window_size: float, episodes: int, seed: int = 10_000) -> di
             if term or trunc:
                 active[i] = False
                 success[i] = info["success"]
-                events[info["event"]] = events.get(info["event"], 0) + 1
+                name = EVENT_NAMES[info["event"]]
+                events[name] = events.get(name, 0) + 1
     return {"success_rate": float(success.mean()), "mean_steps": float(steps.mean()), "events": events}
 
 

@@ -23,8 +23,10 @@ class UAVWindowGymEnv(gym.Env):
     """Gymnasium view of the task: observation = raw state ``[x, y, z, vx, vy, vz]`` (float32), action =
     acceleration (clipped to +-action_bound by the env). ``normalize_obs=True`` gives the agent's 6-D
     normalised observation instead. ``reset(options={"state": [6 floats], "window_size": w})`` starts from a
-    given state / opening size. ``info``: ``passed_windows``, ``event`` (None or the spec's event name),
-    ``window_size``, ``steps``, and on the last step ``success``.
+    given state / opening size. ``info``: ``passed_windows``, ``event`` (the step's event as the TorchRL env's
+    code: ``EVENT_NAMES[info["event"]]`` is the spec's name, ``"none"`` for 0), ``window_size``, ``steps``, and
+    on the last step ``success``; all numpy scalars of fixed dtypes, so TorchRL's ``GymEnv`` (its info readers,
+    ``num_envs=N``) reads them.
 
     ``render_mode="rgb_array"``: :meth:`render` returns a ``[H, W, 3]`` uint8 frame (``render_size`` = (W, H))
     of the box, the window planes with their openings and the flight so far (matplotlib, no screen needed).
@@ -96,7 +98,7 @@ class UAVWindowGymEnv(gym.Env):
         self._done = terminated or truncated
         info = self._info(out.event)
         if self._done:
-            info["success"] = bool(out.event == D.EVENT_SUCCESS)
+            info["success"] = np.bool_(out.event == D.EVENT_SUCCESS)
         if self.render_mode is not None:
             self._path.append(tuple(map(float, out.state.pos)))
         return self._obs(), float(out.reward), terminated, truncated, info
@@ -125,10 +127,10 @@ class UAVWindowGymEnv(gym.Env):
     def _info(self, event: int) -> dict:
         s = self._state
         return {
-            "passed_windows": int(s.passed),
-            "event": None if event == D.EVENT_NONE else D.EVENT_NAMES[event],
-            "window_size": self.window_size,
-            "steps": int(s.steps),
+            "passed_windows": np.int64(s.passed),
+            "event": np.int64(event),
+            "window_size": np.float64(self.window_size),
+            "steps": np.int64(s.steps),
         }
 
 
@@ -146,7 +148,9 @@ class UAVTaskGymEnv(gym.Env):
     """Gymnasium view of a task-family level (``docs/task.md``): one row of :class:`UAVTaskEnv` (the same step).
 
     Observation: the agent's normalised observation, exactly the TorchRL env's ``"observation"`` (the
-    level's features, noisy when the level adds sensor noise). Action: acceleration (clipped to
+    level's features, noisy when the level adds sensor noise); ``normalize_obs=False``: the same observation in
+    physical units (times the features' scale: lengths as the box's, speeds as v_max's). Action: acceleration
+    (clipped to
     +-action_bound by the env). ``reset(options={"layout": TRACK})`` flies the given track (the yaml form of
     ``docs/task.md``, checked first) in that episode; ``"state"`` starts from a given raw state.
     ``info``: as ``UAVWindow-v0``'s, plus ``state`` (the true raw state); at reset also ``layout`` (the
@@ -156,16 +160,18 @@ class UAVTaskGymEnv(gym.Env):
     metadata: ClassVar[dict] = {"render_modes": [], "render_fps": 10}
     RESET_OPTIONS = ("layout", "state")
 
-    def __init__(self, task="offsets", ranges: str = "train", **overrides):
+    def __init__(self, task="offsets", ranges: str = "train", normalize_obs: bool = True, **overrides):
         from uav_snn_rl.envs.task_env import UAVTaskEnv
 
         self._env = UAVTaskEnv(num_envs=1, task=task, ranges=ranges, seed=0, **overrides)
         self.task, self.params = self._env.task, self._env.params
+        self.normalize_obs = bool(normalize_obs)
         n = self._env.observation_spec["features"].shape[-1]
-        self.observation_space = gym.spaces.Box(-5.0, 5.0, shape=(n,), dtype=np.float32)
+        self._scale = self._env.scale_vector
+        bound = np.full(n, 5.0, dtype=np.float32) * (1.0 if self.normalize_obs else self._scale.numpy())
+        self.observation_space = gym.spaces.Box(-bound, bound, dtype=np.float32)
         b = self.params.action_bound
         self.action_space = gym.spaces.Box(-b, b, shape=(3,), dtype=np.float32)
-        self._scale = self._env.scale_vector
         self._done, self._started = False, False
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -206,19 +212,18 @@ class UAVTaskGymEnv(gym.Env):
         self._done = terminated or truncated
         info = self._info(out)
         if self._done:
-            info["success"] = bool(out["success"])
+            info["success"] = np.bool_(out["success"])
         return self._obs(out), float(out["reward"]), terminated, truncated, info
 
     def _obs(self, out) -> np.ndarray:
         obs = (out["features"][0] / self._scale).nan_to_num(nan=0.0, posinf=0.0, neginf=0.0).clamp(-5.0, 5.0)
-        return obs.numpy().astype(np.float32)
+        return (obs if self.normalize_obs else obs * self._scale).numpy().astype(np.float32)
 
     def _info(self, out) -> dict:
-        event = int(out["event"])
         return {
-            "passed_windows": int(out["passed_windows"]),
-            "event": None if event == D.EVENT_NONE else D.EVENT_NAMES[event],
-            "steps": int(out["step_count"]),
+            "passed_windows": np.int64(out["passed_windows"]),
+            "event": np.int64(out["event"]),
+            "steps": np.int64(out["step_count"]),
             "state": out["state"][0].numpy().copy(),
         }
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
+from torchrl.data import Bounded, Composite, TensorSpec
 from torchrl.envs.transforms import Transform
 
 from uav_snn_rl.envs import dynamics as D
@@ -80,6 +80,11 @@ class TanhActionScaling(Transform):
     On the inverse path (policy -> env) the raw action ``u`` is squashed; the tensordict the policy wrote
     keeps ``u``, so a log-probability stored with it stays that of ``u`` (never recovered by ``atanh``).
     The forward path (env action -> raw, e.g. for a replay buffer of env-scale actions) is ``atanh``.
+
+    The raw action's spec is ``Bounded`` at ``+-atanh(1 - eps)`` of its dtype: every env action is
+    ``bound * tanh(u)`` of some ``u`` in that box (the forward path's ``atanh`` never leaves it), and beyond it
+    ``tanh`` moves by less than ``eps``, so a loss that clamps ``u`` to the spec (TD3's target smoothing) or
+    samples it (``rand``) stays in the env's action range. The policy's own samples are not clamped.
     """
 
     invertible = True
@@ -123,4 +128,6 @@ class TanhActionScaling(Transform):
             for key in self.in_keys_inv:
                 action_spec[key] = self.transform_action_spec(action_spec[key])
             return action_spec
-        return Unbounded(shape=action_spec.shape, dtype=action_spec.dtype, device=action_spec.device)
+        dtype = action_spec.dtype
+        limit = float(torch.atanh(torch.tensor(1 - torch.finfo(dtype).eps, dtype=dtype)))
+        return Bounded(-limit, limit, shape=action_spec.shape, dtype=dtype, device=action_spec.device)
