@@ -145,38 +145,38 @@ def validate(cfg) -> None:
         raise ConfigError(str(exc)) from None
     _validate_model(cfg.model)
     _validate_algorithm(cfg.algorithm)
-    fs, m = cfg.algorithm.final_max_std, cfg.model
+    final_max_std, model = cfg.algorithm.final_max_std, cfg.model
     _check(
-        fs == 0 or m.min_std <= fs <= m.max_std,
+        final_max_std == 0 or model.min_std <= final_max_std <= model.max_std,
         "algorithm.final_max_std",
-        fs,
-        f"0 or in [model.min_std={m.min_std}, model.max_std={m.max_std}]",
+        final_max_std,
+        f"0 or in [model.min_std={model.min_std}, model.max_std={model.max_std}]",
     )
-    c, t, r = cfg.collector, cfg.train, cfg.runtime
-    _choice(c.kind, "collector.kind", COLLECTOR_KINDS)
-    _check(c.num_envs >= 1, "collector.num_envs", c.num_envs, ">= 1")
+    collector, train, runtime = cfg.collector, cfg.train, cfg.runtime
+    _choice(collector.kind, "collector.kind", COLLECTOR_KINDS)
+    _check(collector.num_envs >= 1, "collector.num_envs", collector.num_envs, ">= 1")
     _check(
-        c.kind != "episode" or c.num_envs == 1,
+        collector.kind != "episode" or collector.num_envs == 1,
         "collector.num_envs",
-        c.num_envs,
+        collector.num_envs,
         "1 with collector.kind=episode (one complete episode per update)",
     )
     _check(
-        c.kind != "vector" or c.frames_per_batch >= c.num_envs,
+        collector.kind != "vector" or collector.frames_per_batch >= collector.num_envs,
         "collector.frames_per_batch",
-        c.frames_per_batch,
-        f">= collector.num_envs={c.num_envs} with collector.kind=vector",
+        collector.frames_per_batch,
+        f">= collector.num_envs={collector.num_envs} with collector.kind=vector",
     )
-    _check(t.episodes >= 1, "train.episodes", t.episodes, ">= 1")
-    _check(t.checkpoint_every >= 1, "train.checkpoint_every", t.checkpoint_every, ">= 1")
-    _check(t.max_frames >= 0, "train.max_frames", t.max_frames, ">= 0")
-    _check(t.eval_every >= 0, "train.eval_every", t.eval_every, ">= 0")
-    _check(t.eval_episodes >= 1, "train.eval_episodes", t.eval_episodes, ">= 1")
-    _choice(t.eval_ranges, "train.eval_ranges", RANGE_SETS)
-    _check(t.video >= 0, "train.video", t.video, ">= 0 (0: no animation)")
-    _choice(r.kernel, "runtime.kernel", KERNELS)
-    _choice(r.inference, "runtime.inference", INFERENCE_MODES)
-    _check(r.threads >= 0, "runtime.threads", r.threads, ">= 0 (0: torch's default)")
+    _check(train.episodes >= 1, "train.episodes", train.episodes, ">= 1")
+    _check(train.checkpoint_every >= 1, "train.checkpoint_every", train.checkpoint_every, ">= 1")
+    _check(train.max_frames >= 0, "train.max_frames", train.max_frames, ">= 0")
+    _check(train.eval_every >= 0, "train.eval_every", train.eval_every, ">= 0")
+    _check(train.eval_episodes >= 1, "train.eval_episodes", train.eval_episodes, ">= 1")
+    _choice(train.eval_ranges, "train.eval_ranges", RANGE_SETS)
+    _check(train.video >= 0, "train.video", train.video, ">= 0 (0: no animation)")
+    _choice(runtime.kernel, "runtime.kernel", KERNELS)
+    _choice(runtime.inference, "runtime.inference", INFERENCE_MODES)
+    _check(runtime.threads >= 0, "runtime.threads", runtime.threads, ">= 0 (0: torch's default)")
     problem = device_problem(str(cfg.env.device))
     _check(problem is None, "env.device", str(cfg.env.device), problem or "")
     _choice(cfg.logger.name, "logger.name", LOGGERS)
@@ -189,61 +189,66 @@ def validate(cfg) -> None:
     )
 
 
-def _validate_resume(r) -> None:
-    if r is None or isinstance(r, bool):
+def _validate_resume(resume) -> None:
+    if resume is None or isinstance(resume, bool):
         return
-    ok = isinstance(r, str) and (r.lower() in ("", *RESUME_WORDS) or Path(r).is_file())
-    _check(ok, "resume", r, f"{', '.join(RESUME_WORDS)} or the path of a checkpoint file")
+    ok = isinstance(resume, str) and (resume.lower() in ("", *RESUME_WORDS) or Path(resume).is_file())
+    _check(ok, "resume", resume, f"{', '.join(RESUME_WORDS)} or the path of a checkpoint file")
 
 
 def _choice(value, key: str, allowed) -> None:
     _check(value in allowed, key, value, f"one of {', '.join(allowed)}")
 
 
-def _validate_env(e, cur) -> None:
+def _validate_env(env, curriculum) -> None:
     from uav_snn_rl.envs import task_params
 
     try:  # the task validates its own parameters (one home for each rule)
-        params = task_params(dict(e))
+        params = task_params(dict(env))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    _check(0 < e.window_size <= params.box, "env.window_size", e.window_size, f"in (0, {params.box}] (the box)")
-    _check(0 < cur.start <= params.box, "curriculum.start", cur.start, f"in (0, {params.box}]")
-    _check(cur.warmup >= 0, "curriculum.warmup", cur.warmup, ">= 0")
+    _check(0 < env.window_size <= params.box, "env.window_size", env.window_size, f"in (0, {params.box}] (the box)")
+    _check(0 < curriculum.start <= params.box, "curriculum.start", curriculum.start, f"in (0, {params.box}]")
+    _check(curriculum.warmup >= 0, "curriculum.warmup", curriculum.warmup, ">= 0")
 
 
-def _validate_model(m) -> None:
+def _validate_model(model) -> None:
     for key, allowed in (("name", MODELS), ("backend", BACKENDS), ("head_reset", HEAD_RESETS)):
-        _choice(m[key], f"model.{key}", allowed)
-    _check(m.num_steps >= 1, "model.num_steps", m.num_steps, ">= 1")
-    _check(0 < m.beta <= 1, "model.beta", m.beta, "in (0, 1]")
-    _check(m.threshold > 0, "model.threshold", m.threshold, "> 0")
+        _choice(model[key], f"model.{key}", allowed)
+    _check(model.num_steps >= 1, "model.num_steps", model.num_steps, ">= 1")
+    _check(0 < model.beta <= 1, "model.beta", model.beta, "in (0, 1]")
+    _check(model.threshold > 0, "model.threshold", model.threshold, "> 0")
     _check(
-        len(m.hidden) >= 1 and all(h >= 1 for h in m.hidden),
+        len(model.hidden) >= 1 and all(h >= 1 for h in model.hidden),
         "model.hidden",
-        list(m.hidden),
+        list(model.hidden),
         "a non-empty list of positive sizes",
     )
-    _check(0 < m.min_std <= m.max_std, "model.min_std", m.min_std, f"in (0, model.max_std={m.max_std}]")
+    _check(0 < model.min_std <= model.max_std, "model.min_std", model.min_std, f"in (0, model.max_std={model.max_std}]")
 
 
-def _validate_algorithm(a) -> None:
-    _check(0 < a.gamma <= 1, "algorithm.gamma", a.gamma, "in (0, 1]")
-    _check(a.reward_scale > 0, "algorithm.reward_scale", a.reward_scale, "> 0")
-    _check(a.actor_lr > 0, "algorithm.actor_lr", a.actor_lr, "> 0")
-    _check(a.critic_lr > 0, "algorithm.critic_lr", a.critic_lr, "> 0")
-    _check(0 < a.clip_epsilon < 1, "algorithm.clip_epsilon", a.clip_epsilon, "in (0, 1)")
-    _check(a.epochs >= 1, "algorithm.epochs", a.epochs, ">= 1")
-    _check(a.minibatch_size >= 0, "algorithm.minibatch_size", a.minibatch_size, ">= 0 (0: whole batch)")
-    _check(a.target_kl >= 0, "algorithm.target_kl", a.target_kl, ">= 0")
-    _check(a.kl_target > 0, "algorithm.kl_target", a.kl_target, "> 0")
-    _choice(a.lr_schedule, "algorithm.lr_schedule", LR_SCHEDULES)
-    _check(a.entropy_coeff >= 0, "algorithm.entropy_coeff", a.entropy_coeff, ">= 0")
-    _check(a.final_max_std >= 0, "algorithm.final_max_std", a.final_max_std, ">= 0 (0: the cap stays model.max_std)")
-    _check(a.critic_coeff >= 0, "algorithm.critic_coeff", a.critic_coeff, ">= 0")
-    _check(a.max_grad_norm > 0, "algorithm.max_grad_norm", a.max_grad_norm, "> 0")
-    _choice(a.advantage, "algorithm.advantage", ADVANTAGES)
-    _check(0 <= a.gae_lambda <= 1, "algorithm.gae_lambda", a.gae_lambda, "in [0, 1]")
-    _choice(a.batch_cut, "algorithm.batch_cut", BATCH_CUTS)
-    _choice(a.advantage_stats, "algorithm.advantage_stats", ADVANTAGE_STATS)
-    _check(0 <= a.advantage_decay < 1, "algorithm.advantage_decay", a.advantage_decay, "in [0, 1)")
+def _validate_algorithm(algorithm) -> None:
+    _check(0 < algorithm.gamma <= 1, "algorithm.gamma", algorithm.gamma, "in (0, 1]")
+    _check(algorithm.reward_scale > 0, "algorithm.reward_scale", algorithm.reward_scale, "> 0")
+    _check(algorithm.actor_lr > 0, "algorithm.actor_lr", algorithm.actor_lr, "> 0")
+    _check(algorithm.critic_lr > 0, "algorithm.critic_lr", algorithm.critic_lr, "> 0")
+    _check(0 < algorithm.clip_epsilon < 1, "algorithm.clip_epsilon", algorithm.clip_epsilon, "in (0, 1)")
+    _check(algorithm.epochs >= 1, "algorithm.epochs", algorithm.epochs, ">= 1")
+    _check(algorithm.minibatch_size >= 0, "algorithm.minibatch_size", algorithm.minibatch_size, ">= 0 (0: whole batch)")
+    _check(algorithm.target_kl >= 0, "algorithm.target_kl", algorithm.target_kl, ">= 0")
+    _check(algorithm.kl_target > 0, "algorithm.kl_target", algorithm.kl_target, "> 0")
+    _choice(algorithm.lr_schedule, "algorithm.lr_schedule", LR_SCHEDULES)
+    _check(algorithm.entropy_coeff >= 0, "algorithm.entropy_coeff", algorithm.entropy_coeff, ">= 0")
+    _check(
+        algorithm.final_max_std >= 0,
+        "algorithm.final_max_std",
+        algorithm.final_max_std,
+        ">= 0 (0: the cap stays model.max_std)",
+    )
+    _check(algorithm.critic_coeff >= 0, "algorithm.critic_coeff", algorithm.critic_coeff, ">= 0")
+    _check(algorithm.max_grad_norm > 0, "algorithm.max_grad_norm", algorithm.max_grad_norm, "> 0")
+    _choice(algorithm.advantage, "algorithm.advantage", ADVANTAGES)
+    _check(0 <= algorithm.gae_lambda <= 1, "algorithm.gae_lambda", algorithm.gae_lambda, "in [0, 1]")
+    _choice(algorithm.batch_cut, "algorithm.batch_cut", BATCH_CUTS)
+    _choice(algorithm.advantage_stats, "algorithm.advantage_stats", ADVANTAGE_STATS)
+    _check(0 <= algorithm.advantage_decay < 1, "algorithm.advantage_decay", algorithm.advantage_decay, "in [0, 1)")

@@ -49,29 +49,29 @@ class PPOUpdate:
     """
 
     def __init__(self, parts, algorithm):
-        self.p, self.a = parts, algorithm
+        self.parts, self.algorithm = parts, algorithm
         self._max_std = parts.agent.head.max_std  # the model's std cap, where a std schedule starts
 
     def schedule_exploration(self, progress: float) -> None:
         """With ``final_max_std`` > 0, the policy's std cap at ``progress`` (linear from the model's cap). The
         trainer calls it before each collection, so the policy that flies a batch and the update on it share
         one cap, and a resumed run sets the same cap as the uninterrupted one."""
-        if self.a.final_max_std > 0:
-            end = self.a.final_max_std
-            self.p.agent.head.max_std = self._max_std + (end - self._max_std) * min(max(progress, 0.0), 1.0)
+        if self.algorithm.final_max_std > 0:
+            end = self.algorithm.final_max_std
+            self.parts.agent.head.max_std = self._max_std + (end - self._max_std) * min(max(progress, 0.0), 1.0)
 
     def __call__(self, batch, progress: float) -> dict:
-        p, a = self.p, self.a
-        if a.reward_scale != 1.0:  # returns, advantages and the critic's targets in scaled units
-            batch.set(("next", "reward"), batch.get(("next", "reward")) * a.reward_scale)
-        p.returns(batch)
+        parts, algorithm = self.parts, self.algorithm
+        if algorithm.reward_scale != 1.0:  # returns, advantages and the critic's targets in scaled units
+            batch.set(("next", "reward"), batch.get(("next", "reward")) * algorithm.reward_scale)
+        parts.returns(batch)
         flat = batch.reshape(-1)
         if "mc_valid" in flat.keys():
             flat = flat[flat.get("mc_valid")]
         n = flat.shape[0]
-        if n < a.min_update_steps:  # e.g. batch_cut=drop left nothing complete
+        if n < algorithm.min_update_steps:  # e.g. batch_cut=drop left nothing complete
             return {}
-        if a.lr_schedule == "linear":
+        if algorithm.lr_schedule == "linear":
             self._set_lr_scale(max(0.0, 1.0 - progress))
         stats, epochs_run = self._epochs(flat, n)
         # one [minibatches, keys] stack, averaged per key (the arithmetic the logged figures have always had)
@@ -81,22 +81,27 @@ class PPOUpdate:
         # the policy's exploration noise over the batch (std of the raw action, as sampled)
         action_std = float(flat.get("scale").mean()) if "scale" in flat.keys() else float("nan")
         return {
-            "train/lr_actor": p.opt_actor.param_groups[0]["lr"],
+            "train/lr_actor": parts.opt_actor.param_groups[0]["lr"],
             "train/epochs": epochs_run,
             "train/action_std": action_std,
             **means,
         }
 
     def _epochs(self, flat, n: int) -> tuple[list[dict], int]:
-        a = self.a
-        mb = a.minibatch_size if 0 < a.minibatch_size < n else n
+        algorithm = self.algorithm
+        mb = algorithm.minibatch_size if 0 < algorithm.minibatch_size < n else n
         per_epoch = len(range(0, n - mb + 1, mb))  # minibatches per epoch
         stats: list[dict] = []
         epochs_run = 0
         actor_stopped = False
-        for _ in range(a.epochs):
-            if not actor_stopped and a.target_kl > 0 and stats and self._last_epoch_kl(stats, per_epoch) > a.target_kl:
-                if not a.critic_after_kl_stop:
+        for _ in range(algorithm.epochs):
+            if (
+                not actor_stopped
+                and algorithm.target_kl > 0
+                and stats
+                and self._last_epoch_kl(stats, per_epoch) > algorithm.target_kl
+            ):
+                if not algorithm.critic_after_kl_stop:
                     break  # that epoch moved the policy too far from the one that collected the batch
                 actor_stopped = True  # the policy stays; the critic goes on fitting this batch's returns
             epochs_run += not actor_stopped
@@ -111,12 +116,12 @@ class PPOUpdate:
 
     def _critic_step(self, minibatch) -> None:
         """One gradient step of the critic alone (its squared error, as in :meth:`_step`)."""
-        p, a = self.p, self.a
-        loss = p.loss.loss_critic(minibatch)[0].mean()
-        p.opt_critic.zero_grad(set_to_none=True)
+        parts, algorithm = self.parts, self.algorithm
+        loss = parts.loss.loss_critic(minibatch)[0].mean()
+        parts.opt_critic.zero_grad(set_to_none=True)
         loss.backward()
-        clip_grad_norm(p.critic.parameters(), a.max_grad_norm)
-        p.opt_critic.step()
+        clip_grad_norm(parts.critic.parameters(), algorithm.max_grad_norm)
+        parts.opt_critic.step()
 
     @staticmethod
     def _last_epoch_kl(stats: list[dict], per_epoch: int) -> float:
@@ -125,20 +130,20 @@ class PPOUpdate:
 
     def _step(self, minibatch) -> dict:
         """One gradient step on one minibatch; returns its statistics by name (:data:`STAT_KEYS`)."""
-        p, a = self.p, self.a
-        out = p.loss(minibatch)
+        parts, algorithm = self.parts, self.algorithm
+        out = parts.loss(minibatch)
         total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
         # k3 from the loss's mean ratio and k1 = -mean(log r)
         kl_k3 = out["mean_ratio"] - 1 + out["kl_approx"]
-        if a.lr_schedule == "adaptive":
+        if algorithm.lr_schedule == "adaptive":
             self._steer_lr(float(kl_k3))
-        p.opt_actor.zero_grad(set_to_none=True)
-        p.opt_critic.zero_grad(set_to_none=True)
+        parts.opt_actor.zero_grad(set_to_none=True)
+        parts.opt_critic.zero_grad(set_to_none=True)
         total.backward()
-        gn_a = clip_grad_norm(p.actor.parameters(), a.max_grad_norm)
-        gn_c = clip_grad_norm(p.critic.parameters(), a.max_grad_norm)
-        p.opt_actor.step()
-        p.opt_critic.step()
+        gn_a = clip_grad_norm(parts.actor.parameters(), algorithm.max_grad_norm)
+        gn_c = clip_grad_norm(parts.critic.parameters(), algorithm.max_grad_norm)
+        parts.opt_actor.step()
+        parts.opt_critic.step()
         zero = torch.zeros((), device=out["loss_objective"].device)
         return {
             "loss/objective": out["loss_objective"].detach(),
@@ -157,15 +162,18 @@ class PPOUpdate:
         """rl_games' adaptive schedule: this minibatch's k3 KL (policy before this step vs the one that
         collected the batch) above 2x ``kl_target`` divides both lrs by 1.5 (down to 1% of the set lr); below
         half of it multiplies them by 1.5 (up to the set lr). The lr lives in the optimisers, so it resumes."""
-        a = self.a
-        scale = self.p.opt_actor.param_groups[0]["lr"] / a.actor_lr
-        if kl > 2 * a.kl_target:
+        algorithm = self.algorithm
+        scale = self.parts.opt_actor.param_groups[0]["lr"] / algorithm.actor_lr
+        if kl > 2 * algorithm.kl_target:
             scale = max(scale / 1.5, 0.01)
-        elif kl < a.kl_target / 2:
+        elif kl < algorithm.kl_target / 2:
             scale = min(scale * 1.5, 1.0)
         self._set_lr_scale(scale)
 
     def _set_lr_scale(self, scale: float) -> None:
-        for opt, lr in ((self.p.opt_actor, self.a.actor_lr), (self.p.opt_critic, self.a.critic_lr)):
+        for opt, lr in (
+            (self.parts.opt_actor, self.algorithm.actor_lr),
+            (self.parts.opt_critic, self.algorithm.critic_lr),
+        ):
             for group in opt.param_groups:
                 group["lr"] = lr * scale
