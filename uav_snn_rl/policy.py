@@ -12,8 +12,7 @@ from tensordict import TensorDict
 from tensordict.nn import InteractionType, set_interaction_type
 
 from uav_snn_rl.checkpoint import load_checkpoint, load_state_checked
-from uav_snn_rl.envs import TanhActionScaling, TaskParams, is_paper, task_from, task_params
-from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.envs import TanhActionScaling, TaskParams, dynamics, is_paper, task_from, task_params
 from uav_snn_rl.envs.tasks import TaskConfig, feature_count
 from uav_snn_rl.models import make_actor
 
@@ -74,7 +73,7 @@ class Policy:
         raw = raw.reshape(-1, 6)
         planes = torch.tensor(self.params.planes, dtype=torch.float32)
         target = (raw[:, :1] >= planes).sum(-1)  # windows already behind the UAV
-        return D.observation_from_raw(raw, D.target_plane(target, self.params), self.params)
+        return dynamics.observation_from_raw(raw, dynamics.target_plane(target, self.params), self.params)
 
 
 def load_policy(path: str, deterministic: bool = True) -> Policy:

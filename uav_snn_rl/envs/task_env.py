@@ -16,8 +16,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Unbounded
 
-from uav_snn_rl.envs import dynamics as D
-from uav_snn_rl.envs import layouts as L
+from uav_snn_rl.envs import dynamics, layouts
 from uav_snn_rl.envs.tasks import MAX_DELAY, RANGE_SETS, TaskConfig, feature_count, task_from
 from uav_snn_rl.envs.torchrl_env import UAVWindowEnv, observation_outputs, step_outputs_of
 
@@ -36,7 +35,7 @@ class UAVTaskEnv(UAVWindowEnv):
         self.task: TaskConfig = task_from(task if task is not None else "offsets")
         compiled = bool(kwargs.get("compile_transition", False))
         self._family_transition = torch.compile(family_transition, dynamic=False) if compiled else family_transition
-        self._fixed: L.Layout | None = None
+        self._fixed: layouts.Layout | None = None
         self._ranges_name = "train"
         super().__init__(num_envs=num_envs, **kwargs)
         self.set_ranges(ranges)
@@ -46,7 +45,7 @@ class UAVTaskEnv(UAVWindowEnv):
         self._gust = torch.zeros(B, 3, device=dev)
         self._queue = torch.zeros(B, MAX_DELAY, 3, device=dev)
         self._delay = torch.zeros(B, dtype=torch.int64, device=dev)
-        self._set_packed(L.pack(self._draw_layout()))
+        self._set_packed(layouts.pack(self._draw_layout()))
         if self.task.track is not None:
             self.set_layout(self.task.track)
 
@@ -68,13 +67,15 @@ class UAVTaskEnv(UAVWindowEnv):
     def set_layout(self, track, env_ids=None) -> None:
         """Fly a fixed track (the yaml form, checked first) from the next episode on; ``None`` draws again."""
         self._fixed = (
-            None if track is None else L.track_layout(track, self.task, self.num_envs, self.device, self.params.box)
+            None
+            if track is None
+            else layouts.track_layout(track, self.task, self.num_envs, self.device, self.params.box)
         )
 
     @property
-    def layout(self) -> L.Layout:
+    def layout(self) -> layouts.Layout:
         """The running episodes' layouts (a copy)."""
-        return L.unpack(self._packed, self.task.max_openings)
+        return layouts.unpack(self._packed, self.task.max_openings)
 
     def _set_packed(self, packed: torch.Tensor) -> None:
         self._packed = packed
@@ -82,18 +83,18 @@ class UAVTaskEnv(UAVWindowEnv):
             self._has_walls = bool(torch.isfinite(packed[..., -4:]).any())  # a sync: only where walls can be
         # else: drawn from ranges without walls; the running episodes keep theirs until they end
 
-    def _geometry(self) -> L.LayoutGeometry:
-        return L.LayoutGeometry(self._packed, self.task.max_openings, self.task, self._has_walls)
+    def _geometry(self) -> layouts.LayoutGeometry:
+        return layouts.LayoutGeometry(self._packed, self.task.max_openings, self.task, self._has_walls)
 
-    def _draw_layout(self, rows: torch.Tensor | None = None) -> L.Layout:
+    def _draw_layout(self, rows: torch.Tensor | None = None) -> layouts.Layout:
         """Layouts for the next episodes of ``rows`` (indices; None: every row)."""
         if self._fixed is not None:
-            return self._fixed if rows is None else L.Layout(*(t[rows] for t in self._fixed))
+            return self._fixed if rows is None else layouts.Layout(*(t[rows] for t in self._fixed))
         size = self._next_window[:, 0] if rows is None else self._next_window[rows, 0]
-        scale = (size / D.FINAL_WINDOW_SIZE).clamp(min=1e-6)  # the curriculum's size s: sizes x s/20
+        scale = (size / dynamics.FINAL_WINDOW_SIZE).clamp(min=1e-6)  # the curriculum's size s: sizes x s/20
         nominal = (self.params.window_center_y, self.params.window_center_z)
         n = self.num_envs if rows is None else int(rows.shape[0])
-        return L.sample_layout(self.ranges, self.task, n, self.rng, self.device, scale, nominal)
+        return layouts.sample_layout(self.ranges, self.task, n, self.rng, self.device, scale, nominal)
 
     # --------------------------------------------------------------------------------------- specs
     def _make_specs(self) -> None:
@@ -144,12 +145,12 @@ class UAVTaskEnv(UAVWindowEnv):
         n = int(rows.shape[0])
         noise = torch.randn((n, 5), generator=self.rng, device=dev, dtype=torch.float32)
         drawn = self._draw_layout(rows)
-        self._set_packed(self._packed.index_copy(0, rows, L.pack(drawn)))
+        self._set_packed(self._packed.index_copy(0, rows, layouts.pack(drawn)))
         first = drawn.half[:, 0, 0] * 2.0  # the first plane's first opening: the episode's "window size"
-        fresh = D.start_state(first, noise, self.params)
+        fresh = dynamics.start_state(first, noise, self.params)
         x0 = (drawn.planes[:, 0] - self.params.start_offset).clamp(min=0.0)  # the start is relative to the entry
         fresh = fresh._replace(pos=torch.cat([x0.unsqueeze(-1), fresh.pos[:, 1:]], dim=-1))
-        self._state = D.TaskState(*(old.index_copy(0, rows, new) for old, new in zip(self._state, fresh)))
+        self._state = dynamics.TaskState(*(old.index_copy(0, rows, new) for old, new in zip(self._state, fresh)))
         self._episode_reward = self._episode_reward.index_fill(0, rows, 0.0)
         wind = (2.0 * torch.rand((n, 3), generator=self.rng, device=dev) - 1.0) * r.wind
         delay = torch.randint(r.delay[0], r.delay[1] + 1, (n,), generator=self.rng, device=dev)
@@ -172,7 +173,7 @@ class UAVTaskEnv(UAVWindowEnv):
         std = torch.tensor([r.obs_noise_pos] * 3 + [r.obs_noise_vel] * 3, device=self.device)
         return n * std
 
-    def _outputs(self, event, success, obs_noise, geo: L.LayoutGeometry | None = None) -> dict:
+    def _outputs(self, event, success, obs_noise, geo: layouts.LayoutGeometry | None = None) -> dict:
         out = observation_outputs(self._state, self._episode_reward, event, success, self.params)
         geo = geo or self._geometry()
         out["target_x"] = geo.plane(None, None, self._state.target).unsqueeze(-1)
@@ -195,7 +196,7 @@ class UAVTaskEnv(UAVWindowEnv):
 
     def step_outputs(self, action: torch.Tensor, transition_fn=None) -> dict:
         if self.validate_actions:
-            D.check_action(action, self.num_envs)
+            dynamics.check_action(action, self.num_envs)
         action = action.to(torch.float32)
         disturbance = None
         if self._disturbed:
@@ -219,15 +220,15 @@ def family_transition(state, episode_reward, packed, action, disturbance, obs_no
     """The family env's step as one pure function (compilable with static shapes): the shared
     :func:`~uav_snn_rl.envs.dynamics.step` on the packed layouts' geometry, then the observation entries;
     returns ``(new state, new episode reward, step outputs)``."""
-    geo = L.LayoutGeometry(packed, task.max_openings, task, has_walls)
-    out = D.step(state, action, params, geo, disturbance)
+    geo = layouts.LayoutGeometry(packed, task.max_openings, task, has_walls)
+    out = dynamics.step(state, action, params, geo, disturbance)
     episode_reward, outputs = step_outputs_of(out, episode_reward, params)
     outputs["target_x"] = geo.plane(None, None, out.state.target).unsqueeze(-1)
     outputs["features"] = task_features(out.state, geo, task, params, obs_noise)
     return out.state, episode_reward, outputs
 
 
-def feature_scale(task: TaskConfig, params: D.TaskParams) -> torch.Tensor:
+def feature_scale(task: TaskConfig, params: dynamics.TaskParams) -> torch.Tensor:
     """What :class:`FeatureNorm` divides each feature by (box for lengths, v_max for speeds, 1 for the shape and
     for offsets already in units of the opening's half size)."""
     box, v = params.box, params.v_max
@@ -237,7 +238,9 @@ def feature_scale(task: TaskConfig, params: D.TaskParams) -> torch.Tensor:
     return torch.tensor(scale, dtype=torch.float32)
 
 
-def task_features(state: D.TaskState, geo: L.LayoutGeometry, task: TaskConfig, params: D.TaskParams, noise=None):
+def task_features(
+    state: dynamics.TaskState, geo: layouts.LayoutGeometry, task: TaskConfig, params: dynamics.TaskParams, noise=None
+):
     """The agent's observation in physical units, ``[B, 15]`` (``[B, 21]`` with ``observe_next``):
     ``[xt - x, y - cy, z - cz, vx, vy, vz, w, h, ellipse, (y - cy)/(w/2), (z - cz)/(h/2), left, right, top,
     bottom (, next plane's x - x, y - cy, z - cz, w, h, ellipse)]``: the target plane's opening nearest the
@@ -264,7 +267,7 @@ def task_features(state: D.TaskState, geo: L.LayoutGeometry, task: TaskConfig, p
     return torch.cat(parts, dim=-1)
 
 
-def _opening_features(view: L.PlaneView, x, y, z):
-    cy, cz, hw, hh, ell = L.nearest_opening(view, y, z)
+def _opening_features(view: layouts.PlaneView, x, y, z):
+    cy, cz, hw, hh, ell = layouts.nearest_opening(view, y, z)
     dy, dz = y - cy, z - cz
     return torch.stack([view.x - x, dy, dz, 2.0 * hw, 2.0 * hh, ell.to(torch.float32)], -1), dy, dz, hw, hh

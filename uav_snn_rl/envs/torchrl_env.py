@@ -14,7 +14,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.envs import dynamics
 
 
 class UAVWindowEnv(EnvBase):
@@ -43,16 +43,16 @@ class UAVWindowEnv(EnvBase):
         self,
         num_envs: int = 1,
         device: torch.device | str = "cpu",
-        window_size: float = D.FINAL_WINDOW_SIZE,
+        window_size: float = dynamics.FINAL_WINDOW_SIZE,
         seed: int | None = None,
-        params: D.TaskParams | None = None,
+        params: dynamics.TaskParams | None = None,
         validate_actions: bool = True,
         compile_transition: bool = False,
         **overrides,
     ):
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        params = params or D.TaskParams()
+        params = params or dynamics.TaskParams()
         if overrides:
             params = dataclasses.replace(params, **overrides)
         super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
@@ -65,7 +65,7 @@ class UAVWindowEnv(EnvBase):
         # window used by the *next* episode of each row (the curriculum writes it between episodes)
         self._next_window = torch.full((self.num_envs, 2), float(window_size), device=self.device)
         self._episode_reward = torch.zeros(self.num_envs, device=self.device)
-        self._state = D.reset_state(self._next_window, params)
+        self._state = dynamics.reset_state(self._next_window, params)
         self._make_specs()
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
@@ -80,9 +80,9 @@ class UAVWindowEnv(EnvBase):
             state=Bounded(low.expand(*B, 6), high.expand(*B, 6), shape=(*B, 6), device=dev),
             target_x=Bounded(p.planes[0], p.planes[-1], shape=(*B, 1), device=dev),
             window_size=Bounded(0.0, p.box, shape=(*B, 2), device=dev),
-            passed_windows=Bounded(0, D.NUM_WINDOWS, shape=(*B, 1), dtype=torch.int64, device=dev),
+            passed_windows=Bounded(0, dynamics.NUM_WINDOWS, shape=(*B, 1), dtype=torch.int64, device=dev),
             step_count=Bounded(0, p.max_steps, shape=(*B, 1), dtype=torch.int64, device=dev),
-            event=Bounded(0, len(D.EVENT_NAMES) - 1, shape=(*B, 1), dtype=torch.int64, device=dev),
+            event=Bounded(0, len(dynamics.EVENT_NAMES) - 1, shape=(*B, 1), dtype=torch.int64, device=dev),
             success=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
             episode_reward=Unbounded(shape=(*B, 1), device=dev),
             shape=B,
@@ -135,7 +135,7 @@ class UAVWindowEnv(EnvBase):
         }
 
     def set_task_state(self, saved: dict) -> None:
-        self._state = D.TaskState(**{k: v.to(self.device) for k, v in saved["task_state"].items()})
+        self._state = dynamics.TaskState(**{k: v.to(self.device) for k, v in saved["task_state"].items()})
         self._episode_reward = saved["episode_reward"].to(self.device)
         self._next_window = saved["next_window"].to(self.device)
         self.rng.set_state(saved["rng"])
@@ -163,7 +163,7 @@ class UAVWindowEnv(EnvBase):
     def reset_all(self) -> dict:
         """Start a new episode in every row; returns the reset outputs as plain tensors (what ``reset()``
         puts in its tensordict). For lean loops that skip the tensordict machinery (the paper collector)."""
-        self._state = D.reset_state(self._next_window, self.params, self.rng)
+        self._state = dynamics.reset_state(self._next_window, self.params, self.rng)
         self._episode_reward = torch.zeros_like(self._episode_reward)
         return self._reset_outputs()
 
@@ -175,7 +175,7 @@ class UAVWindowEnv(EnvBase):
         in its tensordict). ``transition_fn`` replaces :func:`transition` by an equivalent (a compiled one,
         possibly adding outputs)."""
         if self.validate_actions:
-            D.check_action(action, self.num_envs)
+            dynamics.check_action(action, self.num_envs)
         self._state, self._episode_reward, outputs = (transition_fn or self._transition)(
             self._state, self._episode_reward, action, self.params
         )
@@ -183,12 +183,16 @@ class UAVWindowEnv(EnvBase):
 
 
 def observation_outputs(
-    state: D.TaskState, episode_reward: torch.Tensor, event: torch.Tensor, success: torch.Tensor, params: D.TaskParams
+    state: dynamics.TaskState,
+    episode_reward: torch.Tensor,
+    event: torch.Tensor,
+    success: torch.Tensor,
+    params: dynamics.TaskParams,
 ) -> dict:
     """The env's observation entries (``[B, k]`` each) for a state."""
     return {
         "state": torch.cat([state.pos, state.vel], dim=-1),
-        "target_x": D.target_plane(state.target, params).unsqueeze(-1),
+        "target_x": dynamics.target_plane(state.target, params).unsqueeze(-1),
         "window_size": state.window,
         "passed_windows": state.passed.unsqueeze(-1),
         "step_count": state.steps.unsqueeze(-1),
@@ -198,7 +202,7 @@ def observation_outputs(
     }
 
 
-def reset_outputs(state: D.TaskState, episode_reward: torch.Tensor, params: D.TaskParams) -> dict:
+def reset_outputs(state: dynamics.TaskState, episode_reward: torch.Tensor, params: dynamics.TaskParams) -> dict:
     """What a reset reports for a state: its observation entries, no event, not done."""
     zeros = torch.zeros(state.steps.shape, dtype=torch.int64, device=state.steps.device)
     done = torch.zeros((*state.steps.shape, 1), dtype=torch.bool, device=state.steps.device)
@@ -211,38 +215,40 @@ def reset_outputs(state: D.TaskState, episode_reward: torch.Tensor, params: D.Ta
 
 
 def reset_transition(
-    state: D.TaskState,
+    state: dynamics.TaskState,
     episode_reward: torch.Tensor,
     mask: torch.Tensor,
     window: torch.Tensor,
     noise: torch.Tensor,
-    params: D.TaskParams,
-) -> tuple[D.TaskState, torch.Tensor, dict]:
+    params: dynamics.TaskParams,
+) -> tuple[dynamics.TaskState, torch.Tensor, dict]:
     """New episodes (from ``noise``, as :func:`dynamics.reset_state`) in the rows where ``mask`` is set;
     returns ``(new state, new episode reward, reset outputs)``, the other rows' entries unchanged."""
-    fresh = D.start_state(window, noise, params)
+    fresh = dynamics.start_state(window, noise, params)
     m2 = mask.unsqueeze(-1)
-    merged = D.TaskState(*(torch.where(m2 if old.ndim == 2 else mask, new, old) for old, new in zip(state, fresh)))
+    merged = dynamics.TaskState(
+        *(torch.where(m2 if old.ndim == 2 else mask, new, old) for old, new in zip(state, fresh))
+    )
     episode_reward = torch.where(mask, 0.0, episode_reward)
     return merged, episode_reward, reset_outputs(merged, episode_reward, params)
 
 
 def transition(
-    state: D.TaskState, episode_reward: torch.Tensor, action: torch.Tensor, params: D.TaskParams
-) -> tuple[D.TaskState, torch.Tensor, dict]:
+    state: dynamics.TaskState, episode_reward: torch.Tensor, action: torch.Tensor, params: dynamics.TaskParams
+) -> tuple[dynamics.TaskState, torch.Tensor, dict]:
     """The env's whole step as one pure function: ``(new state, new episode reward, step outputs)``."""
-    out = D.step(state, action, params)
+    out = dynamics.step(state, action, params)
     episode_reward, outputs = step_outputs_of(out, episode_reward, params)
     return out.state, episode_reward, outputs
 
 
-def step_outputs_of(out: D.StepOutcome, episode_reward: torch.Tensor, params: D.TaskParams) -> tuple:
+def step_outputs_of(out: dynamics.StepOutcome, episode_reward: torch.Tensor, params: dynamics.TaskParams) -> tuple:
     """``(new episode reward, step outputs)`` of a step's outcome: the observation entries of its new state, its
     reward, done flags and ending event (the paper env's and the task family env's)."""
     episode_reward = episode_reward + out.reward
     done = out.terminated | out.truncated
-    event = torch.where(done, D.ending_event(out.event, out.truncated), out.event)
-    success = event == D.EVENT_SUCCESS
+    event = torch.where(done, dynamics.ending_event(out.event, out.truncated), out.event)
+    success = event == dynamics.EVENT_SUCCESS
     outputs = observation_outputs(out.state, episode_reward, event, success, params)
     outputs.update(
         {

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch.nn import functional as F
 
 QUANT_MODES = ("none", "int8")
 INT8_MAX = 127
@@ -113,14 +112,14 @@ class FixedPointBody(torch.nn.Module):
     @torch.no_grad()
     def forward(self, obs: torch.Tensor):
         q = self._q
-        current = q(F.linear(obs, *self.layers[0]))  # constant over the T steps
+        current = q(torch.nn.functional.linear(obs, *self.layers[0]))  # constant over the T steps
         current = current.expand(self.num_steps, *current.shape)
         trains, counts = [], []
         for w, b in self.layers[1:]:
             spikes, _ = self._lif(current, fire=True)
             trains.append(spikes)
             counts.append(spikes.sum(dim=(0, -1)))
-            current = q(F.linear(spikes, w, b))
+            current = q(torch.nn.functional.linear(spikes, w, b))
         _, mem = self._lif(current, fire=self.head_reset == "subtract")
         return mem, torch.stack(counts, dim=-1), trains
 

@@ -18,7 +18,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import InteractionType, interaction_type
 from torchrl.envs import EnvBase
 
-from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.torchrl_env import transition
 from uav_snn_rl.envs.transforms import TanhActionScaling, TaskObservationNorm
 from uav_snn_rl.models import GaussianPolicyHead, policy_head
@@ -95,7 +95,7 @@ class EpisodeCollector:
         dist_class, dist_kwargs = ACTION_DISTRIBUTION
         with_spikes = SPIKES_KEY in self.policy.out_keys
         cur = base.reset_all()
-        cur["observation"] = D.observation_from_raw(cur["state"], cur["target_x"].squeeze(-1), params)
+        cur["observation"] = dynamics.observation_from_raw(cur["state"], cur["target_x"].squeeze(-1), params)
         roots, nexts = [], []
         for _ in range(self.max_steps + 1):
             loc, scale, spikes = head(cur["observation"])
@@ -120,7 +120,7 @@ class EpisodeCollector:
 def _observed_transition(state, episode_reward, action, params):
     """The env's transition followed by the observation transform (one graph when compiled)."""
     state, episode_reward, out = transition(state, episode_reward, action, params)
-    out["observation"] = D.observation_from_raw(out["state"], out["target_x"].squeeze(-1), params)
+    out["observation"] = dynamics.observation_from_raw(out["state"], out["target_x"].squeeze(-1), params)
     return state, episode_reward, out
 
 
