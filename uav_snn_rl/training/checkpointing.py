@@ -22,29 +22,29 @@ class Checkpointing:
     ``parts``, counters and ``collector``)."""
 
     def _resume_path(self) -> Path | None:
-        r = self.cfg.resume
-        if r is False or r is None or (isinstance(r, str) and r.lower() in ("false", "")):
+        resume = self.cfg.resume
+        if resume is False or resume is None or (isinstance(resume, str) and resume.lower() in ("false", "")):
             return None
-        if r is True or (isinstance(r, str) and r.lower() == "true"):
+        if resume is True or (isinstance(resume, str) and resume.lower() == "true"):
             path = self.run_dir / LAST_CHECKPOINT
             if not path.exists():
                 raise ckpt.CheckpointError(f"resume=true but there is no checkpoint {str(path)!r} in this run dir")
             return path
-        return Path(str(r))
+        return Path(str(resume))
 
     def state(self) -> dict:
-        p = self.parts
+        parts = self.parts
         return {
-            "actor": p.actor.state_dict(),
-            "critic": p.critic.state_dict(),
-            "opt_actor": p.opt_actor.state_dict(),
-            "opt_critic": p.opt_critic.state_dict(),
-            "advantage_norm": p.returns.norm.state_dict() if hasattr(p.returns, "norm") else None,
+            "actor": parts.actor.state_dict(),
+            "critic": parts.critic.state_dict(),
+            "opt_actor": parts.opt_actor.state_dict(),
+            "opt_critic": parts.opt_critic.state_dict(),
+            "advantage_norm": parts.returns.norm.state_dict() if hasattr(parts.returns, "norm") else None,
             "episode": self.episode,
             "frames": self.frames,
             "updates": self.updates,
             "elapsed": self.elapsed,
-            "env": p.env.base_env.get_task_state(),
+            "env": parts.env.base_env.get_task_state(),
             "rng": ckpt.rng_states(),
             "collector": self._collector_state,
             # the appended run files as they were: a resumed run cuts them back to these sizes (whole rows)
@@ -74,25 +74,27 @@ class Checkpointing:
         defaults = OmegaConf.to_container(OmegaConf.structured(Config), resolve=True)
         for section in SCIENCE_SECTIONS:
             # a setting added after the checkpoint was made counts as its default there
-            a, b = mine[section], {**defaults.get(section, {}), **theirs.get(section, {})}
-            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+            mine_section, theirs_section = mine[section], {**defaults.get(section, {}), **theirs.get(section, {})}
+            diff = sorted(
+                k for k in set(mine_section) | set(theirs_section) if mine_section.get(k) != theirs_section.get(k)
+            )
             if diff:
                 raise ckpt.CheckpointError(
                     f"checkpoint {str(path)!r} was made with another config: {section}.{diff[0]} is "
-                    f"{b.get(diff[0])!r} there, {a.get(diff[0])!r} here"
+                    f"{theirs_section.get(diff[0])!r} there, {mine_section.get(diff[0])!r} here"
                 )
 
     def _load(self, path: Path) -> None:
         data = ckpt.load_checkpoint(path)
         self._check_same_science(data.get("config", {}), path)
-        p = self.parts
-        ckpt.load_state_checked(p.actor, data["actor"], "actor", path)
-        ckpt.load_state_checked(p.critic, data["critic"], "critic", path)
-        p.opt_actor.load_state_dict(data["opt_actor"])
-        p.opt_critic.load_state_dict(data["opt_critic"])
-        if hasattr(p.returns, "norm"):  # the running advantage moments (same science: the checkpoint has them)
-            p.returns.norm.load_state_dict(data["advantage_norm"])
-        p.env.base_env.set_task_state(data["env"])
+        parts = self.parts
+        ckpt.load_state_checked(parts.actor, data["actor"], "actor", path)
+        ckpt.load_state_checked(parts.critic, data["critic"], "critic", path)
+        parts.opt_actor.load_state_dict(data["opt_actor"])
+        parts.opt_critic.load_state_dict(data["opt_critic"])
+        if hasattr(parts.returns, "norm"):  # the running advantage moments (same science: the checkpoint has them)
+            parts.returns.norm.load_state_dict(data["advantage_norm"])
+        parts.env.base_env.set_task_state(data["env"])
         ckpt.set_rng_states(data["rng"])
         self.episode, self.frames, self.updates = data["episode"], data["frames"], data["updates"]
         self.elapsed, self.run_id = data["elapsed"], data.get("run_id")

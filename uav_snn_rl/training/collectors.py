@@ -193,11 +193,11 @@ class VectorCollector:
     def load_state(self, saved: dict) -> None:
         """Continue exactly where :meth:`state` was taken (after the env's own state has been restored).
         Relies on TorchRL's ``Collector._carrier``, the tensordict its rollout starts from."""
-        c = self.collector
-        c.load_state_dict(saved["collector"], strict=False)
+        collector = self.collector
+        collector.load_state_dict(saved["collector"], strict=False)
         if "traj_pool" in saved["collector"]:  # load_state_dict drew new ids for a fresh carrier: undo that
-            c._traj_pool.load_state_dict(saved["collector"]["traj_pool"])
-        c._carrier = saved["carrier"].clone().to(self.env.device)  # checkpoints load onto the CPU
+            collector._traj_pool.load_state_dict(saved["collector"]["traj_pool"])
+        collector._carrier = saved["carrier"].clone().to(self.env.device)  # checkpoints load onto the CPU
 
     def shutdown(self) -> None:
         self.collector.shutdown()

@@ -48,8 +48,10 @@ PERIODIC_EVAL_SEED = 10_000
 
 
 def curriculum_of(cfg) -> WindowCurriculum:
-    c = cfg.curriculum
-    return WindowCurriculum(start=c.start, end=cfg.env.window_size, warmup=c.warmup, enabled=c.enabled)
+    curriculum = cfg.curriculum
+    return WindowCurriculum(
+        start=curriculum.start, end=cfg.env.window_size, warmup=curriculum.warmup, enabled=curriculum.enabled
+    )
 
 
 def seed_everything(seed: int) -> None:
@@ -98,23 +100,25 @@ class Parts:
         return self.agent.critic
 
 
-def make_returns(a, critic):
+def make_returns(algorithm, critic):
     """The advantage module of ``algorithm.advantage`` (our Monte Carlo return, the paper, or TorchRL's GAE),
     normalising over the batch or, with ``advantage_stats=running``, followed by running moments."""
-    per_batch = a.normalize_advantage and a.advantage_stats == "batch"
-    if a.advantage == "gae":
+    per_batch = algorithm.normalize_advantage and algorithm.advantage_stats == "batch"
+    if algorithm.advantage == "gae":
         # vmap off because snnTorch-style surrogates do not support it
         estimator = GAE(
-            gamma=a.gamma,
-            lmbda=a.gae_lambda,
+            gamma=algorithm.gamma,
+            lmbda=algorithm.gae_lambda,
             value_network=critic,
             average_gae=per_batch,
             deactivate_vmap=True,
         )
     else:
-        estimator = MonteCarloReturn(gamma=a.gamma, value_network=critic, batch_cut=a.batch_cut, average_adv=per_batch)
-    if a.normalize_advantage and a.advantage_stats == "running":
-        return NormalizedReturns(estimator, RunningAdvantageNorm(a.advantage_decay))
+        estimator = MonteCarloReturn(
+            gamma=algorithm.gamma, value_network=critic, batch_cut=algorithm.batch_cut, average_adv=per_batch
+        )
+    if algorithm.normalize_advantage and algorithm.advantage_stats == "running":
+        return NormalizedReturns(estimator, RunningAdvantageNorm(algorithm.advantage_decay))
     return estimator
 
 
@@ -129,28 +133,28 @@ def build(cfg) -> Parts:
         params=params,
         task=task_from(cfg.task),
     )
-    r = cfg.runtime
+    runtime = cfg.runtime
     agent = make_agent(
         cfg.model,
         action_bound=params.action_bound,
         in_features=feature_count(task_from(cfg.task)),
-        kernel=r.kernel,
-        inference=r.inference,
+        kernel=runtime.kernel,
+        inference=runtime.inference,
     )
     # one device switch (env.device): the networks live where the env does; off the CPU the bodies run torch
     # ops (the native kernels take CPU tensors), and check_devices fails loudly on anything left behind
     agent.actor.to(cfg.env.device)
     agent.critic.to(cfg.env.device)
-    maybe_compile(agent.actor_body, r.compile)
-    maybe_compile(agent.critic_body, r.compile)
-    a = cfg.algorithm
+    maybe_compile(agent.actor_body, runtime.compile)
+    maybe_compile(agent.critic_body, runtime.compile)
+    algorithm = cfg.algorithm
     loss = ClipPPOLoss(
         agent.actor,
         agent.critic,
-        clip_epsilon=a.clip_epsilon,
-        entropy_bonus=a.entropy_coeff > 0,
-        entropy_coeff=a.entropy_coeff,
-        critic_coeff=a.critic_coeff,
+        clip_epsilon=algorithm.clip_epsilon,
+        entropy_bonus=algorithm.entropy_coeff > 0,
+        entropy_coeff=algorithm.entropy_coeff,
+        critic_coeff=algorithm.critic_coeff,
         loss_critic_type="l2",
         normalize_advantage=False,
         functional=False,
@@ -158,9 +162,9 @@ def build(cfg) -> Parts:
     # fused: one kernel per step instead of ~10 ops per parameter tensor (the update's small batches are
     # overhead-bound); the same Adam
     fused = cfg.env.device == "cpu" or str(cfg.env.device).startswith("cuda")
-    opt_actor = torch.optim.Adam(agent.actor.parameters(), lr=a.actor_lr, fused=fused)
-    opt_critic = torch.optim.Adam(agent.critic.parameters(), lr=a.critic_lr, fused=fused)
-    returns = make_returns(a, agent.critic)
+    opt_actor = torch.optim.Adam(agent.actor.parameters(), lr=algorithm.actor_lr, fused=fused)
+    opt_critic = torch.optim.Adam(agent.critic.parameters(), lr=algorithm.critic_lr, fused=fused)
+    returns = make_returns(algorithm, agent.critic)
     if isinstance(returns, NormalizedReturns):
         returns.norm.to(cfg.env.device)  # its moments live beside the advantages
     parts = Parts(env, agent, returns, loss, opt_actor, opt_critic, curriculum)
@@ -265,43 +269,46 @@ class Trainer(Checkpointing):
 
     # ------------------------------------------------------------------------------------ pieces
     def make_collector(self):
-        c, p, r = self.cfg.collector, self.parts, self.cfg.runtime
-        if c.kind == "episode":
+        parts, runtime = self.parts, self.cfg.runtime
+        if self.cfg.collector.kind == "episode":
             return EpisodeCollector(
-                p.env,
-                p.actor,
-                p.curriculum.size,
+                parts.env,
+                parts.actor,
+                parts.curriculum.size,
                 start_episode=self.episode,
                 total_episodes=self.cfg.train.episodes,
-                lean=r.lean,
-                compile_dynamics=r.compile_dynamics,
+                lean=runtime.lean,
+                compile_dynamics=runtime.compile_dynamics,
             )
-        return VectorCollector(p.env, p.actor, c.frames_per_batch, p.curriculum.size, start_episode=self.episode)
+        frames_per_batch = self.cfg.collector.frames_per_batch
+        return VectorCollector(
+            parts.env, parts.actor, frames_per_batch, parts.curriculum.size, start_episode=self.episode
+        )
 
     def evaluate_now(self) -> dict:
         """Deterministic evaluation on the task proper (window = env.window_size), as ``uav-snn-eval``."""
         from uav_snn_rl.evaluation.evaluate import evaluate
 
-        t = self.cfg.train
+        train = self.cfg.train
         # the evaluation env draws from torch's global RNG, which also samples the training actions:
         # restore it afterwards, so how often a run evaluates does not change what it learns
         with torch.random.fork_rng(devices=[]):
             return evaluate(
                 "learned",
                 self.parts.env.base_env.params,
-                episodes=t.eval_episodes,
+                episodes=train.eval_episodes,
                 window_size=self.cfg.env.window_size,
                 seed=PERIODIC_EVAL_SEED + self.updates,
                 actor=self.parts.actor,
                 trajectories=0,
                 task=task_from(self.cfg.task),
-                ranges=t.eval_ranges,
+                ranges=train.eval_ranges,
             )
 
     def progress(self) -> float:
         """Fraction of the run's budget used: frames when ``train.max_frames`` is set, else episodes."""
-        t = self.cfg.train
-        return self.frames / t.max_frames if t.max_frames > 0 else self.episode / t.episodes
+        train = self.cfg.train
+        return self.frames / train.max_frames if train.max_frames > 0 else self.episode / train.episodes
 
     def final_evaluation(self) -> dict:
         """``uav-snn-eval checkpoint=RUN/checkpoints/final.pt`` into ``RUN/eval.json`` (deterministic policy,
@@ -309,23 +316,23 @@ class Trainer(Checkpointing):
         from uav_snn_rl.evaluation.evaluate import KEPT_TRAJECTORIES
         from uav_snn_rl.evaluation.run import evaluate_run
 
-        t = self.cfg.train
+        train = self.cfg.train
         self.final_results = evaluate_run(
             self.run_dir,
             checkpoint=str(self.run_dir / FINAL_CHECKPOINT),
-            episodes=t.eval_episodes,
+            episodes=train.eval_episodes,
             window_size=self.cfg.env.window_size,
-            trajectories=max(KEPT_TRAJECTORIES, t.video),
-            ranges=t.eval_ranges,
+            trajectories=max(KEPT_TRAJECTORIES, train.video),
+            ranges=train.eval_ranges,
             device=self.cfg.env.device,
         )
-        if t.video:
+        if train.video:
             from uav_snn_rl.envs.render import write_flights_animation
 
             self.final_results["videos"] = [
                 str(p)
                 for p in write_flights_animation(
-                    self.final_results["trajectories"][: t.video],
+                    self.final_results["trajectories"][: train.video],
                     self.parts.env.base_env.params,
                     self.cfg.env.window_size,
                     self.run_dir / FLIGHTS_GIF,
@@ -341,8 +348,8 @@ class Trainer(Checkpointing):
         return stats
 
     def _budget_spent(self) -> bool:
-        t = self.cfg.train
-        return self.episode >= t.episodes or (t.max_frames > 0 and self.frames >= t.max_frames)
+        train = self.cfg.train
+        return self.episode >= train.episodes or (train.max_frames > 0 and self.frames >= train.max_frames)
 
     # ---------------------------------------------------------------------------------------- loop
     def run(self) -> dict:
