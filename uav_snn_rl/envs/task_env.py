@@ -59,10 +59,9 @@ class UAVTaskEnv(UAVWindowEnv):
         if name not in RANGE_SETS:
             raise ValueError(f"ranges must be one of {', '.join(RANGE_SETS)}, got {name!r}")
         self._ranges_name = name
-        r = self.ranges
-        self._disturbed = any(
-            v > 0 for v in (r.wind, r.gust_sigma, r.obs_noise_pos, r.obs_noise_vel, r.action_noise, r.delay[1])
-        )
+        ranges = self.ranges
+        noises = (ranges.wind, ranges.gust_sigma, ranges.obs_noise_pos, ranges.obs_noise_vel, ranges.action_noise)
+        self._disturbed = any(v > 0 for v in (*noises, ranges.delay[1]))
 
     def set_layout(self, track, env_ids=None) -> None:
         """Fly a fixed track (the yaml form, checked first) from the next episode on; ``None`` draws again."""
@@ -140,7 +139,7 @@ class UAVTaskEnv(UAVWindowEnv):
 
     def _reset_rows(self, mask: torch.Tensor) -> dict:
         """New episodes in the rows of ``mask``: draws (start noise, layout, wind, delay) for those rows only."""
-        B, dev, r = self.num_envs, self.device, self.ranges
+        B, dev, ranges = self.num_envs, self.device, self.ranges
         rows = mask.nonzero().squeeze(-1)
         n = int(rows.shape[0])
         noise = torch.randn((n, 5), generator=self.rng, device=dev, dtype=torch.float32)
@@ -152,8 +151,8 @@ class UAVTaskEnv(UAVWindowEnv):
         fresh = fresh._replace(pos=torch.cat([x0.unsqueeze(-1), fresh.pos[:, 1:]], dim=-1))
         self._state = dynamics.TaskState(*(old.index_copy(0, rows, new) for old, new in zip(self._state, fresh)))
         self._episode_reward = self._episode_reward.index_fill(0, rows, 0.0)
-        wind = (2.0 * torch.rand((n, 3), generator=self.rng, device=dev) - 1.0) * r.wind
-        delay = torch.randint(r.delay[0], r.delay[1] + 1, (n,), generator=self.rng, device=dev)
+        wind = (2.0 * torch.rand((n, 3), generator=self.rng, device=dev) - 1.0) * ranges.wind
+        delay = torch.randint(ranges.delay[0], ranges.delay[1] + 1, (n,), generator=self.rng, device=dev)
         self._wind = self._wind.index_copy(0, rows, wind)
         self._gust = self._gust.index_fill(0, rows, 0.0)
         self._queue = self._queue.index_fill(0, rows, 0.0)
@@ -166,11 +165,11 @@ class UAVTaskEnv(UAVWindowEnv):
         return out
 
     def _observation_noise(self) -> torch.Tensor | None:
-        r = self.ranges
-        if r.obs_noise_pos == 0 and r.obs_noise_vel == 0:
+        ranges = self.ranges
+        if ranges.obs_noise_pos == 0 and ranges.obs_noise_vel == 0:
             return None
         n = torch.randn((self.num_envs, 6), generator=self.rng, device=self.device)
-        std = torch.tensor([r.obs_noise_pos] * 3 + [r.obs_noise_vel] * 3, device=self.device)
+        std = torch.tensor([ranges.obs_noise_pos] * 3 + [ranges.obs_noise_vel] * 3, device=self.device)
         return n * std
 
     def _outputs(self, event, success, obs_noise, geo: layouts.LayoutGeometry | None = None) -> dict:
@@ -182,16 +181,20 @@ class UAVTaskEnv(UAVWindowEnv):
 
     def _disturb(self, action: torch.Tensor):
         """The action the UAV's actuators apply (delayed, noisy) and the wind + gust acceleration."""
-        r, p = self.ranges, self.params
+        ranges, params = self.ranges, self.params
         n = torch.randn((self.num_envs, 6), generator=self.rng, device=self.device)
         applied = action
-        if r.delay[1] > 0:
+        if ranges.delay[1] > 0:
             delayed = self._queue.gather(1, (self._delay - 1).clamp(min=0).view(-1, 1, 1).expand(-1, 1, 3)).squeeze(1)
             applied = torch.where((self._delay > 0).unsqueeze(-1), delayed, action)
             self._queue = torch.cat([action.unsqueeze(1), self._queue[:, :-1]], dim=1)
-        if r.action_noise > 0:
-            applied = applied + r.action_noise * n[:, 3:]
-        self._gust = self._gust - r.gust_theta * self._gust * p.dt + r.gust_sigma * math.sqrt(p.dt) * n[:, :3]
+        if ranges.action_noise > 0:
+            applied = applied + ranges.action_noise * n[:, 3:]
+        self._gust = (
+            self._gust
+            - ranges.gust_theta * self._gust * params.dt
+            + ranges.gust_sigma * math.sqrt(params.dt) * n[:, :3]
+        )
         return applied, self._wind + self._gust
 
     def step_outputs(self, action: torch.Tensor, transition_fn=None) -> dict:

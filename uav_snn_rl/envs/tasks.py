@@ -149,37 +149,37 @@ def _check_range(key: str, value, lo_bound: float, hi_bound: float, positive: bo
         _fail(key, list(value), f"inside [{lo_bound:g}, {hi_bound:g}] (the box)")
 
 
-def check_ranges(prefix: str, r: RangesConfig, num_planes: int, box: float = 100.0) -> None:
+def check_ranges(prefix: str, ranges: RangesConfig, num_planes: int, box: float = 100.0) -> None:
     """Refuse ranges that cannot give a valid layout, naming the key."""
-    _check_range(f"{prefix}.entry_x", r.entry_x, 0.0, box)
-    _check_range(f"{prefix}.spacing", r.spacing, 0.0, box, positive=True)
-    last = r.entry_x[1] + (num_planes - 1) * r.spacing[1]
-    if r.entry_x[0] <= 0 or last >= box:
+    _check_range(f"{prefix}.entry_x", ranges.entry_x, 0.0, box)
+    _check_range(f"{prefix}.spacing", ranges.spacing, 0.0, box, positive=True)
+    last = ranges.entry_x[1] + (num_planes - 1) * ranges.spacing[1]
+    if ranges.entry_x[0] <= 0 or last >= box:
         _fail(
             f"{prefix}.entry_x",
-            list(r.entry_x),
+            list(ranges.entry_x),
             f"such that all {num_planes} planes lie inside (0, {box:g}) "
-            f"(the last can reach {last:g} with spacing {list(r.spacing)})",
+            f"(the last can reach {last:g} with spacing {list(ranges.spacing)})",
         )
-    _check_range(f"{prefix}.center_y", r.center_y, 0.0, box)
-    _check_range(f"{prefix}.center_z", r.center_z, 0.0, box)
-    _check_range(f"{prefix}.width", r.width, 0.0, box, positive=True)
-    _check_range(f"{prefix}.height", r.height, 0.0, box, positive=True)
+    _check_range(f"{prefix}.center_y", ranges.center_y, 0.0, box)
+    _check_range(f"{prefix}.center_z", ranges.center_z, 0.0, box)
+    _check_range(f"{prefix}.width", ranges.width, 0.0, box, positive=True)
+    _check_range(f"{prefix}.height", ranges.height, 0.0, box, positive=True)
     for name in ("ellipse_prob", "second_opening_prob", "wall_prob"):
-        p = _finite(f"{prefix}.{name}", getattr(r, name))
+        p = _finite(f"{prefix}.{name}", getattr(ranges, name))
         if not 0.0 <= p <= 1.0:
             _fail(f"{prefix}.{name}", p, "a probability in [0, 1]")
     for name in ("wind", "gust_sigma", "gust_theta", "obs_noise_pos", "obs_noise_vel", "action_noise"):
-        if _finite(f"{prefix}.{name}", getattr(r, name)) < 0:
-            _fail(f"{prefix}.{name}", getattr(r, name), ">= 0")
-    d = r.delay
+        if _finite(f"{prefix}.{name}", getattr(ranges, name)) < 0:
+            _fail(f"{prefix}.{name}", getattr(ranges, name), ">= 0")
+    delay = ranges.delay
     if (
-        not isinstance(d, (list, tuple))
-        or len(d) != 2
-        or not all(isinstance(v, int) and not isinstance(v, bool) for v in d)
-        or not 0 <= d[0] <= d[1] <= MAX_DELAY
+        not isinstance(delay, (list, tuple))
+        or len(delay) != 2
+        or not all(isinstance(v, int) and not isinstance(v, bool) for v in delay)
+        or not 0 <= delay[0] <= delay[1] <= MAX_DELAY
     ):
-        _fail(f"{prefix}.delay", d, f"a [low, high] pair of whole steps with 0 <= low <= high <= {MAX_DELAY}")
+        _fail(f"{prefix}.delay", delay, f"a [low, high] pair of whole steps with 0 <= low <= high <= {MAX_DELAY}")
 
 
 def check_task(task: TaskConfig, box: float = 100.0) -> None:

@@ -73,22 +73,22 @@ class UAVWindowEnv(EnvBase):
 
     # ----------------------------------------------------------------------------------------- specs
     def _make_specs(self) -> None:
-        p, B, dev = self.params, self.batch_size, self.device
-        low = torch.tensor([0.0, 0.0, 0.0, -p.v_max, -p.v_max, -p.v_max])
-        high = torch.tensor([p.box, p.box, p.box, p.v_max, p.v_max, p.v_max])
+        params, B, dev = self.params, self.batch_size, self.device
+        low = torch.tensor([0.0, 0.0, 0.0, -params.v_max, -params.v_max, -params.v_max])
+        high = torch.tensor([params.box, params.box, params.box, params.v_max, params.v_max, params.v_max])
         self.observation_spec = Composite(
             state=Bounded(low.expand(*B, 6), high.expand(*B, 6), shape=(*B, 6), device=dev),
-            target_x=Bounded(p.planes[0], p.planes[-1], shape=(*B, 1), device=dev),
-            window_size=Bounded(0.0, p.box, shape=(*B, 2), device=dev),
+            target_x=Bounded(params.planes[0], params.planes[-1], shape=(*B, 1), device=dev),
+            window_size=Bounded(0.0, params.box, shape=(*B, 2), device=dev),
             passed_windows=Bounded(0, dynamics.NUM_WINDOWS, shape=(*B, 1), dtype=torch.int64, device=dev),
-            step_count=Bounded(0, p.max_steps, shape=(*B, 1), dtype=torch.int64, device=dev),
+            step_count=Bounded(0, params.max_steps, shape=(*B, 1), dtype=torch.int64, device=dev),
             event=Bounded(0, len(dynamics.EVENT_NAMES) - 1, shape=(*B, 1), dtype=torch.int64, device=dev),
             success=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
             episode_reward=Unbounded(shape=(*B, 1), device=dev),
             shape=B,
             device=dev,
         )
-        self.action_spec = Bounded(-p.action_bound, p.action_bound, shape=(*B, 3), device=dev)
+        self.action_spec = Bounded(-params.action_bound, params.action_bound, shape=(*B, 3), device=dev)
         self.reward_spec = Unbounded(shape=(*B, 1), device=dev)
         self.done_spec = Composite(
             done=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),

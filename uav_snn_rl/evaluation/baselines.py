@@ -17,11 +17,11 @@ class PDController:
         self.params, self.kp, self.kd = params, kp, kd
 
     def __call__(self, state: torch.Tensor) -> torch.Tensor:
-        p = self.params
-        ay = -self.kp * (state[:, 1] - p.window_center_y) - self.kd * state[:, 4]
-        az = -self.kp * (state[:, 2] - p.window_center_z) - self.kd * state[:, 5]
-        ax = torch.full_like(ay, p.action_bound)
-        return torch.stack([ax, ay, az], -1).clamp(-p.action_bound, p.action_bound)
+        params = self.params
+        ay = -self.kp * (state[:, 1] - params.window_center_y) - self.kd * state[:, 4]
+        az = -self.kp * (state[:, 2] - params.window_center_z) - self.kd * state[:, 5]
+        ax = torch.full_like(ay, params.action_bound)
+        return torch.stack([ax, ay, az], -1).clamp(-params.action_bound, params.action_bound)
 
 
 class LayoutPlanner:
@@ -40,7 +40,7 @@ class LayoutPlanner:
     def __call__(self, state: torch.Tensor) -> torch.Tensor:
         from uav_snn_rl.envs.layouts import nearest_opening
 
-        p = self.params
+        params = self.params
         view = self.env._geometry().view(self.env._state.target)
         x, y, z = state[:, 0], state[:, 1], state[:, 2]
         cy, cz, _, _, _ = nearest_opening(view, y, z)
@@ -48,12 +48,12 @@ class LayoutPlanner:
         lateral = []
         t_need = torch.zeros_like(x)
         for e, v in ((cy - y, state[:, 4]), (cz - z, state[:, 5])):
-            v_star = torch.sign(e) * torch.sqrt(2 * self.a_lat * e.abs()).clamp(max=p.v_max)
+            v_star = torch.sign(e) * torch.sqrt(2 * self.a_lat * e.abs()).clamp(max=params.v_max)
             lateral.append(self.kv * (v_star - v))
             t_need = torch.maximum(t_need, 2 * torch.sqrt(e.abs() / self.a_lat))
-        vx_star = ((xt - x) / (t_need + self.t_margin)).clamp(0.5, p.v_max)
+        vx_star = ((xt - x) / (t_need + self.t_margin)).clamp(0.5, params.v_max)
         ax = self.kv * (vx_star - state[:, 3])
-        return torch.stack([ax, *lateral], -1).clamp(-p.action_bound, p.action_bound)
+        return torch.stack([ax, *lateral], -1).clamp(-params.action_bound, params.action_bound)
 
 
 class RandomController:
