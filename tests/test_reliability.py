@@ -187,6 +187,7 @@ def test_truncated_and_mismatched_checkpoints(tmp_path):
     data = load_checkpoint(good)
     for key in ("advantage_stats", "advantage_decay", "final_max_std"):
         del data["config"]["algorithm"][key]
+    del data["config"]["task"]  # from before the task family: the paper's task
     data.pop("advantage_norm")
     older = tmp_path / "older.pt"
     save_checkpoint(older, data)
@@ -195,6 +196,23 @@ def test_truncated_and_mismatched_checkpoints(tmp_path):
     assert out.returncode == 0, out.stderr
     out = run_cli([*args, "algorithm.advantage_stats=running", f"resume={older}", f"hydra.run.dir={tmp_path}/p"], ROOT)
     assert out.returncode == 2 and "algorithm.advantage_stats" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_a_checkpoint_of_another_task_is_refused_in_one_line_naming_task(tmp_path):
+    args = ["logger=none", "train.progress=false", "train.final_eval=false", "train.video=0", "train.report=false"]
+    run_dir = tmp_path / "offsets"
+    ok = run_cli([*args, "task=offsets", "train.episodes=1", f"hydra.run.dir={run_dir}"], ROOT)
+    assert ok.returncode == 0, ok.stderr
+    out = run_cli([*args, "task=full", "train.episodes=2", "resume=true", f"hydra.run.dir={run_dir}"], ROOT)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip().count("\n") == 0 and "task.name is 'offsets' there, 'full' here" in out.stderr
+    # a checkpoint from before a task setting existed, however deep: the setting counts as its default there
+    data = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    del data["config"]["task"]["heldout"]["gust_theta"]
+    older = tmp_path / "older.pt"
+    save_checkpoint(older, data)
+    out = run_cli([*args, "task=offsets", "train.episodes=2", f"resume={older}", f"hydra.run.dir={tmp_path}/o"], ROOT)
+    assert out.returncode == 0, out.stderr
 
 
 def test_resume_true_without_checkpoint(tmp_path):

@@ -11,8 +11,9 @@ from uav_snn_rl import checkpoint as ckpt
 from uav_snn_rl.runfiles import EVAL_HISTORY_CSV, LAST_CHECKPOINT, METRICS_CSV
 from uav_snn_rl.training.config import Config
 
-# the config sections a resumed run must share with its checkpoint (runtime, train, logger may change)
-SCIENCE_SECTIONS = ("model", "env", "algorithm", "collector", "curriculum")
+# the config sections a resumed run must share with its checkpoint (runtime, train, logger may change); a body
+# section belongs here too once there is one
+SCIENCE_SECTIONS = ("model", "env", "task", "algorithm", "collector", "curriculum")
 # run files appended row by row; episodes.csv is rewritten from its first rows instead (EpisodeLog)
 APPENDED_FILES = (EVAL_HISTORY_CSV, METRICS_CSV)
 
@@ -74,14 +75,13 @@ class Checkpointing:
         defaults = OmegaConf.to_container(OmegaConf.structured(Config), resolve=True)
         for section in SCIENCE_SECTIONS:
             # a setting added after the checkpoint was made counts as its default there
-            mine_section, theirs_section = mine[section], {**defaults.get(section, {}), **theirs.get(section, {})}
-            diff = sorted(
-                k for k in set(mine_section) | set(theirs_section) if mine_section.get(k) != theirs_section.get(k)
-            )
+            here = _leaves(mine[section])
+            there = _leaves(_with_defaults(defaults.get(section, {}), theirs.get(section, {})))
+            diff = [k for k in {**here, **there} if here.get(k) != there.get(k)]  # the schema's order: name first
             if diff:
                 raise ckpt.CheckpointError(
                     f"checkpoint {str(path)!r} was made with another config: {section}.{diff[0]} is "
-                    f"{theirs_section.get(diff[0])!r} there, {mine_section.get(diff[0])!r} here"
+                    f"{there.get(diff[0])!r} there, {here.get(diff[0])!r} here"
                 )
 
     def _load(self, path: Path) -> None:
@@ -123,3 +123,23 @@ class Checkpointing:
         self.parts.env.base_env.set_task_state(saved["env"])
         ckpt.set_rng_states(saved["rng"])
         collector.load_state(saved["collector"])
+
+
+def _with_defaults(defaults: dict, saved: dict) -> dict:
+    """``saved`` with every setting it lacks (at any depth, e.g. ``task.train.*``) taken from ``defaults``."""
+    out = dict(defaults)
+    for key, value in saved.items():
+        both_dicts = isinstance(value, dict) and isinstance(defaults.get(key), dict)
+        out[key] = _with_defaults(defaults[key], value) if both_dicts else value
+    return out
+
+
+def _leaves(section: dict, prefix: str = "") -> dict:
+    """A config section as ``{dotted key: value}``, so a difference names its setting (``train.width``)."""
+    out = {}
+    for key, value in section.items():
+        if isinstance(value, dict):
+            out.update(_leaves(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
