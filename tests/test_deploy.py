@@ -1,4 +1,4 @@
-"""The exported policy in other runtimes (Norse 1.1, Rockpool 3.1) and under int8 quantisation.
+"""The exported policy in other (NIR) runtimes (Norse 1.1, Rockpool 3.1) and under int8 quantisation.
 
 Each runtime reads the form written for its importer and runs its own neuron modules; the tests check, against
 our actor, the spikes of every hidden neuron at every step, the read-out membrane, and closed-loop flights through
@@ -23,11 +23,11 @@ from uav_snn_rl.cli.export_nir import main as export_main
 from uav_snn_rl.envs.config import EnvConfig
 from uav_snn_rl.export.deploy import evaluate_nir
 from uav_snn_rl.export.nir_export import MissingDependencyError, write_nir
+from uav_snn_rl.export.nir_runtimes import NirFileError, load_nir_runtime
 from uav_snn_rl.export.quantize import FixedPoint, FixedPointBody, int_weights, quantize_graph, quantize_weight
-from uav_snn_rl.export.runtimes import NirFileError, load_runtime
 from uav_snn_rl.models import make_actor, policy_head
 
-RUNTIMES = ("norse", "rockpool")
+NIR_RUNTIMES = ("norse", "rockpool")
 HEADS = ("none", "subtract")  # the fast preset's leaky-integrator heads; the paper's firing heads
 # env-action units (bound 0.7): the largest difference on the same observations (float32 rounding; a spike flipped
 # at a rounding-borderline membrane moves an action by far less than this here)
@@ -65,14 +65,14 @@ def _reference(actor, obs):
         return body(obs, return_trains=True)
 
 
-@pytest.mark.parametrize("runtime", RUNTIMES)
+@pytest.mark.parametrize("nir_runtime", NIR_RUNTIMES)
 @pytest.mark.parametrize("head_reset", HEADS)
-def test_runtime_runs_our_neuron_spike_for_spike(runtime, head_reset, tmp_path):
+def test_nir_runtime_runs_our_neuron_spike_for_spike(nir_runtime, head_reset, tmp_path):
     actor, _ = _actor(head_reset)
     obs = 2.0 * torch.randn(256, 6, generator=torch.Generator().manual_seed(1))
     m_ref, _, trains_ref = _reference(actor, obs)
-    path = write_nir(actor, tmp_path / "p.nir", runtime)
-    net = load_runtime(path, runtime)
+    path = write_nir(actor, tmp_path / "p.nir", nir_runtime)
+    net = load_nir_runtime(path, nir_runtime)
     m, trains = net(obs)
     for ours, theirs in zip(trains_ref, trains):
         ours = ours.movedim(0, 1)
@@ -82,15 +82,15 @@ def test_runtime_runs_our_neuron_spike_for_spike(runtime, head_reset, tmp_path):
     assert close.float().mean() > 0.98  # the read-out of (almost) every row agrees to float rounding
 
 
-@pytest.mark.parametrize("runtime", RUNTIMES)
+@pytest.mark.parametrize("nir_runtime", NIR_RUNTIMES)
 @pytest.mark.parametrize("head_reset", HEADS)
-def test_runtime_flies_the_episodes_as_the_pytorch_policy(runtime, head_reset, tmp_path):
+def test_nir_runtime_flies_the_episodes_as_the_pytorch_policy(nir_runtime, head_reset, tmp_path):
     ckpt = _checkpoint(tmp_path, head_reset)
-    export_main([f"checkpoint={ckpt}", f"out={tmp_path / 'p.nir'}", f"form={runtime}"])
+    export_main([f"checkpoint={ckpt}", f"out={tmp_path / 'p.nir'}", f"form={nir_runtime}"])
     quantize = "int8" if head_reset == "none" else "none"  # int8 once per runtime (its rows cost a flight each)
-    out = evaluate_nir(tmp_path / "ev", str(tmp_path / "p.nir"), runtime, str(ckpt), quantize, episodes=6)
+    out = evaluate_nir(tmp_path / "ev", str(tmp_path / "p.nir"), nir_runtime, str(ckpt), quantize, episodes=6)
     rows = {r["policy"]: r for r in out["rows"]}
-    rt, ours = rows[f"{runtime} float32"], rows["pytorch float32"]
+    rt, ours = rows[f"{nir_runtime} float32"], rows["pytorch float32"]
     assert rt["success_rate"] == ours["success_rate"] and rt["mean_steps"] == ours["mean_steps"]
     assert rt["max_action_diff"] <= ACTION_TOLERANCE and rt["mean_action_diff"] <= rt["max_action_diff"]
     assert sum(rt["spike_flips"]) <= 4  # of ~6 x 30 x 20 x 320 spike slots: rounding-borderline ones only
@@ -102,7 +102,7 @@ def test_runtime_flies_the_episodes_as_the_pytorch_policy(runtime, head_reset, t
     assert rt["runtime_synops_per_decision"] == pytest.approx(ours["energy"]["snn_synops"], rel=1e-3)
     assert rt["runtime_decisions"] == ours["spikes"]["decisions"]
     if quantize == "int8":
-        q = rows[f"{runtime} int8"]
+        q = rows[f"{nir_runtime} int8"]
         assert q["runtime_synops_per_decision"] <= q["energy"]["snn_synops"]  # int8 rounds some weights to 0
         assert 0 < q["max_action_diff"] <= 1.4 and rows["pytorch int8"]["spikes"]["decisions"] > 0
     meta = nir.read(tmp_path / "p.nir").metadata
@@ -138,28 +138,28 @@ def test_fixed_point_body_without_quantisation_is_our_actor(head_reset):
 # ---------------------------------------------------------------------------------------------- bad input
 
 
-def test_bad_nir_files_and_runtime_names_are_one_line(tmp_path, monkeypatch):
+def test_bad_nir_files_and_nir_runtime_names_are_one_line(tmp_path, monkeypatch):
     actor, _ = _actor("none")
     good = write_nir(actor, tmp_path / "good.nir", "norse")
     (tmp_path / "junk.nir").write_bytes(b"not a nir file at all")
     (tmp_path / "cut.nir").write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     for name, match in (("junk.nir", "not a readable NIR file"), ("cut.nir", "not a readable NIR file")):
         with pytest.raises(NirFileError, match=match) as exc:
-            load_runtime(tmp_path / name, "norse")
+            load_nir_runtime(tmp_path / name, "norse")
         assert "\n" not in str(exc.value)
     with pytest.raises(NirFileError, match="no such file"):
-        load_runtime(tmp_path / "nope.nir", "norse")
+        load_nir_runtime(tmp_path / "nope.nir", "norse")
     with pytest.raises(NirFileError, match="reads graphs of form=rockpool, this one is form='norse'"):
-        load_runtime(good, "rockpool")
-    with pytest.raises(ValueError, match="runtime='loihi' is invalid: must be one of norse, rockpool"):
-        load_runtime(good, "loihi")
+        load_nir_runtime(good, "rockpool")
+    with pytest.raises(ValueError, match="nir_runtime='loihi' is invalid: must be one of norse, rockpool"):
+        load_nir_runtime(good, "loihi")
     monkeypatch.setitem(sys.modules, "rockpool", None)  # import rockpool now raises ImportError
     with pytest.raises(MissingDependencyError) as exc:
-        load_runtime(good, "rockpool")
-    assert str(exc.value) == 'runtime=rockpool needs rockpool, not installed: pip install "uav-snn-rl[deploy]"'
+        load_nir_runtime(good, "rockpool")
+    assert str(exc.value) == 'nir_runtime=rockpool needs rockpool, not installed: pip install "uav-snn-rl[deploy]"'
     monkeypatch.setitem(sys.modules, "norse", None)
     with pytest.raises(MissingDependencyError, match=r'needs norse, not installed: pip install --no-deps "norse'):
-        load_runtime(good, "norse")
+        load_nir_runtime(good, "norse")
 
 
 def test_a_graph_of_another_shape_or_without_its_task_is_refused(tmp_path):
@@ -177,13 +177,19 @@ def test_a_graph_of_another_shape_or_without_its_task_is_refused(tmp_path):
         evaluate_nir(tmp_path / "ev", str(bare), "norse", episodes=2)
 
 
-def test_uav_snn_eval_runtime_errors_exit_2_with_one_line(tmp_path):
+def test_uav_snn_eval_nir_runtime_errors_exit_2_with_one_line(tmp_path):
     actor, _ = _actor("none")
     good = write_nir(actor, tmp_path / "good.nir", "norse")
-    cmd = [sys.executable, "-m", "uav_snn_rl.cli.evaluate", "policy=nir", f"nir={good}", "runtime=spinnaker"]
-    done = subprocess.run([*cmd, f"hydra.run.dir={tmp_path}/e"], cwd=ROOT, capture_output=True, text=True)
+    cmd = [sys.executable, "-m", "uav_snn_rl.cli.evaluate", "policy=nir", f"nir={good}", f"hydra.run.dir={tmp_path}/e"]
+    done = subprocess.run([*cmd, "nir_runtime=spinnaker"], cwd=ROOT, capture_output=True, text=True)
     assert done.returncode == 2
-    assert done.stderr.strip().splitlines() == ["error: runtime='spinnaker' is invalid: must be one of norse, rockpool"]
+    assert done.stderr.strip().splitlines() == [
+        "error: nir_runtime='spinnaker' is invalid: must be one of norse, rockpool"
+    ]
+    # the option's old spelling (a bare "runtime" is training's speed-switch group): refused, naming the new one
+    done = subprocess.run([*cmd, "runtime=rockpool"], cwd=ROOT, capture_output=True, text=True)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == ["error: runtime=rockpool is now nir_runtime=rockpool"]
 
 
 def test_the_deploy_extra_is_installed_by_make_and_leaves_torch_alone():
@@ -214,13 +220,13 @@ def test_int8_straight_through_rounds_forward_and_passes_the_gradient():
     torch.testing.assert_close(m_student, m_int8, atol=1e-5, rtol=0)  # the student runs the int8 network
 
 
-def test_quantize_and_runtime_options_need_a_policy_that_uses_them():
+def test_quantize_and_nir_runtime_options_need_a_policy_that_uses_them():
     from uav_snn_rl.cli.evaluate import EvalConfig, run_eval
 
     for kw, match in (
         (dict(policy="pd", quantize="int8"), "quantize=int8 needs a spiking policy"),
-        (dict(policy="pd", nir_runtime="norse"), "nir= and runtime= are for policy=nir"),
-        (dict(policy="nir", nir="p.nir"), "policy=nir needs nir=PATH and runtime=NAME"),
+        (dict(policy="pd", nir_runtime="norse"), "nir= and nir_runtime= are for policy=nir"),
+        (dict(policy="nir", nir="p.nir"), "policy=nir needs nir=PATH and nir_runtime=NAME"),
         (dict(policy="learned", quantize="int4"), "quantize='int4' is invalid: must be one of none, int8"),
     ):
         with pytest.raises(ValueError, match=match):

@@ -17,9 +17,9 @@ for rt in norse rockpool; do
   $PY -m uav_snn_rl.cli.export_nir checkpoint=$PROTO out=$O/proto_$rt.nir form=$rt
 done
 for rt in norse rockpool; do
-  ( time $PY -m uav_snn_rl.cli.evaluate policy=nir nir=$O/paper_$rt.nir runtime=$rt checkpoint=$PAPER quantize=int8 threads=1 hydra.run.dir=$O/paper_$rt ) > $O/paper_$rt.log 2>&1
-  ( time $PY -m uav_snn_rl.cli.evaluate policy=nir nir=$O/offsets_$rt.nir runtime=$rt checkpoint="'$OFFSETS'" quantize=int8 threads=1 hydra.run.dir=$O/offsets_$rt ) > $O/offsets_$rt.log 2>&1
-  ( time $PY -m uav_snn_rl.cli.evaluate policy=nir nir=$O/proto_$rt.nir runtime=$rt checkpoint=$PROTO quantize=int8 threads=1 hydra.run.dir=$O/proto_$rt ) > $O/proto_$rt.log 2>&1
+  ( time $PY -m uav_snn_rl.cli.evaluate policy=nir nir=$O/paper_$rt.nir nir_runtime=$rt checkpoint=$PAPER quantize=int8 threads=1 hydra.run.dir=$O/paper_$rt ) > $O/paper_$rt.log 2>&1
+  ( time $PY -m uav_snn_rl.cli.evaluate policy=nir nir=$O/offsets_$rt.nir nir_runtime=$rt checkpoint="'$OFFSETS'" quantize=int8 threads=1 hydra.run.dir=$O/offsets_$rt ) > $O/offsets_$rt.log 2>&1
+  ( time $PY -m uav_snn_rl.cli.evaluate policy=nir nir=$O/proto_$rt.nir nir_runtime=$rt checkpoint=$PROTO quantize=int8 threads=1 hydra.run.dir=$O/proto_$rt ) > $O/proto_$rt.log 2>&1
 done
 ( time $PY -m uav_snn_rl.cli.evaluate checkpoint=$PAPER quantize=int8 baselines=false threads=1 progress=false hydra.run.dir=$O/paper_learned_int8 ) > $O/paper_learned_int8.log 2>&1
 echo done > $O/DONE

@@ -7,7 +7,7 @@ uav-snn-eval checkpoint=PATH video=8                    # also flights.gif (and 
 uav-snn-eval checkpoint=PATH ranges=train               # a task-family level on its training ranges
 uav-snn-eval policy=pd task=offsets                     # the layout planner on a level's held-out ranges
 uav-snn-eval checkpoint=PATH quantize=int8              # also int8 weights + 16-bit fixed-point states
-uav-snn-eval policy=nir nir=P.nir runtime=norse checkpoint=PATH quantize=int8   # another runtime (docs/deploy.md)
+uav-snn-eval policy=nir nir=P.nir nir_runtime=norse checkpoint=PATH quantize=int8   # a NIR runtime (docs/deploy.md)
 """
 
 from __future__ import annotations
@@ -40,9 +40,7 @@ class EvalConfig:
     trajectories: int = KEPT_TRAJECTORIES  # trajectories kept for the 3-D plot
     video: int = 0  # > 0: write RUN/flights.gif (and flights.mp4 when ffmpeg is present) of this many flights
     nir: Optional[str] = None  # policy=nir: an exported .nir graph (uav-snn-export-nir form=norse|rockpool)
-    # policy=nir: the runtime that flies it (norse | rockpool); given as runtime=NAME on the command line (main()
-    # renames it: conf/runtime is the training's config group of the same name, which Hydra would look up)
-    nir_runtime: Optional[str] = None
+    nir_runtime: Optional[str] = None  # policy=nir: the NIR runtime that flies it (norse | rockpool)
     quantize: str = "none"  # int8: also int8 weights (and 16-bit fixed-point states for our own actor)
     threads: int = 0  # torch threads (0: torch's default)
     device: str = "cpu"  # torch device of the learned policy and its env (e.g. cuda); baselines fly on the CPU
@@ -87,7 +85,7 @@ def print_table(results: dict) -> None:
 
 
 def print_rows(rows: list[dict]) -> None:
-    """The deployment table: one row per runtime/precision on the same episodes."""
+    """The deployment table: one row per NIR runtime or PyTorch, and precision, on the same episodes."""
     print(
         f"\n{'policy':<18}{'success':>9}{'steps(succ)':>12}{'spikes/decision':>18}{'SynOps':>9}{'pJ':>7}{'max|da|':>10}"
     )
@@ -101,7 +99,7 @@ def print_rows(rows: list[dict]) -> None:
             f"{(f'{d:.2e}' if d is not None else '-'):>10}"
         )
         if "runtime_synops_per_decision" in r:
-            print(f"  {'':<16}SynOps counted inside the runtime: {r['runtime_synops_per_decision']:.1f}")
+            print(f"  {'':<16}SynOps counted inside the NIR runtime: {r['runtime_synops_per_decision']:.1f}")
         if r.get("spike_flips") is not None:
             flips = ", ".join(f"layer{i + 1} {n}" for i, n in enumerate(r["spike_flips"]))
             print(f"  {'':<16}mean |da| {r['mean_action_diff']:.2e}; spikes unlike PyTorch's: {flips}")
@@ -111,7 +109,7 @@ def run_nir_eval(cfg, run_dir: str) -> dict:
     from uav_snn_rl.export.deploy import evaluate_nir
 
     if not cfg.nir or not cfg.nir_runtime:
-        raise ValueError("policy=nir needs nir=PATH and runtime=NAME (norse | rockpool)")
+        raise ValueError("policy=nir needs nir=PATH and nir_runtime=NAME (norse | rockpool)")
     results = evaluate_nir(
         run_dir, cfg.nir, cfg.nir_runtime, cfg.checkpoint, cfg.quantize, cfg.episodes, cfg.seed, cfg.ranges
     )
@@ -133,7 +131,7 @@ def run_eval(cfg, run_dir: str) -> dict:
     if cfg.quantize != "none" and cfg.policy not in ("learned", "nir"):
         raise ValueError(f"quantize={cfg.quantize} needs a spiking policy (learned or nir), not policy={cfg.policy}")
     if (cfg.nir or cfg.nir_runtime) and cfg.policy != "nir":
-        raise ValueError(f"nir= and runtime= are for policy=nir, not policy={cfg.policy}")
+        raise ValueError(f"nir= and nir_runtime= are for policy=nir, not policy={cfg.policy}")
     if cfg.policy == "nir":
         apply_runtime(cfg.threads)
         return run_nir_eval(cfg, run_dir)
@@ -224,13 +222,17 @@ def _main(cfg) -> None:
 
     try:
         run_eval(cfg, HydraConfig.get().runtime.output_dir)
-    except (ValueError, CheckpointError, MissingDependencyError) as exc:  # the last: a runtime not installed
+    except (ValueError, CheckpointError, MissingDependencyError) as exc:  # the last: a NIR runtime not installed
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
 
 
 def main() -> None:
-    sys.argv[1:] = [("nir_" + a if a.startswith("runtime=") else a) for a in sys.argv[1:]]
+    # the NIR runtime was runtime=NAME until conf/runtime/ (training's speed switches) kept the word for itself
+    old = next((a for a in sys.argv[1:] if a.startswith("runtime=")), None)
+    if old is not None:
+        print(f"error: {old} is now nir_{old}", file=sys.stderr)
+        sys.exit(2)
     _main()
 
 

@@ -1,6 +1,6 @@
-"""Fly an exported ``.nir`` policy in another runtime through our env, beside the PyTorch policy on the same
+"""Fly an exported ``.nir`` policy in another (NIR) runtime through our env, beside the PyTorch policy on the same
 episodes; optionally with int8 weights (and, for our own actor, 16-bit fixed-point states). What
-``uav-snn-eval policy=nir nir=PATH runtime=NAME [checkpoint=PATH] [quantize=int8]`` runs; prints nothing.
+``uav-snn-eval policy=nir nir=PATH nir_runtime=NAME [checkpoint=PATH] [quantize=int8]`` runs; prints nothing.
 
 Every row flies the same deterministic episodes (same seed, same start states and layouts). Per row: success,
 flight length, spikes per layer per decision (counted from the row's own spike trains) and the energy estimate;
@@ -18,8 +18,8 @@ import torch
 
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES, SpikeLayout, evaluate_act
 from uav_snn_rl.export.nir_export import action_from_membrane
+from uav_snn_rl.export.nir_runtimes import NirFileError, NirRuntimePolicy, load_nir_runtime, metadata_json
 from uav_snn_rl.export.quantize import FixedPointBody, check_quantize, quantize_graph
-from uav_snn_rl.export.runtimes import NirFileError, RuntimePolicy, load_runtime, metadata_json
 from uav_snn_rl.models.factory import TRAINS_KEY
 from uav_snn_rl.runfiles import EVAL_JSON
 
@@ -73,7 +73,7 @@ class _Act:
         self.neuron_spikes = counts
         self.decisions += int(live.sum())
 
-    def synops(self, rt: RuntimePolicy) -> float:
+    def synops(self, rt: NirRuntimePolicy) -> float:
         """Synaptic operations per decision inside the runtime: each spike of neuron j costs one operation per
         non-zero outgoing weight in the runtime's own weight module (int8 rounds some weights to 0)."""
         total = sum(float(s @ nnz.to(s.dtype)) for s, nnz in zip(self.neuron_spikes, rt.nonzero_fanouts()))
@@ -104,7 +104,7 @@ def _task_of(meta: dict, path):
     return task_params(env_cfg), task_cfg, float(env_cfg.get("window_size", 20.0))
 
 
-def _check_shape(rt: RuntimePolicy, in_features: int, meta: dict, path) -> None:
+def _check_shape(rt: NirRuntimePolicy, in_features: int, meta: dict, path) -> None:
     outputs = 2 * int(meta["action_dim"])
     if (rt.in_features, rt.out_features) != (in_features, outputs):
         raise NirFileError(
@@ -113,7 +113,7 @@ def _check_shape(rt: RuntimePolicy, in_features: int, meta: dict, path) -> None:
         )
 
 
-def result_row(label: str, result: dict, act: _Act | None = None, rt: RuntimePolicy | None = None) -> dict:
+def result_row(label: str, result: dict, act: _Act | None = None, rt: NirRuntimePolicy | None = None) -> dict:
     keep = ("success_rate", "success_ci95", "mean_steps", "mean_steps_success", "events", "spikes", "energy")
     row = {"policy": label, **{k: result[k] for k in keep if k in result}}
     if rt is not None and act is not None:
@@ -131,7 +131,7 @@ def result_row(label: str, result: dict, act: _Act | None = None, rt: RuntimePol
 def evaluate_nir(
     run_dir,
     nir: str,
-    runtime: str,
+    nir_runtime: str,
     checkpoint: str | None = None,
     quantize: str = "none",
     episodes: int = EVAL_EPISODES,
@@ -139,14 +139,14 @@ def evaluate_nir(
     ranges: str = "heldout",
     progress=None,
 ) -> dict:
-    """Rows (runtime float32 [, runtime int8] [, PyTorch float32 [, PyTorch int8+fixed point]]) on the same
+    """Rows (NIR runtime float32 [, int8] [, PyTorch float32 [, PyTorch int8+fixed point]]) on the same
     episodes; writes ``run_dir/eval.json``. ValueError / NirFileError / MissingDependencyError on bad input."""
     from uav_snn_rl.envs.tasks import feature_count, task_from
 
     check_quantize(quantize)
     if episodes < 1:
         raise ValueError(f"episodes={episodes!r} is invalid: must be >= 1")
-    rt = load_runtime(nir, runtime)
+    rt = load_nir_runtime(nir, nir_runtime)
     meta = rt.metadata
     params, task_cfg, window = _task_of(meta, nir)
     task = task_from(task_cfg)
@@ -157,14 +157,15 @@ def evaluate_nir(
     rows = []
     nets = [("float32", rt)]
     if quantize == "int8":
-        nets.append(("int8", RuntimePolicy(runtime, quantize_graph(rt.graph), meta)))
+        nets.append(("int8", NirRuntimePolicy(nir_runtime, quantize_graph(rt.graph), meta)))
     for precision, net in nets:
         act = _Act(net, meta, reference.head if reference is not None else None)
-        result = evaluate_act(act, layout, params, label=f"{runtime} {precision}", **fly)
-        rows.append(result_row(f"{runtime} {precision}", result, act, net))
+        result = evaluate_act(act, layout, params, label=f"{nir_runtime} {precision}", **fly)
+        rows.append(result_row(f"{nir_runtime} {precision}", result, act, net))
     if reference is not None:
         rows += _own_rows(reference, meta, layout, params, quantize, fly)
-    out = {"nir": str(nir), "runtime": runtime, "checkpoint": checkpoint, "quantize": quantize, "task": task.name}
+    # eval.json keeps the key it has always had ("runtime"): readers of earlier runs still read it
+    out = {"nir": str(nir), "runtime": nir_runtime, "checkpoint": checkpoint, "quantize": quantize, "task": task.name}
     out.update(ranges=fly["ranges"], episodes=episodes, seed=seed, window_size=window, rows=rows, metadata=meta)
     path = Path(run_dir) / DEPLOY_JSON
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -190,7 +191,7 @@ class _Reference:
         self.actor, self.head = actor, head
 
 
-def _reference(checkpoint: str, rt: RuntimePolicy) -> _Reference:
+def _reference(checkpoint: str, rt: NirRuntimePolicy) -> _Reference:
     from uav_snn_rl.models import policy_head
     from uav_snn_rl.policy import load_actor
 

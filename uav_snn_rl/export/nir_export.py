@@ -37,7 +37,7 @@ Two forms of graph (``form=``):
 
 ``norse`` / ``rockpool``
     The same dynamics written for those runtimes' importers, which read NIR with other conventions (time step,
-    reset, synapse): :mod:`uav_snn_rl.export.runtime_forms`; :mod:`uav_snn_rl.export.runtimes` flies them.
+    reset, synapse): :mod:`uav_snn_rl.export.nir_runtime_forms`; :mod:`uav_snn_rl.export.nir_runtimes` flies them.
 
 All store the read-out in ``graph.metadata`` (``readout``, ``num_steps``, ``action_bound``, ``min_std``, ...);
 from a checkpoint also the task (``env_config``, ``task_config``).
@@ -55,14 +55,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from uav_snn_rl.export.runtime_forms import NEVER_FIRES, RUNTIME_FORMS
+from uav_snn_rl.export.nir_runtime_forms import NEVER_FIRES, NIR_RUNTIME_FORMS
 
 try:
     import nir
 except ImportError:  # the CLI says what to install; the functions below need it
     nir = None
 
-FORMS = ("lif", "exact", *RUNTIME_FORMS)  # the last two: runtime_forms.py (for those runtimes' importers)
+FORMS = ("lif", "exact", *NIR_RUNTIME_FORMS)  # the last two: nir_runtime_forms.py (for those runtimes' importers)
 DT = 1e-4  # the time step snnTorch's NIR exporter/importer assume: tau = DT / (1 - beta)
 USAGE = f"usage: uav-snn-export-nir checkpoint=PATH [out=policy.nir] [form={'|'.join(FORMS)}]"
 NIR_PACKAGES = ("nir", "nirtorch")  # the export's optional dependencies
@@ -144,7 +144,7 @@ def readout_metadata(head, form: str) -> dict:
         # "none": the output layer is a leaky integrator (it never fires; written with v_threshold=NEVER_FIRES in
         # form=lif, as an LI node without Threshold in form=exact)
         "head_reset": _head_reset(body),
-        "runtime": _RUNTIME_NOTES[form],
+        "runtime": _NIR_RUNTIME_NOTES[form],
         "max_spikes_per_step": 1,
         "env_action": f"deterministic u = mean; the env applies a = {head.action_bound:g}*tanh(u)",
         "neuron_model": (
@@ -161,7 +161,7 @@ _READOUT_WHERE = {
     "rockpool": "the synaptic current of node 'lif_out' after step T (= its pre-reset membrane; an LI: its output)",
 }
 # how each form's importer must be run (nothing else is needed to fly the policy)
-_RUNTIME_NOTES = {
+_NIR_RUNTIME_NOTES = {
     "lif": "snnTorch import_from_nir; then every Leaky to reset_mechanism='subtract', reset_delay=True",
     "exact": "any NIR reader of Affine/LI/Threshold/Linear with a cycle delivered one step later",
     "norse": "norse.torch.from_nir(graph, dt=metadata['dt'], reset_method=norse reset_subtract); one call per step",
@@ -265,9 +265,9 @@ def export_actor_to_nir(actor, form: str = "lif") -> nir.NIRGraph:
     if form in ("lif", "exact"):
         graph = (_lif_graph if form == "lif" else _exact_graph)(body, layers)
     else:
-        from uav_snn_rl.export import runtime_forms
+        from uav_snn_rl.export import nir_runtime_forms
 
-        build = runtime_forms.norse_graph if form == "norse" else runtime_forms.rockpool_graph
+        build = nir_runtime_forms.norse_graph if form == "norse" else nir_runtime_forms.rockpool_graph
         graph = build(layers, body.beta, body.threshold, _leaky_readout(body))
     graph.metadata = readout_metadata(head, form)
     return graph

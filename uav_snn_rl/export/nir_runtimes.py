@@ -4,9 +4,10 @@ Each runtime reads the graph with its own ``from_nir`` and runs it with its own 
 computes a membrane. Per decision the runtime gets the observation as the same input for ``T`` steps; the read-out
 (the output layer's pre-reset membrane after step ``T``) and the hidden layers' spike trains come from the
 runtime's own state and outputs. The graph must be the form written for that runtime's importer
-(``uav-snn-export-nir ... form=norse|rockpool``, see :mod:`uav_snn_rl.export.runtime_forms`).
+(``uav-snn-export-nir ... form=norse|rockpool``, see :mod:`uav_snn_rl.export.nir_runtime_forms`). "NIR runtime"
+throughout (``uav-snn-eval nir_runtime=``): a bare "runtime" is the speed-switch group (``uav_snn_rl/runtime.py``).
 
-    net = load_runtime("policy_norse.nir", "norse")
+    net = load_nir_runtime("policy_norse.nir", "norse")
     m, trains = net(obs)            # obs [B, F] -> output membranes [B, 2a], hidden spike trains [[B, T, N_l]]
 """
 
@@ -20,11 +21,11 @@ import torch
 
 from uav_snn_rl.export.nir_export import MissingDependencyError, require_nir, warnings_quiet
 
-RUNTIMES = ("norse", "rockpool")
+NIR_RUNTIMES = ("norse", "rockpool")
 # the package each runtime needs, and how to install it (Norse declares torchvision, which it does not import
 # for NIR and whose wheel fails to load beside torch 2.13.0 CPU: install it without dependencies)
-RUNTIME_PACKAGES = {"norse": "norse", "rockpool": "rockpool"}
-RUNTIME_INSTALL = {
+NIR_RUNTIME_PACKAGES = {"norse": "norse", "rockpool": "rockpool"}
+NIR_RUNTIME_INSTALL = {
     "norse": 'pip install --no-deps "norse==1.1.0" (its torchvision requirement is unused and breaks beside torch)',
     "rockpool": 'pip install "uav-snn-rl[deploy]"',
 }
@@ -34,15 +35,17 @@ class NirFileError(ValueError):
     """A .nir file that cannot be read as an exported policy: one line naming the problem."""
 
 
-def check_runtime(name: str) -> None:
+def check_nir_runtime(name: str) -> None:
     """ValueError for an unknown runtime name; MissingDependencyError (with the install line) if not installed."""
-    if name not in RUNTIMES:
-        raise ValueError(f"runtime={name!r} is invalid: must be one of {', '.join(RUNTIMES)}")
+    if name not in NIR_RUNTIMES:
+        raise ValueError(f"nir_runtime={name!r} is invalid: must be one of {', '.join(NIR_RUNTIMES)}")
     require_nir()
     try:
-        importlib.import_module(RUNTIME_PACKAGES[name])
+        importlib.import_module(NIR_RUNTIME_PACKAGES[name])
     except ImportError:
-        raise MissingDependencyError(f"runtime={name} needs {name}, not installed: {RUNTIME_INSTALL[name]}") from None
+        raise MissingDependencyError(
+            f"nir_runtime={name} needs {name}, not installed: {NIR_RUNTIME_INSTALL[name]}"
+        ) from None
 
 
 def read_policy_graph(path):
@@ -75,7 +78,7 @@ def graph_shape(graph) -> tuple[int, int]:
     return inp, out
 
 
-class RuntimePolicy:
+class NirRuntimePolicy:
     """An exported policy run by a runtime: ``obs [B, F] -> (m [B, 2a], hidden spike trains [B, T, N_l])``.
 
     Attributes: ``name`` (the runtime), ``metadata``, ``net`` (the runtime's own module), ``in_features``,
@@ -136,12 +139,12 @@ def _rockpool_import(graph):
 
 def _form_error(name: str, meta: dict) -> NirFileError:
     return NirFileError(
-        f"runtime={name} reads graphs of form={name}, this one is form={meta.get('form')!r}: "
+        f"nir_runtime={name} reads graphs of form={name}, this one is form={meta.get('form')!r}: "
         f"write it with uav-snn-export-nir checkpoint=PATH out=OUT form={name}"
     )
 
 
-def _run_norse(rt: RuntimePolicy, obs: torch.Tensor):
+def _run_norse(rt: NirRuntimePolicy, obs: torch.Tensor):
     """T calls of Norse's graph executor (one per step, its recurrent edges one step late)."""
     state, trains = None, [[] for _ in rt.hidden]
     for _ in range(rt.num_steps):
@@ -153,7 +156,7 @@ def _run_norse(rt: RuntimePolicy, obs: torch.Tensor):
     return m, [torch.stack(t, dim=1) for t in trains]
 
 
-def _run_rockpool(rt: RuntimePolicy, obs: torch.Tensor):
+def _run_rockpool(rt: NirRuntimePolicy, obs: torch.Tensor):
     """One call of Rockpool's graph with the input held for T steps (Rockpool modules loop over time inside)."""
     from rockpool.nn.modules.torch import LIFTorch
 
@@ -173,13 +176,13 @@ def _run_rockpool(rt: RuntimePolicy, obs: torch.Tensor):
     return m, trains
 
 
-def load_runtime(path, name: str) -> RuntimePolicy:
+def load_nir_runtime(path, name: str) -> NirRuntimePolicy:
     """The exported policy at ``path`` run by runtime ``name``; ValueError/NirFileError/MissingDependencyError."""
-    check_runtime(name)
+    check_nir_runtime(name)
     graph, meta = read_policy_graph(path)
     if meta.get("form") != name:
         raise _form_error(name, meta)
     try:
-        return RuntimePolicy(name, graph, meta)
+        return NirRuntimePolicy(name, graph, meta)
     except (KeyError, AttributeError, RuntimeError, TypeError) as exc:
         raise NirFileError(f"nir={str(path)!r}: {name} cannot build this graph ({type(exc).__name__}: {exc})") from None

@@ -37,7 +37,7 @@ try:
 except ImportError:  # nir_export.require_nir says what to install
     nir = None
 
-RUNTIME_FORMS = ("norse", "rockpool")
+NIR_RUNTIME_FORMS = ("norse", "rockpool")
 NEVER_FIRES = float(np.finfo(np.float32).max)  # the threshold of an output layer that never fires
 NORSE_DT = 1e-4  # the time step of form=norse (metadata "dt"): the same unit as form=lif's
 ROCKPOOL_R = -1.0 + 1e-3  # dt = tau_mem/(1+r) = 1000 tau_mem: exp(-dt/tau_mem) = exp(-1000) = 0 in float32
