@@ -144,7 +144,7 @@ def readout_metadata(head, form: str) -> dict:
         # "none": the output layer is a leaky integrator (it never fires; written with v_threshold=NEVER_FIRES in
         # form=lif, as an LI node without Threshold in form=exact)
         "head_reset": _head_reset(body),
-        "runtime": _NIR_RUNTIME_NOTES[form],
+        "runtime": _IMPORT_NOTES[form],  # the key .nir files have always had for how to import them
         "max_spikes_per_step": 1,
         "env_action": f"deterministic u = mean; the env applies a = {head.action_bound:g}*tanh(u)",
         "neuron_model": (
@@ -161,7 +161,7 @@ _READOUT_WHERE = {
     "rockpool": "the synaptic current of node 'lif_out' after step T (= its pre-reset membrane; an LI: its output)",
 }
 # how each form's importer must be run (nothing else is needed to fly the policy)
-_NIR_RUNTIME_NOTES = {
+_IMPORT_NOTES = {
     "lif": "snnTorch import_from_nir; then every Leaky to reset_mechanism='subtract', reset_delay=True",
     "exact": "any NIR reader of Affine/LI/Threshold/Linear with a cycle delivered one step later",
     "norse": "norse.torch.from_nir(graph, dt=metadata['dt'], reset_method=norse reset_subtract); one call per step",

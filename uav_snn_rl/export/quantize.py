@@ -2,7 +2,7 @@
 
 Weights: per layer (per NIR ``Affine``/``Linear`` node, or per ``nn.Linear``; the two output heads are one layer),
 symmetric int8: ``scale = max|W| / 127``, ``W_q = clamp(round(W / scale), -127, 127) * scale``. The stored values
-are the dequantised floats, so every runtime runs them unchanged; ``int_weights`` gives the integers and scale.
+are the dequantised floats, so every NIR runtime runs them unchanged; ``int_weights`` gives the integers and scale.
 
 States: the membranes, the threshold, the leak ``beta`` and the biases in a signed 16-bit fixed-point format
 ``Q(16 - 1 - f).f`` (``f`` fractional bits, saturating; :class:`FixedPoint`). :class:`FixedPointBody` runs our
