@@ -2,7 +2,7 @@
 
 Weights: per layer (per NIR ``Affine``/``Linear`` node, or per ``nn.Linear``; the two output heads are one layer),
 symmetric int8: ``scale = max|W| / 127``, ``W_q = clamp(round(W / scale), -127, 127) * scale``. The stored values
-are the dequantised floats, so every runtime runs them unchanged; ``int_weights`` gives the integers and scale.
+are the dequantised floats, so every NIR runtime runs them unchanged; ``int_weights`` gives the integers and scale.
 
 States: the membranes, the threshold, the leak ``beta`` and the biases in a signed 16-bit fixed-point format
 ``Q(16 - 1 - f).f`` (``f`` fractional bits, saturating; :class:`FixedPoint`). :class:`FixedPointBody` runs our
@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch.nn import functional as F
 
 QUANT_MODES = ("none", "int8")
 INT8_MAX = 127
@@ -113,14 +112,14 @@ class FixedPointBody(torch.nn.Module):
     @torch.no_grad()
     def forward(self, obs: torch.Tensor):
         q = self._q
-        current = q(F.linear(obs, *self.layers[0]))  # constant over the T steps
+        current = q(torch.nn.functional.linear(obs, *self.layers[0]))  # constant over the T steps
         current = current.expand(self.num_steps, *current.shape)
         trains, counts = [], []
         for w, b in self.layers[1:]:
             spikes, _ = self._lif(current, fire=True)
             trains.append(spikes)
             counts.append(spikes.sum(dim=(0, -1)))
-            current = q(F.linear(spikes, w, b))
+            current = q(torch.nn.functional.linear(spikes, w, b))
         _, mem = self._lif(current, fire=self.head_reset == "subtract")
         return mem, torch.stack(counts, dim=-1), trains
 

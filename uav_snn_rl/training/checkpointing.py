@@ -11,8 +11,9 @@ from uav_snn_rl import checkpoint as ckpt
 from uav_snn_rl.runfiles import EVAL_HISTORY_CSV, LAST_CHECKPOINT, METRICS_CSV
 from uav_snn_rl.training.config import Config
 
-# the config sections a resumed run must share with its checkpoint (runtime, train, logger may change)
-SCIENCE_SECTIONS = ("model", "env", "algorithm", "collector", "curriculum")
+# the config sections a resumed run must share with its checkpoint (runtime, train, logger may change); a body
+# section belongs here too once there is one
+SCIENCE_SECTIONS = ("model", "env", "task", "algorithm", "collector", "curriculum")
 # run files appended row by row; episodes.csv is rewritten from its first rows instead (EpisodeLog)
 APPENDED_FILES = (EVAL_HISTORY_CSV, METRICS_CSV)
 
@@ -22,29 +23,29 @@ class Checkpointing:
     ``parts``, counters and ``collector``)."""
 
     def _resume_path(self) -> Path | None:
-        r = self.cfg.resume
-        if r is False or r is None or (isinstance(r, str) and r.lower() in ("false", "")):
+        resume = self.cfg.resume
+        if resume is False or resume is None or (isinstance(resume, str) and resume.lower() in ("false", "")):
             return None
-        if r is True or (isinstance(r, str) and r.lower() == "true"):
+        if resume is True or (isinstance(resume, str) and resume.lower() == "true"):
             path = self.run_dir / LAST_CHECKPOINT
             if not path.exists():
                 raise ckpt.CheckpointError(f"resume=true but there is no checkpoint {str(path)!r} in this run dir")
             return path
-        return Path(str(r))
+        return Path(str(resume))
 
     def state(self) -> dict:
-        p = self.parts
+        parts = self.parts
         return {
-            "actor": p.actor.state_dict(),
-            "critic": p.critic.state_dict(),
-            "opt_actor": p.opt_actor.state_dict(),
-            "opt_critic": p.opt_critic.state_dict(),
-            "advantage_norm": p.returns.norm.state_dict() if hasattr(p.returns, "norm") else None,
+            "actor": parts.actor.state_dict(),
+            "critic": parts.critic.state_dict(),
+            "opt_actor": parts.opt_actor.state_dict(),
+            "opt_critic": parts.opt_critic.state_dict(),
+            "advantage_norm": parts.returns.norm.state_dict() if hasattr(parts.returns, "norm") else None,
             "episode": self.episode,
             "frames": self.frames,
             "updates": self.updates,
             "elapsed": self.elapsed,
-            "env": p.env.base_env.get_task_state(),
+            "env": parts.env.base_env.get_task_state(),
             "rng": ckpt.rng_states(),
             "collector": self._collector_state,
             # the appended run files as they were: a resumed run cuts them back to these sizes (whole rows)
@@ -74,25 +75,26 @@ class Checkpointing:
         defaults = OmegaConf.to_container(OmegaConf.structured(Config), resolve=True)
         for section in SCIENCE_SECTIONS:
             # a setting added after the checkpoint was made counts as its default there
-            a, b = mine[section], {**defaults.get(section, {}), **theirs.get(section, {})}
-            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+            here = _leaves(mine[section])
+            there = _leaves(_with_defaults(defaults.get(section, {}), theirs.get(section, {})))
+            diff = [k for k in {**here, **there} if here.get(k) != there.get(k)]  # the schema's order: name first
             if diff:
                 raise ckpt.CheckpointError(
                     f"checkpoint {str(path)!r} was made with another config: {section}.{diff[0]} is "
-                    f"{b.get(diff[0])!r} there, {a.get(diff[0])!r} here"
+                    f"{there.get(diff[0])!r} there, {here.get(diff[0])!r} here"
                 )
 
     def _load(self, path: Path) -> None:
         data = ckpt.load_checkpoint(path)
         self._check_same_science(data.get("config", {}), path)
-        p = self.parts
-        ckpt.load_state_checked(p.actor, data["actor"], "actor", path)
-        ckpt.load_state_checked(p.critic, data["critic"], "critic", path)
-        p.opt_actor.load_state_dict(data["opt_actor"])
-        p.opt_critic.load_state_dict(data["opt_critic"])
-        if hasattr(p.returns, "norm"):  # the running advantage moments (same science: the checkpoint has them)
-            p.returns.norm.load_state_dict(data["advantage_norm"])
-        p.env.base_env.set_task_state(data["env"])
+        parts = self.parts
+        ckpt.load_state_checked(parts.actor, data["actor"], "actor", path)
+        ckpt.load_state_checked(parts.critic, data["critic"], "critic", path)
+        parts.opt_actor.load_state_dict(data["opt_actor"])
+        parts.opt_critic.load_state_dict(data["opt_critic"])
+        if hasattr(parts.returns, "norm"):  # the running advantage moments (same science: the checkpoint has them)
+            parts.returns.norm.load_state_dict(data["advantage_norm"])
+        parts.env.base_env.set_task_state(data["env"])
         ckpt.set_rng_states(data["rng"])
         self.episode, self.frames, self.updates = data["episode"], data["frames"], data["updates"]
         self.elapsed, self.run_id = data["elapsed"], data.get("run_id")
@@ -121,3 +123,23 @@ class Checkpointing:
         self.parts.env.base_env.set_task_state(saved["env"])
         ckpt.set_rng_states(saved["rng"])
         collector.load_state(saved["collector"])
+
+
+def _with_defaults(defaults: dict, saved: dict) -> dict:
+    """``saved`` with every setting it lacks (at any depth, e.g. ``task.train.*``) taken from ``defaults``."""
+    out = dict(defaults)
+    for key, value in saved.items():
+        both_dicts = isinstance(value, dict) and isinstance(defaults.get(key), dict)
+        out[key] = _with_defaults(defaults[key], value) if both_dicts else value
+    return out
+
+
+def _leaves(section: dict, prefix: str = "") -> dict:
+    """A config section as ``{dotted key: value}``, so a difference names its setting (``train.width``)."""
+    out = {}
+    for key, value in section.items():
+        if isinstance(value, dict):
+            out.update(_leaves(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
