@@ -4,9 +4,6 @@ import ast
 
 from tests.test_architecture import all_modules
 
-# being renamed on another branch (issue 29, point 5): drop each entry once its file names its modules
-PENDING = {"uav_snn_rl.envs.gym_env", "uav_snn_rl.envs.transforms", "uav_snn_rl.models.spiking"}
-
 
 def one_letter_aliases(source: str) -> list[str]:
     found = []
@@ -18,10 +15,7 @@ def one_letter_aliases(source: str) -> list[str]:
 
 def test_no_module_is_imported_under_a_one_letter_alias():
     offenders = [
-        f"{name}: {alias}"
-        for name, path in all_modules().items()
-        if name not in PENDING
-        for alias in one_letter_aliases(path.read_text())
+        f"{name}: {alias}" for name, path in all_modules().items() for alias in one_letter_aliases(path.read_text())
     ]
     assert offenders == []
 

@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.envs import dynamics
 
 RESET_OPTIONS = ("state", "window_size")
 
@@ -36,7 +36,7 @@ class UAVWindowGymEnv(gym.Env):
 
     def __init__(
         self,
-        window_size: float = D.FINAL_WINDOW_SIZE,
+        window_size: float = dynamics.FINAL_WINDOW_SIZE,
         normalize_obs: bool = False,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 360),
@@ -46,7 +46,7 @@ class UAVWindowGymEnv(gym.Env):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
         self.render_size = _check_size(render_size)
-        self.params = dataclasses.replace(D.TaskParams(), **overrides) if overrides else D.TaskParams()
+        self.params = dataclasses.replace(dynamics.TaskParams(), **overrides) if overrides else dynamics.TaskParams()
         self.params.check_window_size(window_size)
         self.window_size = float(window_size)
         self.normalize_obs = bool(normalize_obs)
@@ -60,7 +60,7 @@ class UAVWindowGymEnv(gym.Env):
         self.action_space = gym.spaces.Box(-p.action_bound, p.action_bound, shape=(3,), dtype=np.float32)
         self._gen = torch.Generator()  # the start noise stream (the same starts per seed as the TorchRL env)
         self._gen.manual_seed(int(np.random.SeedSequence().generate_state(1)[0]))
-        self._state: D.TaskState | None = None
+        self._state: dynamics.TaskState | None = None
         self._done = False
         self._path: list[tuple[float, float, float]] = []
         self._renderer = None
@@ -79,26 +79,26 @@ class UAVWindowGymEnv(gym.Env):
             self.window_size = float(options["window_size"])
         window = (self.window_size, self.window_size)
         if "state" in options:
-            self._state = D.state_from_vector(_start_vector(options["state"]), window)
+            self._state = dynamics.state_from_vector(_start_vector(options["state"]), window)
         else:
             noise = torch.randn((1, 5), generator=self._gen, dtype=torch.float32)[0].numpy()
-            self._state = D.start_state(window, tuple(noise), self.params)
+            self._state = dynamics.start_state(window, tuple(noise), self.params)
         self._done = False
         self._path = [tuple(map(float, self._state.pos))]
-        return self._obs(), self._info(D.EVENT_NONE)
+        return self._obs(), self._info(dynamics.EVENT_NONE)
 
     def step(self, action):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode has ended: call reset() before step()")
-        out = D.step(self._state, _action(action), self.params)
+        out = dynamics.step(self._state, _action(action), self.params)
         self._state = out.state
         terminated, truncated = bool(out.terminated), bool(out.truncated)
         self._done = terminated or truncated
         info = self._info(out.event)
         if self._done:
-            info["success"] = np.bool_(out.event == D.EVENT_SUCCESS)
+            info["success"] = np.bool_(out.event == dynamics.EVENT_SUCCESS)
         if self.render_mode is not None:
             self._path.append(tuple(map(float, out.state.pos)))
         return self._obs(), float(out.reward), terminated, truncated, info
@@ -121,7 +121,7 @@ class UAVWindowGymEnv(gym.Env):
     # ----------------------------------------------------------------------------------------- helpers
     def _obs(self) -> np.ndarray:
         s = self._state
-        vec = D.normalized_observation(s, self.params) if self.normalize_obs else s.pos + s.vel
+        vec = dynamics.normalized_observation(s, self.params) if self.normalize_obs else s.pos + s.vel
         return np.array(vec, dtype=np.float32)
 
     def _info(self, event: int) -> dict:

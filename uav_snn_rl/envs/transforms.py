@@ -7,7 +7,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite, TensorSpec
 from torchrl.envs.transforms import Transform
 
-from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.envs import dynamics
 
 
 class TaskObservationNorm(Transform):
@@ -20,14 +20,16 @@ class TaskObservationNorm(Transform):
 
     def __init__(
         self,
-        params: D.TaskParams | None = None,
+        params: dynamics.TaskParams | None = None,
         in_keys=("state", "target_x"),
         out_key="observation",
         compile: bool = False,
     ):
         super().__init__(in_keys=list(in_keys), out_keys=[out_key])
-        self.params = params or D.TaskParams()
-        self._normalize = torch.compile(D.observation_from_raw, dynamic=False) if compile else D.observation_from_raw
+        self.params = params or dynamics.TaskParams()
+        self._normalize = (
+            torch.compile(dynamics.observation_from_raw, dynamic=False) if compile else dynamics.observation_from_raw
+        )
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         state_key, plane_key = self.in_keys
@@ -89,7 +91,7 @@ class TanhActionScaling(Transform):
 
     invertible = True
 
-    def __init__(self, bound: float = D.TaskParams.action_bound, in_keys_inv=("action",)):
+    def __init__(self, bound: float = dynamics.TaskParams.action_bound, in_keys_inv=("action",)):
         if not bound > 0:
             raise ValueError(f"bound must be > 0, got {bound!r}")
         super().__init__(

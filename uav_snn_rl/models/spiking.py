@@ -13,14 +13,12 @@ from collections.abc import Sequence
 import snntorch as snn
 import torch
 from torch import nn
-from torch.nn import functional as F
+from torch.nn import functional
 
 from uav_snn_rl.envs.dynamics import TaskParams
 from uav_snn_rl.models import native
 from uav_snn_rl.models.config import BACKENDS, DEFAULTS, HEAD_RESETS, INFERENCE_MODES, KERNELS
 from uav_snn_rl.models.lif import FastSigmoid, StraightThroughFastSigmoid, lif_final_membrane, lif_over_time
-
-_D = DEFAULTS  # every default below is the model config's (uav_snn_rl/models/config.py)
 
 
 def init_linear(layer: nn.Linear, std: float, bias: float) -> nn.Linear:
@@ -42,18 +40,18 @@ class SpikingBody(nn.Module):
     def __init__(
         self,
         in_features: int = 6,
-        hidden: Sequence[int] = tuple(_D.hidden),
+        hidden: Sequence[int] = tuple(DEFAULTS.hidden),
         head_sizes: Sequence[int] = (3, 3),
-        num_steps: int = _D.num_steps,
-        beta: float = _D.beta,
-        threshold: float = _D.threshold,
-        surrogate_slope: float = _D.surrogate_slope,
-        init_std: float = _D.init_std,
-        init_bias: float = _D.init_bias,
-        backend: str = _D.backend,
+        num_steps: int = DEFAULTS.num_steps,
+        beta: float = DEFAULTS.beta,
+        threshold: float = DEFAULTS.threshold,
+        surrogate_slope: float = DEFAULTS.surrogate_slope,
+        init_std: float = DEFAULTS.init_std,
+        init_bias: float = DEFAULTS.init_bias,
+        backend: str = DEFAULTS.backend,
         kernel: str = KERNELS[0],
         inference: str = INFERENCE_MODES[0],
-        head_reset: str = _D.head_reset,
+        head_reset: str = DEFAULTS.head_reset,
     ):
         super().__init__()
         if head_reset not in HEAD_RESETS:
@@ -167,7 +165,7 @@ class SpikingBody(nn.Module):
             counts.append(spikes.sum(dim=(0, -1)))
             trains.append(spikes)
         # all output heads read the same spikes: one matmul and one membrane loop for all their neurons
-        head_current = F.linear(spikes, *self._head_weights())
+        head_current = functional.linear(spikes, *self._head_weights())
         out = lif_final_membrane(head_current, self.beta, self.threshold, reset=self.head_reset == "subtract")
         return out, torch.stack(counts, dim=-1), [t.detach() for t in trains]
 
@@ -219,10 +217,10 @@ class AnnBody(nn.Module):
     def __init__(
         self,
         in_features: int = 6,
-        hidden: Sequence[int] = tuple(_D.hidden),
+        hidden: Sequence[int] = tuple(DEFAULTS.hidden),
         head_sizes: Sequence[int] = (3, 3),
-        init_std: float = _D.init_std,
-        init_bias: float = _D.init_bias,
+        init_std: float = DEFAULTS.init_std,
+        init_bias: float = DEFAULTS.init_bias,
     ):
         super().__init__()
         self.head_sizes = tuple(int(h) for h in head_sizes)
@@ -237,7 +235,7 @@ class AnnBody(nn.Module):
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = obs
         for layer in self.hidden:
-            x = F.relu(layer(x))
+            x = functional.relu(layer(x))
         out = torch.cat([head(x) for head in self.heads], dim=-1)
         return out, obs.new_zeros((*obs.shape[:-1], 0))
 
@@ -254,9 +252,9 @@ class GaussianPolicyHead(nn.Module):
         body: nn.Module,
         action_dim: int = 3,
         action_bound: float = TaskParams.action_bound,
-        squash_mean: bool = _D.squash_mean,
-        min_std: float = _D.min_std,
-        max_std: float = _D.max_std,
+        squash_mean: bool = DEFAULTS.squash_mean,
+        min_std: float = DEFAULTS.min_std,
+        max_std: float = DEFAULTS.max_std,
     ):
         super().__init__()
         self.body, self.action_dim, self.action_bound = body, action_dim, float(action_bound)
@@ -268,7 +266,7 @@ class GaussianPolicyHead(nn.Module):
         m_mu, m_sigma = out[..., : self.action_dim], out[..., self.action_dim :]
         b = self.action_bound
         loc = b * torch.tanh(m_mu) if self.squash_mean else m_mu
-        scale = F.softplus(m_sigma) + self.min_std
+        scale = functional.softplus(m_sigma) + self.min_std
         loc = torch.nan_to_num(loc, nan=0.0, posinf=b, neginf=-b)
         scale = torch.nan_to_num(scale, nan=0.1, posinf=self.max_std, neginf=0.1).clamp(self.min_std, self.max_std)
         return (loc, scale, spikes, body_out[2]) if return_trains else (loc, scale, spikes)
