@@ -1,19 +1,15 @@
-"""tools/flight_profile.py: per-step thrust and speed of a deterministic policy, from a checkpoint."""
-
-import sys
+"""The flight profile (uav-snn-aggregate --flight-profile): per-step thrust and speed of a deterministic policy."""
 
 import pytest
 import torch
 from omegaconf import OmegaConf
 
-from tests.conftest import ROOT
 from uav_snn_rl.checkpoint import save_checkpoint
+from uav_snn_rl.cli.aggregate import main as aggregate_main
 from uav_snn_rl.envs import task_params
+from uav_snn_rl.evaluation.flight_profile import flight_profile
 from uav_snn_rl.models import make_actor
 from uav_snn_rl.training.config import EnvConfig
-
-sys.path.insert(0, str(ROOT / "tools"))
-import flight_profile as fp  # noqa: E402
 
 
 class FullThrust(torch.nn.Module):
@@ -28,7 +24,7 @@ class FullThrust(torch.nn.Module):
 
 def test_full_thrust_profile_matches_the_dynamics():
     params = task_params(OmegaConf.structured(EnvConfig))
-    prof = fp.flight_profile(FullThrust(), params, episodes=16, seed=0)
+    prof = flight_profile(FullThrust(), params, episodes=16, seed=0)
     rows = prof["rows"]
     assert rows[0]["flying"] == 16 and all(r["a_x"] == pytest.approx(0.7) for r in rows)
     assert rows[0]["std_x"] == pytest.approx(0.25)
@@ -51,12 +47,11 @@ def test_cli_reads_a_checkpoint_and_rejects_bad_input(tmp_path, capsys):
             "actor": actor.state_dict(),
         },
     )
-    fp.main([str(ckpt), "--episodes", "8", "--every", "4", "--steps", "9"])
+    assert aggregate_main(["--flight-profile", str(ckpt), "--episodes", "8", "--every", "4", "--steps", "9"]) == 0
     out = capsys.readouterr().out
     table = [line for line in out.splitlines() if line.startswith("| ") and not line.startswith("| step")]
     assert [line.split("|")[1].strip() for line in table] == ["0", "4", "8"]
     assert "a_x <= 0.7, v_x <= 3" in out and "success " in out
-    with pytest.raises(SystemExit, match="does not exist"):
-        fp.main([str(tmp_path / "missing.pt")])
-    with pytest.raises(SystemExit):
-        fp.main([str(ckpt), "--every", "0"])
+    assert aggregate_main(["--flight-profile", str(tmp_path / "missing.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert aggregate_main(["--flight-profile", str(ckpt), "--every", "0"]) == 2

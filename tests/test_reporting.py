@@ -13,17 +13,18 @@ from uav_snn_rl.cli.aggregate import main as aggregate_main
 from uav_snn_rl.reporting import (
     BLOCKS,
     block_table,
+    figures,
     format_block_markdown,
     load_reference,
     parse_reference_log,
     parse_reference_summary,
+    report,
     rolling_mean,
     summary,
     wilson_interval,
     write_report,
 )
-from uav_snn_rl.reporting import report as rep
-from uav_snn_rl.runfiles import EPISODE_COLUMNS
+from uav_snn_rl.runfiles import EPISODE_COLUMNS, run_task_params
 
 SHARED_LOG = Path(__file__).resolve().parents[2] / "shared" / "reference" / "reference_training_log.txt"
 
@@ -273,7 +274,7 @@ def test_write_report_short_run_with_eval(tmp_path):
 
 
 def test_report_embeds_flights_gif_only_when_present(tmp_path, monkeypatch):
-    monkeypatch.setattr(rep, "_training_figures", lambda *args: None)  # the figures are checked above
+    monkeypatch.setattr(report, "_training_figures", lambda *args: None)  # the figures are checked above
     run = tmp_path / "run"
     _write_run(run, n=3)
     assert "flights.gif" not in write_report(run).read_text(encoding="utf-8")
@@ -291,9 +292,9 @@ def test_trajectory_geometry_is_the_runs_own(tmp_path, monkeypatch):
 
     run = tmp_path / "run"
     run.mkdir()
-    assert rep.run_task_params(run) == TaskParams()
+    assert run_task_params(run) == TaskParams()
     save_checkpoint(run / "checkpoints" / "final.pt", {"env_config": {"box": 120.0, "window_size": 20.0}})
-    assert rep.run_task_params(run).box == 120.0
+    assert run_task_params(run).box == 120.0
     (run / ".hydra").mkdir()
     (run / ".hydra" / "config.yaml").write_text(
         OmegaConf.to_yaml(
@@ -309,7 +310,7 @@ def test_trajectory_geometry_is_the_runs_own(tmp_path, monkeypatch):
             }
         )
     )
-    params = rep.run_task_params(run)
+    params = run_task_params(run)
     assert (params.planes, params.window_center_y, params.window_center_z, params.box) == (
         (40.0, 55.0, 70.0),
         45.0,
@@ -318,8 +319,8 @@ def test_trajectory_geometry_is_the_runs_own(tmp_path, monkeypatch):
     )
 
     drawn = {}
-    monkeypatch.setattr(rep, "draw_scene", lambda ax, p, size: drawn.update(params=p, size=size))
-    monkeypatch.setattr(rep, "_training_figures", lambda *args: None)
+    monkeypatch.setattr(figures, "draw_scene", lambda ax, p, size: drawn.update(params=p, size=size))
+    monkeypatch.setattr(report, "_training_figures", lambda *args: None)
     _write_run(run, n=3)
     (run / "eval.json").write_text(json.dumps(_eval_json()))
     write_report(run)
@@ -397,12 +398,52 @@ def test_training_curve_starts_at_the_first_full_window():
 
 
 def test_efficiency_table_reads_each_group_at_the_budgets_and_first_marks(tmp_path):
-    from uav_snn_rl.reporting.efficiency import Curve, Group, plot_efficiency, table_rows
+    from uav_snn_rl.reporting.efficiency import Curve, CurveGroup
+    from uav_snn_rl.reporting.figures import plot_efficiency
+    from uav_snn_rl.reporting.tables import efficiency_rows
 
     a = Curve(np.array([10e3, 20e3, 30e3]), np.array([0.5, 0.95, 1.0]))
     b = Curve(np.array([10e3, 20e3]), np.array([0.7, 0.9]))
-    rows = table_rows([Group("g", [a, b])], budgets=(15_000, 20_000, 30_000))
+    rows = efficiency_rows([CurveGroup("g", [a, b])], budgets=(15_000, 20_000, 30_000))
     # at 15k: 50 and 70; at 20k: 95 and 90; at 30k: b has ended, so no value; first 90%: both at 20k
     assert rows[0] == ["g", "2", "60.0 (50-70)", "92.5 (90-95)", "-", "20k, 20k", "20k, -"]
-    plot_efficiency([Group("g", [a, b])], tmp_path / "e.png")
+    plot_efficiency([CurveGroup("g", [a, b])], tmp_path / "e.png")
     assert (tmp_path / "e.png").stat().st_size > 0
+
+
+def _write_batched_run(run_dir: Path, rates) -> None:
+    """A collector=vector run: episodes, its config's collector and a periodic evaluation per update."""
+    _write_run(run_dir, n=150)
+    (run_dir / ".hydra").mkdir()
+    (run_dir / ".hydra" / "config.yaml").write_text("collector:\n  kind: vector\n  num_envs: 256\n")
+    lines = ["updates,frames,train_time_s,success_rate,mean_steps_success"]
+    lines += [f"{i + 1},{(i + 1) * 16384},{(i + 1) * 2.5},{r},{40.0 if r else None}" for i, r in enumerate(rates)]
+    (run_dir / "eval_history.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_a_batched_run_is_reported_against_frames_and_updates_not_table_2(tmp_path):
+    run = tmp_path / "fast"
+    _write_batched_run(run, [0.0, 0.5, 0.96, 0.995, 0.99])
+    text = write_report(run).read_text()
+    assert "Table 2" not in text.replace("The paper's Table 2 blocks", "") and "outside the paper" not in text
+    assert "| first at or above 95% | 3 | 49,152 | 7.5 | 96.0 |" in text
+    assert "| last | 5 | 81,920 | 12.5 | 99.0 |" in text and "Lowest after the first 99%: 99.0%." in text
+    assert "| reference log (paper's run, SNN; training success) | 1 |" in text
+    for name in ("eval_history.png", "data_efficiency.png", "learning_curves.png"):
+        assert f"figures/{name}" in text and (run / "figures" / name).stat().st_size > 0
+    assert not (run / "figures" / "block_success.png").exists()
+    # the one-episode protocol's report keeps its blocks; a run may say how it collected
+    assert "Table 2" in write_report(run, collector="episode").read_text()
+
+
+def test_the_printed_summary_of_a_batched_run_gives_its_evaluations(tmp_path, capsys):
+    from uav_snn_rl.cli.train import print_summary
+
+    run = tmp_path / "fast"
+    _write_batched_run(run, [0.0, 0.93, 0.991])
+    s = {"episodes": 0, "wall_time_s": 1.0, "blocks": [{"first": 1, "last": 500, "n": 150}]}
+    print_summary(s, str(run), "vector")
+    out = capsys.readouterr().out
+    assert "episodes    1-500" not in out
+    assert "first 90% evaluation: 93.0% at update 2, 32,768 frames, 5 s" in out
+    assert "first 99% evaluation: 99.1% at update 3" in out and "last evaluation     : 99.1%" in out

@@ -21,7 +21,7 @@ from omegaconf import OmegaConf
 from tests.conftest import ROOT, _short_run_defaults, run_cli
 from uav_snn_rl.cli.aggregate import main as aggregate_main
 from uav_snn_rl.conf import CONF_DIR
-from uav_snn_rl.reporting import aggregate as agg
+from uav_snn_rl.reporting import runs, stats, tables
 from uav_snn_rl.training.config import validate
 
 SWEEPS = sorted(p.stem for p in (ROOT / "conf" / "sweep").glob("*.yaml"))
@@ -124,38 +124,38 @@ def test_no_shaping_zeroes_the_shaping_terms_only():
 
 
 def test_mean_ci_student_t():
-    assert agg.mean_ci([]) == {"mean": None, "low": None, "high": None, "n": 0}
-    assert agg.mean_ci([7.0, None]) == {"mean": 7.0, "low": 7.0, "high": 7.0, "n": 1}
-    s = agg.mean_ci([1.0, 2.0, 3.0])  # sd 1, t(0.975, 2) = 4.3027
+    assert stats.mean_ci([]) == {"mean": None, "low": None, "high": None, "n": 0}
+    assert stats.mean_ci([7.0, None]) == {"mean": 7.0, "low": 7.0, "high": 7.0, "n": 1}
+    s = stats.mean_ci([1.0, 2.0, 3.0])  # sd 1, t(0.975, 2) = 4.3027
     assert s["mean"] == 2.0 and s["n"] == 3
     assert (s["low"], s["high"]) == pytest.approx((2 - 4.3027 / math.sqrt(3), 2 + 4.3027 / math.sqrt(3)))
-    assert agg.t_quantile_975(1) == pytest.approx(12.7062)
-    assert agg.t_quantile_975(60) == pytest.approx(2.0003, abs=1e-4)
-    assert agg.t_quantile_975(10**6) == pytest.approx(1.95996, abs=1e-4)
+    assert stats.t_quantile_975(1) == pytest.approx(12.7062)
+    assert stats.t_quantile_975(60) == pytest.approx(2.0003, abs=1e-4)
+    assert stats.t_quantile_975(10**6) == pytest.approx(1.95996, abs=1e-4)
 
 
 def test_episodes_to_threshold_needs_a_full_window():
     rows = [{"episode": i + 1, "success": 1} for i in range(99)]
-    assert agg.episodes_to_threshold(rows) is None  # no full window of 100 yet
+    assert stats.episodes_to_threshold(rows) is None  # no full window of 100 yet
     rows = [{"episode": i + 1, "success": int(i >= 10)} for i in range(200)]
-    assert agg.episodes_to_threshold(rows) == 100  # 90 of episodes 1-100
+    assert stats.episodes_to_threshold(rows) == 100  # 90 of episodes 1-100
 
 
 def test_lowest_rolling_success_after_first_reaching_90():
-    assert agg.lowest_after_threshold([{"episode": i + 1, "success": 0} for i in range(300)]) is None
+    assert stats.lowest_after_threshold([{"episode": i + 1, "success": 0} for i in range(300)]) is None
     # 100 successes, then 30 failures, then successes: the window ending at episode 130 holds 70 of 100
     succ = [1] * 100 + [0] * 30 + [1] * 170
     rows = [{"episode": i + 1, "success": s} for i, s in enumerate(succ)]
-    assert agg.lowest_after_threshold(rows) == pytest.approx(70.0)
+    assert stats.lowest_after_threshold(rows) == pytest.approx(70.0)
     # failures before the first 90% window do not count
     rows = [{"episode": i + 1, "success": s} for i, s in enumerate([0] * 50 + [1] * 250)]
-    assert agg.lowest_after_threshold(rows) == pytest.approx(90.0)  # the first window at 90%, then higher
+    assert stats.lowest_after_threshold(rows) == pytest.approx(90.0)  # the first window at 90%, then higher
 
 
 def test_final_opening_rows_are_the_episodes_after_the_curriculum():
     rows = [{"episode": i + 1, "success": 1, "window_size": w} for i, w in enumerate([60.0, 40.0, 20.0, 20.0])]
-    assert [r["episode"] for r in agg.at_final_opening(rows)] == [3, 4]
-    assert agg.at_final_opening([]) == []
+    assert [r["episode"] for r in runs.at_final_opening(rows)] == [3, 4]
+    assert runs.at_final_opening([]) == []
 
 
 # ----------------------------------------------------------------------------------------- synthetic sweep
@@ -378,7 +378,7 @@ def _kill_part_way(out: Path) -> None:
 
 def _table(path: Path, sweep_dir: Path) -> list[list[str]]:
     """aggregate.csv or .md without its wall-time columns, the sweep's directory written DIR."""
-    text = path.read_text().replace(str(sweep_dir), "DIR").replace(agg.sweep_name(sweep_dir), "NAME")
+    text = path.read_text().replace(str(sweep_dir), "DIR").replace(tables.sweep_name(sweep_dir), "NAME")
     if path.suffix == ".csv":
         rows = list(csv.reader(text.splitlines()))
         keep = [i for i, name in enumerate(rows[0]) if not name.startswith("wall_time")]

@@ -1,11 +1,12 @@
-"""tools/time_to_target.py reads a run's own eval log: first hits of 90/95/99%, the lowest after 99%."""
+"""uav-snn-aggregate --time-to-target reads a run's own eval log: first hits of 90/95/99%, the lowest after 99%;
+--data-efficiency sets runs' success against frames."""
 
 import json
 import subprocess
 import sys
 from pathlib import Path
 
-TOOL = Path(__file__).resolve().parents[1] / "tools" / "time_to_target.py"
+AGGREGATE = [sys.executable, "-m", "uav_snn_rl.cli.aggregate"]
 
 
 def write_run(path: Path, rates, with_eval=True) -> Path:
@@ -22,7 +23,7 @@ def test_first_hits_lowest_after_99_and_final_eval(tmp_path):
     a = write_run(tmp_path / "a", [0.5, 0.93, 0.991, 0.985, 0.999])
     b = write_run(tmp_path / "b", [0.2, 0.91], with_eval=False)
     out = subprocess.run(
-        [sys.executable, str(TOOL), str(a), str(b), "--plot", str(tmp_path / "c.png")],
+        [*AGGREGATE, "--time-to-target", str(a), str(b), "--plot", str(tmp_path / "c.png")],
         capture_output=True,
         text=True,
         check=True,
@@ -35,17 +36,14 @@ def test_first_hits_lowest_after_99_and_final_eval(tmp_path):
 
 
 def test_missing_history_is_a_clear_error(tmp_path):
-    bad = subprocess.run([sys.executable, str(TOOL), str(tmp_path)], capture_output=True, text=True)
+    bad = subprocess.run([*AGGREGATE, "--time-to-target", str(tmp_path)], capture_output=True, text=True)
     assert bad.returncode != 0 and "eval_history.csv not found" in bad.stderr and "Traceback" not in bad.stderr
 
 
-EFFICIENCY = TOOL.parent / "data_efficiency.py"
-
-
-def test_data_efficiency_tool_table_and_bad_input(tmp_path):
+def test_data_efficiency_table_and_bad_input(tmp_path):
     write_run(tmp_path / "s0", [0.5, 0.93, 0.991])
     write_run(tmp_path / "s1", [0.7, 0.95, 0.97, 0.99])
-    args = [sys.executable, str(EFFICIENCY), "--reference", "--budgets", "1000,2000,4000", "--out", str(tmp_path / "e")]
+    args = [*AGGREGATE, "--data-efficiency", "--reference", "--budgets", "1000,2000,4000", "--out", str(tmp_path / "e")]
     out = subprocess.run([*args, "--group", f"online SNN={tmp_path}/s*"], capture_output=True, text=True, check=True)
     row = next(line for line in out.stdout.splitlines() if line.startswith("| online SNN |"))
     # at 1k: 50 and 70; at 2k: 93 and 95; at 4k: s0 has ended (3k frames); first 90%: 2k both; first 95%: 3k, 2k

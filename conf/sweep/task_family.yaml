@@ -3,7 +3,7 @@
 # (its fast-preset seeds are in docs/results.md already), SNN and ANN, seeds 0-2 (30 jobs); each run's final
 # evaluation flies 1000 episodes of the level's held-out ranges with the layout planner and random beside it.
 #   make sweep SWEEP=task_family          # = uav-snn-train -m +sweep=task_family
-#   python tools/task_table.py multirun/task_family/<date>   # the benchmark table
+#   uav-snn-aggregate --task-table multirun/task_family/<date>   # the benchmark table
 defaults:
   - override /experiment: fast
   - override /hydra/launcher: local  # joblib, 2 jobs at a time; hydra/launcher=slurm for a cluster

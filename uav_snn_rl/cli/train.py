@@ -22,7 +22,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-from uav_snn_rl.runfiles import EVAL_JSON, FINAL_CHECKPOINT, LAST_CHECKPOINT
+from uav_snn_rl.runfiles import EVAL_HISTORY_CSV, EVAL_JSON, FINAL_CHECKPOINT, LAST_CHECKPOINT, read_eval_history
 from uav_snn_rl.training.config import ConfigError, validate  # importing it registers the schema
 
 
@@ -42,7 +42,7 @@ def run(cfg: DictConfig, run_dir: str) -> dict:
         summary = trainer.run()
     if trainer.final_results is not None:
         print_table(trainer.final_results)
-    print_summary(summary, run_dir)
+    print_summary(summary, run_dir, cfg.collector.kind)
     return summary
 
 
@@ -118,7 +118,7 @@ def _exit_if_unwritable(path: str, what: str) -> None:
         sys.exit(2)
 
 
-def print_summary(s: dict, run_dir: str) -> None:
+def print_summary(s: dict, run_dir: str, collector: str = "episode") -> None:
     print(f"\nTraining summary ({run_dir})")
     print(f"  episodes            : {s['episodes']}")
     if s.get("episodes"):
@@ -127,16 +127,39 @@ def print_summary(s: dict, run_dir: str) -> None:
         print(f"  mean windows passed : {s['mean_windows_passed']:.2f}")
         print(f"  mean episode length : {s['mean_steps']:.2f} steps")
     print(f"  wall time           : {s['wall_time_s']:.1f} s")
-    for b in s.get("blocks", []):
-        print(
-            f"  episodes {b['first']:>4}-{b['last']:<4} (n={b['n']:>4}): success {b['success_pct']:5.1f}%  "
-            f"reward {b['mean_reward']:7.2f}  windows {b['mean_windows']:.2f}  steps {b['mean_steps']:.2f}"
-        )
+    if collector == "vector":  # many envs per update: the paper's episode blocks would mislead
+        _print_evaluations(Path(run_dir))
+    else:
+        for b in s.get("blocks", []):
+            print(
+                f"  episodes {b['first']:>4}-{b['last']:<4} (n={b['n']:>4}): success {b['success_pct']:5.1f}%  "
+                f"reward {b['mean_reward']:7.2f}  windows {b['mean_windows']:.2f}  steps {b['mean_steps']:.2f}"
+            )
     if "eval_success_rate" in s:
         print(f"  final policy        : {100 * s['eval_success_rate']:.1f}% deterministic success (eval.json)")
     print(f"  checkpoint          : {Path(run_dir) / FINAL_CHECKPOINT}")
     if s.get("report"):
         print(f"  report              : {s['report']}")
+
+
+def _print_evaluations(run_dir: Path) -> None:
+    """A batched run's periodic evaluations: the first at 90, 95 and 99%, and the last, in updates and frames."""
+    from uav_snn_rl.reporting.targets import MARKS, first_hits
+
+    if not (run_dir / EVAL_HISTORY_CSV).is_file():
+        print("  periodic evaluations: none (train.eval_every=0)")
+        return
+    hits = first_hits(read_eval_history(run_dir))
+    for name, row in [*((f"first {m:.0%}", hits[m]) for m in MARKS), ("last", hits["last"])]:
+        text = (
+            "not reached"
+            if row is None
+            else (
+                f"{100 * row['success_rate']:.1f}% at update {row['updates']}, {row['frames']:,} frames, "
+                f"{row['train_time_s']:.0f} s"
+            )
+        )
+        print(f"  {name + ' evaluation':<20}: {text}")
 
 
 @hydra.main(version_base="1.3", config_path="pkg://uav_snn_rl.conf", config_name="config")

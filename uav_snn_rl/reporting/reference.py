@@ -14,6 +14,7 @@ from pathlib import Path
 
 from uav_snn_rl.runfiles import EPISODE_TYPES
 
+REFERENCE_LABEL = "reference log (paper's run, SNN; training success)"  # its curve beside runs in frames
 REFERENCE_COLUMNS = ("episode", "steps", "reward", "windows_passed", "success", "window_size")
 
 _EPISODE_LINE = re.compile(

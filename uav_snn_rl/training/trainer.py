@@ -27,7 +27,7 @@ from uav_snn_rl.models import Agent, make_agent
 from uav_snn_rl.objectives import MonteCarloReturn, NormalizedReturns, RunningAdvantageNorm
 from uav_snn_rl.reporting.blocks import block_table
 from uav_snn_rl.reporting.blocks import summary as block_summary
-from uav_snn_rl.reporting.report import read_episodes, write_report
+from uav_snn_rl.reporting.report import write_report
 from uav_snn_rl.reporting.stats import ROLLING_WINDOW
 from uav_snn_rl.runfiles import (
     CHECKPOINTS_DIR,
@@ -35,6 +35,7 @@ from uav_snn_rl.runfiles import (
     EVAL_HISTORY_CSV,
     FINAL_CHECKPOINT,
     FLIGHTS_GIF,
+    read_episodes,
 )
 from uav_snn_rl.runtime import apply_runtime
 from uav_snn_rl.training.checkpointing import Checkpointing
@@ -466,7 +467,7 @@ class Trainer(Checkpointing):
         self.save()
         if not interrupted:
             self.save(FINAL_CHECKPOINT)
-        rows = read_episodes(self.run_dir / EPISODES_CSV)
+        rows = read_episodes(self.run_dir)
         summary = block_summary(rows)
         summary["blocks"] = [b for b in block_table(rows) if b["n"]]
         summary.update({"wall_time_s": round(self.elapsed, 2), "frames": self.frames, "interrupted": interrupted})
@@ -476,7 +477,7 @@ class Trainer(Checkpointing):
         logger.close()
         if self.cfg.train.report and not interrupted:
             try:
-                summary["report"] = str(write_report(self.run_dir))
+                summary["report"] = str(write_report(self.run_dir, self.cfg.collector.kind))
             except Exception as exc:  # a report problem must not lose a finished run
                 warnings.warn(f"the report could not be written: {exc}", stacklevel=1)
         if interrupted:

@@ -1,11 +1,4 @@
-#!/usr/bin/env python
-"""The task-family benchmark table from a sweep directory (``make sweep SWEEP=task_family``).
-
-    python tools/task_table.py multirun/task_family/<date>                 # markdown tables
-    python tools/task_table.py multirun/task_family/<date> --train-ranges  # also each final policy on the
-                                                                           # level's training ranges (cached
-                                                                           # as RUN/eval_train.json)
-    python tools/task_table.py DIR --json                                  # one JSON object
+"""The task-family benchmark table of a sweep (``make sweep SWEEP=task_family``; docs/results.md, "Task family").
 
 Each run directory's ``eval.json`` is its final deterministic evaluation (1000 episodes of the level's
 held-out ranges, the layout planner and random beside it); ``eval_history.csv`` its periodic held-out
@@ -15,13 +8,13 @@ one, with the training seconds until then (evaluation time excluded).
 
 from __future__ import annotations
 
-import argparse
-import csv
-import json
 import statistics
-import sys
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
+
+from uav_snn_rl.reporting.tables import markdown_row
+from uav_snn_rl.runfiles import EVAL_HISTORY_CSV, EVAL_JSON, read_eval, read_eval_history
 
 LEVEL_ORDER = ("paper", "offsets", "shapes", "corridor", "wind", "full")
 
@@ -31,35 +24,21 @@ def _key(run: Path) -> dict:
 
 
 def _time_to_final(run: Path, final: float) -> tuple[int | None, float | None]:
-    path = run / "eval_history.csv"
-    if not path.is_file():
+    """The first periodic evaluation within 1 point of the final one: its frames and training seconds."""
+    if not (run / EVAL_HISTORY_CSV).is_file():
         return None, None
-    for row in csv.DictReader(path.open()):
-        if float(row["success_rate"]) >= final - 0.01:
-            return int(row["frames"]), float(row["train_time_s"])
+    for row in read_eval_history(run):
+        if row["success_rate"] >= final - 0.01:
+            return row["frames"], row["train_time_s"]
     return None, None
 
 
-def _train_ranges(run: Path) -> float | None:
-    cached = run / "eval_train.json"
-    if not cached.is_file():
-        from uav_snn_rl.evaluation.run import evaluate_run
-
-        out = evaluate_run(
-            run / "train_ranges",
-            checkpoint=str(run / "checkpoints" / "final.pt"),
-            ranges="train",
-            baselines=False,
-            trajectories=0,
-        )
-        cached.write_text(json.dumps({k: out[k] for k in ("success_rate", "events", "mean_steps_success")}))
-    return json.loads(cached.read_text())["success_rate"]
-
-
-def collect(sweep: Path, train_ranges: bool = False) -> list[dict]:
+def collect(sweep: Path, train_ranges_success: Callable[[Path], float] | None = None) -> list[dict]:
+    """One row per finished run (an ``eval.json``) under ``sweep``; ``train_ranges_success(run)``, when given,
+    is the final policy's success on the level's training ranges."""
     rows = []
-    for run in sorted(p for p in sweep.iterdir() if p.is_dir() and (p / "eval.json").is_file()):
-        k, ev = _key(run), json.loads((run / "eval.json").read_text())
+    for run in sorted(p for p in sweep.iterdir() if p.is_dir() and (p / EVAL_JSON).is_file()):
+        k, ev = _key(run), read_eval(run)
         frames, seconds = _time_to_final(run, ev["success_rate"])
         energy = ev.get("energy", {})
         rows.append(
@@ -77,7 +56,7 @@ def collect(sweep: Path, train_ranges: bool = False) -> list[dict]:
                 "frames_to_final": frames,
                 "seconds_to_final": seconds,
                 "energy_nj": (energy.get("snn_pj_per_decision") or energy.get("ann_pj_per_decision") or 0) / 1000,
-                "train_success": _train_ranges(run) if train_ranges else None,
+                "train_success": train_ranges_success(run) if train_ranges_success else None,
             }
         )
     return rows
@@ -109,10 +88,6 @@ RUN_HEAD = (
 )
 
 
-def _row(cells) -> str:
-    return "| " + " | ".join(str(c) for c in cells) + " |"
-
-
 def _level_row(lv: str, ann: list[dict], snn: list[dict]) -> str:
     pd = [r["pd"] for r in ann + snn]
     gap = "-"
@@ -124,7 +99,7 @@ def _level_row(lv: str, ann: list[dict], snn: list[dict]) -> str:
     when = when or "-"
     cells = [lv, _pct([statistics.mean(pd)]) if pd else "-"]
     cells += [_pct([r["success"] for r in group]) if group else "-" for group in (ann, snn)]
-    return _row(cells + [gap, when])
+    return markdown_row(cells + [gap, when])
 
 
 def _run_row(r: dict) -> str:
@@ -132,7 +107,7 @@ def _run_row(r: dict) -> str:
     train = f"{100 * r['train_success']:.1f}%" if r["train_success"] is not None else "-"
     steps = f"{r['steps_success']:.1f}" if r["steps_success"] is not None else "-"
     name = f"{r['level']} {r['model'].upper()} seed {r['seed']}"
-    return _row(
+    return markdown_row(
         [name, f"{100 * r['success']:.1f}%", train, events, steps, f"{r['energy_nj']:.1f} nJ", f"{r['pd_steps']:.1f}"]
     )
 
@@ -141,31 +116,14 @@ def _order(r: dict) -> tuple:
     return (LEVEL_ORDER.index(r["level"]) if r["level"] in LEVEL_ORDER else 99, r["model"] != "snn", r["seed"])
 
 
-def tables(rows: list[dict]) -> str:
+def task_tables(rows: list[dict]) -> str:
+    """The per-level table (PD oracle, ANN, SNN, their gap, time to the final level), then one row per run."""
     by = defaultdict(list)
     for r in rows:
         by[(r["level"], r["model"])].append(r)
     levels = [lv for lv in LEVEL_ORDER if any(k[0] == lv for k in by)]
-    out = [_row(HEAD), _row(["---"] + ["---:"] * (len(HEAD) - 1))]
+    out = [markdown_row(HEAD), markdown_row(["---"] + ["---:"] * (len(HEAD) - 1))]
     out += [_level_row(lv, by.get((lv, "ann"), []), by.get((lv, "snn"), [])) for lv in levels]
-    out += ["", _row(RUN_HEAD), _row(["---", "---:", "---:", "---"] + ["---:"] * 3)]
+    out += ["", markdown_row(RUN_HEAD), markdown_row(["---", "---:", "---:", "---"] + ["---:"] * 3)]
     out += [_run_row(r) for r in sorted(rows, key=_order)]
     return "\n".join(out)
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("sweep", type=Path, help="a sweep directory of task-family runs")
-    ap.add_argument("--train-ranges", action="store_true", help="also evaluate each final policy on training ranges")
-    ap.add_argument("--json", action="store_true", help="print the rows as JSON")
-    args = ap.parse_args()
-    if not args.sweep.is_dir():
-        sys.exit(f"{args.sweep} is not a directory")
-    rows = collect(args.sweep, args.train_ranges)
-    if not rows:
-        sys.exit(f"no finished runs (eval.json) under {args.sweep}")
-    print(json.dumps(rows, indent=1) if args.json else tables(rows))
-
-
-if __name__ == "__main__":
-    main()

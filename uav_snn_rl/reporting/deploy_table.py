@@ -1,7 +1,5 @@
 """The deployment table of docs/results.md from ``uav-snn-eval policy=nir ... quantize=int8`` run directories.
 
-    python tools/deploy_table.py RUN_DIR [RUN_DIR ...]
-
 One markdown row per evaluated row (runtime or PyTorch, float32 or int8) of each run's eval.json: success,
 mean flight length of the successful episodes and of all, the largest and mean env-action difference to the float32
 PyTorch policy on the same observations, spikes per decision per hidden layer, spikes unlike the PyTorch
@@ -10,9 +8,24 @@ policy's, SynOps per decision (our energy formula's; counted inside the runtime)
 
 from __future__ import annotations
 
-import json
-import sys
+from collections.abc import Sequence
 from pathlib import Path
+
+from uav_snn_rl.reporting.tables import markdown_row
+from uav_snn_rl.runfiles import read_eval
+
+HEAD = (
+    "task, output head",
+    "row",
+    "success [95% CI]",
+    "steps (successful)",
+    "steps (all)",
+    "max / mean action diff",
+    "spikes per decision (layer 1 / 2)",
+    "spikes unlike PyTorch's (layer 1 / 2)",
+    "SynOps per decision (formula / inside runtime)",
+    "energy per decision",
+)
 
 
 def _cells(run: dict, r: dict) -> list[str]:
@@ -36,32 +49,17 @@ def _cells(run: dict, r: dict) -> list[str]:
     ]
 
 
-def main(dirs: list[str]) -> None:
-    head = [
-        "task, output head",
-        "row",
-        "success [95% CI]",
-        "steps (successful)",
-        "steps (all)",
-        "max / mean action diff",
-        "spikes per decision (layer 1 / 2)",
-        "spikes unlike PyTorch's (layer 1 / 2)",
-        "SynOps per decision (formula / inside runtime)",
-        "energy per decision",
-    ]
-    print("| " + " | ".join(head) + " |")
-    print("|" + "---|" * len(head))
+def deploy_table(run_dirs: Sequence[str | Path]) -> list[str]:
+    """The header and one row per evaluated row of each run; a ValueError naming a run's eval.json that is not a
+    deployment evaluation's."""
+    lines = [markdown_row(HEAD), "|" + "---|" * len(HEAD)]
     seen = set()
-    for d in dirs:
-        run = json.loads((Path(d) / "eval.json").read_text())
+    for d in run_dirs:
+        run = read_eval(d, required=("rows", "checkpoint", "task", "metadata"))
         for r in run["rows"]:
-            cells = _cells(run, r)
             key = (run["checkpoint"], r["policy"])
             if r["policy"].startswith("pytorch") and key in seen:
                 continue  # the PyTorch rows of another runtime's run on the same checkpoint (the same numbers)
             seen.add(key)
-            print("| " + " | ".join(cells) + " |")
-
-
-if __name__ == "__main__":
-    main(sys.argv[1:])
+            lines.append(markdown_row(_cells(run, r)))
+    return lines

@@ -1,0 +1,62 @@
+"""How hard a trained policy flies: the deterministic policy's thrust and speed along x, step by step.
+
+For a policy, runs ``episodes`` deterministic episodes at 20x20 (all at once, one batched env) and gives, at
+every step, the mean over the episodes still flying of: the x-acceleration the env receives (``a_x``, at most
+``env.action_bound``), the x-speed before that step (``v_x``, at most ``env.v_max``), and the policy's
+exploration std on x (what a sample would add); then the mean step at which ``v_x`` first reached 95% of
+``v_max`` and the mean successful flight length. It shows where a slow flight loses time: too little thrust
+while accelerating, or cruising below the speed limit (``uav-snn-aggregate --flight-profile CHECKPOINT``).
+"""
+
+from __future__ import annotations
+
+FAST = 0.95  # "fast": v_x at this fraction of v_max
+
+
+def flight_profile(actor, params, episodes: int = 200, seed: int = 0, window_size: float = 20.0) -> dict:
+    """Per-step means (over episodes still flying) of a_x, v_x and the x std; the step v_x first reached FAST of
+    v_max (episodes that never did are left out) and the successful episodes' mean length."""
+    import torch
+    from tensordict.nn import InteractionType, set_interaction_type
+    from torchrl.envs.utils import step_mdp
+
+    from uav_snn_rl.envs import make_env
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes!r}")
+    env = make_env(num_envs=episodes, window_size=window_size, seed=seed, params=params)
+    active = torch.ones(episodes, dtype=torch.bool)
+    reached = torch.full((episodes,), -1, dtype=torch.long)
+    rows, lengths, success = [], torch.zeros(episodes), torch.zeros(episodes, dtype=torch.bool)
+    td = env.reset()
+    with torch.no_grad(), set_interaction_type(InteractionType.DETERMINISTIC):
+        for step in range(params.max_steps):
+            td = actor(td)
+            vx = td["state"][:, 3]
+            ax = params.action_bound * torch.tanh(td["action"][:, 0])
+            fast = (vx >= FAST * params.v_max) & (reached < 0) & active
+            reached[fast] = step
+            rows.append(
+                {
+                    "step": step,
+                    "flying": int(active.sum()),
+                    "a_x": float(ax[active].mean()),
+                    "v_x": float(vx[active].mean()),
+                    "std_x": float(td["scale"][active, 0].mean()),
+                }
+            )
+            td = env.step(td)
+            done = td["next", "done"].squeeze(-1) & active
+            lengths[done] = td["next", "step_count"].squeeze(-1)[done].float()
+            success[done] = td["next", "success"].squeeze(-1)[done]
+            active &= ~done
+            if not bool(active.any()):
+                break
+            td = step_mdp(td)
+    ok = reached >= 0
+    return {
+        "rows": rows,
+        "steps_to_95pct_vmax": float(reached[ok].float().mean()) if bool(ok.any()) else None,
+        "success_rate": float(success.float().mean()),
+        "mean_steps_success": float(lengths[success].mean()) if bool(success.any()) else None,
+    }
