@@ -140,7 +140,7 @@ class SpikingBody(nn.Module):
         if grad and len(hidden) >= 2 and obs.ndim == 2 and not return_trains:
             # training with more hidden layers: layer 1 and its synapses in one kernel that never stores
             # layer 1's [T, B, N1] spike train or membranes (the backward recomputes them from the constant
-            # input current); ~1.4x faster than layer by layer (native/_ops.py, tools/bench_train_body.py)
+            # input current); ~1.4x faster than layer by layer (native/_ops.py; docs/performance.md)
             cur, cnt = native.lif_spike_linear(
                 hidden[0](obs), hidden[1].weight, hidden[1].bias, self.num_steps, beta, thr, self.surrogate_slope
             )

@@ -5,7 +5,8 @@ Minibatches are index slices of the flattened batch (a fresh ``torch.randperm`` 
 ``ReplayBuffer`` with ``SamplerWithoutReplacement``: the same sampling, but the buffer draws its permutation
 differently (every trajectory since the first release would change) and copies the batch into its storage; one
 fast-preset update's sampling took 15-18 ms our way against 25-33 ms through the buffer on a 2-core host
-(``tools/bench_minibatch.py``, same run, interleaved) -- small beside the update, so the reason is the first.
+(``tools/bench_minibatch.py``, same run, interleaved; retired: ``git show 37bcb59:tools/bench_minibatch.py``)
+-- small beside the update, so the reason is the first.
 """
 
 from __future__ import annotations

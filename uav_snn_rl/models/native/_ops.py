@@ -321,7 +321,7 @@ _define(
 # never stored, the backward recomputes them from the constant input current. Kept because it is measured
 # faster: a fast-preset actor update step (minibatch 4096, T=20, 6-256-64) takes 1.37-1.46x longer layer by
 # layer at 1 thread and 1.43-1.57x at 2 (medians and minima of 9 interleaved repeats, AMD EPYC with
-# AVX-512, shared host; python tools/bench_train_body.py).
+# AVX-512, shared host; tools/bench_train_body.py, retired: git show 37bcb59:tools/bench_train_body.py).
 
 
 def _fused_shapes(current, weight, bias, num_steps, beta, threshold) -> list:
