@@ -409,7 +409,7 @@ def test_sb3_tool_without_sb3_prints_the_install_line(monkeypatch, capsys):
     tool = load_sb3_tool()
     monkeypatch.setattr(tool.importlib.util, "find_spec", lambda name: None)
     assert tool.main(["--seeds", "0"]) == 1
-    out = capsys.readouterr().out.strip().splitlines()
+    out = capsys.readouterr().err.strip().splitlines()
     assert out == [tool.INSTALL_HINT] and 'pip install "uav-snn-rl[sb3]"' in out[0]
 
 

@@ -135,10 +135,10 @@ def summary_line(result: dict, target: float) -> str:
 
 
 def main(argv=None) -> int:
+    args = parse_args(argv)  # first: --help answers without the optional extra
     if importlib.util.find_spec("stable_baselines3") is None:
-        print(INSTALL_HINT)
+        print(INSTALL_HINT, file=sys.stderr)
         return 1
-    args = parse_args(argv)
     results = [run_seed(seed, args) for seed in args.seeds]
     for res in results:
         print(summary_line(res, args.target))
