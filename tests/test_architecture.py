@@ -4,12 +4,15 @@ Layers, top to bottom (a module may import its own layer and the ones below, nev
   3  uav_snn_rl.cli                              command-line entry points: the only ones that print tables or exit
   2  training, evaluation, reporting, export     what a run does
   1  uav_snn_rl.policy                           a trained policy outside the trainer
-  0  envs, models, objectives, checkpoint, runtime, runfiles, conf   the task, the networks, the files
+  0  envs, models, objectives, checkpoint, runtime, runfiles, conf   the task, the networks, the run's files
 The package's own ``__init__`` is its front door (it may reach anything, lazily).
+Above them all, ``tools/`` (benchmarks, the reference CSV's maker): a tool may use the package, the package
+never imports a tool, and every module a tool imports exists (a tool cannot rot on a move unseen).
 Every import counts, also those inside functions.
 """
 
 import ast
+import importlib
 from pathlib import Path
 
 import pytest
@@ -151,3 +154,49 @@ def test_no_function_in_the_library_is_over_60_lines():
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno >= 60:
                 long.append(f"{name}.{node.name}: {node.end_lineno - node.lineno + 1} lines")
     assert long == []
+
+
+TOOLS = sorted((ROOT / "tools").glob("*.py"))
+
+
+def missing_imports(path: Path, modules: dict[str, Path]) -> list[str]:
+    """The ``uav_snn_rl`` imports of a file that do not resolve: no such module, or (``from m import x``) ``x``
+    neither a submodule nor a name of ``m``, as ``tools/aggregate.py``'s ``main`` once was."""
+    missing = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            missing += [a.name for a in node.names if a.name.startswith("uav_snn_rl") and a.name not in modules]
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("uav_snn_rl"):
+            if node.module not in modules:
+                missing.append(node.module)
+                continue
+            module = importlib.import_module(node.module)
+            missing += [
+                f"{node.module}.{a.name}"
+                for a in node.names
+                if f"{node.module}.{a.name}" not in modules and not hasattr(module, a.name)
+            ]
+    return missing
+
+
+@pytest.mark.parametrize("tool", TOOLS, ids=lambda p: p.name)
+def test_a_tool_imports_only_what_exists(tool):
+    assert missing_imports(tool, all_modules()) == []
+
+
+def test_the_import_check_sees_a_name_that_moved(tmp_path):
+    src = tmp_path / "t.py"
+    src.write_text("def f():\n    from uav_snn_rl.reporting.aggregate import main, aggregate\n")
+    assert missing_imports(src, all_modules()) == ["uav_snn_rl.reporting.aggregate.main"]
+
+
+def test_the_package_never_imports_a_tool():
+    tools = {p.stem for p in TOOLS}
+    offenders = []
+    for name, path in all_modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and not node.level:
+                names = [node.module or ""]
+            offenders += [f"{name} imports {n}" for n in names if n.split(".")[0] in {"tools", *tools}]
+    assert offenders == []
