@@ -11,6 +11,7 @@ import torch
 
 from tests.conftest import ROOT, run_cli
 from uav_snn_rl.cli.train import run
+from uav_snn_rl.runfiles import read_metrics
 from uav_snn_rl.training.config import ConfigError, validate
 from uav_snn_rl.training.trainer import Trainer
 
@@ -285,8 +286,7 @@ def test_linear_lr_schedule_decays_over_the_frame_budget(compose, tmp_path):
         *QUIET,
     )
     run(cfg, str(tmp_path))
-    with open(tmp_path / "metrics.csv", newline="") as f:
-        lrs = [float(r["value"]) for r in csv.DictReader(f) if r["key"] == "train/lr_actor"]
+    lrs = [value for _, key, value in read_metrics(tmp_path) if key == "train/lr_actor"]
     # updates after 64, 128, 192, 256 frames: lr = 1e-3 * (1 - frames / 256)
     assert lrs == pytest.approx([1e-3 * 0.75, 1e-3 * 0.5, 1e-3 * 0.25, 0.0])
 

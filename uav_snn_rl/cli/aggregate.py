@@ -92,10 +92,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
-def _sweep(args) -> int:
+def _one_sweep(args) -> Path:
     if len(args.dirs) != 1:
         raise AggregateError(f"one sweep directory, got {len(args.dirs)}")
-    out = aggregate(args.dirs[0], args.progress, notify=lambda line: print(line, file=sys.stderr))
+    return args.dirs[0]
+
+
+def _sweep(args) -> int:
+    out = aggregate(_one_sweep(args), args.progress, notify=lambda line: print(line, file=sys.stderr))
     for path in out.values():
         print(path)
     return 0
@@ -111,7 +115,7 @@ def _directories(dirs: list[Path]) -> list[Path]:
 def _task_table(args) -> int:
     from uav_snn_rl.reporting.task_table import collect, task_tables
 
-    (sweep,) = _directories(args.dirs[:1])
+    (sweep,) = _directories([_one_sweep(args)])
     rows = collect(sweep, _train_ranges_success if args.train_ranges else None)
     if not rows:
         raise AggregateError(f"no finished runs (eval.json) under {str(sweep)!r}")

@@ -144,13 +144,13 @@ def print_summary(s: dict, run_dir: str, collector: str = "episode") -> None:
 
 def _print_evaluations(run_dir: Path) -> None:
     """A batched run's periodic evaluations: the first at 90, 95 and 99%, and the last, in updates and frames."""
-    from uav_snn_rl.reporting.targets import MARKS, first_hits
+    from uav_snn_rl.reporting.targets import TARGET_MARKS, first_hits
 
     if not (run_dir / EVAL_HISTORY_CSV).is_file():
         print("  periodic evaluations: none (train.eval_every=0)")
         return
     hits = first_hits(read_eval_history(run_dir))
-    for name, row in [*((f"first {m:.0%}", hits[m]) for m in MARKS), ("last", hits["last"])]:
+    for name, row in [*((f"first {m:.0%}", hits[m]) for m in TARGET_MARKS), ("last", hits["last"])]:
         text = (
             "not reached"
             if row is None

@@ -33,7 +33,7 @@ from uav_snn_rl.reporting.tables import (
     summaries_markdown,
     summary_markdown,
 )
-from uav_snn_rl.reporting.targets import MARKS, first_hits
+from uav_snn_rl.reporting.targets import TARGET_MARKS, first_hits
 from uav_snn_rl.runfiles import (
     EPISODES_CSV,
     EVAL_HISTORY_CSV,
@@ -167,7 +167,7 @@ def _eval_history_section(history: list[dict], fig_dir: Path) -> list[str]:
         return md + [f"No `{EVAL_HISTORY_CSV}`: train with `train.eval_every=N` (> 0) to evaluate periodically.\n"]
     hits = first_hits(history)
     lines = ["| | update | frames | training time (s) | deterministic success (%) |", "|---|---:|---:|---:|---:|"]
-    named = [(f"first at or above {m:.0%}", hits[m]) for m in MARKS] + [("last", hits["last"])]
+    named = [(f"first at or above {m:.0%}", hits[m]) for m in TARGET_MARKS] + [("last", hits["last"])]
     for name, r in named:
         if r is None:
             lines.append(markdown_row([name, "not reached", "", "", ""]))
@@ -181,7 +181,7 @@ def _eval_history_section(history: list[dict], fig_dir: Path) -> list[str]:
         "\n".join(lines) + "\n",
     ]
     if low is not None:
-        md.append(f"Lowest after the first {MARKS[-1]:.0%}: {100 * low:.1f}%.\n")
+        md.append(f"Lowest after the first {TARGET_MARKS[-1]:.0%}: {100 * low:.1f}%.\n")
     return md + ["![Deterministic success against updates and frames](figures/eval_history.png)\n"]
 
 

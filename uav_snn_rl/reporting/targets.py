@@ -11,7 +11,7 @@ from uav_snn_rl.reporting.runs import Group
 from uav_snn_rl.reporting.tables import markdown_row
 from uav_snn_rl.runfiles import EVAL_JSON, read_eval, read_eval_history
 
-MARKS = (0.90, 0.95, 0.99)  # deterministic success levels whose first evaluation time to target gives
+TARGET_MARKS = (0.90, 0.95, 0.99)  # deterministic success levels whose first evaluation time to target gives
 
 # (metric, threshold, column header); a run meets a target when its value is >= the threshold
 ONLINE_TARGETS = (
@@ -22,7 +22,7 @@ ONLINE_TARGETS = (
 )
 
 
-def first_hits(history: Sequence[Mapping], marks: Sequence[float] = MARKS) -> dict:
+def first_hits(history: Sequence[Mapping], marks: Sequence[float] = TARGET_MARKS) -> dict:
     """The first periodic evaluation at or above each mark (None where none is), the last one, and the lowest
     success after the first hit of the highest mark (None without one)."""
     out: dict = {"last": history[-1]}
@@ -61,7 +61,7 @@ def time_to_target_table(summaries: Sequence[Mapping]) -> list[str]:
         end = f"{100 * last['success_rate']:.1f}% ({last['frames'] / 1000:.0f}k, {last['train_time_s']:.0f} s)"
         ev = f"{100 * s['eval']:.1f}%" if "eval" in s else "-"
         steps = f"{s['steps']:.1f} steps" if s.get("steps") else "-"
-        hits = [hit_text(s[m]) for m in MARKS]
+        hits = [hit_text(s[m]) for m in TARGET_MARKS]
         lines.append(markdown_row([s["run"], *hits, low, end, ev, steps]))
     return lines
 
