@@ -242,15 +242,8 @@ def _draw_flights(ax3d, ax_top, ax_side, trajectories: Sequence[Mapping]) -> Cou
 
 
 def _label_trajectory_axes(ax3d, ax_top, ax_side, box: float) -> None:
-    ax3d.set(
-        xlim=(0, box),
-        ylim=(0, box),
-        zlim=(0, box),
-        xlabel="x (env units)",
-        ylabel="y (env units)",
-        zlabel="z (env units)",
-        title="3-D view",
-    )
+    limits = {f"{axis}lim": (0, box) for axis in "xyz"}
+    ax3d.set(**limits, **{f"{axis}label": f"{axis} (env units)" for axis in "xyz"}, title="3-D view")
     for ax, vertical in ((ax_top, "y"), (ax_side, "z")):
         ax.set(xlim=(0, box), ylim=(0, box), xlabel="x (env units)", ylabel=f"{vertical} (env units)")
         ax.set_aspect("equal")
