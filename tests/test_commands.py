@@ -116,3 +116,12 @@ def test_a_table_with_bad_input_is_one_line(tmp_path, capsys):
     assert len(err) == 2 and all(line.startswith("error: ") for line in err)
     with pytest.raises(SystemExit):  # argparse: the table needs its inputs
         aggregate_main(["--time-to-target"])
+
+
+def test_qat_with_a_missing_checkpoint_is_one_line(tmp_path, capsys):
+    from uav_snn_rl.cli.qat import main as qat_main
+
+    assert qat_main([str(tmp_path / "missing.pt"), str(tmp_path / "out.pt"), "--rounds", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "missing.pt" in err[0]
+    assert not (tmp_path / "out.pt").exists()

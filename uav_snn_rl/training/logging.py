@@ -7,7 +7,7 @@ import json
 import os
 from pathlib import Path
 
-from uav_snn_rl.runfiles import EPISODE_COLUMNS, METRICS_CSV, SUMMARY_JSON
+from uav_snn_rl.runfiles import EPISODE_COLUMNS, EVAL_HISTORY_COLUMNS, METRICS_CSV, SUMMARY_JSON
 
 
 class EpisodeLog:
@@ -41,7 +41,7 @@ class EpisodeLog:
 class EvalHistory:
     """``eval_history.csv``: one row per periodic evaluation, appended and flushed as it goes."""
 
-    COLUMNS = ("updates", "frames", "train_time_s", "success_rate", "mean_steps_success")
+    COLUMNS = EVAL_HISTORY_COLUMNS
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
