@@ -39,7 +39,11 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument(
-        "dirs", nargs="*", type=Path, help="a sweep directory (multirun/NAME/DATE), or the table's inputs"
+        "inputs",
+        nargs="*",
+        type=Path,
+        metavar="PATH",
+        help="a sweep directory (multirun/NAME/DATE); with an option, that table's run directories or checkpoints",
     )
     table = parser.add_mutually_exclusive_group()
     for name, text in TABLES.items():
@@ -74,7 +78,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
-    if args.table != "data_efficiency" and not args.dirs:
+    if args.table != "data_efficiency" and not args.inputs:
         parser.error("give the table's inputs (a sweep directory, run directories or checkpoints)")
     command = {
         None: _sweep,
@@ -93,9 +97,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _one_sweep(args) -> Path:
-    if len(args.dirs) != 1:
-        raise AggregateError(f"one sweep directory, got {len(args.dirs)}")
-    return args.dirs[0]
+    if len(args.inputs) != 1:
+        raise AggregateError(f"one sweep directory, got {len(args.inputs)}")
+    return args.inputs[0]
 
 
 def _sweep(args) -> int:
@@ -146,7 +150,7 @@ def _online_targets(args) -> int:
     from uav_snn_rl.reporting.runs import find_runs, group_runs
     from uav_snn_rl.reporting.targets import online_targets_table
 
-    for d in _directories(args.dirs):
+    for d in _directories(args.inputs):
         groups, _ = group_runs(find_runs(d, progress=False))
         print("\n".join(online_targets_table(d, groups)) + "\n")
     return 0
@@ -157,9 +161,9 @@ def _time_to_target(args) -> int:
     from uav_snn_rl.reporting.targets import time_to_target, time_to_target_table
     from uav_snn_rl.runfiles import read_eval_history
 
-    print("\n".join(time_to_target_table([time_to_target(run) for run in args.dirs])))
+    print("\n".join(time_to_target_table([time_to_target(run) for run in args.inputs])))
     if args.plot:
-        plot_success_seconds({run.name: read_eval_history(run) for run in args.dirs}, args.plot)
+        plot_success_seconds({run.name: read_eval_history(run) for run in args.inputs}, args.plot)
         print(f"wrote {args.plot}", file=sys.stderr)
     return 0
 
@@ -167,7 +171,7 @@ def _time_to_target(args) -> int:
 def _deploy_table(args) -> int:
     from uav_snn_rl.reporting.deploy_table import deploy_table
 
-    print("\n".join(deploy_table(args.dirs)))
+    print("\n".join(deploy_table(args.inputs)))
     return 0
 
 
@@ -213,7 +217,7 @@ def _flight_profile(args) -> int:
 
     if args.every < 1 or args.steps < 1:
         raise AggregateError("--every and --steps must be >= 1")
-    for path in args.dirs:
+    for path in args.inputs:
         try:
             actor, params, _ = load_actor(str(path))
         except CheckpointError as exc:
