@@ -23,7 +23,10 @@ spikes back to its own input (delivered one step later, as NIR cycles are read).
     biases divided by beta) and ``-thr/beta`` per own spike of the step before. The membrane then equals the
     synaptic current (pre-reset, as ours). A leaky-integrator output layer is an ``LI`` node (Rockpool's
     ``ExpSynTorch``, same update, integer ``tau``). Rockpool emits ``floor(v/thr)`` spikes per step unless its
-    ``max_spikes_per_dt`` is 1 (not a NIR parameter: the metadata says so, and the adapter sets it).
+    ``max_spikes_per_dt`` is 1 (not a NIR parameter: the metadata says so, and the adapter sets it). Rockpool
+    fires at ``v >= thr``, we (and Norse) at ``v > thr``: its ``v_threshold`` is the next float32 above ``thr``,
+    so the two comparisons agree on every float32 membrane (its own reset of the membrane state is multiplied by
+    the zero membrane decay, and the reset edge keeps ``-thr/beta``).
 """
 
 from __future__ import annotations
@@ -78,6 +81,11 @@ def norse_graph(layers, beta: float, thr: float, never_fires: bool) -> nir.NIRGr
     return nir.NIRGraph(nodes=nodes, edges=edges)
 
 
+def rockpool_threshold(thr: float) -> np.float32:
+    """Rockpool's threshold for our ``v > thr``: it fires at ``v >= threshold``, so the next float32 above."""
+    return np.nextafter(np.float32(thr), np.float32(np.inf))
+
+
 def _rockpool_layer(n: int, beta: float, thr: float) -> nir.NIRGraph:
     """One firing layer as Rockpool's recurrent-LIF subgraph (input, CubaLIF, recurrent Linear, output)."""
     dt = ROCKPOOL_TAU_MEM / (1.0 + ROCKPOOL_R)
@@ -86,7 +94,7 @@ def _rockpool_layer(n: int, beta: float, thr: float) -> nir.NIRGraph:
         tau_mem=np.full(n, ROCKPOOL_TAU_MEM),
         r=np.full(n, ROCKPOOL_R),
         v_leak=np.zeros(n),
-        v_threshold=np.full(n, thr, dtype=np.float32),
+        v_threshold=np.full(n, rockpool_threshold(thr), dtype=np.float32),
         v_reset=np.zeros(n),
         w_in=np.ones(n),
     )
