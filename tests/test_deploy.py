@@ -5,7 +5,11 @@ our actor, the spikes of every hidden neuron at every step, the read-out membran
 our env (success, flight length, spikes, actions on the same observations). Spike-for-spike equality holds up to
 float32 rounding: the runtimes compute ``beta*(v - thr) + I - (1-beta)*thr`` (Rockpool: ``beta*(v + x/beta)``)
 where we compute ``beta*v + I - thr``, equal in exact arithmetic; a membrane within a few ulp of the threshold can
-then fire in one and not the other (docs/deploy.md). The tolerances below are what that allows.
+then fire in one and not the other (docs/deploy.md). Which membranes land there depends on the host (its float
+order: MKL's exp and matmul kernels differ between AVX2 and AVX-512), and what follows does not: a flipped spike
+changes the membranes after it by the threshold, and with firing heads one head spike moves an action by 1e-2. So
+the flights are checked for that claim itself: decisions whose spikes all agree agree to float rounding, few
+decisions have a differing spike, and each primary one (its inputs agree) is at a rounding-borderline membrane.
 """
 
 import subprocess
@@ -29,9 +33,13 @@ from uav_snn_rl.models import make_actor, policy_head
 
 NIR_RUNTIMES = ("norse", "rockpool")
 HEADS = ("none", "subtract")  # the fast preset's leaky-integrator heads; the paper's firing heads
-# env-action units (bound 0.7): the largest difference on the same observations (float32 rounding; a spike flipped
-# at a rounding-borderline membrane moves an action by far less than this here)
+# env-action units (bound 0.7): the largest difference on the same observations where every spike agrees (float32
+# rounding); a decision with a flipped spike is not held to it (one head spike moved an action by 0.024)
 ACTION_TOLERANCE = 1e-3
+# float32 ulp: how far from the threshold our membrane may be where a spike whose inputs agree differs. Near the
+# threshold the runtimes' membranes differ from ours by up to ~30 ulp (Rockpool, 20 steps); the flip seen on an
+# AVX-512 host was 2 ulp from it; a wrong neuron would flip spikes at any distance
+BORDERLINE_ULP = 64
 
 
 @pytest.fixture(autouse=True)
@@ -91,9 +99,17 @@ def test_nir_runtime_flies_the_episodes_as_the_pytorch_policy(nir_runtime, head_
     out = evaluate_nir(tmp_path / "ev", str(tmp_path / "p.nir"), nir_runtime, str(ckpt), quantize, episodes=6)
     rows = {r["policy"]: r for r in out["rows"]}
     rt, ours = rows[f"{nir_runtime} float32"], rows["pytorch float32"]
+    # the untrained actor flies every episode to the 30-step limit in both rows: no flipped spike changes that
     assert rt["success_rate"] == ours["success_rate"] and rt["mean_steps"] == ours["mean_steps"]
-    assert rt["max_action_diff"] <= ACTION_TOLERANCE and rt["mean_action_diff"] <= rt["max_action_diff"]
-    assert sum(rt["spike_flips"]) <= 4  # of ~6 x 30 x 20 x 320 spike slots: rounding-borderline ones only
+    assert rt["max_action_diff_no_flip"] <= ACTION_TOLERANCE  # every spike agrees: float32 rounding only
+    assert rt["mean_action_diff"] <= rt["max_action_diff"] and rt["max_action_diff_no_flip"] <= rt["max_action_diff"]
+    # of ~6 x 30 decisions (x 20 steps x 320 neurons): few with a differing spike, each primary one borderline
+    assert rt["spike_flip_decisions"] <= 4 and rt["primary_spike_flips"] <= 4
+    assert rt["spike_flip_margin_ulp"] <= BORDERLINE_ULP
+    assert (rt["spike_flip_decisions"] == 0) == (sum(rt["spike_flips"]) + (rt["head_spike_flips"] or 0) == 0)
+    assert (rt["head_spike_flips"] is None) == (head_reset == "none")  # a firing head's spikes are compared too
+    if rt["spike_flip_decisions"] == 0:
+        assert rt["max_action_diff"] <= ACTION_TOLERANCE
     for layer in ("layer1", "layer2"):
         theirs, mine = rt["spikes"][layer]["spikes_per_decision"], ours["spikes"][layer]["spikes_per_decision"]
         assert theirs == pytest.approx(mine, rel=1e-3)  # a rounding-borderline spike may flip (module docstring)

@@ -7,6 +7,12 @@ flight length, spikes per layer per decision (counted from the row's own spike t
 for a runtime also the synaptic operations per decision counted inside it (its spikes times the fan-out of the
 runtime's own weight modules) and, with ``checkpoint``, the largest difference between the runtime's env action
 and the float32 PyTorch policy's on every observation the runtime flew.
+
+Spike for spike the runtimes equal our actor up to float32 rounding (docs/deploy.md), so with ``checkpoint`` a row
+also says which decisions had a spike that differs (hidden layers, and a firing head's), the largest action
+difference over the decisions without one, and for a runtime in float32 how far from the threshold our membrane
+was at each *primary* differing spike: one whose inputs (the layer below up to that step, its own spikes before)
+all agree, so that only rounding can have made it differ. Spikes that differ after a primary one are its effects.
 """
 
 from __future__ import annotations
@@ -15,12 +21,14 @@ import json
 from pathlib import Path
 
 import torch
+from torch.nn import functional
 
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES, SpikeLayout, evaluate_act
 from uav_snn_rl.export.nir_export import action_from_membrane
 from uav_snn_rl.export.nir_runtimes import NirFileError, NirRuntimePolicy, load_nir_runtime, metadata_json
 from uav_snn_rl.export.quantize import FixedPointBody, check_quantize, quantize_graph
 from uav_snn_rl.models.factory import TRAINS_KEY
+from uav_snn_rl.models.lif import lif_over_time
 from uav_snn_rl.runfiles import EVAL_JSON
 
 DEPLOY_JSON = EVAL_JSON  # uav-snn-eval policy=nir writes its rows to RUN/eval.json as every evaluation does
@@ -29,13 +37,16 @@ DEPLOY_JSON = EVAL_JSON  # uav-snn-eval policy=nir writes its rows to RUN/eval.j
 class _Act:
     """A deterministic policy for :func:`evaluate_act`: ``net(obs) -> (m, trains)``, the mean action as the
     graph's metadata prescribes; with ``reference`` (a ``GaussianPolicyHead``) it tracks the largest env-action
-    difference to it over the live rows."""
+    difference to it over the live rows, the spikes that differ and (``margins``) how close to the threshold our
+    membrane was where a primary one differs."""
 
-    def __init__(self, net, meta: dict, reference=None):
-        self.net, self.meta, self.reference = net, meta, reference
+    def __init__(self, net, meta: dict, reference=None, margins: bool = False):
+        self.net, self.meta, self.reference, self.margins = net, meta, reference, margins
         self.bound = float(meta["action_bound"])
         self.max_diff, self.decisions, self.neuron_spikes, self.active = 0.0, 0, None, None
         self.diff_sum, self.diff_n, self.flips = 0.0, 0, None
+        self.flip_decisions, self.max_diff_no_flip, self.head_flips = 0, 0.0, None
+        self.primary_flips, self.margin_ulp = 0, 0
 
     def __call__(self, td):
         obs = td["observation"]
@@ -54,16 +65,56 @@ class _Act:
             self._compare(obs, mean, trains, live)
         return td
 
+    @torch.no_grad()
     def _compare(self, obs, mean, trains, live) -> None:
         """Against the PyTorch policy on the same observations: env-action differences and spikes that differ."""
-        with torch.no_grad():
-            ref, _, _, ref_trains = self.reference(obs, return_trains=True)
+        ref, _, _, ref_trains = self.reference(obs, return_trains=True)
         diff = (self.bound * (torch.tanh(mean) - torch.tanh(ref))).abs()[live]
         if diff.numel():
             self.max_diff = max(self.max_diff, float(diff.max()))
             self.diff_sum, self.diff_n = self.diff_sum + float(diff.sum()), self.diff_n + diff.numel()
         flips = [int((r.movedim(0, -2)[live] != t[live]).sum()) for r, t in zip(ref_trains, trains)]
         self.flips = flips if self.flips is None else [a + b for a, b in zip(self.flips, flips)]
+        ours = [r.movedim(0, -2) for r in ref_trains]  # [B, T, N] as the net's
+        differ = [r != t for r, t in zip(ours, trains)]
+        head = getattr(self.net, "head_spikes", None)
+        if head is not None:  # a firing head the net reports: ours from the same reference spikes
+            ours.append(self._head_spikes(ref_trains[-1]).movedim(0, -2))
+            differ.append(ours[-1] != head)
+            self.head_flips = (self.head_flips or 0) + int(differ[-1][live].sum())
+        flipped = live & torch.stack([d.flatten(1).any(-1) for d in differ]).any(0)
+        row_diff = (self.bound * (torch.tanh(mean) - torch.tanh(ref))).abs().amax(-1)
+        if (live & ~flipped).any():
+            self.max_diff_no_flip = max(self.max_diff_no_flip, float(row_diff[live & ~flipped].max()))
+        self.flip_decisions += int(flipped.sum())
+        if self.margins and flipped.any():
+            self._margins(obs[flipped], [r[flipped] for r in ours], [d[flipped] for d in differ])
+
+    def _head_currents(self, spikes: torch.Tensor) -> torch.Tensor:
+        return functional.linear(spikes, *self.reference.body._head_weights())
+
+    def _head_spikes(self, last_hidden: torch.Tensor) -> torch.Tensor:
+        """Our firing head's spike train [T, B, H] from the last hidden layer's [T, B, N]."""
+        body = self.reference.body
+        current = self._head_currents(last_hidden)
+        return lif_over_time(current, body.num_steps, body.beta, body.threshold, body.spike_fn)[0]
+
+    def _margins(self, obs, ours, differ) -> None:
+        """Primary differing spikes of these rows and our membrane's distance from the threshold there (float32
+        ulp): each layer's membranes recomputed from our own spikes of the layer below."""
+        body = self.reference.body
+        layers = [body.hidden[0], *body.hidden[1:], self._head_currents][: len(ours)]
+        thr = torch.tensor(body.threshold, dtype=torch.float32).view(torch.int32).long()
+        inputs_agree = torch.ones(ours[0].shape[:2], dtype=torch.bool)  # [b, T]: the layer's input up to step t
+        for i, (layer, d) in enumerate(zip(layers, differ)):
+            own_before = d.long().cumsum(1) - d.long()  # this neuron's differing spikes before step t
+            primary = d & (own_before == 0) & inputs_agree[..., None]
+            if primary.any():
+                mem = _membranes(layer(obs) if i == 0 else layer(ours[i - 1]), body, constant=i == 0)
+                ulp = (mem.view(torch.int32).long() - thr).abs()[primary]
+                self.primary_flips += int(primary.sum())
+                self.margin_ulp = max(self.margin_ulp, int(ulp.max()))
+            inputs_agree = d.flatten(2).any(-1).long().cummax(1).values == 0
 
     def _count(self, trains, live) -> None:
         """Spikes per neuron over the live rows' decisions (for the synaptic operations counted per synapse)."""
@@ -78,6 +129,17 @@ class _Act:
         non-zero outgoing weight in the runtime's own weight module (int8 rounds some weights to 0)."""
         total = sum(float(s @ nnz.to(s.dtype)) for s, nnz in zip(self.neuron_spikes, rt.nonzero_fanouts()))
         return total / max(self.decisions, 1)
+
+
+def _membranes(current: torch.Tensor, body, constant: bool) -> torch.Tensor:
+    """Our membrane after each step [b, T, N] for a current [b, N] (``constant``) or [b, T, N]: the final
+    membrane of ``lif_over_time`` run t + 1 steps (rows with a differing spike only: few)."""
+    cur = current if constant else current.movedim(1, 0)
+    steps = [
+        lif_over_time(cur if constant else cur[: t + 1], t + 1, body.beta, body.threshold, body.spike_fn, constant)[1]
+        for t in range(body.num_steps)
+    ]
+    return torch.stack(steps, dim=1)
 
 
 class _OwnNet:
@@ -125,6 +187,13 @@ def result_row(label: str, result: dict, act: _Act | None = None, rt: NirRuntime
         # per hidden layer: (neuron, step, decision) slots where this row spiked and the PyTorch policy did not, or
         # the reverse, on the same observations
         row["spike_flips"] = act.flips
+        row["head_spike_flips"] = act.head_flips  # the same for a firing head (None: not compared)
+        row["spike_flip_decisions"] = act.flip_decisions  # decisions with any spike that differs
+        row["max_action_diff_no_flip"] = act.max_diff_no_flip  # over the decisions whose spikes all agree
+        if act.margins:
+            # differing spikes whose inputs all agree, and our membrane's largest distance (float32 ulp) from the
+            # threshold at one: rounding-borderline when it is a few ulp
+            row["primary_spike_flips"], row["spike_flip_margin_ulp"] = act.primary_flips, act.margin_ulp
     return row
 
 
@@ -159,7 +228,7 @@ def evaluate_nir(
     if quantize == "int8":
         nets.append(("int8", NirRuntimePolicy(nir_runtime, quantize_graph(rt.graph), meta)))
     for precision, net in nets:
-        act = _Act(net, meta, reference.head if reference is not None else None)
+        act = _Act(net, meta, reference.head if reference is not None else None, margins=precision == "float32")
         result = evaluate_act(act, layout, params, label=f"{nir_runtime} {precision}", **fly)
         rows.append(result_row(f"{nir_runtime} {precision}", result, act, net))
     if reference is not None:

@@ -82,7 +82,9 @@ class NirRuntimePolicy:
     """An exported policy run by a runtime: ``obs [B, F] -> (m [B, 2a], hidden spike trains [B, T, N_l])``.
 
     Attributes: ``name`` (the runtime), ``metadata``, ``net`` (the runtime's own module), ``in_features``,
-    ``hidden_sizes``; :meth:`nonzero_fanouts` reads the runtime's weight modules.
+    ``hidden_sizes``, ``head_spikes`` (a firing output layer's spike train ``[B, T, 2a]`` of the last call, from
+    the runtime's own outputs; None for a leaky-integrator head); :meth:`nonzero_fanouts` reads the runtime's
+    weight modules.
     """
 
     def __init__(self, name: str, graph, meta: dict):
@@ -95,6 +97,7 @@ class NirRuntimePolicy:
             self.net = _norse_import(graph, meta) if name == "norse" else _rockpool_import(graph)
         self.hidden_sizes = [int(graph.nodes[f"fc{k[3:]}"].weight.shape[0]) for k in self.hidden]
         self._next = [f"fc{k[3:]}" for k in self.hidden[1:]] + ["fc_out"]  # the layer each hidden layer feeds
+        self.head_spikes = None
 
     @torch.no_grad()
     def __call__(self, obs: torch.Tensor):
@@ -102,7 +105,9 @@ class NirRuntimePolicy:
             raise ValueError(f"the graph reads {self.in_features} features, got observations of {obs.shape[-1]}")
         run = _run_norse if self.name == "norse" else _run_rockpool
         with warnings_quiet():
-            return run(self, obs.reshape(-1, self.in_features).float())
+            m, trains, head = run(self, obs.reshape(-1, self.in_features).float())
+        self.head_spikes = None if self.leaky_head else head
+        return m, trains
 
     def nonzero_fanouts(self) -> list[torch.Tensor]:
         """Per hidden layer, each neuron's non-zero outgoing weights in the runtime's own weight module."""
@@ -146,14 +151,15 @@ def _form_error(name: str, meta: dict) -> NirFileError:
 
 def _run_norse(rt: NirRuntimePolicy, obs: torch.Tensor):
     """T calls of Norse's graph executor (one per step, its recurrent edges one step late)."""
-    state, trains = None, [[] for _ in rt.hidden]
+    state, trains, head = None, [[] for _ in rt.hidden], []
     for _ in range(rt.num_steps):
         _, state = rt.net(obs, state)
         for i, name in enumerate(rt.hidden):
             trains[i].append(state.cache[name])
+        head.append(state.cache["lif_out"])
     v = state.state["lif_out"][0][1].v  # CubaLIF state: (synapse state, LIF state); v after the reset
     m = v if rt.leaky_head else v + rt.threshold * state.cache["lif_out"]  # the pre-reset membrane
-    return m, [torch.stack(t, dim=1) for t in trains]
+    return m, [torch.stack(t, dim=1) for t in trains], torch.stack(head, dim=1)
 
 
 def _run_rockpool(rt: NirRuntimePolicy, obs: torch.Tensor):
@@ -173,7 +179,7 @@ def _run_rockpool(rt: NirRuntimePolicy, obs: torch.Tensor):
         head._record = False
     else:
         m = state.cache["lif_out"][:, -1]
-    return m, trains
+    return m, trains, state.cache["lif_out"]  # a LIFTorch head's output: its spikes (an LI head's: m)
 
 
 def load_nir_runtime(path, name: str) -> NirRuntimePolicy:
