@@ -110,6 +110,21 @@ def test_our_surrogate_is_snntorchs_bit_for_bit_and_keeps_the_dtype():
     assert FastSigmoid(25.0)(x.double()).dtype == torch.float64  # snnTorch's would be float32
 
 
+def test_eager_calls_take_the_ctx_first_twin_with_the_same_bits():
+    """TransformableFunction: eager calls skip torch's per-call argument binding (a ctx-first twin), transforms and
+    torch.compile take the setup_context form; both give the same forward and gradient."""
+    from uav_snn_rl.models.lif import _FastSigmoidSpike
+
+    x = (torch.randn(64) * 0.2).requires_grad_()
+    eager, direct = _FastSigmoidSpike.call(x, 25.0), _FastSigmoidSpike.apply(x, 25.0)
+    assert type(eager.grad_fn).__name__.startswith("_FastSigmoidSpikeEager")
+    assert not type(direct.grad_fn).__name__.startswith("_FastSigmoidSpikeEager")
+    assert torch.equal(eager, direct)
+    (g_direct,) = torch.autograd.grad(direct.sum(), x)
+    assert torch.equal(torch.autograd.grad(eager.sum(), x)[0], g_direct)
+    assert torch.equal(torch.func.grad(lambda t: _FastSigmoidSpike.call(t, 25.0).sum())(x.detach()), g_direct)
+
+
 def test_compilable_surrogate_matches_snntorch_gradient():
     x = torch.linspace(-2, 2, 101, requires_grad=True)
     ours = StraightThroughFastSigmoid(25.0)(x)

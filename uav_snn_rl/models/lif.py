@@ -18,12 +18,15 @@ from __future__ import annotations
 
 import torch
 
+from uav_snn_rl.models.autograd import TransformableFunction
 
-class _FastSigmoidSpike(torch.autograd.Function):
+
+class _FastSigmoidSpike(TransformableFunction):
     """snnTorch's ``FastSigmoid`` with the same arithmetic (forward ``x > 0``, backward
-    ``grad / (slope*|x| + 1)^2``), written in the ``setup_context`` form so that it runs under torch.func
-    transforms (``grad``, ``vmap``, TorchRL's functional losses and ensembles); its vmap rule is generated
-    from its own torch ops. The spikes keep the input's dtype (snnTorch's are always float32)."""
+    ``grad / (slope*|x| + 1)^2``), written in the ``setup_context`` form (:mod:`uav_snn_rl.models.autograd`) so
+    that it runs under torch.func transforms (``grad``, ``vmap``, TorchRL's functional losses and ensembles);
+    its vmap rule is generated from its own torch ops. The spikes keep the input's dtype (snnTorch's are always
+    float32)."""
 
     generate_vmap_rule = True
 
@@ -52,7 +55,7 @@ class FastSigmoid:
         self.slope = float(slope)
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        return _FastSigmoidSpike.apply(x, self.slope)
+        return _FastSigmoidSpike.call(x, self.slope)
 
     def __repr__(self) -> str:
         return f"FastSigmoid(slope={self.slope})"

@@ -63,7 +63,7 @@ def lif_layer(
     current: torch.Tensor, num_steps: int, beta: float, threshold: float, slope: float, constant: bool
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """A hidden LIF layer over T steps with the fast-sigmoid surrogate gradient: (spikes, counts)."""
-    spikes, counts, _ = _ops.LIFLayer.apply(current, num_steps, beta, threshold, slope, constant)
+    spikes, counts, _ = _ops.LIFLayer.call(current, num_steps, beta, threshold, slope, constant)
     return spikes, counts
 
 
@@ -76,7 +76,7 @@ def lif_backward(
 def lif_final_forward(current: torch.Tensor, beta: float, threshold: float, reset: bool = True) -> torch.Tensor:
     """Final membrane ``[*shape]`` of output heads fed ``[T, *shape]`` that fire and reset, or (``reset=False``)
     of leaky integrators; differentiable."""
-    return _ops.LIFFinal.apply(current, beta, threshold, reset)
+    return _ops.LIFFinal.call(current, beta, threshold, reset)
 
 
 def lif_final_backward(grad_mem: torch.Tensor, num_steps: int, beta: float) -> torch.Tensor:
@@ -87,7 +87,7 @@ def spike_linear(spikes: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor)
     """``F.linear(spikes, weight, bias)`` for 0/1 inputs (any nonzero counts as a spike), summing only the
     weight rows of the inputs that spiked (bias first, then ascending input order: the same sum as
     :func:`snn_event_forward`); differentiable (the backward is dense: torch's matmuls)."""
-    return _ops.SpikeLinear.apply(spikes, weight, bias)
+    return _ops.SpikeLinear.call(spikes, weight, bias)
 
 
 def snn_event_forward(
@@ -120,7 +120,7 @@ def lif_spike_linear(
     ``(layer-2 currents [T, B, N2], spikes per row [B])``, the same bits as :func:`lif_layer` then
     :func:`spike_linear`. Layer 1's spikes and membranes ([T, B, N1] each) are never stored: the backward
     recomputes them from the current, row by row."""
-    return _ops.LIFSpikeLinear.apply(current, weight, bias, num_steps, beta, threshold, slope)
+    return _ops.LIFSpikeLinear.call(current, weight, bias, num_steps, beta, threshold, slope)
 
 
 def snn_train_body(
@@ -140,4 +140,4 @@ def snn_train_body(
     (and the layer-by-layer kernels), differentiable with the fast-sigmoid surrogate. The backward recomputes
     each row's forward in cache, so no ``[T, B, N]`` tensor is stored (the gradients agree with the layer-by-layer
     path to float rounding)."""
-    return _ops.SNNTrainBody.apply(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, slope, head_reset)
+    return _ops.SNNTrainBody.call(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, slope, head_reset)

@@ -10,10 +10,11 @@ training pass (the paper protocol's update size) costs +150-200 us over the form
 way and +390-415 us with register_autograd (its Python autograd kernel redispatches, fills defaults and
 wraps every call); a paper-protocol episode runs ~20 such passes.
 
-They are written in the ``setup_context`` form, so torch.func transforms (``grad``, ``vmap``: TorchRL's
-functional losses, differentiable estimators, critic ensembles) can run them; a kernel has no batched form, so
-under ``vmap`` each op and each Function runs once per slice of the vmapped dim (:func:`_vmap_by_slices`: what
-torch's fallback would do, without its warning). Eager calls are unchanged.
+They are written in the ``setup_context`` form (:mod:`uav_snn_rl.models.autograd`), so torch.func transforms
+(``grad``, ``vmap``: TorchRL's functional losses, differentiable estimators, critic ensembles) can run them; a
+kernel has no batched form, so under ``vmap`` each op and each Function runs once per slice of the vmapped dim
+(:func:`_vmap_by_slices`: what torch's fallback would do, without its warning). Eager calls take a
+``ctx``-first twin, as before.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import math
 
 import torch
 
+from uav_snn_rl.models.autograd import TransformableFunction
 from uav_snn_rl.models.native import _loader
 
 LIB = torch.library.Library("uav_snn_rl", "DEF")
@@ -99,12 +101,13 @@ def _vmap_by_slices(function, info, in_dims, *args):
     return torch.stack(slices), 0
 
 
-class _KernelFunction(torch.autograd.Function):
-    """An autograd.Function over the kernels: under ``vmap`` it runs once per slice (:func:`_vmap_by_slices`)."""
+class _KernelFunction(TransformableFunction):
+    """An autograd.Function over the kernels (called as ``Cls.call(...)``): under ``vmap`` it runs once per slice
+    (:func:`_vmap_by_slices`)."""
 
     @classmethod
     def vmap(cls, info, in_dims, *args):
-        return _vmap_by_slices(cls.apply, info, in_dims, *args)
+        return _vmap_by_slices(cls.call, info, in_dims, *args)
 
 
 def _define(schema: str, spec, fill) -> None:
