@@ -544,3 +544,33 @@ def test_the_drawn_walls_are_the_env_walls_of_the_reference():
     sides = ("left", "right", "top", "bottom")
     expected = {(track[k]["x"], s): b for k in (1, 2) for s, b in zip(sides, ref_walls(track, k)) if math.isfinite(b)}
     assert drawn.keys() == expected.keys() and all(drawn[k] == pytest.approx(v) for k, v in expected.items())
+
+
+def _last_step_pass(env_kwargs):
+    """Fly the drift case: planes at 60/70/80, a 20 x 20 opening at (50, 50), 8 steps, from x = 59 at 0.25
+    forward with zero actions: step 8 ends at x = 60, inside the first opening."""
+    env = gym.make("UAVWindow-v0", max_steps=8, **env_kwargs)
+    env.reset(seed=0, options={"state": [59.0, 50.0, 50.0, 0.25, 0.0, 0.0]})
+    rewards = []
+    for _ in range(8):
+        _, r, term, trunc, info = env.step(np.zeros(3, dtype=np.float32))
+        rewards.append(r)
+    return term, trunc, info, rewards
+
+
+def test_a_plane_passed_on_the_last_step_is_passed_window_in_both_envs_and_ends_as_a_timeout():
+    # docs/task.md "Events": the step's event is passed_window (environment.md step 6, no timeout penalty);
+    # the episode's ending event (the TorchRL env's `event` on a done step) is timeout
+    paper_track = [_plane(x, (50, 50, 20, 20)) for x in (60, 70, 80)]
+    family = _last_step_pass({"task": {"name": "fixed", "num_planes": 3, "track": paper_track}})
+    paper = _last_step_pass({})
+    for term, trunc, info, _ in (family, paper):
+        assert (term, trunc) == (False, True)
+        assert D.EVENT_NAMES[int(info["event"])] == "passed_window" and info["passed_windows"] == 1
+        assert not info["success"]
+    assert family[3] == pytest.approx(paper[3], abs=1e-5)
+    env = UAVTaskEnv(num_envs=1, task=_fixed_task(paper_track), seed=0, max_steps=8)
+    env.reset_all(state=torch.tensor([[59.0, 50.0, 50.0, 0.25, 0.0, 0.0]]))
+    for _ in range(8):
+        out = env.step_outputs(torch.zeros(1, 3))
+    assert D.EVENT_NAMES[int(out["event"])] == "timeout" and bool(out["truncated"])

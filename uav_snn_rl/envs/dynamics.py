@@ -547,6 +547,13 @@ def ending_event(event, truncated):
     return array_namespace(event).where(truncated & (event == EVENT_PASSED_WINDOW), EVENT_TIMEOUT, event)
 
 
+def step_event(ending, truncated, passed_now):
+    """The inverse of :func:`ending_event`: the step's own event (spec step 6: ``passed_window`` on a
+    timeout step on which a window was passed) from the ending event the TorchRL env reports."""
+    xp = array_namespace(ending)
+    return xp.where(truncated & passed_now & (ending == EVENT_TIMEOUT), EVENT_PASSED_WINDOW, ending)
+
+
 def normalized_observation(state: TaskState, params: TaskParams):
     """The spec's task-relative 6-D observation ([B, 6]; or 6 ``np.float32``), clipped to [-5, 5], non-finite -> 0."""
     xp = array_namespace(state.steps)

@@ -172,10 +172,10 @@ class UAVTaskGymEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-bound, bound, dtype=np.float32)
         b = self.params.action_bound
         self.action_space = gym.spaces.Box(-b, b, shape=(3,), dtype=np.float32)
-        self._done, self._started = False, False
+        self._done, self._started, self._passed = False, False, 0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        from uav_snn_rl.envs.layouts import layout_as_track, track_layout
+        from uav_snn_rl.envs.layouts import layout_as_track
 
         super().reset(seed=seed)
         if seed is not None:
@@ -184,18 +184,11 @@ class UAVTaskGymEnv(gym.Env):
         unknown = set(options) - set(self.RESET_OPTIONS)
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; known: 'layout', 'state'")
-        fixed = self._env._fixed
-        if "layout" in options:
-            self._env._fixed = track_layout(options["layout"], self.task, 1, self._env.device, self.params.box)
-        try:
-            out = self._env.reset_all()
-        finally:
-            self._env._fixed = fixed
+        state = None
         if "state" in options:
-            vec = torch.tensor(_start_vector(options["state"]), dtype=torch.float32).unsqueeze(0)
-            self._env._state = self._env._state._replace(pos=vec[:, :3].clone(), vel=vec[:, 3:].clone())
-            no_event = torch.zeros(1, dtype=torch.int64)
-            out = self._env._outputs(no_event, no_event.bool(), None)  # the reset's entries, from that state
+            state = torch.tensor(_start_vector(options["state"]), dtype=torch.float32).unsqueeze(0)
+        out = self._env.reset_all(layout=options.get("layout"), state=state)
+        self._passed = 0
         self._done, self._started = False, True
         info = self._info(out)
         info["layout"] = layout_as_track(self._env.layout, 0)
@@ -211,6 +204,9 @@ class UAVTaskGymEnv(gym.Env):
         terminated, truncated = bool(out["terminated"]), bool(out["truncated"])
         self._done = terminated or truncated
         info = self._info(out)
+        passed, self._passed = self._passed, int(out["passed_windows"])
+        # the step's event, as UAVWindow-v0's (spec step 6), not the TorchRL env's ending event
+        info["event"] = np.int64(dynamics.step_event(int(out["event"]), truncated, self._passed > passed))
         if self._done:
             info["success"] = np.bool_(out["success"])
         return self._obs(out), float(out["reward"]), terminated, truncated, info

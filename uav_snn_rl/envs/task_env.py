@@ -134,8 +134,23 @@ class UAVTaskEnv(UAVWindowEnv):
             mask = torch.ones(self.batch_size, dtype=torch.bool, device=self.device)
         return TensorDict(self._reset_rows(mask), batch_size=self.batch_size, device=self.device)
 
-    def reset_all(self) -> dict:
-        return self._reset_rows(torch.ones(self.batch_size, dtype=torch.bool, device=self.device))
+    def reset_all(self, layout=None, state=None) -> dict:
+        """New episodes in every row (as :meth:`UAVWindowEnv.reset_all`). ``layout`` (a track in the yaml form,
+        checked first) is flown by these episodes only; ``state`` (``[num_envs, 6]`` raw states) starts them
+        there instead of the drawn start (the reset's observation is then that state's, without sensor noise)."""
+        fixed = self._fixed
+        if layout is not None:
+            self._fixed = layouts.track_layout(layout, self.task, self.num_envs, self.device, self.params.box)
+        try:
+            out = self._reset_rows(torch.ones(self.batch_size, dtype=torch.bool, device=self.device))
+        finally:
+            self._fixed = fixed
+        if state is None:
+            return out
+        vec = torch.as_tensor(state, dtype=torch.float32, device=self.device).reshape(self.num_envs, 6)
+        self._state = self._state._replace(pos=vec[:, :3].clone(), vel=vec[:, 3:].clone())
+        no_event = torch.zeros(self.num_envs, dtype=torch.int64, device=self.device)
+        return {**out, **self._outputs(no_event, no_event.bool(), None)}
 
     def _reset_rows(self, mask: torch.Tensor) -> dict:
         """New episodes in the rows of ``mask``: draws (start noise, layout, wind, delay) for those rows only."""
