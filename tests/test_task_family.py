@@ -421,6 +421,11 @@ def test_hydra_composes_every_level_and_refuses_a_bad_range(compose):
         assert cfg.task.name == name
     with pytest.raises(ConfigError, match=r"task\.train\.width"):
         validate(compose("task=offsets", "task.train.width=[30,10]"))
+    with pytest.raises(ConfigError, match=r"^env\.entry_x=65\.0 is invalid"):  # an env.* key a level cannot apply
+        validate(compose("task=offsets", "env.entry_x=65"))
+    validate(compose("task=offsets", "env.window_size=30"))
+    with pytest.raises(ConfigError, match=r"^task\.train\.wind=0\.1 is invalid"):  # a task.* key paper ignores
+        validate(compose("task=paper", "task.train.wind=0.1"))
 
 
 def test_a_short_training_run_on_a_level_then_its_evaluation_on_either_ranges(compose, tmp_path):
@@ -574,3 +579,45 @@ def test_a_plane_passed_on_the_last_step_is_passed_window_in_both_envs_and_ends_
     for _ in range(8):
         out = env.step_outputs(torch.zeros(1, 3))
     assert D.EVENT_NAMES[int(out["event"])] == "timeout" and bool(out["truncated"])
+
+
+def test_env_window_rewards_apply_to_a_level_as_to_the_paper_task():
+    # gym.make("UAVWindow-v0", task=..., window_rewards=...) was accepted and ignored by the family env
+    paper_track = [_plane(x, (50, 50, 20, 20)) for x in (60, 70, 80)]
+    rewards = {"window_rewards": (1.0, 2.0, 3.0)}
+    family = _last_step_pass({"task": {"name": "fixed", "num_planes": 3, "track": paper_track}, **rewards})
+    paper = _last_step_pass(rewards)
+    default = _last_step_pass({})
+    assert family[3][-1] == pytest.approx(paper[3][-1], abs=1e-5)
+    assert paper[3][-1] == pytest.approx(default[3][-1] - 39.0, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    "task, override, key",
+    [
+        ("offsets", {"entry_x": 65.0}, "env.entry_x"),
+        ("offsets", {"corridor_length": 12.0}, "env.corridor_length"),
+        ("offsets", {"box": 120.0}, "env.box"),
+        ({"name": "four", "num_planes": 4}, {"window_rewards": (1.0, 2.0, 3.0)}, "env.window_rewards"),
+        ({"name": "own", "window_rewards": [5.0, 6.0, 7.0]}, {"window_rewards": (1.0, 2.0, 3.0)}, "env.window_rewards"),
+    ],
+)
+def test_env_keys_a_level_cannot_apply_are_refused_in_one_line(task, override, key):
+    with pytest.raises(ValueError, match=f"^{key}=.* is invalid: must be"):
+        UAVTaskEnv(num_envs=1, task=task, **override)
+    with pytest.raises(ValueError, match=f"^{key}="):
+        gym.make("UAVWindow-v0", task=task, **override)
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ({"train": {"wind": 0.1}}, "task.train.wind"),
+        ({"observe_next": True}, "task.observe_next"),
+        ({"window_rewards": [1.0, 2.0, 3.0]}, "task.window_rewards"),
+        ({"max_openings": 1}, "task.max_openings"),
+    ],
+)
+def test_task_keys_the_paper_task_does_not_read_are_refused(override, key):
+    with pytest.raises(ValueError, match=f"^{key}=.* is invalid: must be .* with task.name=paper"):
+        task_from({"name": "paper", **override})

@@ -117,7 +117,12 @@ class TaskParams:
 
 def _require(ok: bool, name: str, value, rule: str) -> None:
     if not ok:
-        raise ValueError(f"env.{name}={value!r} is invalid: must be {rule}")  # the config validator's words
+        refuse(name, value, rule)
+
+
+def refuse(name: str, value, rule: str):
+    """The one wording of a refused ``env.*`` value (the config validator's): ``env.NAME=VALUE is invalid: ...``."""
+    raise ValueError(f"env.{name}={value!r} is invalid: must be {rule}")
 
 
 # ------------------------------------------------------------------------------------------------

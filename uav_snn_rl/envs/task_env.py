@@ -10,6 +10,7 @@ scales them into ``observation``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import torch
@@ -32,7 +33,10 @@ class UAVTaskEnv(UAVWindowEnv):
     """
 
     def __init__(self, num_envs: int = 1, task=None, ranges: str = "train", **kwargs):
-        self.task: TaskConfig = task_from(task if task is not None else "offsets")
+        task = task_from(task if task is not None else "offsets")
+        params = kwargs.pop("params", None) or dynamics.TaskParams()
+        kwargs["params"] = dataclasses.replace(params, **{k: kwargs.pop(k) for k in list(kwargs) if k in PARAM_NAMES})
+        self.task: TaskConfig = level_task(task, kwargs["params"])
         compiled = bool(kwargs.get("compile_transition", False))
         self._family_transition = torch.compile(family_transition, dynamic=False) if compiled else family_transition
         self._fixed: layouts.Layout | None = None
@@ -232,6 +236,29 @@ class UAVTaskEnv(UAVWindowEnv):
         )
         self._state, self._episode_reward = state, reward
         return outputs
+
+
+PARAM_NAMES = frozenset(f.name for f in dataclasses.fields(dynamics.TaskParams))
+PAPER_LAYOUT = ("box", "entry_x", "corridor_length")  # the paper track's geometry; a level has its own
+
+
+def level_task(task: TaskConfig, params: dynamics.TaskParams) -> TaskConfig:
+    """The level flown with these ``env.*`` values: every :class:`TaskParams` field applies to a level (the
+    start's ``window_center_*`` is its nominal centre, the curriculum's too), except the paper track's own
+    geometry, refused in one line (a level's planes are ``task.*.entry_x``/``spacing`` or ``task.track``, its
+    ranges checked against the box 100). ``env.window_rewards`` is a level's stage rewards when it has 3 planes
+    and no ``task.window_rewards``, and is refused otherwise."""
+    paper = dynamics.TaskParams()
+    for name in PAPER_LAYOUT:
+        if getattr(params, name) != getattr(paper, name):
+            rule = f"{getattr(paper, name)!r} with task={task.name} (a level's planes: task.train/heldout, task.track)"
+            dynamics.refuse(name, getattr(params, name), rule)
+    if params.window_rewards == paper.window_rewards:
+        return task
+    if task.window_rewards is not None or task.num_planes != dynamics.NUM_WINDOWS:
+        rule = f"{paper.window_rewards!r} with task={task.name}: its stage rewards are task.window_rewards"
+        dynamics.refuse("window_rewards", params.window_rewards, rule)
+    return dataclasses.replace(task, window_rewards=list(params.window_rewards))
 
 
 def family_transition(state, episode_reward, packed, action, disturbance, obs_noise, params, task, has_walls):

@@ -196,14 +196,26 @@ def check_task(task: TaskConfig, box: float = 100.0) -> None:
         for r in task.window_rewards:
             _finite("window_rewards", r)
     if is_paper(task):
-        if k != 3 or task.track is not None or task.observe_next:
-            _fail("name", task.name, "another name than 'paper' for a changed layout (the paper task is fixed)")
+        _check_paper(task)
     for key in RANGE_SETS:
         check_ranges(key, getattr(task, key), k, box)
         if getattr(task, key).second_opening_prob > 0 and task.max_openings < 2:
             _fail(f"{key}.second_opening_prob", getattr(task, key).second_opening_prob, "0 with max_openings=1")
     if task.track is not None:
         check_track(task.track, task, box)
+
+
+def _check_paper(task: TaskConfig) -> None:
+    """The paper task runs the paper env, which reads no ``task.*`` key: a changed one is refused (its
+    geometry and rewards are ``env.*``), never ignored."""
+    paper, ranges = TaskConfig(), RangesConfig()
+    changed = [(f.name, getattr(task, f.name)) for f in fields(TaskConfig) if f.name not in (*RANGE_SETS, "name")]
+    for key in RANGE_SETS:
+        changed += [(f"{key}.{f.name}", getattr(getattr(task, key), f.name)) for f in fields(RangesConfig)]
+    for key, value in changed:
+        default = getattr(ranges, key.split(".")[1]) if "." in key else getattr(paper, key)
+        if value != default:
+            _fail(key, value, f"{default!r} with task.name=paper (the paper task is fixed: name a changed level)")
 
 
 # ------------------------------------------------------------------------------------ fixed tracks

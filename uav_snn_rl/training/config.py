@@ -14,7 +14,7 @@ from hydra.core.config_store import ConfigStore
 
 from uav_snn_rl.envs.config import EnvConfig
 from uav_snn_rl.envs.curriculum import WindowCurriculum
-from uav_snn_rl.envs.tasks import RANGE_SETS, TaskConfig, task_from
+from uav_snn_rl.envs.tasks import RANGE_SETS, TaskConfig, is_paper, task_from
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES
 from uav_snn_rl.models.config import BACKENDS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
 from uav_snn_rl.objectives.returns import ADVANTAGE_STATS, ADVANTAGES, BATCH_CUTS
@@ -139,8 +139,13 @@ def validate(cfg) -> None:
     """Every value with a domain, checked before any work."""
     _validate_resume(cfg.resume)
     _validate_env(cfg.env, cfg.curriculum)
-    try:
-        task_from(cfg.task)
+    from uav_snn_rl.envs import task_params
+    from uav_snn_rl.envs.task_env import level_task
+
+    try:  # the level enters here: its own keys, then the env.* keys it cannot apply (envs/task_env.py)
+        task = task_from(cfg.task)
+        if not is_paper(task):
+            level_task(task, task_params(dict(cfg.env)))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     _validate_model(cfg.model)
