@@ -9,19 +9,20 @@ from uav_snn_rl.models import make_actor
 from uav_snn_rl.training.collectors import EpisodeCollector
 
 
-def episodes(model: str, lean: bool, compile_dynamics: bool = False, n: int = 3):
+def episodes(model: str, lean: bool, compile_dynamics: bool = False, n: int = 3, task=None):
     torch.manual_seed(0)
-    actor = make_actor(OmegaConf.create({"name": model}))
-    env = make_env(seed=3)
+    env = make_env(seed=3, task=task)
+    actor = make_actor(OmegaConf.create({"name": model}), env=env)
     torch.manual_seed(5)
     collector = EpisodeCollector(env, actor, lambda e: 40.0 - 10 * e, lean=lean, compile_dynamics=compile_dynamics)
     assert collector.lean == lean
     return [collector.collect_one() for _ in range(n)]
 
 
-@pytest.mark.parametrize("model", ["snn", "ann"])
-def test_lean_episode_loop_is_bit_equal_to_env_rollout(model):
-    for lean, ref in zip(episodes(model, True), episodes(model, False)):
+@pytest.mark.parametrize("model, task", [("snn", None), ("ann", None), ("snn", "offsets"), ("ann", "full")])
+def test_lean_episode_loop_is_bit_equal_to_env_rollout(model, task):
+    # every level runs the same lean loop as the paper task (full: walls, wind, delay and sensor noise)
+    for lean, ref in zip(episodes(model, True, task=task), episodes(model, False, task=task)):
         assert set(lean.keys(True, True)) == set(ref.keys(True, True))
         assert lean.batch_size == ref.batch_size and ref.shape[1] > 1
         for key in ref.keys(True, True):

@@ -576,6 +576,12 @@ def observation_from_raw(raw, plane, params: TaskParams):
     return xp.vmap(lambda r, c, s, q: xp.clip(xp.finite_or_zero((r - c) * s / q), -5.0, 5.0), raw, center, sign, scale)
 
 
+def normalize_features(features: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """A level's observation from its features (docs/task.md): ``features / scale``, non-finite -> 0, clipped to
+    [-5, 5] (torch only)."""
+    return (features / scale).nan_to_num(nan=0.0, posinf=0.0, neginf=0.0).clamp(-5.0, 5.0)
+
+
 def check_action(action: torch.Tensor, batch: int) -> None:
     """A wrong shape or a non-finite action is a ValueError naming it, never a silent wrong state."""
     if tuple(action.shape) != (batch, 3):

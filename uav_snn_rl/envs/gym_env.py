@@ -212,7 +212,7 @@ class UAVTaskGymEnv(gym.Env):
         return self._obs(out), float(out["reward"]), terminated, truncated, info
 
     def _obs(self, out) -> np.ndarray:
-        obs = (out["features"][0] / self._scale).nan_to_num(nan=0.0, posinf=0.0, neginf=0.0).clamp(-5.0, 5.0)
+        obs = dynamics.normalize_features(out["features"][0], self._scale)
         return (obs if self.normalize_obs else obs * self._scale).numpy().astype(np.float32)
 
     def _info(self, out) -> dict:

@@ -31,11 +31,13 @@ class TaskObservationNorm(Transform):
             torch.compile(dynamics.observation_from_raw, dynamic=False) if compile else dynamics.observation_from_raw
         )
 
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+    def observe(self, outputs) -> torch.Tensor:
+        """The observation of an env's outputs (a tensordict or the env's plain dict of entries)."""
         state_key, plane_key = self.in_keys
-        raw = next_tensordict.get(state_key)
-        plane = next_tensordict.get(plane_key).squeeze(-1)
-        next_tensordict.set(self.out_keys[0], self._normalize(raw, plane, self.params))
+        return self._normalize(outputs[state_key], outputs[plane_key].squeeze(-1), self.params)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set(self.out_keys[0], self.observe(next_tensordict))
         return next_tensordict
 
     forward = _call
@@ -59,10 +61,12 @@ class FeatureNorm(Transform):
         super().__init__(in_keys=[in_key], out_keys=[out_key])
         self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float32))
 
+    def observe(self, outputs) -> torch.Tensor:
+        """The observation of an env's outputs (a tensordict or the env's plain dict of entries)."""
+        return dynamics.normalize_features(outputs[self.in_keys[0]], self.scale)
+
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        f = next_tensordict.get(self.in_keys[0])
-        obs = (f / self.scale).nan_to_num(nan=0.0, posinf=0.0, neginf=0.0).clamp(-5.0, 5.0)
-        next_tensordict.set(self.out_keys[0], obs)
+        next_tensordict.set(self.out_keys[0], self.observe(next_tensordict))
         return next_tensordict
 
     forward = _call

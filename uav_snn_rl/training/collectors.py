@@ -20,7 +20,7 @@ from torchrl.envs import EnvBase
 
 from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.torchrl_env import transition
-from uav_snn_rl.envs.transforms import TanhActionScaling, TaskObservationNorm
+from uav_snn_rl.envs.transforms import FeatureNorm, TanhActionScaling, TaskObservationNorm
 from uav_snn_rl.models import GaussianPolicyHead, policy_head
 from uav_snn_rl.models.factory import ACTION_DISTRIBUTION, SPIKES_KEY
 
@@ -29,7 +29,7 @@ class EpisodeCollector:
     """Yields ``[1, T]`` tensordicts, each one whole episode of a single-env ``env``.
 
     Args:
-        env: a (transformed) :class:`~uav_snn_rl.envs.UAVWindowEnv` with ``num_envs=1``.
+        env: a (transformed) :class:`~uav_snn_rl.envs.UAVWindowEnv` or level env with ``num_envs=1``.
         policy: the actor; run without gradient in its default (stochastic) mode.
         window_size_fn: episode index -> opening size (the curriculum); ``None`` leaves the env's.
         start_episode: the index of the first episode (non-zero when resuming).
@@ -39,11 +39,14 @@ class EpisodeCollector:
             checks it) -- without the per-step tensordict work, which costs more than the step itself.
         compile_dynamics: ``torch.compile`` the env's step function for the lean loop (batch 1, static).
 
-    What the lean loop relies on (and checks before it is used, else ``env.rollout`` runs):
+    What the lean loop relies on (and checks before it is used, else ``env.rollout`` runs), for the paper task
+    and every level alike:
       * the env's own pieces: :meth:`UAVWindowEnv.reset_all` and :meth:`UAVWindowEnv.step_outputs` (the same
-        pure :func:`~uav_snn_rl.envs.torchrl_env.transition` that ``env.step`` runs);
-      * the transforms' own functions: :func:`~uav_snn_rl.envs.dynamics.observation_from_raw` (what
-        :class:`TaskObservationNorm` computes) and :meth:`TanhActionScaling.squash`;
+        pure transition that ``env.step`` runs);
+      * the transforms' own functions: the observation norm's ``observe`` (:class:`TaskObservationNorm`'s
+        :func:`~uav_snn_rl.envs.dynamics.observation_from_raw`, a level's :class:`FeatureNorm`) and
+        :meth:`TanhActionScaling.squash`; ``compile_dynamics`` compiles the paper env's transition with its
+        observation (a level's step is compiled by its env, ``compile_transition=True``);
       * the actor's own pieces: its :class:`GaussianPolicyHead` and its distribution
         (:data:`~uav_snn_rl.models.factory.ACTION_DISTRIBUTION`), sampled and scored as ``ProbabilisticActor``
         does (``rsample`` then ``log_prob``). Building that distribution each step costs about 60 us more than
@@ -68,10 +71,13 @@ class EpisodeCollector:
         self.total_episodes = total_episodes
         self.max_steps = env.base_env.params.max_steps if hasattr(env, "base_env") else 10_000
         self._head = _gaussian_head(policy)
-        self._scaling = _task_action_scaling(env)
+        self._norm, self._scaling = _agent_transforms(env)
         self.lean = bool(lean) and self._head is not None and self._scaling is not None
-        transition_fn = _observed_transition
-        self._transition = torch.compile(transition_fn, dynamic=False) if compile_dynamics else transition_fn
+        # the one place the levels differ: the paper env's transition and observation compile into one graph; a
+        # level's lean step is its env's own (compiled by compile_transition=True), observed by its FeatureNorm
+        paper = isinstance(self._norm, TaskObservationNorm)
+        transition_fn = _observed_transition if paper else None
+        self._transition = torch.compile(transition_fn, dynamic=False) if compile_dynamics and paper else transition_fn
 
     def __iter__(self) -> Iterator[TensorDictBase]:
         while self.total_episodes is None or self.episode < self.total_episodes:
@@ -91,11 +97,11 @@ class EpisodeCollector:
 
     def _lean_rollout(self, base) -> TensorDictBase:
         """``env.rollout(policy)`` for one episode, as plain tensor code (see the class docstring)."""
-        params, head = base.params, self._head
+        head, observe = self._head, self._norm.observe
         dist_class, dist_kwargs = ACTION_DISTRIBUTION
         with_spikes = SPIKES_KEY in self.policy.out_keys
         cur = base.reset_all()
-        cur["observation"] = dynamics.observation_from_raw(cur["state"], cur["target_x"].squeeze(-1), params)
+        cur["observation"] = observe(cur)
         roots, nexts = [], []
         for _ in range(self.max_steps + 1):
             loc, scale, spikes = head(cur["observation"])
@@ -106,6 +112,8 @@ class EpisodeCollector:
                 step[SPIKES_KEY] = spikes
             roots.append({**cur, **step})
             nxt = base.step_outputs(self._scaling.squash(action), self._transition)
+            if "observation" not in nxt:
+                nxt["observation"] = observe(nxt)
             nexts.append(nxt)
             if bool(nxt["done"].any()):
                 break
@@ -134,15 +142,16 @@ def _gaussian_head(policy) -> GaussianPolicyHead | None:
     return module if ok else None
 
 
-def _task_action_scaling(env) -> TanhActionScaling | None:
-    """The env's :class:`TanhActionScaling` when ``env`` is :func:`make_env`'s (observation norm, then tanh
-    scaling, nothing else), else None."""
+def _agent_transforms(env) -> tuple:
+    """``(observation norm, TanhActionScaling)`` when ``env`` is :func:`make_env`'s (an observation norm,
+    :class:`TaskObservationNorm` or a level's :class:`FeatureNorm`, then tanh scaling, nothing else), else
+    ``(None, None)``."""
     transform = getattr(env, "transform", None)
     parts = list(transform) if transform is not None else []
     kinds = [type(t) for t in parts]
-    if kinds != [TaskObservationNorm, TanhActionScaling]:
-        return None
-    return next(t for t in parts if isinstance(t, TanhActionScaling))
+    if kinds not in ([TaskObservationNorm, TanhActionScaling], [FeatureNorm, TanhActionScaling]):
+        return None, None
+    return parts[0], parts[1]
 
 
 class VectorCollector:
