@@ -136,7 +136,7 @@ def _compare_rollouts(task, steps=120, batch=64, seed=0, wind=False, delay=0, ac
     env = UAVTaskEnv(num_envs=batch, task=task, seed=seed)
     env.reset()
     tracks = [layout_as_track(env.layout, i) for i in range(batch)]
-    winds = env._wind.double().tolist() if wind else [(0.0, 0.0, 0.0)] * batch
+    winds = env.disturbances.wind.double().tolist() if wind else [(0.0, 0.0, 0.0)] * batch
     refs = [
         {
             "pos": env._state.pos[i].double().tolist(),
@@ -262,16 +262,16 @@ def test_gust_is_an_ornstein_uhlenbeck_process_with_its_stationary_variance():
     env = UAVTaskEnv(num_envs=4096, task=task, seed=0, max_steps=10_000)
     env.reset()
     for _ in range(60):
-        env._disturb(torch.zeros(4096, 3))
+        env.disturbances.apply(torch.zeros(4096, 3), env.rng, env.params.dt)
     phi = 1 - theta * DT
     expected = sigma**2 * DT / (1 - phi**2) * (1 - phi ** (2 * 60))
-    assert abs(float(env._gust.var()) / expected - 1) < 0.08
+    assert abs(float(env.disturbances.gust.var()) / expected - 1) < 0.08
 
 
 def test_observation_noise_leaves_the_true_state_exact():
     """Sensor noise changes what the agent sees, never the state, reward or events: the same episodes flown with
     and without it agree in everything but the features."""
-    from uav_snn_rl.envs.task_env import task_features
+    from uav_snn_rl.envs.observations import task_features
 
     noisy_task = task_from({"name": "n", "train": {"obs_noise_pos": 2.0, "obs_noise_vel": 0.3}})
     noisy, clean = (
@@ -280,14 +280,14 @@ def test_observation_noise_leaves_the_true_state_exact():
     )
     noisy.reset()
     clean._state = noisy._state
-    clean._set_packed(noisy._packed)
+    clean.track.set_packed(noisy.track.packed)
     gen = torch.Generator().manual_seed(0)
     for _ in range(30):
         a = torch.rand(64, 3, generator=gen) - 0.3
         on, oc = noisy.step_outputs(a), clean.step_outputs(a)
         for k in ("state", "reward", "event", "done"):
             assert torch.equal(on[k], oc[k]), k
-    exact = task_features(noisy._state, noisy._geometry(), noisy.task, noisy.params)
+    exact = task_features(noisy._state, noisy.geometry(), noisy.task, noisy.params)
     assert torch.equal(oc["features"], exact)
     diff = on["features"] - exact
     assert 0.2 < float(diff[:, 3:6].std()) < 0.4  # the velocity noise's std 0.3

@@ -8,9 +8,8 @@ from torchrl.envs import Compose, TransformedEnv
 from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.curriculum import WindowCurriculum
 from uav_snn_rl.envs.dynamics import EVENT_NAMES, TaskParams
-from uav_snn_rl.envs.task_env import UAVTaskEnv
 from uav_snn_rl.envs.tasks import TaskConfig, is_paper, task_from
-from uav_snn_rl.envs.torchrl_env import UAVWindowEnv
+from uav_snn_rl.envs.torchrl_env import UAVTaskEnv, UAVWindowEnv
 from uav_snn_rl.envs.transforms import FeatureNorm, TanhActionScaling, TaskObservationNorm
 
 __all__ = [
@@ -51,22 +50,18 @@ def make_env(
     ranges: str = "train",
     **overrides,
 ) -> TransformedEnv:
-    """The agent's view of the task: ``"observation"`` is the normalised 6-D observation and ``"action"``
-    the raw (unbounded) action ``u``; the env receives ``action_bound * tanh(u)``.
+    """The agent's view of the task: ``"observation"`` is the normalised observation and ``"action"`` the raw
+    (unbounded) action ``u``; the env receives ``action_bound * tanh(u)``.
     ``**overrides`` are :class:`TaskParams` fields (``dt``, ``v_max``, ``max_steps``, reward coefficients...) or
-    :class:`UAVWindowEnv` options; ``compile_transition=True`` also compiles the observation normalisation.
+    :class:`UAVWindowEnv` options; ``compile_transition=True`` also compiles the paper observation's norm.
     ``task`` (a level name, mapping or :class:`TaskConfig`; None: the paper task) picks a level of the task
-    family (``docs/task.md``) and ``ranges`` its ``"train"`` or ``"heldout"`` ranges; its observation is
-    the level's features (:func:`~uav_snn_rl.envs.task_env.task_features`) normalised.
+    family (``docs/task.md``) and ``ranges`` its ``"train"`` or ``"heldout"`` ranges. The observation part is
+    a transform: the paper track's 6-D :class:`TaskObservationNorm`, a level's :class:`FeatureNorm` of its
+    ``features`` (:func:`~uav_snn_rl.envs.observations.task_features`).
     """
-    if not is_paper(task if task is None or isinstance(task, str) else task_from(task)):
-        from uav_snn_rl.envs.task_env import feature_scale
-
-        base = UAVTaskEnv(
-            num_envs, task=task, ranges=ranges, device=device, window_size=window_size, seed=seed, **overrides
-        )
-        norm = FeatureNorm(feature_scale(base.task, base.params).to(base.device))
-        return TransformedEnv(base, Compose(norm, TanhActionScaling(base.params.action_bound)))
-    base = UAVWindowEnv(num_envs=num_envs, device=device, window_size=window_size, seed=seed, **overrides)
-    norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))
+    base = UAVWindowEnv(num_envs, device, window_size, seed, task=task, ranges=ranges, **overrides)
+    if base.task is None:
+        norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))
+    else:
+        norm = FeatureNorm(base.scale_vector)
     return TransformedEnv(base, Compose(norm, TanhActionScaling(base.params.action_bound)))

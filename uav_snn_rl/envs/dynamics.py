@@ -414,23 +414,52 @@ def _inside(xp, k, y, z, window):
     return (abs(y - k.window_center_y) <= half * w) & (abs(z - k.window_center_z) <= half * h)
 
 
-def _integrate(xp, k, state: TaskState, action, disturbance=None):
-    """Step 1 of the spec (clip the action, integrate) and step 3's test and clip back into the box.
-    ``disturbance`` (task family only, torch ``[B, 3]``): an acceleration added to the clipped action (wind)."""
-    if disturbance is None:
-        vel = xp.vmap(
-            lambda v, a: xp.clip(v + xp.clip(a, -k.action_bound, k.action_bound) * k.dt, -k.v_max, k.v_max),
-            state.vel,
-            action,
-        )
-    else:
-        vel = (state.vel + (action.clamp(-k.action_bound, k.action_bound) + disturbance) * k.dt).clamp(
-            -k.v_max, k.v_max
-        )
-    pos = xp.vmap(lambda q, v: q + v * k.dt, state.pos, vel)
-    oob = xp.any_outside(pos, 0.0, k.box)
-    pos = xp.vmap(lambda q: xp.clip(q, 0.0, k.box), pos)
-    return pos, vel, oob
+class PointMass:
+    """The paper's body (``spec/environment.md`` "State, action, dynamics"): a point mass that sets its own
+    acceleration. Its state is the ``pos`` and ``vel`` of :class:`TaskState`, its parameters ``env.dt``,
+    ``env.v_max``, ``env.action_bound`` and the start's ``env.start_*``; its action a 3-D acceleration. A body is
+    this interface (``start``, ``integrate``): the track, rewards and events read only position and velocity."""
+
+    name = "point_mass"
+
+    @staticmethod
+    def start(window, noise, params: TaskParams, entry=None) -> TaskState:
+        """:func:`start_state`; ``entry`` (torch ``[B]``, a level's first plane) moves x0 to ``max(0, entry -
+        start_offset)``."""
+        fresh = start_state(window, noise, params)
+        if entry is None:
+            return fresh
+        x0 = (entry - params.start_offset).clamp(min=0.0)  # the start is relative to the entry
+        return fresh._replace(pos=torch.cat([x0.unsqueeze(-1), fresh.pos[:, 1:]], dim=-1))
+
+    @staticmethod
+    def integrate(xp, k, state: TaskState, action, disturbance=None):
+        """Step 1 of the spec (clip the action, integrate) and step 3's test and clip back into the box.
+        ``disturbance`` (task family only, torch ``[B, 3]``): an acceleration added to the clipped action (wind)."""
+        if disturbance is None:
+            vel = xp.vmap(
+                lambda v, a: xp.clip(v + xp.clip(a, -k.action_bound, k.action_bound) * k.dt, -k.v_max, k.v_max),
+                state.vel,
+                action,
+            )
+        else:
+            vel = (state.vel + (action.clamp(-k.action_bound, k.action_bound) + disturbance) * k.dt).clamp(
+                -k.v_max, k.v_max
+            )
+        pos = xp.vmap(lambda q, v: q + v * k.dt, state.pos, vel)
+        oob = xp.any_outside(pos, 0.0, k.box)
+        pos = xp.vmap(lambda q: xp.clip(q, 0.0, k.box), pos)
+        return pos, vel, oob
+
+
+BODIES = {PointMass.name: PointMass}  # a quadrotor body (issue 28) adds itself here
+
+
+def body_of(name: str):
+    """The body called ``name``; anything else is refused in one line."""
+    if name not in BODIES:
+        raise ValueError(f"body={name!r} is invalid: must be one of {', '.join(BODIES)}")
+    return BODIES[name]
 
 
 def _shaping(xp, k, x_prev, x, misalign, lateral_speed, in_opening, plane_after):
@@ -485,19 +514,19 @@ class _PaperGeometry:
         return (dy <= half_w) & (dz <= half_h)
 
 
-def step(state: TaskState, action, params: TaskParams, geometry=None, disturbance=None) -> StepOutcome:
+def step(state: TaskState, action, params: TaskParams, geometry=None, disturbance=None, body=PointMass) -> StepOutcome:
     """One step of every episode in the batch, exactly as the spec's "One step, in order".
 
     Torch: ``action`` is ``[B, 3]``. Numpy (one episode): 3 ``np.float32``; the outcome's fields are scalars.
     ``geometry`` (None: the paper task's) and ``disturbance`` (an acceleration added to the action) are the task
-    family's hooks (torch only; ``docs/task.md``): walls end an episode with ``EVENT_HIT_WALL``."""
+    family's hooks (torch only; ``docs/task.md``): walls end an episode with ``EVENT_HIT_WALL``; ``body`` moves."""
     xp = array_namespace(state.steps)
     k = xp.constants(params)
     geo = _PaperGeometry if geometry is None else geometry
     x_prev = xp.unbind(state.pos)[0]
     # 1. count, clip, integrate
     steps = state.steps + 1
-    pos, vel, oob = _integrate(xp, k, state, action.to(torch.float32) if xp is _TorchOps else action, disturbance)
+    pos, vel, oob = body.integrate(xp, k, state, action.to(torch.float32) if xp is _TorchOps else action, disturbance)
     # 2. base step penalty
     reward = xp.full_like(x_prev, -k.step_penalty)
     # 3. out of bounds: penalty, clip back into the box (in _integrate), terminate; no environment terms

@@ -161,7 +161,7 @@ class UAVTaskGymEnv(gym.Env):
     RESET_OPTIONS = ("layout", "state")
 
     def __init__(self, task="offsets", ranges: str = "train", normalize_obs: bool = True, **overrides):
-        from uav_snn_rl.envs.task_env import UAVTaskEnv
+        from uav_snn_rl.envs.torchrl_env import UAVTaskEnv
 
         self._env = UAVTaskEnv(num_envs=1, task=task, ranges=ranges, seed=0, **overrides)
         self.task, self.params = self._env.task, self._env.params

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import torch
 
-from uav_snn_rl.envs.tasks import WALL_SIDES, RangesConfig, TaskConfig, check_track, stage_rewards
+from uav_snn_rl.envs.tasks import WALL_SIDES, RangesConfig, TaskConfig, stage_rewards
 
 INF = float("inf")
 
@@ -224,9 +224,9 @@ def wall_bounds(center, half, valid, sides) -> torch.Tensor:
 # ------------------------------------------------------------------------------------ fixed tracks
 
 
-def track_layout(track, task: TaskConfig, batch: int, device="cpu", box: float = 100.0) -> Layout:
-    """The same fixed track in every row (checked first, :func:`check_track`)."""
-    check_track(track, task, box)
+def track_layout(track, task: TaskConfig, batch: int, device="cpu") -> Layout:
+    """The same fixed track in every row; ``track`` is validated where it entered (``task_from`` for
+    ``task.track``, :func:`~uav_snn_rl.envs.tasks.check_track` for one given to the env or to ``reset``)."""
     K, M = task.num_planes, task.max_openings
     planes = torch.zeros(K)
     center, half = torch.full((K, M, 2), 50.0), torch.ones(K, M, 2)

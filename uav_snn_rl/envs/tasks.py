@@ -2,14 +2,17 @@
 corridor walls, disturbances, a fixed track, and what the agent observes. ``docs/task.md`` states the rules.
 
 ``paper`` (the default) is the paper's task itself and runs the paper env unchanged; every other level runs
-:class:`~uav_snn_rl.envs.task_env.UAVTaskEnv`. Every check here runs before any work and names the key.
+:class:`~uav_snn_rl.envs.torchrl_env.UAVWindowEnv` with a level's track. Every check here runs before any work and
+names the key; :func:`task_from` is where a level enters.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, List, Optional
+
+from uav_snn_rl.envs.dynamics import NUM_WINDOWS, TaskParams, refuse
 
 MAX_PLANES = 8
 MAX_DELAY = 8
@@ -61,8 +64,12 @@ class TaskConfig:
 
 
 def task_from(cfg) -> TaskConfig:
-    """A :class:`TaskConfig` from a mapping, an OmegaConf node, a level name or a TaskConfig; validated."""
+    """A :class:`TaskConfig` from a mapping, an OmegaConf node, a level name or a TaskConfig; validated. This is
+    where a level enters: the TaskConfig it returns is the validated object every later function takes as is
+    (given back unchecked to a second call)."""
     if isinstance(cfg, TaskConfig):
+        if getattr(cfg, "_validated", False):
+            return cfg
         task = cfg
     elif cfg is None:
         task = TaskConfig()
@@ -87,7 +94,37 @@ def task_from(cfg) -> TaskConfig:
             data[key] = RangesConfig(**ranges)
         task = TaskConfig(**data)
     check_task(task)
+    object.__setattr__(task, "_validated", True)
     return task
+
+
+def check_range_set(name: str) -> None:
+    if name not in RANGE_SETS:
+        raise ValueError(f"ranges must be one of {', '.join(RANGE_SETS)}, got {name!r}")
+
+
+PAPER_LAYOUT = ("box", "entry_x", "corridor_length")  # the paper track's geometry (env.*); a level has its own
+
+
+def level_task(task: TaskConfig, params: TaskParams) -> TaskConfig:
+    """The level flown with these ``env.*`` values: every :class:`TaskParams` field applies to a level (the
+    start's ``window_center_*`` is its nominal centre, the curriculum's too), except the paper track's own
+    geometry, refused in one line (a level's planes are ``task.*.entry_x``/``spacing`` or ``task.track``, its
+    ranges checked against the box 100). ``env.window_rewards`` is a level's stage rewards when it has 3 planes
+    and no ``task.window_rewards``, and is refused otherwise."""
+    paper = TaskParams()
+    for name in PAPER_LAYOUT:
+        if getattr(params, name) != getattr(paper, name):
+            rule = f"{getattr(paper, name)!r} with task={task.name} (a level's planes: task.train/heldout, task.track)"
+            refuse(name, getattr(params, name), rule)
+    if params.window_rewards == paper.window_rewards:
+        return task
+    if task.window_rewards is not None or task.num_planes != NUM_WINDOWS:
+        rule = f"{paper.window_rewards!r} with task={task.name}: its stage rewards are task.window_rewards"
+        refuse("window_rewards", params.window_rewards, rule)
+    level = replace(task, window_rewards=list(params.window_rewards))
+    object.__setattr__(level, "_validated", True)
+    return level
 
 
 def task_dict(task: TaskConfig) -> dict:

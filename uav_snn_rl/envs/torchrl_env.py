@@ -1,8 +1,10 @@
-"""`UAVWindowEnv`: the task as a batch-locked, pure-torch TorchRL environment.
+"""`UAVWindowEnv`: the one env of the task and its family, a batch-locked, pure-torch TorchRL environment.
 
-The env is stateful (like TorchRL's wrappers of simulators): it keeps a :class:`TaskState` per row and
-hands the raw state plus the per-episode figures out as observations. All task logic is in
-:mod:`uav_snn_rl.envs.dynamics`.
+The env is stateful (like TorchRL's wrappers of simulators) and built from four parts (``docs/task.md``): a
+**track** (:mod:`uav_snn_rl.envs.tracks`: the paper's fixed layout or a level's per-row layouts), a **body**
+(:class:`~uav_snn_rl.envs.dynamics.PointMass`), **disturbances** (:mod:`uav_snn_rl.envs.disturbances`) and an
+**observation** (:mod:`uav_snn_rl.envs.observations`; normalised by a transform). All task logic is in
+:mod:`uav_snn_rl.envs.dynamics`; the step of every track is :func:`transition`.
 """
 
 from __future__ import annotations
@@ -14,27 +16,37 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from uav_snn_rl.envs import dynamics
+from uav_snn_rl.envs import dynamics, layouts
+from uav_snn_rl.envs.disturbances import Disturbances
+from uav_snn_rl.envs.observations import feature_scale, level_entries
+from uav_snn_rl.envs.tasks import PAPER, check_track, feature_count, is_paper, level_task, task_from
+from uav_snn_rl.envs.tracks import LevelTrack, PaperTrack
 
 
 class UAVWindowEnv(EnvBase):
-    """Point-mass UAV flying through three windows in a 3-D box (``spec/environment.md``).
+    """Point-mass UAV flying through the openings of a track in a 3-D box (``spec/environment.md``,
+    ``docs/task.md``).
 
     Args:
         num_envs: batch size; the env is batch-locked to ``[num_envs]``.
         device: any torch device.
-        window_size: the opening size (w = h) of every episode, until :meth:`set_window_size` changes it.
+        window_size: the opening size (w = h) of every episode, until :meth:`set_window_size` changes it; on a
+            level, the curriculum's size ``s`` (drawn openings scaled by ``s / 20``, offsets divided by it).
         seed: seeds the env's own ``torch.Generator`` (``None``: draw one from torch's global RNG).
         params: a :class:`~uav_snn_rl.envs.dynamics.TaskParams`; ``**overrides`` replace its fields.
         validate_actions: check every action's shape and finiteness (a ``ValueError`` otherwise).
         compile_transition: ``torch.compile`` the transition and the partial reset for this batch size (static shapes;
             a one-time compile of tens of seconds, then far fewer kernel launches per step).
+        task: None or ``"paper"``: the paper track; a level (name, mapping or validated ``TaskConfig``): its track,
+            disturbances and features. ``ranges``: the level's ``"train"`` or ``"heldout"`` ranges.
+        body: ``"point_mass"`` (the only body yet; ``dynamics.BODIES``).
 
     Observations (all ``[num_envs, k]``): ``state`` (raw ``[x, y, z, vx, vy, vz]``), ``target_x`` (plane of
     the next window), ``window_size`` (w, h), ``passed_windows``, ``step_count``, ``event`` (a
-    ``dynamics.EVENT_*`` code: on a done step, how the episode ended), ``success``, ``episode_reward``.
-    The step count and episode reward are the task's own state (its timeout and events read them inside the
-    step), so TorchRL's ``StepCounter`` / ``RewardSum`` transforms would only count them a second time.
+    ``dynamics.EVENT_*`` code: on a done step, how the episode ended), ``success``, ``episode_reward``; on a
+    level also ``features`` (what the agent observes, physical units). The step count and episode reward are
+    the task's own state (its timeout and events read them inside the step), so TorchRL's ``StepCounter`` /
+    ``RewardSum`` transforms would only count them a second time.
     """
 
     batch_locked = True
@@ -48,6 +60,9 @@ class UAVWindowEnv(EnvBase):
         params: dynamics.TaskParams | None = None,
         validate_actions: bool = True,
         compile_transition: bool = False,
+        task=None,
+        ranges: str = "train",
+        body: str = dynamics.PointMass.name,
         **overrides,
     ):
         if int(num_envs) != num_envs or num_envs < 1:
@@ -55,10 +70,15 @@ class UAVWindowEnv(EnvBase):
         params = params or dynamics.TaskParams()
         if overrides:
             params = dataclasses.replace(params, **overrides)
+        level = None if task is None or task == PAPER else task_from(task)  # where a level enters: validated once
+        self.task = None if level is None or is_paper(level) else level_task(level, params)
+        self.body = dynamics.body_of(body)
         super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
-        self.params = params
-        self.validate_actions = validate_actions
-        self.num_envs = int(num_envs)
+        self.params, self.validate_actions, self.num_envs = params, validate_actions, int(num_envs)
+        self.track = (
+            PaperTrack(params) if self.task is None else LevelTrack(self.task, params, self.num_envs, self.device)
+        )
+        self.disturbances = Disturbances(self.num_envs, self.device)
         compiled = (lambda fn: torch.compile(fn, dynamic=False)) if compile_transition else (lambda fn: fn)
         self._transition, self._reset_transition = compiled(transition), compiled(reset_transition)
         params.check_window_size(window_size)
@@ -70,17 +90,24 @@ class UAVWindowEnv(EnvBase):
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
         self.set_seed(seed)
+        self.set_ranges(ranges)
+        if self.task is not None:
+            self.scale_vector = feature_scale(self.task, params).to(self.device)
+            self.track.set_packed(layouts.pack(self.track.draw(None, self._next_window, self.rng)), first=True)
+            if self.task.track is not None:
+                self.track.set_layout(self.task.track)
 
     # ----------------------------------------------------------------------------------------- specs
     def _make_specs(self) -> None:
         params, B, dev = self.params, self.batch_size, self.device
         low = torch.tensor([0.0, 0.0, 0.0, -params.v_max, -params.v_max, -params.v_max])
         high = torch.tensor([params.box, params.box, params.box, params.v_max, params.v_max, params.v_max])
+        track = self.track.specs(B, dev)
         self.observation_spec = Composite(
             state=Bounded(low.expand(*B, 6), high.expand(*B, 6), shape=(*B, 6), device=dev),
-            target_x=Bounded(params.planes[0], params.planes[-1], shape=(*B, 1), device=dev),
+            target_x=track["target_x"],
             window_size=Bounded(0.0, params.box, shape=(*B, 2), device=dev),
-            passed_windows=Bounded(0, dynamics.NUM_WINDOWS, shape=(*B, 1), dtype=torch.int64, device=dev),
+            passed_windows=track["passed_windows"],
             step_count=Bounded(0, params.max_steps, shape=(*B, 1), dtype=torch.int64, device=dev),
             event=Bounded(0, len(dynamics.EVENT_NAMES) - 1, shape=(*B, 1), dtype=torch.int64, device=dev),
             success=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
@@ -88,6 +115,8 @@ class UAVWindowEnv(EnvBase):
             shape=B,
             device=dev,
         )
+        if self.task is not None:
+            self.observation_spec["features"] = Unbounded(shape=(*B, feature_count(self.task)), device=dev)
         self.action_spec = Bounded(-params.action_bound, params.action_bound, shape=(*B, 3), device=dev)
         self.reward_spec = Unbounded(shape=(*B, 1), device=dev)
         self.done_spec = Composite(
@@ -123,63 +152,157 @@ class UAVWindowEnv(EnvBase):
     def next_window_size(self) -> torch.Tensor:
         return self._next_window.clone()
 
+    # ------------------------------------------------------------------------------------- the level
+    @property
+    def ranges(self):
+        """The level's ranges new episodes are drawn from (None on the paper track)."""
+        return None if self.task is None else self.track.ranges
+
+    def set_ranges(self, name: str) -> None:
+        """Draw the next episodes from the level's ``"train"`` or ``"heldout"`` ranges (the paper track has one
+        fixed layout: both are it)."""
+        self.track.set_ranges(name)
+        self.disturbances.set_ranges(self.ranges)
+
+    def set_layout(self, track) -> None:
+        """Fly a fixed track (the yaml form, checked here) from the next episode on; ``None`` draws again."""
+        self.track.set_layout(None if track is None else self._checked_track(track))
+
+    def _checked_track(self, track):
+        if self.task is None:
+            raise ValueError("a layout needs a level of the task family (task=...); the paper track is fixed")
+        check_track(track, self.task, self.params.box)
+        return track
+
+    @property
+    def layout(self) -> layouts.Layout | None:
+        """The running episodes' layouts (a copy; None on the paper track)."""
+        return self.track.layout
+
+    def geometry(self) -> layouts.LayoutGeometry | None:
+        """The running episodes' geometry hooks (None on the paper track: the step's own)."""
+        return self.track.geometry()
+
     # --------------------------------------------------------------------------------- state access
     def get_task_state(self) -> dict:
         """Everything needed to continue the running episodes exactly (for checkpoints)."""
-        s = self._state
-        return {
-            "task_state": {k: v.clone() for k, v in s._asdict().items()},
+        out = {
+            "task_state": {k: v.clone() for k, v in self._state._asdict().items()},
             "episode_reward": self._episode_reward.clone(),
             "next_window": self._next_window.clone(),
             "rng": self.rng.get_state(),
         }
+        if self.task is not None:
+            out["family"] = {**self.track.state(), **self.disturbances.state()}
+        return out
 
     def set_task_state(self, saved: dict) -> None:
         self._state = dynamics.TaskState(**{k: v.to(self.device) for k, v in saved["task_state"].items()})
         self._episode_reward = saved["episode_reward"].to(self.device)
         self._next_window = saved["next_window"].to(self.device)
         self.rng.set_state(saved["rng"])
+        if self.task is not None:
+            family = saved["family"]
+            self.track.set_packed(family["layout"].to(self.device))
+            self.disturbances.load(family)
+            self.set_ranges(family["ranges"])
 
     # ------------------------------------------------------------------------------------ reset/step
-    def _observation(self, event: torch.Tensor, success: torch.Tensor) -> dict:
-        return observation_outputs(self._state, self._episode_reward, event, success, self.params)
-
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.batch_size)
-        noise = torch.randn((self.num_envs, 5), generator=self.rng, device=self.device, dtype=torch.float32)
         if mask is None:
             mask = torch.ones(self.batch_size, dtype=torch.bool, device=self.device)
-        # only the masked rows start a new episode
-        self._state, self._episode_reward, outputs = self._reset_transition(
-            self._state, self._episode_reward, mask, self._next_window, noise, self.params
-        )
-        return TensorDict(outputs, batch_size=self.batch_size, device=self.device)
+        return TensorDict(self._reset_rows(mask), batch_size=self.batch_size, device=self.device)
 
-    def _reset_outputs(self) -> dict:
-        return reset_outputs(self._state, self._episode_reward, self.params)
+    def _reset_rows(self, mask: torch.Tensor) -> dict:
+        """New episodes in the rows of ``mask``. The paper track draws one start per row of the batch (its
+        random stream, unchanged); a level draws start, layout and disturbances for the reset rows only."""
+        if self.task is None:
+            noise = torch.randn((self.num_envs, 5), generator=self.rng, device=self.device, dtype=torch.float32)
+            self._state, self._episode_reward, outputs = self._reset_transition(
+                self._state, self._episode_reward, mask, self._next_window, noise, self.params
+            )
+            return outputs
+        rows = mask.nonzero().squeeze(-1)
+        noise = torch.randn((int(rows.shape[0]), 5), generator=self.rng, device=self.device, dtype=torch.float32)
+        drawn = self.track.draw(rows, self._next_window, self.rng)
+        self.track.set_packed(self.track.packed.index_copy(0, rows, layouts.pack(drawn)))
+        first = drawn.half[:, 0, 0] * 2.0  # the first plane's first opening: the episode's "window size"
+        fresh = self.body.start(first, noise, self.params, drawn.planes[:, 0])
+        self._state = dynamics.TaskState(*(old.index_copy(0, rows, new) for old, new in zip(self._state, fresh)))
+        self._episode_reward = self._episode_reward.index_fill(0, rows, 0.0)
+        self.disturbances.start(rows, self.rng)
+        noise = self.disturbances.observation_noise(self.rng)  # only the new episodes' observation changes
+        return self._reset_entries(None if noise is None else noise * mask.unsqueeze(-1))
 
-    def reset_all(self) -> dict:
-        """Start a new episode in every row; returns the reset outputs as plain tensors (what ``reset()``
-        puts in its tensordict). For lean loops that skip the tensordict machinery (the paper collector)."""
-        self._state = dynamics.reset_state(self._next_window, self.params, self.rng)
-        self._episode_reward = torch.zeros_like(self._episode_reward)
-        return self._reset_outputs()
+    def _reset_entries(self, obs_noise=None) -> dict:
+        """What a reset reports for the current state: its observation entries, no event, not done."""
+        out = reset_outputs(self._state, self._episode_reward, self.params)
+        if self.task is not None:
+            out.update(level_entries(self._state, self.geometry(), self.task, self.params, obs_noise))
+        return out
+
+    def reset_all(self, layout=None, state=None) -> dict:
+        """Start a new episode in every row; returns the reset outputs as plain tensors (what ``reset()`` puts in
+        its tensordict), for lean loops that skip the tensordict machinery (the episode collector). ``layout``
+        (a level's track, the yaml form, checked here) is flown by these episodes only; ``state``
+        (``[num_envs, 6]`` raw states) starts them there (the reset's observation then has no sensor noise)."""
+        if self.task is None and layout is None:
+            self._state = dynamics.reset_state(self._next_window, self.params, self.rng)
+            self._episode_reward = torch.zeros_like(self._episode_reward)
+            out = reset_outputs(self._state, self._episode_reward, self.params)
+        else:
+            fixed = self.track.fixed
+            if layout is not None:
+                self.track.set_layout(self._checked_track(layout))
+            try:
+                out = self._reset_rows(torch.ones(self.batch_size, dtype=torch.bool, device=self.device))
+            finally:
+                self.track.fixed = fixed
+        if state is None:
+            return out
+        vec = torch.as_tensor(state, dtype=torch.float32, device=self.device).reshape(self.num_envs, 6)
+        self._state = self._state._replace(pos=vec[:, :3].clone(), vel=vec[:, 3:].clone())
+        return self._reset_entries()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         return TensorDict(self.step_outputs(tensordict.get("action")), batch_size=self.batch_size, device=self.device)
 
     def step_outputs(self, action: torch.Tensor, transition_fn=None) -> dict:
         """One step from an env-scale action; returns the step outputs as plain tensors (what ``_step`` puts
-        in its tensordict). ``transition_fn`` replaces :func:`transition` by an equivalent (a compiled one,
-        possibly adding outputs)."""
+        in its tensordict). ``transition_fn`` replaces :func:`transition` on the paper track by an equivalent (a
+        compiled one, possibly adding outputs); a level always runs its own (compiled by ``compile_transition``)."""
         if self.validate_actions:
             dynamics.check_action(action, self.num_envs)
-        self._state, self._episode_reward, outputs = (transition_fn or self._transition)(
-            self._state, self._episode_reward, action, self.params
+        if self.task is None:
+            self._state, self._episode_reward, outputs = (transition_fn or self._transition)(
+                self._state, self._episode_reward, action, self.params
+            )
+            return outputs
+        action, disturbance = self.disturbances.apply(action.to(torch.float32), self.rng, self.params.dt)
+        track = self.track
+        self._state, self._episode_reward, outputs = self._transition(
+            self._state,
+            self._episode_reward,
+            action,
+            self.params,
+            track.packed,
+            self.task,
+            track.has_walls,
+            disturbance,
+            self.disturbances.observation_noise(self.rng),
         )
         return outputs
+
+
+class UAVTaskEnv(UAVWindowEnv):
+    """A level of the task family (``docs/task.md``): the one env with ``task`` given (``"offsets"`` if not);
+    it adds nothing of its own."""
+
+    def __init__(self, num_envs: int = 1, task=None, ranges: str = "train", **kwargs):
+        super().__init__(num_envs=num_envs, task=task if task is not None else "offsets", ranges=ranges, **kwargs)
 
 
 def observation_outputs(
@@ -234,17 +357,31 @@ def reset_transition(
 
 
 def transition(
-    state: dynamics.TaskState, episode_reward: torch.Tensor, action: torch.Tensor, params: dynamics.TaskParams
+    state: dynamics.TaskState,
+    episode_reward: torch.Tensor,
+    action: torch.Tensor,
+    params: dynamics.TaskParams,
+    layout: torch.Tensor | None = None,
+    level=None,
+    walls: bool = False,
+    disturbance: torch.Tensor | None = None,
+    obs_noise: torch.Tensor | None = None,
 ) -> tuple[dynamics.TaskState, torch.Tensor, dict]:
-    """The env's whole step as one pure function: ``(new state, new episode reward, step outputs)``."""
-    out = dynamics.step(state, action, params)
+    """The env's whole step as one pure function (compilable with static shapes): ``(new state, new episode
+    reward, step outputs)``. ``layout`` None: the paper track; else a level's :func:`~layouts.pack`ed layouts,
+    its validated ``level`` and whether any row has ``walls``, with the disturbance acceleration and the sensor
+    noise of the level's features."""
+    geo = None if layout is None else layouts.LayoutGeometry(layout, level.max_openings, level, walls)
+    out = dynamics.step(state, action, params, geo, disturbance)
     episode_reward, outputs = step_outputs_of(out, episode_reward, params)
+    if geo is not None:
+        outputs.update(level_entries(out.state, geo, level, params, obs_noise))
     return out.state, episode_reward, outputs
 
 
 def step_outputs_of(out: dynamics.StepOutcome, episode_reward: torch.Tensor, params: dynamics.TaskParams) -> tuple:
     """``(new episode reward, step outputs)`` of a step's outcome: the observation entries of its new state, its
-    reward, done flags and ending event (the paper env's and the task family env's)."""
+    reward, done flags and ending event (every track's)."""
     episode_reward = episode_reward + out.reward
     done = out.terminated | out.truncated
     event = torch.where(done, dynamics.ending_event(out.event, out.truncated), out.event)

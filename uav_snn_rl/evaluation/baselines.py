@@ -41,7 +41,7 @@ class LayoutPlanner:
         from uav_snn_rl.envs.layouts import nearest_opening
 
         params = self.params
-        view = self.env._geometry().view(self.env._state.target)
+        view = self.env.geometry().view(self.env._state.target)
         x, y, z = state[:, 0], state[:, 1], state[:, 2]
         cy, cz, _, _, _ = nearest_opening(view, y, z)
         xt = view.x

@@ -144,7 +144,7 @@ def _learned(actor, deterministic: bool):
 
 def _baseline(policy: str, params: TaskParams, seed: int, base_env=None):
     if policy == "pd":
-        controller = LayoutPlanner(base_env) if hasattr(base_env, "layout") else PDController(params)
+        controller = PDController(params) if base_env.task is None else LayoutPlanner(base_env)
     else:
         controller = RandomController(params, seed)
 
@@ -164,7 +164,7 @@ def _fly(env, act, params: TaskParams, episodes: int, n_traj: int, recorder, pro
     outcome = {k: torch.zeros(episodes, device=env.device) for k in _OUTCOMES}
     outcome["event"] = torch.zeros(episodes, dtype=torch.long, device=env.device)
     td = env.reset()
-    layouts = env.base_env.layout if hasattr(env.base_env, "layout") else None  # each row flies one episode
+    layouts = env.base_env.layout  # each row flies one episode (None on the paper track)
     paths = [[p] for p in td["state"][:n_traj, :3].tolist()]
     for step in range(params.max_steps):
         td = act(td)

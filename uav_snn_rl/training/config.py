@@ -140,9 +140,9 @@ def validate(cfg) -> None:
     _validate_resume(cfg.resume)
     _validate_env(cfg.env, cfg.curriculum)
     from uav_snn_rl.envs import task_params
-    from uav_snn_rl.envs.task_env import level_task
+    from uav_snn_rl.envs.tasks import level_task
 
-    try:  # the level enters here: its own keys, then the env.* keys it cannot apply (envs/task_env.py)
+    try:  # the level enters here: its own keys, then the env.* keys it cannot apply (envs/tasks.py)
         task = task_from(cfg.task)
         if not is_paper(task):
             level_task(task, task_params(dict(cfg.env)))

@@ -1,0 +1,83 @@
+"""The env's disturbances part (``docs/task.md`` "Disturbances"): wind, gusts, actuation delay, action and
+sensor noise, one draw per row, from a level's ranges. Off on the paper track: nothing drawn, nothing added."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from uav_snn_rl.envs.tasks import MAX_DELAY, RangesConfig
+
+
+class Disturbances:
+    """Per-row wind ``W``, gust ``G``, the delay queue of past actions and the delay ``d``, ``[num_envs, ...]``.
+
+    ``set_ranges`` picks what new episodes draw (``None``: off, the paper track); :meth:`start` draws for the
+    rows that start an episode, :meth:`apply` turns the agent's action into the applied one and the
+    disturbance acceleration, :meth:`observation_noise` is the step's sensor noise (``None`` when off).
+    """
+
+    def __init__(self, num_envs: int, device):
+        self.num_envs, self.device = num_envs, device
+        self.wind = torch.zeros(num_envs, 3, device=device)
+        self.gust = torch.zeros(num_envs, 3, device=device)
+        self.queue = torch.zeros(num_envs, MAX_DELAY, 3, device=device)
+        self.delay = torch.zeros(num_envs, dtype=torch.int64, device=device)
+        self.ranges: RangesConfig | None = None
+        self.active = False
+
+    def set_ranges(self, ranges: RangesConfig | None) -> None:
+        self.ranges = ranges
+        if ranges is None:
+            self.active = False
+            return
+        noises = (ranges.wind, ranges.gust_sigma, ranges.obs_noise_pos, ranges.obs_noise_vel, ranges.action_noise)
+        self.active = any(v > 0 for v in (*noises, ranges.delay[1]))
+
+    def start(self, rows: torch.Tensor, rng: torch.Generator) -> None:
+        """New episodes in ``rows`` (indices): a wind and a delay drawn, the gust and the queue zeroed."""
+        ranges, n, dev = self.ranges, int(rows.shape[0]), self.device
+        wind = (2.0 * torch.rand((n, 3), generator=rng, device=dev) - 1.0) * ranges.wind
+        delay = torch.randint(ranges.delay[0], ranges.delay[1] + 1, (n,), generator=rng, device=dev)
+        self.wind = self.wind.index_copy(0, rows, wind)
+        self.gust = self.gust.index_fill(0, rows, 0.0)
+        self.queue = self.queue.index_fill(0, rows, 0.0)
+        self.delay = self.delay.index_copy(0, rows, delay)
+
+    def observation_noise(self, rng: torch.Generator) -> torch.Tensor | None:
+        """``[num_envs, 6]`` sensor noise on the observed position and velocity, or None without any."""
+        ranges = self.ranges
+        if ranges is None or (ranges.obs_noise_pos == 0 and ranges.obs_noise_vel == 0):
+            return None
+        n = torch.randn((self.num_envs, 6), generator=rng, device=self.device)
+        std = torch.tensor([ranges.obs_noise_pos] * 3 + [ranges.obs_noise_vel] * 3, device=self.device)
+        return n * std
+
+    def apply(self, action: torch.Tensor, rng: torch.Generator, dt: float):
+        """The action the actuators apply (delayed, noisy) and the wind + gust acceleration (``None`` when off)."""
+        if not self.active:
+            return action, None
+        ranges = self.ranges
+        n = torch.randn((self.num_envs, 6), generator=rng, device=self.device)
+        applied = action
+        if ranges.delay[1] > 0:
+            delayed = self.queue.gather(1, (self.delay - 1).clamp(min=0).view(-1, 1, 1).expand(-1, 1, 3)).squeeze(1)
+            applied = torch.where((self.delay > 0).unsqueeze(-1), delayed, action)
+            self.queue = torch.cat([action.unsqueeze(1), self.queue[:, :-1]], dim=1)
+        if ranges.action_noise > 0:
+            applied = applied + ranges.action_noise * n[:, 3:]
+        self.gust = self.gust - ranges.gust_theta * self.gust * dt + ranges.gust_sigma * math.sqrt(dt) * n[:, :3]
+        return applied, self.wind + self.gust
+
+    def state(self) -> dict:
+        return {
+            "wind": self.wind.clone(),
+            "gust": self.gust.clone(),
+            "queue": self.queue.clone(),
+            "delay": self.delay.clone(),
+        }
+
+    def load(self, saved: dict) -> None:
+        self.wind, self.gust = saved["wind"].to(self.device), saved["gust"].to(self.device)
+        self.queue, self.delay = saved["queue"].to(self.device), saved["delay"].to(self.device)
