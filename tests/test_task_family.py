@@ -621,3 +621,58 @@ def test_env_keys_a_level_cannot_apply_are_refused_in_one_line(task, override, k
 def test_task_keys_the_paper_task_does_not_read_are_refused(override, key):
     with pytest.raises(ValueError, match=f"^{key}=.* is invalid: must be .* with task.name=paper"):
         task_from({"name": "paper", **override})
+
+
+def test_the_body_is_a_part_and_an_unknown_body_is_refused_in_one_line():
+    assert UAVWindowEnv(num_envs=1).body is D.PointMass and make_env(task="offsets").base_env.body is D.PointMass
+    for make in (lambda: UAVWindowEnv(num_envs=1, body="quadrotor"), lambda: UAVTaskEnv(body="quadrotor")):
+        with pytest.raises(ValueError, match="^body='quadrotor' is invalid: must be one of point_mass"):
+            make()
+    for task in (None, "offsets"):
+        with pytest.raises(ValueError, match="^body='quadrotor' is invalid"):
+            gym.make("UAVWindow-v0", task=task, body="quadrotor")
+
+
+def test_a_fixed_track_is_not_scaled_by_the_curriculum_and_another_size_is_refused():
+    track = [_plane(x, (45, 55, 16, 18)) for x in (60, 72, 84)]
+    env = UAVTaskEnv(num_envs=2, task=_fixed_task(track), seed=0)
+    env.reset()
+    assert layout_as_track(env.layout, 1) == [{**p, "openings": [dict(o) for o in p["openings"]]} for p in track]
+    with pytest.raises(ValueError, match="must be 20 with task.track"):
+        env.set_window_size(60.0)
+    with pytest.raises(ValueError, match="must be 20 with task.track"):
+        UAVTaskEnv(num_envs=1, task=_fixed_task(track), window_size=40.0)
+
+
+def _fly_track(track, start, action, steps, **kw):
+    env = UAVTaskEnv(num_envs=1, task=_fixed_task(track), seed=0, **kw)
+    env.reset_all(state=torch.tensor([start]))
+    outs = []
+    for _ in range(steps):
+        outs.append(env.step_outputs(torch.tensor([action])))
+        if bool(outs[-1]["done"]):
+            break
+    return outs
+
+
+def test_stated_a_single_plane_pays_150_then_200():
+    assert stage_rewards(_fixed_task([_plane(60, (50, 50, 20, 20))])) == (150.0,)
+    out = _fly_track([_plane(60, (50, 50, 20, 20))], [59.0, 50.0, 50.0, 2.0, 0.0, 0.0], [0.0, 0.0, 0.0], 1)[-1]
+    assert D.EVENT_NAMES[int(out["event"])] == "success" and float(out["reward"]) > 349.0
+
+
+def test_stated_planes_closer_than_one_step_leave_the_second_behind():
+    track = [_plane(60, (50, 50, 20, 20)), _plane(60.5, (50, 50, 20, 20)), _plane(80, (50, 50, 20, 20))]
+    outs = _fly_track(track, [59.5, 50.0, 50.0, 3.0, 0.0, 0.0], [0.0, 0.0, 0.0], 60)
+    assert int(outs[0]["passed_windows"]) == 1 and float(outs[0]["target_x"]) == 60.5  # plane 1 passed, 2 jumped
+    assert all(int(o["passed_windows"]) == 1 for o in outs)  # never crossed: it is behind the UAV
+    assert D.EVENT_NAMES[int(outs[-1]["event"])] == "out_of_bounds"
+
+
+def test_stated_a_corridor_is_by_target_index_so_its_walls_hold_behind_the_passed_plane():
+    track = [_plane(60, (50, 50, 20, 20)), _plane(70, (50, 50, 20, 20), walls=["left"]), _plane(80, (50, 50, 20, 20))]
+    # pass plane 1, then fly back behind it and drift left (+y) beyond the wall at y = 60
+    outs = _fly_track(track, [59.9, 50.0, 50.0, 1.0, 0.0, 0.0], [-0.7, 0.7, 0.0], 40)
+    assert int(outs[0]["passed_windows"]) == 1
+    last = outs[-1]
+    assert D.EVENT_NAMES[int(last["event"])] == "hit_wall" and float(last["state"][0, 0]) < 60.0

@@ -40,11 +40,13 @@ class UAVWindowGymEnv(gym.Env):
         normalize_obs: bool = False,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 360),
+        body: str = dynamics.PointMass.name,
         **overrides,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
+        self.body = dynamics.body_of(body)  # the TorchRL env's body part (numpy scalars here)
         self.render_size = _check_size(render_size)
         self.params = dataclasses.replace(dynamics.TaskParams(), **overrides) if overrides else dynamics.TaskParams()
         self.params.check_window_size(window_size)
@@ -92,7 +94,7 @@ class UAVWindowGymEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode has ended: call reset() before step()")
-        out = dynamics.step(self._state, _action(action), self.params)
+        out = dynamics.step(self._state, _action(action), self.params, body=self.body)
         self._state = out.state
         terminated, truncated = bool(out.terminated), bool(out.truncated)
         self._done = terminated or truncated

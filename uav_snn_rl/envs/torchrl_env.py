@@ -82,6 +82,7 @@ class UAVWindowEnv(EnvBase):
         compiled = (lambda fn: torch.compile(fn, dynamic=False)) if compile_transition else (lambda fn: fn)
         self._transition, self._reset_transition = compiled(transition), compiled(reset_transition)
         params.check_window_size(window_size)
+        self._check_fixed_size(torch.as_tensor(float(window_size)))
         # window used by the *next* episode of each row (the curriculum writes it between episodes)
         self._next_window = torch.full((self.num_envs, 2), float(window_size), device=self.device)
         self._episode_reward = torch.zeros(self.num_envs, device=self.device)
@@ -141,12 +142,21 @@ class UAVWindowEnv(EnvBase):
         """
         size = torch.as_tensor(size, dtype=torch.float32, device=self.device)
         self.params.check_window_size(size)
+        self._check_fixed_size(size)
         if size.ndim == 0 or size.shape[-1] != 2:
             size = size.unsqueeze(-1).expand(*size.shape, 2)
         if env_ids is None:
             self._next_window[:] = size
         else:
             self._next_window[env_ids] = size
+
+    def _check_fixed_size(self, size) -> None:
+        """The curriculum scales drawn layouts, never a fixed track: another size than 20 there is refused."""
+        if self.task is not None and self.task.track is not None and bool((size != dynamics.FINAL_WINDOW_SIZE).any()):
+            got = float(torch.as_tensor(size).flatten()[0])
+            raise ValueError(
+                f"window size {got!r} is invalid: must be 20 with task.track (a fixed track is not scaled)"
+            )
 
     @property
     def next_window_size(self) -> torch.Tensor:

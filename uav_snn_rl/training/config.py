@@ -139,15 +139,7 @@ def validate(cfg) -> None:
     """Every value with a domain, checked before any work."""
     _validate_resume(cfg.resume)
     _validate_env(cfg.env, cfg.curriculum)
-    from uav_snn_rl.envs import task_params
-    from uav_snn_rl.envs.tasks import level_task
-
-    try:  # the level enters here: its own keys, then the env.* keys it cannot apply (envs/tasks.py)
-        task = task_from(cfg.task)
-        if not is_paper(task):
-            level_task(task, task_params(dict(cfg.env)))
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+    _validate_task(cfg)
     _validate_model(cfg.model)
     _validate_algorithm(cfg.algorithm)
     final_max_std, model = cfg.algorithm.final_max_std, cfg.model
@@ -192,6 +184,24 @@ def validate(cfg) -> None:
         name,
         "a non-empty name without '/' (it names the output folder)",
     )
+
+
+def _validate_task(cfg) -> None:
+    """The level enters here: its own keys, the env.* keys it cannot apply (``envs/tasks.py:level_task``), and a
+    fixed track's opening size (the curriculum scales drawn layouts, never a fixed track)."""
+    from uav_snn_rl.envs import task_params
+    from uav_snn_rl.envs.tasks import level_task
+
+    try:
+        task = task_from(cfg.task)
+        if not is_paper(task):
+            level_task(task, task_params(dict(cfg.env)))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if task.track is not None:
+        _check(cfg.env.window_size == 20, "env.window_size", cfg.env.window_size, "20 with task.track")
+        scaled = cfg.curriculum.enabled and cfg.curriculum.start != cfg.env.window_size
+        _check(not scaled, "curriculum.enabled", True, "false with task.track (a fixed track is not scaled)")
 
 
 def _validate_resume(resume) -> None:
