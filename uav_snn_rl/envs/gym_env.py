@@ -94,7 +94,7 @@ class UAVWindowGymEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode has ended: call reset() before step()")
-        out = dynamics.step(self._state, _action(action), self.params, body=self.body)
+        out = dynamics.step(self._state, _action(action), self.params)  # self.body: the default, PointMass
         self._state = out.state
         terminated, truncated = bool(out.terminated), bool(out.truncated)
         self._done = terminated or truncated
