@@ -17,6 +17,7 @@ import torch
 from uav_snn_rl.envs import dynamics
 
 RESET_OPTIONS = ("state", "window_size")
+POINT_MASS = dynamics.PointMass  # the default body: the hot path calls dynamics.step without the keyword
 
 
 class UAVWindowGymEnv(gym.Env):
@@ -94,7 +95,12 @@ class UAVWindowGymEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode has ended: call reset() before step()")
-        out = dynamics.step(self._state, _action(action), self.params)  # self.body: the default, PointMass
+        state, act = self._state, _action(action)
+        out = (
+            dynamics.step(state, act, self.params)
+            if self.body is POINT_MASS
+            else dynamics.step(state, act, self.params, body=self.body)
+        )
         self._state = out.state
         terminated, truncated = bool(out.terminated), bool(out.truncated)
         self._done = terminated or truncated

@@ -288,7 +288,7 @@ class UAVWindowEnv(EnvBase):
             dynamics.check_action(action, self.num_envs)
         if self.task is None:
             self._state, self._episode_reward, outputs = (transition_fn or self._transition)(
-                self._state, self._episode_reward, action, self.params
+                self._state, self._episode_reward, action, self.params, body=self.body
             )
             return outputs
         action, disturbance = self.disturbances.apply(action.to(torch.float32), self.rng, self.params.dt)
@@ -303,6 +303,7 @@ class UAVWindowEnv(EnvBase):
             track.has_walls,
             disturbance,
             self.disturbances.observation_noise(self.rng),
+            body=self.body,
         )
         return outputs
 
@@ -376,13 +377,14 @@ def transition(
     walls: bool = False,
     disturbance: torch.Tensor | None = None,
     obs_noise: torch.Tensor | None = None,
+    body=dynamics.PointMass,
 ) -> tuple[dynamics.TaskState, torch.Tensor, dict]:
     """The env's whole step as one pure function (compilable with static shapes): ``(new state, new episode
     reward, step outputs)``. ``layout`` None: the paper track; else a level's :func:`~layouts.pack`ed layouts,
     its validated ``level`` and whether any row has ``walls``, with the disturbance acceleration and the sensor
-    noise of the level's features."""
+    noise of the level's features; ``body`` the env's body part."""
     geo = None if layout is None else layouts.LayoutGeometry(layout, level.max_openings, level, walls)
-    out = dynamics.step(state, action, params, geo, disturbance)
+    out = dynamics.step(state, action, params, geo, disturbance, body)
     episode_reward, outputs = step_outputs_of(out, episode_reward, params)
     if geo is not None:
         outputs.update(level_entries(out.state, geo, level, params, obs_noise))
