@@ -311,7 +311,12 @@ def test_the_paper_layout_in_the_family_env_is_the_paper_task_bit_for_bit():
 def test_the_paper_task_keeps_its_six_dimensional_observation():
     env = make_env(num_envs=2, task="paper")
     assert env.observation_spec["observation"].shape[-1] == 6
-    assert isinstance(env.base_env, UAVWindowEnv) and not isinstance(env.base_env, UAVTaskEnv)
+    from uav_snn_rl.envs.tracks import PaperTrack
+
+    # the one env with the paper track's parts: no level, no features, no disturbance drawn
+    base = env.base_env
+    assert isinstance(base, UAVWindowEnv) and base.task is None and isinstance(base.track, PaperTrack)
+    assert "features" not in base.observation_spec.keys() and not base.disturbances.active
 
 
 # ------------------------------------------------------------------------------------------------
