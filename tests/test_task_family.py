@@ -136,7 +136,7 @@ def _compare_rollouts(task, steps=120, batch=64, seed=0, wind=False, delay=0, ac
     env = UAVTaskEnv(num_envs=batch, task=task, seed=seed)
     env.reset()
     tracks = [layout_as_track(env.layout, i) for i in range(batch)]
-    winds = env._wind.double().tolist() if wind else [(0.0, 0.0, 0.0)] * batch
+    winds = env.disturbances.wind.double().tolist() if wind else [(0.0, 0.0, 0.0)] * batch
     refs = [
         {
             "pos": env._state.pos[i].double().tolist(),
@@ -262,16 +262,16 @@ def test_gust_is_an_ornstein_uhlenbeck_process_with_its_stationary_variance():
     env = UAVTaskEnv(num_envs=4096, task=task, seed=0, max_steps=10_000)
     env.reset()
     for _ in range(60):
-        env._disturb(torch.zeros(4096, 3))
+        env.disturbances.apply(torch.zeros(4096, 3), env.rng, env.params.dt)
     phi = 1 - theta * DT
     expected = sigma**2 * DT / (1 - phi**2) * (1 - phi ** (2 * 60))
-    assert abs(float(env._gust.var()) / expected - 1) < 0.08
+    assert abs(float(env.disturbances.gust.var()) / expected - 1) < 0.08
 
 
 def test_observation_noise_leaves_the_true_state_exact():
     """Sensor noise changes what the agent sees, never the state, reward or events: the same episodes flown with
     and without it agree in everything but the features."""
-    from uav_snn_rl.envs.task_env import task_features
+    from uav_snn_rl.envs.observations import task_features
 
     noisy_task = task_from({"name": "n", "train": {"obs_noise_pos": 2.0, "obs_noise_vel": 0.3}})
     noisy, clean = (
@@ -280,14 +280,14 @@ def test_observation_noise_leaves_the_true_state_exact():
     )
     noisy.reset()
     clean._state = noisy._state
-    clean._set_packed(noisy._packed)
+    clean.track.set_packed(noisy.track.packed)
     gen = torch.Generator().manual_seed(0)
     for _ in range(30):
         a = torch.rand(64, 3, generator=gen) - 0.3
         on, oc = noisy.step_outputs(a), clean.step_outputs(a)
         for k in ("state", "reward", "event", "done"):
             assert torch.equal(on[k], oc[k]), k
-    exact = task_features(noisy._state, noisy._geometry(), noisy.task, noisy.params)
+    exact = task_features(noisy._state, noisy.geometry(), noisy.task, noisy.params)
     assert torch.equal(oc["features"], exact)
     diff = on["features"] - exact
     assert 0.2 < float(diff[:, 3:6].std()) < 0.4  # the velocity noise's std 0.3
@@ -311,7 +311,12 @@ def test_the_paper_layout_in_the_family_env_is_the_paper_task_bit_for_bit():
 def test_the_paper_task_keeps_its_six_dimensional_observation():
     env = make_env(num_envs=2, task="paper")
     assert env.observation_spec["observation"].shape[-1] == 6
-    assert isinstance(env.base_env, UAVWindowEnv) and not isinstance(env.base_env, UAVTaskEnv)
+    from uav_snn_rl.envs.tracks import PaperTrack
+
+    # the one env with the paper track's parts: no level, no features, no disturbance drawn
+    base = env.base_env
+    assert isinstance(base, UAVWindowEnv) and base.task is None and isinstance(base.track, PaperTrack)
+    assert "features" not in base.observation_spec.keys() and not base.disturbances.active
 
 
 # ------------------------------------------------------------------------------------------------
@@ -421,6 +426,11 @@ def test_hydra_composes_every_level_and_refuses_a_bad_range(compose):
         assert cfg.task.name == name
     with pytest.raises(ConfigError, match=r"task\.train\.width"):
         validate(compose("task=offsets", "task.train.width=[30,10]"))
+    with pytest.raises(ConfigError, match=r"^env\.entry_x=65\.0 is invalid"):  # an env.* key a level cannot apply
+        validate(compose("task=offsets", "env.entry_x=65"))
+    validate(compose("task=offsets", "env.window_size=30"))
+    with pytest.raises(ConfigError, match=r"^task\.train\.wind=0\.1 is invalid"):  # a task.* key paper ignores
+        validate(compose("task=paper", "task.train.wind=0.1"))
 
 
 def test_a_short_training_run_on_a_level_then_its_evaluation_on_either_ranges(compose, tmp_path):
@@ -544,3 +554,130 @@ def test_the_drawn_walls_are_the_env_walls_of_the_reference():
     sides = ("left", "right", "top", "bottom")
     expected = {(track[k]["x"], s): b for k in (1, 2) for s, b in zip(sides, ref_walls(track, k)) if math.isfinite(b)}
     assert drawn.keys() == expected.keys() and all(drawn[k] == pytest.approx(v) for k, v in expected.items())
+
+
+def _last_step_pass(env_kwargs):
+    """Fly the drift case: planes at 60/70/80, a 20 x 20 opening at (50, 50), 8 steps, from x = 59 at 0.25
+    forward with zero actions: step 8 ends at x = 60, inside the first opening."""
+    env = gym.make("UAVWindow-v0", max_steps=8, **env_kwargs)
+    env.reset(seed=0, options={"state": [59.0, 50.0, 50.0, 0.25, 0.0, 0.0]})
+    rewards = []
+    for _ in range(8):
+        _, r, term, trunc, info = env.step(np.zeros(3, dtype=np.float32))
+        rewards.append(r)
+    return term, trunc, info, rewards
+
+
+def test_a_plane_passed_on_the_last_step_is_passed_window_in_both_envs_and_ends_as_a_timeout():
+    # docs/task.md "Events": the step's event is passed_window (environment.md step 6, no timeout penalty);
+    # the episode's ending event (the TorchRL env's `event` on a done step) is timeout
+    paper_track = [_plane(x, (50, 50, 20, 20)) for x in (60, 70, 80)]
+    family = _last_step_pass({"task": {"name": "fixed", "num_planes": 3, "track": paper_track}})
+    paper = _last_step_pass({})
+    for term, trunc, info, _ in (family, paper):
+        assert (term, trunc) == (False, True)
+        assert D.EVENT_NAMES[int(info["event"])] == "passed_window" and info["passed_windows"] == 1
+        assert not info["success"]
+    assert family[3] == pytest.approx(paper[3], abs=1e-5)
+    env = UAVTaskEnv(num_envs=1, task=_fixed_task(paper_track), seed=0, max_steps=8)
+    env.reset_all(state=torch.tensor([[59.0, 50.0, 50.0, 0.25, 0.0, 0.0]]))
+    for _ in range(8):
+        out = env.step_outputs(torch.zeros(1, 3))
+    assert D.EVENT_NAMES[int(out["event"])] == "timeout" and bool(out["truncated"])
+
+
+def test_env_window_rewards_apply_to_a_level_as_to_the_paper_task():
+    # gym.make("UAVWindow-v0", task=..., window_rewards=...) was accepted and ignored by the family env
+    paper_track = [_plane(x, (50, 50, 20, 20)) for x in (60, 70, 80)]
+    rewards = {"window_rewards": (1.0, 2.0, 3.0)}
+    family = _last_step_pass({"task": {"name": "fixed", "num_planes": 3, "track": paper_track}, **rewards})
+    paper = _last_step_pass(rewards)
+    default = _last_step_pass({})
+    assert family[3][-1] == pytest.approx(paper[3][-1], abs=1e-5)
+    assert paper[3][-1] == pytest.approx(default[3][-1] - 39.0, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    "task, override, key",
+    [
+        ("offsets", {"entry_x": 65.0}, "env.entry_x"),
+        ("offsets", {"corridor_length": 12.0}, "env.corridor_length"),
+        ("offsets", {"box": 120.0}, "env.box"),
+        ({"name": "four", "num_planes": 4}, {"window_rewards": (1.0, 2.0, 3.0)}, "env.window_rewards"),
+        ({"name": "own", "window_rewards": [5.0, 6.0, 7.0]}, {"window_rewards": (1.0, 2.0, 3.0)}, "env.window_rewards"),
+    ],
+)
+def test_env_keys_a_level_cannot_apply_are_refused_in_one_line(task, override, key):
+    with pytest.raises(ValueError, match=f"^{key}=.* is invalid: must be"):
+        UAVTaskEnv(num_envs=1, task=task, **override)
+    with pytest.raises(ValueError, match=f"^{key}="):
+        gym.make("UAVWindow-v0", task=task, **override)
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ({"train": {"wind": 0.1}}, "task.train.wind"),
+        ({"observe_next": True}, "task.observe_next"),
+        ({"window_rewards": [1.0, 2.0, 3.0]}, "task.window_rewards"),
+        ({"max_openings": 1}, "task.max_openings"),
+    ],
+)
+def test_task_keys_the_paper_task_does_not_read_are_refused(override, key):
+    with pytest.raises(ValueError, match=f"^{key}=.* is invalid: must be .* with task.name=paper"):
+        task_from({"name": "paper", **override})
+
+
+def test_the_body_is_a_part_and_an_unknown_body_is_refused_in_one_line():
+    assert UAVWindowEnv(num_envs=1).body is D.PointMass and make_env(task="offsets").base_env.body is D.PointMass
+    for make in (lambda: UAVWindowEnv(num_envs=1, body="quadrotor"), lambda: UAVTaskEnv(body="quadrotor")):
+        with pytest.raises(ValueError, match="^body='quadrotor' is invalid: must be one of point_mass"):
+            make()
+    for task in (None, "offsets"):
+        with pytest.raises(ValueError, match="^body='quadrotor' is invalid"):
+            gym.make("UAVWindow-v0", task=task, body="quadrotor")
+
+
+def test_a_fixed_track_is_not_scaled_by_the_curriculum_and_another_size_is_refused():
+    track = [_plane(x, (45, 55, 16, 18)) for x in (60, 72, 84)]
+    env = UAVTaskEnv(num_envs=2, task=_fixed_task(track), seed=0)
+    env.reset()
+    assert layout_as_track(env.layout, 1) == [{**p, "openings": [dict(o) for o in p["openings"]]} for p in track]
+    with pytest.raises(ValueError, match="must be 20 with task.track"):
+        env.set_window_size(60.0)
+    with pytest.raises(ValueError, match="must be 20 with task.track"):
+        UAVTaskEnv(num_envs=1, task=_fixed_task(track), window_size=40.0)
+
+
+def _fly_track(track, start, action, steps, **kw):
+    env = UAVTaskEnv(num_envs=1, task=_fixed_task(track), seed=0, **kw)
+    env.reset_all(state=torch.tensor([start]))
+    outs = []
+    for _ in range(steps):
+        outs.append(env.step_outputs(torch.tensor([action])))
+        if bool(outs[-1]["done"]):
+            break
+    return outs
+
+
+def test_stated_a_single_plane_pays_150_then_200():
+    assert stage_rewards(_fixed_task([_plane(60, (50, 50, 20, 20))])) == (150.0,)
+    out = _fly_track([_plane(60, (50, 50, 20, 20))], [59.0, 50.0, 50.0, 2.0, 0.0, 0.0], [0.0, 0.0, 0.0], 1)[-1]
+    assert D.EVENT_NAMES[int(out["event"])] == "success" and float(out["reward"]) > 349.0
+
+
+def test_stated_planes_closer_than_one_step_leave_the_second_behind():
+    track = [_plane(60, (50, 50, 20, 20)), _plane(60.5, (50, 50, 20, 20)), _plane(80, (50, 50, 20, 20))]
+    outs = _fly_track(track, [59.5, 50.0, 50.0, 3.0, 0.0, 0.0], [0.0, 0.0, 0.0], 60)
+    assert int(outs[0]["passed_windows"]) == 1 and float(outs[0]["target_x"]) == 60.5  # plane 1 passed, 2 jumped
+    assert all(int(o["passed_windows"]) == 1 for o in outs)  # never crossed: it is behind the UAV
+    assert D.EVENT_NAMES[int(outs[-1]["event"])] == "out_of_bounds"
+
+
+def test_stated_a_corridor_is_by_target_index_so_its_walls_hold_behind_the_passed_plane():
+    track = [_plane(60, (50, 50, 20, 20)), _plane(70, (50, 50, 20, 20), walls=["left"]), _plane(80, (50, 50, 20, 20))]
+    # pass plane 1, then fly back behind it and drift left (+y) beyond the wall at y = 60
+    outs = _fly_track(track, [59.9, 50.0, 50.0, 1.0, 0.0, 0.0], [-0.7, 0.7, 0.0], 40)
+    assert int(outs[0]["passed_windows"]) == 1
+    last = outs[-1]
+    assert D.EVENT_NAMES[int(last["event"])] == "hit_wall" and float(last["state"][0, 0]) < 60.0

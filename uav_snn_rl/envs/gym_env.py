@@ -17,6 +17,7 @@ import torch
 from uav_snn_rl.envs import dynamics
 
 RESET_OPTIONS = ("state", "window_size")
+POINT_MASS = dynamics.PointMass  # the default body: the hot path calls dynamics.step without the keyword
 
 
 class UAVWindowGymEnv(gym.Env):
@@ -40,11 +41,13 @@ class UAVWindowGymEnv(gym.Env):
         normalize_obs: bool = False,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 360),
+        body: str = dynamics.PointMass.name,
         **overrides,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
+        self.body = dynamics.body_of(body)  # the TorchRL env's body part (numpy scalars here)
         self.render_size = _check_size(render_size)
         self.params = dataclasses.replace(dynamics.TaskParams(), **overrides) if overrides else dynamics.TaskParams()
         self.params.check_window_size(window_size)
@@ -92,7 +95,12 @@ class UAVWindowGymEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode has ended: call reset() before step()")
-        out = dynamics.step(self._state, _action(action), self.params)
+        state, act = self._state, _action(action)
+        out = (
+            dynamics.step(state, act, self.params)
+            if self.body is POINT_MASS
+            else dynamics.step(state, act, self.params, body=self.body)
+        )
         self._state = out.state
         terminated, truncated = bool(out.terminated), bool(out.truncated)
         self._done = terminated or truncated
@@ -161,7 +169,7 @@ class UAVTaskGymEnv(gym.Env):
     RESET_OPTIONS = ("layout", "state")
 
     def __init__(self, task="offsets", ranges: str = "train", normalize_obs: bool = True, **overrides):
-        from uav_snn_rl.envs.task_env import UAVTaskEnv
+        from uav_snn_rl.envs.torchrl_env import UAVTaskEnv
 
         self._env = UAVTaskEnv(num_envs=1, task=task, ranges=ranges, seed=0, **overrides)
         self.task, self.params = self._env.task, self._env.params
@@ -172,10 +180,10 @@ class UAVTaskGymEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-bound, bound, dtype=np.float32)
         b = self.params.action_bound
         self.action_space = gym.spaces.Box(-b, b, shape=(3,), dtype=np.float32)
-        self._done, self._started = False, False
+        self._done, self._started, self._passed = False, False, 0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        from uav_snn_rl.envs.layouts import layout_as_track, track_layout
+        from uav_snn_rl.envs.layouts import layout_as_track
 
         super().reset(seed=seed)
         if seed is not None:
@@ -184,18 +192,11 @@ class UAVTaskGymEnv(gym.Env):
         unknown = set(options) - set(self.RESET_OPTIONS)
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; known: 'layout', 'state'")
-        fixed = self._env._fixed
-        if "layout" in options:
-            self._env._fixed = track_layout(options["layout"], self.task, 1, self._env.device, self.params.box)
-        try:
-            out = self._env.reset_all()
-        finally:
-            self._env._fixed = fixed
+        state = None
         if "state" in options:
-            vec = torch.tensor(_start_vector(options["state"]), dtype=torch.float32).unsqueeze(0)
-            self._env._state = self._env._state._replace(pos=vec[:, :3].clone(), vel=vec[:, 3:].clone())
-            no_event = torch.zeros(1, dtype=torch.int64)
-            out = self._env._outputs(no_event, no_event.bool(), None)  # the reset's entries, from that state
+            state = torch.tensor(_start_vector(options["state"]), dtype=torch.float32).unsqueeze(0)
+        out = self._env.reset_all(layout=options.get("layout"), state=state)
+        self._passed = 0
         self._done, self._started = False, True
         info = self._info(out)
         info["layout"] = layout_as_track(self._env.layout, 0)
@@ -211,12 +212,15 @@ class UAVTaskGymEnv(gym.Env):
         terminated, truncated = bool(out["terminated"]), bool(out["truncated"])
         self._done = terminated or truncated
         info = self._info(out)
+        passed, self._passed = self._passed, int(out["passed_windows"])
+        # the step's event, as UAVWindow-v0's (spec step 6), not the TorchRL env's ending event
+        info["event"] = np.int64(dynamics.step_event(int(out["event"]), truncated, self._passed > passed))
         if self._done:
             info["success"] = np.bool_(out["success"])
         return self._obs(out), float(out["reward"]), terminated, truncated, info
 
     def _obs(self, out) -> np.ndarray:
-        obs = (out["features"][0] / self._scale).nan_to_num(nan=0.0, posinf=0.0, neginf=0.0).clamp(-5.0, 5.0)
+        obs = dynamics.normalize_features(out["features"][0], self._scale)
         return (obs if self.normalize_obs else obs * self._scale).numpy().astype(np.float32)
 
     def _info(self, out) -> dict:
