@@ -50,3 +50,11 @@ def test_the_paper_implementation_bench_names_a_missing_checkout(tmp_path):
         f"error: --paper-repo {tmp_path}: no snn_ac_algo.py there "
         "(clone https://github.com/noahwalugembe/3D-UAV_bridge_drone_project)"
     )
+
+
+def test_the_env_bench_yardstick_flies_the_adapters_episodes():
+    """tools/bench_env.py times the gym adapter beside a plain numpy yardstick only after checking that both fly
+    the same episodes (events, steps, info): that check runs here, so the yardstick cannot drift unseen."""
+    import bench_env
+
+    bench_env.check_same_task(episodes=5)
