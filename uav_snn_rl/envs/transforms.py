@@ -10,7 +10,31 @@ from torchrl.envs.transforms import Transform
 from uav_snn_rl.envs import dynamics
 
 
-class TaskObservationNorm(Transform):
+class _ObservationTransform(Transform):
+    """An observation written from env entries: :meth:`observe` (also called by the lean loops on the env's plain
+    dict of entries) into ``out_keys[0]``, on steps and resets; its spec is ``Bounded`` [-5, 5] in the shape of
+    ``in_keys[0]``'s."""
+
+    def observe(self, outputs) -> torch.Tensor:
+        """The observation of an env's outputs (a tensordict or the env's plain dict of entries)."""
+        raise NotImplementedError
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set(self.out_keys[0], self.observe(next_tensordict))
+        return next_tensordict
+
+    forward = _call
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        spec = observation_spec[self.in_keys[0]]
+        observation_spec[self.out_keys[0]] = Bounded(-5.0, 5.0, shape=spec.shape, dtype=spec.dtype, device=spec.device)
+        return observation_spec
+
+
+class TaskObservationNorm(_ObservationTransform):
     """Writes the spec's task-relative 6-D observation from the raw ``state`` and the ``target_x`` plane.
 
     ``[(xt - x)/box, (y - cy)/box, (z - cz)/box, vx/v_max, vy/v_max, vz/v_max]``, clipped to [-5, 5], NaN/inf -> 0.
@@ -32,28 +56,11 @@ class TaskObservationNorm(Transform):
         )
 
     def observe(self, outputs) -> torch.Tensor:
-        """The observation of an env's outputs (a tensordict or the env's plain dict of entries)."""
         state_key, plane_key = self.in_keys
         return self._normalize(outputs[state_key], outputs[plane_key].squeeze(-1), self.params)
 
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        next_tensordict.set(self.out_keys[0], self.observe(next_tensordict))
-        return next_tensordict
 
-    forward = _call
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._call(tensordict_reset)
-
-    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        state_spec = observation_spec[self.in_keys[0]]
-        observation_spec[self.out_keys[0]] = Bounded(
-            -5.0, 5.0, shape=state_spec.shape, dtype=state_spec.dtype, device=state_spec.device
-        )
-        return observation_spec
-
-
-class FeatureNorm(Transform):
+class FeatureNorm(_ObservationTransform):
     """The task family's observation: ``features / scale`` (lengths by the box, speeds by v_max), clipped to
     [-5, 5], NaN/inf -> 0 -- the same normalisation as :class:`TaskObservationNorm`, on the level's features."""
 
@@ -62,22 +69,7 @@ class FeatureNorm(Transform):
         self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float32))
 
     def observe(self, outputs) -> torch.Tensor:
-        """The observation of an env's outputs (a tensordict or the env's plain dict of entries)."""
         return dynamics.normalize_features(outputs[self.in_keys[0]], self.scale)
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        next_tensordict.set(self.out_keys[0], self.observe(next_tensordict))
-        return next_tensordict
-
-    forward = _call
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._call(tensordict_reset)
-
-    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        spec = observation_spec[self.in_keys[0]]
-        observation_spec[self.out_keys[0]] = Bounded(-5.0, 5.0, shape=spec.shape, dtype=spec.dtype, device=spec.device)
-        return observation_spec
 
 
 class TanhActionScaling(Transform):
