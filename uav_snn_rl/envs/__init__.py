@@ -57,11 +57,12 @@ def make_env(
     ``task`` (a level name, mapping or :class:`TaskConfig`; None: the paper task) picks a level of the task
     family (``docs/task.md``) and ``ranges`` its ``"train"`` or ``"heldout"`` ranges. The observation part is
     a transform: the paper track's 6-D :class:`TaskObservationNorm`, a level's :class:`FeatureNorm` of its
-    ``features`` (:func:`~uav_snn_rl.envs.observations.task_features`).
+    ``features`` (:func:`~uav_snn_rl.envs.observations.task_features`). ``body="quadrotor"`` (an override) flies
+    the quadrotor: its features on every track (:class:`FeatureNorm`), its CTBR command scaled by ``tanh``.
     """
     base = UAVWindowEnv(num_envs, device, window_size, seed, task=task, ranges=ranges, **overrides)
-    if base.task is None:
+    if base.task is None and not base.observes_body:
         norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))
     else:
         norm = FeatureNorm(base.scale_vector)
-    return TransformedEnv(base, Compose(norm, TanhActionScaling(base.params.action_bound)))
+    return TransformedEnv(base, Compose(norm, TanhActionScaling(dynamics.action_bound_of(base.body, base.params))))

@@ -18,17 +18,21 @@ class Disturbances:
     disturbance acceleration, :meth:`observation_noise` is the step's sensor noise (``None`` when off).
     """
 
-    def __init__(self, num_envs: int, device):
-        self.num_envs, self.device = num_envs, device
+    def __init__(self, num_envs: int, device, action_dim: int = 3):
+        self.num_envs, self.device, self.action_dim = num_envs, device, action_dim
         self.wind = torch.zeros(num_envs, 3, device=device)
         self.gust = torch.zeros(num_envs, 3, device=device)
-        self.queue = torch.zeros(num_envs, MAX_DELAY, 3, device=device)
+        self.queue = torch.zeros(num_envs, MAX_DELAY, action_dim, device=device)
         self.delay = torch.zeros(num_envs, dtype=torch.int64, device=device)
         self.ranges: RangesConfig | None = None
         self.active = False
+        self.extra_std: torch.Tensor | None = None
 
-    def set_ranges(self, ranges: RangesConfig | None) -> None:
+    def set_ranges(self, ranges: RangesConfig | None, extra_std=None) -> None:
+        """``extra_std``: the std of a body's own sensors (the quadrotor's attitude and rates), drawn after the
+        position and velocity noise."""
         self.ranges = ranges
+        self.extra_std = None if extra_std is None else torch.tensor(extra_std, device=self.device)
         if ranges is None:
             self.active = False
             return
@@ -46,12 +50,16 @@ class Disturbances:
         self.delay = self.delay.index_copy(0, rows, delay)
 
     def observation_noise(self, rng: torch.Generator) -> torch.Tensor | None:
-        """``[num_envs, 6]`` sensor noise on the observed position and velocity, or None without any."""
+        """``[num_envs, 6]`` sensor noise on the observed position and velocity (``[num_envs, 6 + k]`` with a
+        body's own ``k`` sensors), or None without any."""
         ranges = self.ranges
         if ranges is None or (ranges.obs_noise_pos == 0 and ranges.obs_noise_vel == 0):
             return None
-        n = torch.randn((self.num_envs, 6), generator=rng, device=self.device)
+        extra = 0 if self.extra_std is None else int(self.extra_std.shape[0])
+        n = torch.randn((self.num_envs, 6 + extra), generator=rng, device=self.device)
         std = torch.tensor([ranges.obs_noise_pos] * 3 + [ranges.obs_noise_vel] * 3, device=self.device)
+        if extra:
+            std = torch.cat([std, self.extra_std])
         return n * std
 
     def apply(self, action: torch.Tensor, rng: torch.Generator, dt: float):
@@ -59,10 +67,11 @@ class Disturbances:
         if not self.active:
             return action, None
         ranges = self.ranges
-        n = torch.randn((self.num_envs, 6), generator=rng, device=self.device)
+        dim = self.action_dim
+        n = torch.randn((self.num_envs, 3 + dim), generator=rng, device=self.device)
         applied = action
         if ranges.delay[1] > 0:
-            delayed = self.queue.gather(1, (self.delay - 1).clamp(min=0).view(-1, 1, 1).expand(-1, 1, 3)).squeeze(1)
+            delayed = self.queue.gather(1, (self.delay - 1).clamp(min=0).view(-1, 1, 1).expand(-1, 1, dim)).squeeze(1)
             applied = torch.where((self.delay > 0).unsqueeze(-1), delayed, action)
             self.queue = torch.cat([action.unsqueeze(1), self.queue[:, :-1]], dim=1)
         if ranges.action_noise > 0:

@@ -26,8 +26,9 @@ EVENT_MISSED_WINDOW = 3
 EVENT_OUT_OF_BOUNDS = 4
 EVENT_TIMEOUT = 5
 EVENT_HIT_WALL = 6  # task family only: touched a corridor wall (docs/task.md)
-EVENT_NAMES = ("none", "passed_window", "success", "missed_window", "out_of_bounds", "timeout", "hit_wall")
-ENDING_EVENTS = ("success", "missed_window", "out_of_bounds", "timeout", "hit_wall")
+EVENT_CRASHED = 7  # the quadrotor only: touched the ground or tilted beyond its limit (docs/task.md)
+EVENT_NAMES = ("none", "passed_window", "success", "missed_window", "out_of_bounds", "timeout", "hit_wall", "crashed")
+ENDING_EVENTS = ("success", "missed_window", "out_of_bounds", "timeout", "hit_wall", "crashed")
 
 NUM_WINDOWS = 3
 # the task proper's opening size w = h (the spec; the curriculum ends here, evaluations use it by default)
@@ -353,6 +354,7 @@ class TaskState(NamedTuple):
     passed: torch.Tensor  # [B] int64, windows passed so far
     steps: torch.Tensor  # [B] int64
     window: torch.Tensor  # [B, 2] float32, (w, h) of this episode's openings
+    body: torch.Tensor  # [B, k] float32, the body's own state beyond pos/vel ([B, 0] for the point mass; numpy: ())
 
 
 class StepOutcome(NamedTuple):
@@ -381,7 +383,7 @@ def start_state(window, noise, params: TaskParams) -> TaskState:
     vel = xp.stack(k.start_vel_std * v for v in n[2:5])
     zero = xp.int_zeros(y)
     # a copy: the caller's buffer (the env's next-episode window) must not alias the running episodes'
-    return TaskState(xp.stack((x, y, z)), vel, zero, zero + 0, zero + 0, xp.window_copy(window))
+    return TaskState(xp.stack((x, y, z)), vel, zero, zero + 0, zero + 0, xp.window_copy(window), _no_body(xp, y))
 
 
 def state_from_vector(vec, window) -> TaskState:
@@ -389,7 +391,13 @@ def state_from_vector(vec, window) -> TaskState:
     xp = array_namespace(vec)
     cols = xp.unbind(vec.to(torch.float32) if xp is _TorchOps else vec)
     zero = xp.int_zeros(cols[0])
-    return TaskState(xp.stack(cols[:3]), xp.stack(cols[3:]), zero, zero + 0, zero + 0, xp.window_copy(window))
+    body = _no_body(xp, cols[0])
+    return TaskState(xp.stack(cols[:3]), xp.stack(cols[3:]), zero, zero + 0, zero + 0, xp.window_copy(window), body)
+
+
+def _no_body(xp, column):
+    """The point mass's body state: nothing beyond pos and vel (``[B, 0]``; ``()`` for one numpy episode)."""
+    return column.new_zeros((*column.shape, 0)) if xp is _TorchOps else ()
 
 
 def target_plane(target, params: TaskParams):
@@ -421,6 +429,8 @@ class PointMass:
     this interface (``start``, ``integrate``): the track, rewards and events read only position and velocity."""
 
     name = "point_mass"
+    action_dim = 3
+    state_width = 0
 
     @staticmethod
     def start(window, noise, params: TaskParams, entry=None) -> TaskState:
@@ -452,14 +462,25 @@ class PointMass:
         return pos, vel, oob
 
 
-BODIES = {PointMass.name: PointMass}  # a quadrotor body (issue 28) adds itself here
+BODIES = {PointMass.name: PointMass}  # uav_snn_rl.envs.quadrotor adds the quadrotor (issue 28)
 
 
-def body_of(name: str):
-    """The body called ``name``; anything else is refused in one line."""
+def body_of(name):
+    """The body called ``name`` (or a body object of a known kind, e.g. a quadrotor with other parameters);
+    anything else is refused in one line."""
+    import uav_snn_rl.envs.quadrotor  # noqa: F401  (registers itself in BODIES)
+
+    if not isinstance(name, str) and getattr(name, "name", None) in BODIES:
+        return name
     if name not in BODIES:
         raise ValueError(f"body={name!r} is invalid: must be one of {', '.join(BODIES)}")
     return BODIES[name]
+
+
+def action_bound_of(body, params: TaskParams) -> float:
+    """The bound of the body's action (the env clips to it, the tanh scaling reaches it): ``env.action_bound``
+    for the point mass's acceleration, the quadrotor's own 1 for its normalised command."""
+    return params.action_bound if body is PointMass else float(body.action_bound)
 
 
 def _shaping(xp, k, x_prev, x, misalign, lateral_speed, in_opening, plane_after):
@@ -526,7 +547,11 @@ def step(state: TaskState, action, params: TaskParams, geometry=None, disturbanc
     x_prev = xp.unbind(state.pos)[0]
     # 1. count, clip, integrate
     steps = state.steps + 1
-    pos, vel, oob = body.integrate(xp, k, state, action.to(torch.float32) if xp is _TorchOps else action, disturbance)
+    moved = body.integrate(xp, k, state, action.to(torch.float32) if xp is _TorchOps else action, disturbance)
+    pos, vel, oob = moved[:3]
+    body_state, crashed = (state.body, None) if len(moved) == 3 else moved[3:]  # a body with its own state
+    if crashed is not None:  # a crash ends the episode as leaving the box does (its penalty, no other term)
+        oob = oob | crashed
     # 2. base step penalty
     reward = xp.full_like(x_prev, -k.step_penalty)
     # 3. out of bounds: penalty, clip back into the box (in _integrate), terminate; no environment terms
@@ -573,7 +598,10 @@ def step(state: TaskState, action, params: TaskParams, geometry=None, disturbanc
     event = _ending(xp, steps, truncated, passed_now, missed, success, oob)
     if hit_wall is not None:
         event = xp.where(hit_wall, EVENT_HIT_WALL, event)
-    return StepOutcome(TaskState(pos, vel, target, passed, steps, state.window), reward, terminated, truncated, event)
+    if crashed is not None:
+        event = xp.where(crashed, EVENT_CRASHED, event)
+    new = TaskState(pos, vel, target, passed, steps, state.window, body_state)
+    return StepOutcome(new, reward, terminated, truncated, event)
 
 
 def ending_event(event, truncated):
@@ -611,10 +639,10 @@ def normalize_features(features: torch.Tensor, scale: torch.Tensor) -> torch.Ten
     return (features / scale).nan_to_num(nan=0.0, posinf=0.0, neginf=0.0).clamp(-5.0, 5.0)
 
 
-def check_action(action: torch.Tensor, batch: int) -> None:
+def check_action(action: torch.Tensor, batch: int, dim: int = 3) -> None:
     """A wrong shape or a non-finite action is a ValueError naming it, never a silent wrong state."""
-    if tuple(action.shape) != (batch, 3):
-        raise ValueError(f"action must have shape ({batch}, 3), got {tuple(action.shape)}")
+    if tuple(action.shape) != (batch, dim):
+        raise ValueError(f"action must have shape ({batch}, {dim}), got {tuple(action.shape)}")
     finite = torch.isfinite(action)
     if not bool(finite.all()):
         bad = action[~finite][0].item()

@@ -48,6 +48,8 @@ class UAVWindowGymEnv(gym.Env):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
         self.body = dynamics.body_of(body)  # the TorchRL env's body part (numpy scalars here)
+        if self.body is not POINT_MASS:
+            raise ValueError(f"body={body!r} runs on the TorchRL env: gymnasium.make('UAVWindow-v0', body={body!r})")
         self.render_size = _check_size(render_size)
         self.params = dataclasses.replace(dynamics.TaskParams(), **overrides) if overrides else dynamics.TaskParams()
         self.params.check_window_size(window_size)
@@ -143,13 +145,16 @@ class UAVWindowGymEnv(gym.Env):
 
 
 def make_gym_env(task=None, **kwargs) -> gym.Env:
-    """``gymnasium.make("UAVWindow-v0", task=...)``'s entry point: the paper task (numpy fast path) for
-    ``task`` None or "paper", else :class:`UAVTaskGymEnv` for that level of the task family."""
-    from uav_snn_rl.envs.tasks import is_paper, task_from
+    """``gymnasium.make("UAVWindow-v0", task=..., body=...)``'s entry point: the paper task (numpy fast path) for
+    ``task`` None or "paper", else :class:`UAVTaskGymEnv` for that level of the task family; a body other than
+    the point mass (``body="quadrotor"``) flies :class:`UAVTaskGymEnv` on every track, the paper's too."""
+    from uav_snn_rl.envs.tasks import PAPER, is_paper, task_from
 
-    if task is None or is_paper(task if isinstance(task, str) else task_from(task)):
+    body = dynamics.body_of(kwargs.get("body", POINT_MASS.name))
+    paper = task is None or is_paper(task if isinstance(task, str) else task_from(task))
+    if paper and body is POINT_MASS:
         return UAVWindowGymEnv(**kwargs)
-    return UAVTaskGymEnv(task=task, **kwargs)
+    return UAVTaskGymEnv(task=PAPER if task is None else task, **kwargs)
 
 
 class UAVTaskGymEnv(gym.Env):
@@ -162,7 +167,8 @@ class UAVTaskGymEnv(gym.Env):
     +-action_bound by the env). ``reset(options={"layout": TRACK})`` flies the given track (the yaml form of
     ``docs/task.md``, checked first) in that episode; ``"state"`` starts from a given raw state.
     ``info``: as ``UAVWindow-v0``'s, plus ``state`` (the true raw state); at reset also ``layout`` (the
-    episode's track).
+    episode's track; not on the paper track). ``body="quadrotor"``: its features and its CTBR command in [-1, 1]^4,
+    on the paper track too.
     """
 
     metadata: ClassVar[dict] = {"render_modes": [], "render_fps": 10}
@@ -173,13 +179,14 @@ class UAVTaskGymEnv(gym.Env):
 
         self._env = UAVTaskEnv(num_envs=1, task=task, ranges=ranges, seed=0, **overrides)
         self.task, self.params = self._env.task, self._env.params
+        self._dim = self._env.body.action_dim
         self.normalize_obs = bool(normalize_obs)
         n = self._env.observation_spec["features"].shape[-1]
         self._scale = self._env.scale_vector
         bound = np.full(n, 5.0, dtype=np.float32) * (1.0 if self.normalize_obs else self._scale.numpy())
         self.observation_space = gym.spaces.Box(-bound, bound, dtype=np.float32)
-        b = self.params.action_bound
-        self.action_space = gym.spaces.Box(-b, b, shape=(3,), dtype=np.float32)
+        b = dynamics.action_bound_of(self._env.body, self.params)
+        self.action_space = gym.spaces.Box(-b, b, shape=(self._dim,), dtype=np.float32)
         self._done, self._started, self._passed = False, False, 0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -199,7 +206,8 @@ class UAVTaskGymEnv(gym.Env):
         self._passed = 0
         self._done, self._started = False, True
         info = self._info(out)
-        info["layout"] = layout_as_track(self._env.layout, 0)
+        if self._env.layout is not None:
+            info["layout"] = layout_as_track(self._env.layout, 0)
         return self._obs(out), info
 
     def step(self, action):
@@ -207,7 +215,7 @@ class UAVTaskGymEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode has ended: call reset() before step()")
-        a = torch.tensor(_action(action), dtype=torch.float32).unsqueeze(0)
+        a = torch.tensor(_action(action) if self._dim == 3 else _action_of(action, self._dim)).unsqueeze(0)
         out = self._env.step_outputs(a)
         terminated, truncated = bool(out["terminated"]), bool(out["truncated"])
         self._done = terminated or truncated
@@ -244,6 +252,16 @@ def _action(action) -> tuple:
         bad = next(v for v in (a0, a1, a2) if not math.isfinite(v))
         raise ValueError(f"action must be finite, got {float(bad)!r} in {a.tolist()}")
     return a0, a1, a2
+
+
+def _action_of(action, dim: int) -> np.ndarray:
+    """The action as ``dim`` float32 values (a body's own width); a wrong shape or a non-finite value is refused."""
+    a = np.asarray(action, dtype=np.float32).reshape(-1) if np.ndim(action) == 2 else np.asarray(action, np.float32)
+    if a.shape != (dim,):
+        raise ValueError(f"action must have shape ({dim},), got {np.shape(action)}")
+    if not bool(np.isfinite(a).all()):
+        raise ValueError(f"action must be finite, got {float(a[~np.isfinite(a)][0])!r} in {a.tolist()}")
+    return a
 
 
 def _start_vector(state) -> tuple:

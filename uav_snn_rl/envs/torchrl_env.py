@@ -39,7 +39,8 @@ class UAVWindowEnv(EnvBase):
             a one-time compile of tens of seconds, then far fewer kernel launches per step).
         task: None or ``"paper"``: the paper track; a level (name, mapping or validated ``TaskConfig``): its track,
             disturbances and features. ``ranges``: the level's ``"train"`` or ``"heldout"`` ranges.
-        body: ``"point_mass"`` (the only body yet; ``dynamics.BODIES``).
+        body: ``"point_mass"`` (the paper's) or ``"quadrotor"`` (:mod:`uav_snn_rl.envs.quadrotor`; CTBR actions
+            in [-1, 1], ``features`` on every track); ``dynamics.BODIES``.
 
     Observations (all ``[num_envs, k]``): ``state`` (raw ``[x, y, z, vx, vy, vz]``), ``target_x`` (plane of
     the next window), ``window_size`` (w, h), ``passed_windows``, ``step_count``, ``event`` (a
@@ -78,7 +79,7 @@ class UAVWindowEnv(EnvBase):
         self.track = (
             PaperTrack(params) if self.task is None else LevelTrack(self.task, params, self.num_envs, self.device)
         )
-        self.disturbances = Disturbances(self.num_envs, self.device)
+        self.disturbances = Disturbances(self.num_envs, self.device, self.body.action_dim)
         compiled = (lambda fn: torch.compile(fn, dynamic=False)) if compile_transition else (lambda fn: fn)
         self._transition, self._reset_transition = compiled(transition), compiled(reset_transition)
         params.check_window_size(window_size)
@@ -87,6 +88,8 @@ class UAVWindowEnv(EnvBase):
         self._next_window = torch.full((self.num_envs, 2), float(window_size), device=self.device)
         self._episode_reward = torch.zeros(self.num_envs, device=self.device)
         self._state = dynamics.reset_state(self._next_window, params)
+        if self.body is not dynamics.PointMass:
+            self._state = self.body.start(self._next_window, torch.zeros(self.num_envs, 5, device=self.device), params)
         self._make_specs()
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
@@ -94,6 +97,10 @@ class UAVWindowEnv(EnvBase):
         self.set_ranges(ranges)
         if self.task is not None:
             self.scale_vector = feature_scale(self.task, params).to(self.device)
+        if self.observes_body:  # the quadrotor observes itself on every track (its features, docs/task.md)
+            target = feature_scale(self.task, params) if self.task is not None else _paper_scale(params)
+            self.scale_vector = self.body.feature_scale(target).to(self.device)
+        if self.task is not None:
             self.track.set_packed(layouts.pack(self.track.draw(None, self._next_window, self.rng)), first=True)
             if self.task.track is not None:
                 self.track.set_layout(self.task.track)
@@ -103,6 +110,8 @@ class UAVWindowEnv(EnvBase):
         params, B, dev = self.params, self.batch_size, self.device
         low = torch.tensor([0.0, 0.0, 0.0, -params.v_max, -params.v_max, -params.v_max])
         high = torch.tensor([params.box, params.box, params.box, params.v_max, params.v_max, params.v_max])
+        if self.body is not dynamics.PointMass:  # no speed limit but its own physics
+            low[3:], high[3:] = -float("inf"), float("inf")
         track = self.track.specs(B, dev)
         self.observation_spec = Composite(
             state=Bounded(low.expand(*B, 6), high.expand(*B, 6), shape=(*B, 6), device=dev),
@@ -116,9 +125,11 @@ class UAVWindowEnv(EnvBase):
             shape=B,
             device=dev,
         )
-        if self.task is not None:
-            self.observation_spec["features"] = Unbounded(shape=(*B, feature_count(self.task)), device=dev)
-        self.action_spec = Bounded(-params.action_bound, params.action_bound, shape=(*B, 3), device=dev)
+        if self.task is not None or self.observes_body:
+            width = (feature_count(self.task) if self.task is not None else 6) + getattr(self.body, "extra_features", 0)
+            self.observation_spec["features"] = Unbounded(shape=(*B, width), device=dev)
+        bound, dim = dynamics.action_bound_of(self.body, params), self.body.action_dim
+        self.action_spec = Bounded(-bound, bound, shape=(*B, dim), device=dev)
         self.reward_spec = Unbounded(shape=(*B, 1), device=dev)
         self.done_spec = Composite(
             done=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
@@ -127,6 +138,11 @@ class UAVWindowEnv(EnvBase):
             shape=B,
             device=dev,
         )
+
+    @property
+    def observes_body(self) -> bool:
+        """Does the body add its own features (the quadrotor: attitude, rates, previous command)."""
+        return self.body is not dynamics.PointMass
 
     # ------------------------------------------------------------------------------------- seeding
     def _set_seed(self, seed: int | None) -> None:
@@ -172,7 +188,8 @@ class UAVWindowEnv(EnvBase):
         """Draw the next episodes from the level's ``"train"`` or ``"heldout"`` ranges (the paper track has one
         fixed layout: both are it)."""
         self.track.set_ranges(name)
-        self.disturbances.set_ranges(self.ranges)
+        extra = self.body.noise_std(self.ranges) if self.observes_body else None  # its attitude and rate sensors
+        self.disturbances.set_ranges(self.ranges, extra)
 
     def set_layout(self, track) -> None:
         """Fly a fixed track (the yaml form, checked here) from the next episode on; ``None`` draws again."""
@@ -207,7 +224,10 @@ class UAVWindowEnv(EnvBase):
         return out
 
     def set_task_state(self, saved: dict) -> None:
-        self._state = dynamics.TaskState(**{k: v.to(self.device) for k, v in saved["task_state"].items()})
+        task_state = dict(saved["task_state"])
+        if "body" not in task_state:  # a checkpoint from before bodies had their own state: the point mass's
+            task_state["body"] = torch.zeros(self.num_envs, 0)
+        self._state = dynamics.TaskState(**{k: v.to(self.device) for k, v in task_state.items()})
         self._episode_reward = saved["episode_reward"].to(self.device)
         self._next_window = saved["next_window"].to(self.device)
         self.rng.set_state(saved["rng"])
@@ -231,8 +251,13 @@ class UAVWindowEnv(EnvBase):
         random stream, unchanged); a level draws start, layout and disturbances for the reset rows only."""
         if self.task is None:
             noise = torch.randn((self.num_envs, 5), generator=self.rng, device=self.device, dtype=torch.float32)
+            if self.body is dynamics.PointMass:
+                self._state, self._episode_reward, outputs = self._reset_transition(
+                    self._state, self._episode_reward, mask, self._next_window, noise, self.params
+                )
+                return outputs
             self._state, self._episode_reward, outputs = self._reset_transition(
-                self._state, self._episode_reward, mask, self._next_window, noise, self.params
+                self._state, self._episode_reward, mask, self._next_window, noise, self.params, body=self.body
             )
             return outputs
         rows = mask.nonzero().squeeze(-1)
@@ -251,7 +276,10 @@ class UAVWindowEnv(EnvBase):
         """What a reset reports for the current state: its observation entries, no event, not done."""
         out = reset_outputs(self._state, self._episode_reward, self.params)
         if self.task is not None:
-            out.update(level_entries(self._state, self.geometry(), self.task, self.params, obs_noise))
+            level_noise = None if obs_noise is None else obs_noise[:, :6]
+            out.update(level_entries(self._state, self.geometry(), self.task, self.params, level_noise))
+        if self.observes_body:
+            out["features"] = body_features(self.body, self._state, out, self.params, obs_noise)
         return out
 
     def reset_all(self, layout=None, state=None) -> dict:
@@ -259,7 +287,9 @@ class UAVWindowEnv(EnvBase):
         its tensordict), for lean loops that skip the tensordict machinery (the episode collector). ``layout``
         (a level's track, the yaml form, checked here) is flown by these episodes only; ``state``
         (``[num_envs, 6]`` raw states) starts them there (the reset's observation then has no sensor noise)."""
-        if self.task is None and layout is None:
+        if self.task is None and layout is None and self.observes_body:
+            out = self._reset_rows(torch.ones(self.batch_size, dtype=torch.bool, device=self.device))
+        elif self.task is None and layout is None:
             self._state = dynamics.reset_state(self._next_window, self.params, self.rng)
             self._episode_reward = torch.zeros_like(self._episode_reward)
             out = reset_outputs(self._state, self._episode_reward, self.params)
@@ -277,6 +307,15 @@ class UAVWindowEnv(EnvBase):
         self._state = self._state._replace(pos=vec[:, :3].clone(), vel=vec[:, 3:].clone())
         return self._reset_entries()
 
+    def set_body_state(self, body: torch.Tensor) -> None:
+        """Set the running episodes' body state (``[num_envs, k]``, e.g. a quadrotor's attitude; tests, tools)."""
+        body = torch.as_tensor(body, dtype=torch.float32, device=self.device)
+        if tuple(body.shape) != (self.num_envs, self.body.state_width):
+            raise ValueError(
+                f"body state must have shape ({self.num_envs}, {self.body.state_width}), got {tuple(body.shape)}"
+            )
+        self._state = self._state._replace(body=body.clone())
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         return TensorDict(self.step_outputs(tensordict.get("action")), batch_size=self.batch_size, device=self.device)
 
@@ -285,13 +324,19 @@ class UAVWindowEnv(EnvBase):
         in its tensordict). ``transition_fn`` replaces :func:`transition` on the paper track by an equivalent (a
         compiled one, possibly adding outputs); a level always runs its own (compiled by ``compile_transition``)."""
         if self.validate_actions:
-            dynamics.check_action(action, self.num_envs)
+            dynamics.check_action(action, self.num_envs, self.body.action_dim)
+        if self.task is None and self.observes_body:
+            self._state, self._episode_reward, outputs = self._transition(
+                self._state, self._episode_reward, action, self.params, body=self.body
+            )
+            return outputs
         if self.task is None:
             self._state, self._episode_reward, outputs = (transition_fn or self._transition)(
                 self._state, self._episode_reward, action, self.params, body=self.body
             )
             return outputs
-        action, disturbance = self.disturbances.apply(action.to(torch.float32), self.rng, self.params.dt)
+        dt = self.params.dt if self.body is dynamics.PointMass else self.body.p.control_dt  # the gust's time step
+        action, disturbance = self.disturbances.apply(action.to(torch.float32), self.rng, dt)
         track = self.track
         self._state, self._episode_reward, outputs = self._transition(
             self._state,
@@ -355,16 +400,23 @@ def reset_transition(
     window: torch.Tensor,
     noise: torch.Tensor,
     params: dynamics.TaskParams,
+    body=dynamics.PointMass,
 ) -> tuple[dynamics.TaskState, torch.Tensor, dict]:
     """New episodes (from ``noise``, as :func:`dynamics.reset_state`) in the rows where ``mask`` is set;
-    returns ``(new state, new episode reward, reset outputs)``, the other rows' entries unchanged."""
-    fresh = dynamics.start_state(window, noise, params)
+    returns ``(new state, new episode reward, reset outputs)``, the other rows' entries unchanged. ``body``
+    starts them (the point mass: :func:`dynamics.start_state`)."""
+    fresh = (
+        dynamics.start_state(window, noise, params) if body is dynamics.PointMass else body.start(window, noise, params)
+    )
     m2 = mask.unsqueeze(-1)
     merged = dynamics.TaskState(
         *(torch.where(m2 if old.ndim == 2 else mask, new, old) for old, new in zip(state, fresh))
     )
     episode_reward = torch.where(mask, 0.0, episode_reward)
-    return merged, episode_reward, reset_outputs(merged, episode_reward, params)
+    outputs = reset_outputs(merged, episode_reward, params)
+    if body is not dynamics.PointMass:
+        outputs["features"] = body_features(body, merged, outputs, params)
+    return merged, episode_reward, outputs
 
 
 def transition(
@@ -387,8 +439,26 @@ def transition(
     out = dynamics.step(state, action, params, geo, disturbance, body)
     episode_reward, outputs = step_outputs_of(out, episode_reward, params)
     if geo is not None:
-        outputs.update(level_entries(out.state, geo, level, params, obs_noise))
+        noise = obs_noise if obs_noise is None or body is dynamics.PointMass else obs_noise[:, :6]
+        outputs.update(level_entries(out.state, geo, level, params, noise))
+    if body is not dynamics.PointMass:
+        outputs["features"] = body_features(body, out.state, outputs, params, obs_noise)
     return out.state, episode_reward, outputs
+
+
+def body_features(body, state: dynamics.TaskState, outputs: dict, params, obs_noise=None) -> torch.Tensor:
+    """A body's observation: the track's target features (a level's ``features``, else the paper's 6 raw target
+    features) followed by what the body adds (:meth:`Quadrotor.features`; its sensor noise after the first 6)."""
+    from uav_snn_rl.envs.quadrotor import paper_target_features
+
+    target = outputs["features"] if "features" in outputs else paper_target_features(state, params)
+    extra_noise = None if obs_noise is None or obs_noise.shape[-1] <= 6 else obs_noise[:, 6:]
+    return body.features(state, target, extra_noise)
+
+
+def _paper_scale(params: dynamics.TaskParams) -> torch.Tensor:
+    """The paper track's 6 target features' scale (the paper's observation: lengths by the box, speeds by v_max)."""
+    return torch.tensor([params.box] * 3 + [params.v_max] * 3, dtype=torch.float32)
 
 
 def step_outputs_of(out: dynamics.StepOutcome, episode_reward: torch.Tensor, params: dynamics.TaskParams) -> tuple:

@@ -14,9 +14,22 @@ from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.envs.utils import step_mdp
 
 from uav_snn_rl.envs import is_paper, make_env, task_from
-from uav_snn_rl.envs.dynamics import ENDING_EVENTS, EVENT_NAMES, FINAL_WINDOW_SIZE, TaskParams
+from uav_snn_rl.envs.dynamics import (
+    ENDING_EVENTS,
+    EVENT_NAMES,
+    FINAL_WINDOW_SIZE,
+    PointMass,
+    TaskParams,
+    action_bound_of,
+)
 from uav_snn_rl.envs.layouts import layout_as_track
-from uav_snn_rl.evaluation.baselines import LayoutPlanner, PDController, RandomController, time_optimal_steps
+from uav_snn_rl.evaluation.baselines import (
+    LayoutPlanner,
+    PDController,
+    QuadrotorPlanner,
+    RandomController,
+    time_optimal_steps,
+)
 from uav_snn_rl.evaluation.spikes import SpikeRecorder, energy_per_decision
 from uav_snn_rl.models import SpikingBody, network_body
 from uav_snn_rl.models.factory import TRAINS_KEY, with_spike_trains
@@ -40,12 +53,14 @@ def evaluate(
     progress: Callable[[int, int, int], None] | None = None,
     task=None,
     ranges: str = "heldout",
+    body: str = PointMass.name,
 ) -> dict:
     """Run ``episodes`` episodes of ``policy`` ("learned" needs ``actor``) and return the metrics dict.
 
     ``progress(step, episodes ended, successes so far)`` is called after every env step, if given.
     ``task``: a level of the task family (None: the paper task), flown on its ``ranges`` ("train" or
-    "heldout"); there ``pd`` is the :class:`LayoutPlanner`, which reads each episode's true layout.
+    "heldout"); there ``pd`` is the :class:`LayoutPlanner`, which reads each episode's true layout. ``body``:
+    the env's body (``"quadrotor"``: ``pd`` is its :class:`QuadrotorPlanner` on every track).
     """
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
@@ -54,15 +69,22 @@ def evaluate(
     task = task_from(task)
     device = _device_of(actor) if policy == "learned" and actor is not None else torch.device("cpu")
     env = make_env(
-        num_envs=episodes, window_size=window_size, seed=seed, params=params, task=task, ranges=ranges, device=device
+        num_envs=episodes,
+        window_size=window_size,
+        seed=seed,
+        params=params,
+        task=task,
+        ranges=ranges,
+        device=device,
+        body=body,
     )
-    body = network_body(actor) if policy == "learned" and actor is not None else None
+    net = network_body(actor) if policy == "learned" and actor is not None else None
     act = _learned(actor, deterministic) if policy == "learned" else _baseline(policy, params, seed, env.base_env)
-    layout = SpikeLayout.of(body) if isinstance(body, SpikingBody) else None
+    layout = SpikeLayout.of(net) if isinstance(net, SpikingBody) else None
     fly = dict(episodes=episodes, window_size=window_size, seed=seed, trajectories=trajectories, progress=progress)
     out = _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, **fly)
-    if body is not None and layout is None:  # an ANN: the energy of the same shape as MACs
-        out.update(_spike_metrics(body, None, out["mean_steps"]))
+    if net is not None and layout is None:  # an ANN: the energy of the same shape as MACs
+        out.update(_spike_metrics(net, None, out["mean_steps"]))
     return out
 
 
@@ -107,7 +129,10 @@ def _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, 
     recorder = SpikeRecorder(layout.hidden, layout.num_steps) if layout is not None else None
     n_traj = min(fly["trajectories"], episodes)
     outcome, paths, layouts = _fly(env, act, params, episodes, n_traj, recorder, fly["progress"])
-    out = _metrics(policy, deterministic, params, episodes, window_size, seed, outcome)
+    crashes = env.base_env.body is not PointMass
+    out = _metrics(policy, deterministic, params, episodes, window_size, seed, outcome, crashes)
+    if crashes:  # the point mass's time-optimal flight says nothing about it
+        out.update(body=env.base_env.body.name, time_optimal_steps=None, time_optimal_steps_paper_mean=None)
     out["task"] = task.name
     out["ranges"] = None if is_paper(task) else ranges
     succ = outcome["success"].bool()
@@ -143,14 +168,18 @@ def _learned(actor, deterministic: bool):
 
 
 def _baseline(policy: str, params: TaskParams, seed: int, base_env=None):
-    if policy == "pd":
+    body = PointMass if base_env is None else base_env.body
+    bound = action_bound_of(body, params)
+    if policy == "pd" and body is not PointMass:
+        controller = QuadrotorPlanner(base_env)
+    elif policy == "pd":
         controller = PDController(params) if base_env.task is None else LayoutPlanner(base_env)
     else:
-        controller = RandomController(params, seed)
+        controller = RandomController(params, seed, body.action_dim, bound)
 
     def act(td):
-        # baselines give env-scale accelerations; the env transform expects raw u with a = b*tanh(u)
-        a = controller(td["state"]) / params.action_bound
+        # baselines give env-scale actions; the env transform expects raw u with a = b*tanh(u)
+        a = controller(td["state"]) / bound
         td["action"] = torch.atanh(a.clamp(-1 + 1e-6, 1 - 1e-6))
         return td
 
@@ -191,7 +220,9 @@ def _fly(env, act, params: TaskParams, episodes: int, n_traj: int, recorder, pro
     return {k: v.cpu() for k, v in outcome.items()}, paths, layouts
 
 
-def _metrics(policy, deterministic, params: TaskParams, episodes, window_size, seed, outcome) -> dict:
+def _metrics(policy, deterministic, params: TaskParams, episodes, window_size, seed, outcome, crashes=False) -> dict:
+    """The metrics of the outcomes; ``crashes``: the body can crash (the quadrotor), so the events count it."""
+    events = ENDING_EVENTS if crashes else tuple(e for e in ENDING_EVENTS if e != "crashed")
     succ = outcome["success"].bool()
     n_succ = int(succ.sum())
     counts = Counter(EVENT_NAMES[int(e)] for e in outcome["event"])
@@ -210,7 +241,7 @@ def _metrics(policy, deterministic, params: TaskParams, episodes, window_size, s
         "mean_steps_success": float(steps[succ].mean()) if n_succ else None,
         "min_steps_success": int(steps[succ].min()) if n_succ else None,
         "mean_windows_passed": float(outcome["windows"].mean()),
-        "events": {name: counts.get(name, 0) for name in ENDING_EVENTS},
+        "events": {name: counts.get(name, 0) for name in events},
         "time_optimal_steps": time_optimal_steps(params),
         "time_optimal_steps_paper_mean": time_optimal_steps(params, paper_mean),
     }
