@@ -13,6 +13,8 @@ defaults:
   - experiment: paper
   - _self_
 
+body: point_mass  # the env's body: point_mass (the paper's) | quadrotor (docs/task.md "The quadrotor body")
+
 hydra:
   run:
     dir: outputs/${experiment_name}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}

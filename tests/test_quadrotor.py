@@ -308,3 +308,35 @@ def test_wind_acts_as_a_force_of_the_stated_share_of_the_weight():
     out = env.step_outputs(torch.tensor([[_hover_cmd(), 0.0, 0.0, 0.0]]))
     acc = out["state"][0, 3:].double().numpy() * SCALE / 0.04
     np.testing.assert_allclose(acc, G * wind / 0.7, rtol=1e-3, atol=1e-4)
+
+
+def test_the_config_has_a_body_key_refused_in_one_line_when_unknown(compose):
+    from uav_snn_rl.training.config import ConfigError, validate
+    from uav_snn_rl.training.trainer import build
+
+    assert compose().body == "point_mass"
+    with pytest.raises(ConfigError, match=r"^body='blimp' is invalid: must be one of point_mass, quadrotor$"):
+        validate(compose("body=blimp"))
+    cfg = compose("experiment=fast", "body=quadrotor", "task=offsets", "collector.num_envs=4")
+    validate(cfg)
+    parts = build(cfg)
+    assert parts.env.base_env.body.name == "quadrotor" and parts.env.action_spec.shape[-1] == 4
+    assert parts.env.observation_spec["observation"].shape[-1] == 21 + 16
+
+
+def test_the_pictures_draw_the_quadrotors_attitude(tmp_path):
+    from uav_snn_rl.envs.render import body_segments, write_flights_animation
+    from uav_snn_rl.evaluation.evaluate import evaluate
+    from uav_snn_rl.reporting.figures import plot_trajectories
+
+    arm1, arm2, up = body_segments([50.0, 50.0, 50.0], [1.0, 0.0, 0.0, 0.0], size=2.0)
+    assert np.allclose(arm1[:, 2], 50.0) and np.allclose(arm2[:, 2], 50.0) and np.allclose(up[1], [50, 50, 51])
+    half = math.pi / 4  # rolled by 90 degrees: the thrust axis points along -y
+    assert np.allclose(body_segments([0, 0, 0], [math.cos(half), math.sin(half), 0, 0], size=2.0)[2][1], [0, -1, 0])
+    r = evaluate("pd", D.TaskParams(), episodes=4, task="offsets", body="quadrotor", trajectories=2)
+    t = r["trajectories"][0]
+    assert len(t["attitude"]) == len(t["xyz"]) and np.allclose(np.linalg.norm(t["attitude"], axis=1), 1, atol=1e-5)
+    flights = [{**f, "xyz": f["xyz"][:6], "attitude": f["attitude"][:6]} for f in r["trajectories"]]
+    assert write_flights_animation(flights, D.TaskParams(), 20.0, tmp_path / "f.gif")[0].stat().st_size > 0
+    plot_trajectories(r["trajectories"], D.TaskParams(), 20.0, tmp_path / "t.png")
+    assert (tmp_path / "t.png").stat().st_size > 0

@@ -12,6 +12,7 @@ automatic partial resets, as a collector drives the env.
     python tools/bench_env.py --gym-only      # only the gym adapter beside the plain-numpy yardstick
     python tools/bench_env.py --tasks paper full --sizes 1024 8192   # task-family levels beside the paper task
     python tools/bench_env.py --tasks paper full --compile           # ... also compiled against compiled
+    python tools/bench_env.py --body quadrotor --sizes 8192 --compile  # the quadrotor beside the point mass
 
 The gym adapter (``UAVWindow-v0``) is measured beside a plain numpy implementation of the same task written
 here (:class:`NumpyWindowTask`, the yardstick; checked to give the same episodes first), in interleaved
@@ -65,16 +66,19 @@ def _null_env(num_envs: int):
     return env
 
 
-def bench_torchrl(num_envs: int, seconds: float, compiled: bool = False, null: bool = False, task=None) -> float:
+def bench_torchrl(
+    num_envs: int, seconds: float, compiled: bool = False, null: bool = False, task=None, body: str = "point_mass"
+) -> float:
     if null:
         env = _null_env(num_envs)
     else:
-        env = make_env(num_envs=num_envs, seed=0, compile_transition=compiled, task=task)
+        env = make_env(num_envs=num_envs, seed=0, compile_transition=compiled, task=task, body=body)
     td = env.reset()
     gen = torch.Generator().manual_seed(0)
+    dim = env.action_spec.shape[-1]
 
     def step(td):
-        td["action"] = torch.randn(num_envs, 3, generator=gen)
+        td["action"] = torch.randn(num_envs, dim, generator=gen)
         _, td = env.step_and_maybe_reset(td)
         return td
 
@@ -269,6 +273,25 @@ def bench_tasks(tasks: list[str], sizes: list[int], seconds: float, rounds: int 
     return out
 
 
+def bench_bodies(task: str, sizes: list[int], seconds: float, rounds: int = 3, compiled: bool = False) -> dict:
+    """The quadrotor's control steps per second beside the point mass's on the same track, in interleaved
+    rounds (the median of ``rounds``), and their ratio; the report names the quadrotor's sub-steps per step."""
+    from uav_snn_rl.envs.quadrotor import QUADROTOR
+
+    out, tag = {"quadrotor_substeps_per_control_step": QUADROTOR.p.substeps}, "_compiled" if compiled else ""
+    bodies = ("point_mass", "quadrotor")
+    for n in sizes:
+        rates = {b: [] for b in bodies}
+        for _ in range(rounds):
+            for b in bodies:
+                rates[b].append(bench_torchrl(n, seconds / rounds, compiled=compiled, task=task, body=b))
+        for b in bodies:
+            out[f"body_{b}_{task}_num_envs_{n}{tag}"] = statistics.median(rates[b])
+        ratio = out[f"body_quadrotor_{task}_num_envs_{n}{tag}"] / out[f"body_point_mass_{task}_num_envs_{n}{tag}"]
+        out[f"ratio_quadrotor_to_point_mass_{task}_num_envs_{n}{tag}"] = ratio
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 8192], help="num_envs to measure")
@@ -279,9 +302,17 @@ def main() -> None:
     ap.add_argument("--floor", action="store_true", help="also measure a do-nothing env with the same specs")
     ap.add_argument("--gym-only", action="store_true", help="only the gym adapter and the numpy yardstick")
     ap.add_argument("--tasks", nargs="+", help="only these levels of the task family (conf/task/), interleaved")
+    ap.add_argument("--body", choices=["quadrotor"], help="the quadrotor beside the point mass (on --tasks' first)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     results = {}
+    if args.body:
+        task = args.tasks[0] if args.tasks else "paper"
+        results = {} if args.compile else bench_bodies(task, args.sizes, args.seconds * 3)
+        if args.compile:  # the one-time compiles happen in each env's warm-up steps, excluded
+            results.update(bench_bodies(task, args.sizes, args.seconds * 3, compiled=True))
+        _print(results, args.json)
+        return
     if args.tasks:
         results = bench_tasks(args.tasks, args.sizes, args.seconds * 3)
         if args.compile:  # the one-time compiles happen in each env's warm-up steps, excluded
@@ -307,9 +338,9 @@ def _print(results: dict, as_json: bool) -> None:
         )
         return
     print(f"host: {host()}")
-    print(f"{'configuration':<44}{'transitions/s':>16}")
+    print(f"{'configuration':<52}{'transitions/s':>16}")
     for k, v in results.items():
-        print(f"{k:<44}{v:>16.2f}" if k.startswith("ratio") else f"{k:<44}{v:>16,.0f}")
+        print(f"{k:<52}{v:>16.2f}" if k.startswith("ratio") else f"{k:<52}{v:>16,.0f}")
 
 
 if __name__ == "__main__":

@@ -22,16 +22,30 @@ def checkpoint_task(data: dict) -> TaskConfig:
     return task_from(data.get("task_config"))
 
 
+def checkpoint_body(data: dict) -> str:
+    """The body a checkpoint was trained with (the point mass for checkpoints older than the quadrotor)."""
+    return str(dict(data.get("config") or {}).get("body", dynamics.PointMass.name))
+
+
+def observation_width(task: TaskConfig, body) -> int:
+    """Width of the agent's observation: the level's features (6 on the paper task) and what the body adds."""
+    return feature_count(task) + getattr(body, "extra_features", 0)
+
+
 def load_actor(path: str):
     """``(actor, task params, checkpoint dict)`` of a training checkpoint, the actor in eval mode; the level
-    it was trained on is :func:`checkpoint_task` of the dict."""
+    it was trained on is :func:`checkpoint_task` of the dict, its body :func:`checkpoint_body`."""
     from omegaconf import OmegaConf
 
     data = load_checkpoint(path)
     params = task_params(dict(data["env_config"]))
-    in_features = feature_count(checkpoint_task(data))
+    body = dynamics.body_of(checkpoint_body(data))
+    in_features = observation_width(checkpoint_task(data), body)
     actor = make_actor(
-        OmegaConf.create(data["model_config"]), action_bound=params.action_bound, in_features=in_features
+        OmegaConf.create(data["model_config"]),
+        action_dim=body.action_dim,
+        action_bound=dynamics.action_bound_of(body, params),
+        in_features=in_features,
     )
     load_state_checked(actor, data["actor"], "actor", path)
     actor.eval()
@@ -79,6 +93,11 @@ class Policy:
 def load_policy(path: str, deterministic: bool = True) -> Policy:
     """The policy of a training checkpoint as a callable: raw state -> env action."""
     actor, params, data = load_actor(path)
+    if checkpoint_body(data) != dynamics.PointMass.name:
+        raise ValueError(
+            f"{path} flies body={checkpoint_body(data)!r}: load_policy maps the point mass's raw states; feed the "
+            "env's 'observation' to load_actor(path)[0]"
+        )
     if not is_paper(checkpoint_task(data)):
         raise ValueError(
             f"{path} was trained on task={checkpoint_task(data).name!r}: load_policy maps raw states of the paper "

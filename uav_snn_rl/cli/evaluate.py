@@ -6,6 +6,7 @@ uav-snn-eval checkpoint=PATH deterministic=false        # the stochastic policy
 uav-snn-eval checkpoint=PATH video=8                    # also flights.gif (and .mp4 with ffmpeg) of 8 flights
 uav-snn-eval checkpoint=PATH ranges=train               # a task-family level on its training ranges
 uav-snn-eval policy=pd task=offsets                     # the layout planner on a level's held-out ranges
+uav-snn-eval policy=pd body=quadrotor task=offsets      # the quadrotor's geometric controller there
 uav-snn-eval checkpoint=PATH quantize=int8              # also int8 weights + 16-bit fixed-point states
 uav-snn-eval policy=nir nir=P.nir nir_runtime=norse checkpoint=PATH quantize=int8   # a NIR runtime (docs/deploy.md)
 """
@@ -37,6 +38,7 @@ class EvalConfig:
     seed: int = 0  # seeds the evaluation env (start states) and the random baseline
     task: Optional[Any] = None  # task=NAME: a level of conf/task/ (None: the checkpoint's; paper for a baseline)
     ranges: str = "heldout"  # task family: the level's train or (wider, never trained on) heldout ranges
+    body: Optional[str] = None  # point_mass | quadrotor (None: the checkpoint's; the point mass for a baseline)
     trajectories: int = KEPT_TRAJECTORIES  # trajectories kept for the 3-D plot
     video: int = 0  # > 0: write RUN/flights.gif (and flights.mp4 when ffmpeg is present) of this many flights
     nir: Optional[str] = None  # policy=nir: an exported .nir graph (uav-snn-export-nir form=norse|rockpool)
@@ -63,10 +65,11 @@ def print_table(results: dict) -> None:
         )
     for r in rows:
         print(f"  {r['policy']:<8} events: " + ", ".join(f"{k} {v}" for k, v in r["events"].items()))
-    print(
-        f"  time-optimal flight: {results['time_optimal_steps']} steps at full thrust, "
-        f"{results['time_optimal_steps_paper_mean']} with the paper's doubly squashed mean"
-    )
+    if results["time_optimal_steps"] is not None:  # the point mass's bound (None for another body)
+        print(
+            f"  time-optimal flight: {results['time_optimal_steps']} steps at full thrust, "
+            f"{results['time_optimal_steps_paper_mean']} with the paper's doubly squashed mean"
+        )
     if "spikes" in results:
         print(
             "\nspikes per decision / firing rate per step / temporal sparsity / silent neurons "
@@ -154,6 +157,7 @@ def run_eval(cfg, run_dir: str) -> dict:
             task=cfg.task,
             ranges=cfg.ranges,
             device=cfg.device,
+            body=cfg.body,
         )
     finally:
         if bar is not None:

@@ -30,8 +30,32 @@ EVENT_COLORS = {
     "missed_window": "tab:red",
     "out_of_bounds": "tab:purple",
     "timeout": "tab:orange",
+    "crashed": "tab:brown",
 }
 _DPI = 100
+BODY_DRAW_SIZE = 5.0  # task units of a drawn quadrotor arm (12x the Crazyflie's 0.4 units: visible in the box)
+
+
+def body_segments(xyz, quaternion, size: float = BODY_DRAW_SIZE) -> list[np.ndarray]:
+    """The quadrotor at ``xyz`` with attitude ``quaternion`` (w, x, y, z; body to world) as three ``[2, 3]``
+    segments: its two arms (the X frame, magnified to ``size``) and its thrust axis (body z, half as long)."""
+    w, x, y, z = (float(v) for v in quaternion)
+    rot = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    c = np.asarray(xyz, dtype=np.float64)
+    arm1, arm2 = rot @ np.array([1.0, 1.0, 0.0]) / math.sqrt(2), rot @ np.array([1.0, -1.0, 0.0]) / math.sqrt(2)
+    up = rot[:, 2]
+    return [np.stack([c - size * a, c + size * a]) for a in (arm1, arm2)] + [np.stack([c, c + 0.5 * size * up])]
+
+
+def draw_body(ax, xyz, quaternion, color: str, lw: float = 1.0) -> list:
+    """:func:`body_segments` drawn on a 3-D axis; returns the three lines (an animation moves their data)."""
+    return [ax.plot(*seg.T, color=color, lw=lw)[0] for seg in body_segments(xyz, quaternion)]
 
 
 def window_extent(params: TaskParams, window_size) -> tuple[float, float]:
@@ -247,7 +271,13 @@ def _check_trajectories(trajectories) -> list[dict]:
         if len(pts) == 0:
             raise ValueError(f"trajectories[{i}]['xyz'] is empty")
         event = str(t["event"])
-        flights.append({"xyz": pts, "success": bool(t["success"]), "event": event, "layout": t.get("layout")})
+        flight = {"xyz": pts, "success": bool(t["success"]), "event": event, "layout": t.get("layout")}
+        if t.get("attitude") is not None:  # a body with an attitude (the quadrotor): one quaternion per point
+            att = np.asarray(t["attitude"], dtype=np.float64)
+            if att.shape != (len(pts), 4) or not np.isfinite(att).all():
+                raise ValueError(f"trajectories[{i}]['attitude'] must be one finite quaternion per point")
+            flight["attitude"] = att
+        flights.append(flight)
     return flights
 
 
@@ -304,7 +334,8 @@ def write_flights_animation(
     """An animated GIF of the flights growing step by step (and an MP4 beside it when ffmpeg is on PATH).
 
     ``trajectories``: ``[{"xyz": [[x, y, z], ...], "success": bool, "event": str}, ...]`` (as
-    ``evaluate()`` returns them). The scene is drawn once; each frame only moves the lines' data.
+    ``evaluate()`` returns them; with ``"attitude"``, one quaternion per point, the quadrotor's arms are drawn).
+    The scene is drawn once; each frame only moves the lines' data.
     Returns the paths written: ``[gif]``, or ``[gif, mp4]``."""
     from matplotlib.animation import PillowWriter
 
@@ -320,6 +351,10 @@ def write_flights_animation(
         for f in flights[1:]:
             draw_track(ax, f["layout"], EVENT_COLORS.get(f["event"], "0.3"), lw=0.7)
     lines = [ax.plot([], [], [], color=EVENT_COLORS.get(f["event"], "0.3"), lw=1.3, alpha=0.9)[0] for f in flights]
+    bodies = [
+        draw_body(ax, f["xyz"][0], f["attitude"][0], EVENT_COLORS.get(f["event"], "0.3")) if "attitude" in f else None
+        for f in flights
+    ]
     _legend(ax, flights)
     n_success = sum(f["success"] for f in flights)
     longest = max(len(f["xyz"]) for f in flights)
@@ -329,9 +364,13 @@ def write_flights_animation(
     with writer.saving(fig, str(gif), dpi=_DPI):
         try:
             for t in frames:
-                for line, f in zip(lines, flights):
+                for line, f, body in zip(lines, flights, bodies):
                     pts = f["xyz"][: t + 1]
                     line.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
+                    if body is not None:  # the quadrotor's arms and thrust axis at its current attitude
+                        i = min(t, len(pts) - 1)
+                        for seg_line, seg in zip(body, body_segments(pts[i], f["attitude"][i])):
+                            seg_line.set_data_3d(seg[:, 0], seg[:, 1], seg[:, 2])
                 ax.set_title(f"{len(flights)} flights, {n_success} successful - step {t}", fontsize=8)
                 writer.grab_frame()  # draws the figure once; the canvas keeps that picture for the MP4
                 if pipe is not None:

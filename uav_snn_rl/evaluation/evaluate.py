@@ -128,7 +128,7 @@ def _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, 
     episodes, window_size, seed = fly["episodes"], fly["window_size"], fly["seed"]
     recorder = SpikeRecorder(layout.hidden, layout.num_steps) if layout is not None else None
     n_traj = min(fly["trajectories"], episodes)
-    outcome, paths, layouts = _fly(env, act, params, episodes, n_traj, recorder, fly["progress"])
+    outcome, paths, layouts, attitude = _fly(env, act, params, episodes, n_traj, recorder, fly["progress"])
     crashes = env.base_env.body is not PointMass
     out = _metrics(policy, deterministic, params, episodes, window_size, seed, outcome, crashes)
     if crashes:  # the point mass's time-optimal flight says nothing about it
@@ -143,6 +143,9 @@ def _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, 
     if layouts is not None:
         for i, t in enumerate(out["trajectories"]):
             t["layout"] = layout_as_track(layouts, i)
+    if attitude is not None:
+        for t, q in zip(out["trajectories"], attitude):
+            t["attitude"] = q
     if layout is not None:
         out.update(_spike_metrics(layout, recorder, out["mean_steps"]))
     return out
@@ -195,6 +198,8 @@ def _fly(env, act, params: TaskParams, episodes: int, n_traj: int, recorder, pro
     td = env.reset()
     layouts = env.base_env.layout  # each row flies one episode (None on the paper track)
     paths = [[p] for p in td["state"][:n_traj, :3].tolist()]
+    base = env.base_env
+    attitude = [[q] for q in base._state.body[:n_traj, :4].tolist()] if base.body.state_width else None
     for step in range(params.max_steps):
         td = act(td)
         if recorder is not None:
@@ -206,6 +211,8 @@ def _fly(env, act, params: TaskParams, episodes: int, n_traj: int, recorder, pro
         for i in range(n_traj):
             if active[i]:
                 paths[i].append(nxt["state"][i, :3].tolist())
+                if attitude is not None:  # the body's quaternion (the quadrotor's), for the pictures
+                    attitude[i].append(base._state.body[i, :4].tolist())
         ended = done & active
         if bool(ended.any()):
             for name, key in _OUTCOMES.items():
@@ -217,7 +224,7 @@ def _fly(env, act, params: TaskParams, episodes: int, n_traj: int, recorder, pro
         if not bool(active.any()):
             break
         td = step_mdp(td)
-    return {k: v.cpu() for k, v in outcome.items()}, paths, layouts
+    return {k: v.cpu() for k, v in outcome.items()}, paths, layouts, attitude
 
 
 def _metrics(policy, deterministic, params: TaskParams, episodes, window_size, seed, outcome, crashes=False) -> dict:

@@ -25,6 +25,7 @@ def evaluate_run(
     task=None,
     ranges: str = "heldout",
     device: str = "cpu",
+    body: str | None = None,
 ) -> dict:
     """Evaluate ``policy`` (``learned`` needs ``checkpoint``) on ``episodes`` episodes at once; with
     ``baselines`` the PD and random controllers fly the same episodes beside it. Writes ``run_dir/eval.json``.
@@ -32,7 +33,7 @@ def evaluate_run(
     spec's. ``progress``: see :func:`~uav_snn_rl.evaluation.evaluate.evaluate` (the learned pass only).
     ``task`` None: the checkpoint's level (the paper task for a baseline); ``ranges``: that level's
     ``train`` or ``heldout`` ranges (the paper task has none); ``device``: where the learned policy and its
-    env run (the baselines fly on the CPU)."""
+    env run (the baselines fly on the CPU); ``body`` None: the checkpoint's (the point mass for a baseline)."""
     from uav_snn_rl.envs import task_from
     from uav_snn_rl.envs.tasks import RANGE_SETS
 
@@ -46,9 +47,12 @@ def evaluate_run(
     if policy == "learned":
         if not checkpoint:
             raise ValueError("policy=learned needs checkpoint=PATH")
-        from uav_snn_rl.policy import checkpoint_task, load_actor
+        from uav_snn_rl.policy import checkpoint_body, checkpoint_task, load_actor
 
         actor, params, data = load_actor(checkpoint)
+        if body is not None and body != checkpoint_body(data):
+            raise ValueError(f"body={body!r} but the checkpoint was trained with body={checkpoint_body(data)!r}")
+        body = checkpoint_body(data)
         actor.to(device)
         trained = checkpoint_task(data)
         if task is not None and task_from(task).name != trained.name:
@@ -60,7 +64,7 @@ def evaluate_run(
     params.check_window_size(window_size)
     task = task_from(task)
     kw = dict(params=params, episodes=episodes, window_size=window_size, seed=seed, trajectories=trajectories)
-    kw.update(task=task, ranges=ranges)
+    kw.update(task=task, ranges=ranges, body=body or "point_mass")
     results = evaluate(policy, actor=actor, deterministic=deterministic, progress=progress, **kw)
     results["checkpoint"] = checkpoint
     if policy == "learned" and baselines:

@@ -236,6 +236,11 @@ def _draw_flights(ax3d, ax_top, ax_side, trajectories: Sequence[Mapping]) -> Cou
         xs, ys, zs = zip(*xyz)
         ax3d.plot(xs, ys, zs, color=color, linewidth=1, alpha=0.8)
         ax3d.scatter(xs[:1], ys[:1], zs[:1], color=color, s=8)
+        if traj.get("attitude"):  # the quadrotor: its arms and thrust axis every 10 steps
+            from uav_snn_rl.envs.render import draw_body
+
+            for i in range(0, len(xyz), 10):
+                draw_body(ax3d, xyz[i], traj["attitude"][i], color, lw=0.7)
         ax_top.plot(xs, ys, color=color, linewidth=1, alpha=0.8)
         ax_side.plot(xs, zs, color=color, linewidth=1, alpha=0.8)
     return counts

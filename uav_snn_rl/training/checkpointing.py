@@ -11,8 +11,8 @@ from uav_snn_rl import checkpoint as ckpt
 from uav_snn_rl.runfiles import EVAL_HISTORY_CSV, LAST_CHECKPOINT, METRICS_CSV
 from uav_snn_rl.training.config import Config
 
-# the config sections a resumed run must share with its checkpoint (runtime, train, logger may change); a body
-# section belongs here too once there is one
+# the config sections a resumed run must share with its checkpoint (runtime, train, logger may change); the
+# body (a top-level key) is checked beside them
 SCIENCE_SECTIONS = ("model", "env", "task", "algorithm", "collector", "curriculum")
 # run files appended row by row; episodes.csv is rewritten from its first rows instead (EpisodeLog)
 APPENDED_FILES = (EVAL_HISTORY_CSV, METRICS_CSV)
@@ -87,6 +87,12 @@ class Checkpointing:
     def _load(self, path: Path) -> None:
         data = ckpt.load_checkpoint(path)
         self._check_same_science(data.get("config", {}), path)
+        there = dict(data.get("config", {})).get("body", "point_mass")  # older checkpoints: the point mass
+        if there != self.cfg.body:
+            here = self.cfg.body
+            raise ckpt.CheckpointError(
+                f"checkpoint {str(path)!r} was made with another config: body is {there!r} there, {here!r} here"
+            )
         parts = self.parts
         ckpt.load_state_checked(parts.actor, data["actor"], "actor", path)
         ckpt.load_state_checked(parts.critic, data["critic"], "critic", path)

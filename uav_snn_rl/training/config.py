@@ -108,6 +108,7 @@ class Config:
     experiment_name: str = "paper"  # set by the experiment group; names the output folder
     env: EnvConfig = field(default_factory=EnvConfig)
     task: TaskConfig = field(default_factory=TaskConfig)  # the level of the task family (conf/task/, docs/task.md)
+    body: str = "point_mass"  # the env's body: point_mass (the paper's) | quadrotor (docs/task.md)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
@@ -140,6 +141,7 @@ def validate(cfg) -> None:
     _validate_resume(cfg.resume)
     _validate_env(cfg.env, cfg.curriculum)
     _validate_task(cfg)
+    _choice(cfg.body, "body", tuple(body_names()))
     _validate_model(cfg.model)
     _validate_algorithm(cfg.algorithm)
     final_max_std, model = cfg.algorithm.final_max_std, cfg.model
@@ -209,6 +211,13 @@ def _validate_resume(resume) -> None:
         return
     ok = isinstance(resume, str) and (resume.lower() in ("", *RESUME_WORDS) or Path(resume).is_file())
     _check(ok, "resume", resume, f"{', '.join(RESUME_WORDS)} or the path of a checkpoint file")
+
+
+def body_names():
+    from uav_snn_rl.envs.dynamics import BODIES, body_of
+
+    body_of("point_mass")  # registers every body
+    return BODIES
 
 
 def _choice(value, key: str, allowed) -> None:

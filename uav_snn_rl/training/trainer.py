@@ -21,10 +21,10 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from uav_snn_rl.envs import WindowCurriculum, make_env, task_from, task_params
-from uav_snn_rl.envs.dynamics import EVENT_NAMES
-from uav_snn_rl.envs.tasks import feature_count
+from uav_snn_rl.envs.dynamics import EVENT_NAMES, action_bound_of
 from uav_snn_rl.models import Agent, make_agent
 from uav_snn_rl.objectives import MonteCarloReturn, NormalizedReturns, RunningAdvantageNorm
+from uav_snn_rl.policy import observation_width
 from uav_snn_rl.reporting.blocks import block_table
 from uav_snn_rl.reporting.blocks import summary as block_summary
 from uav_snn_rl.reporting.report import write_report
@@ -133,12 +133,15 @@ def build(cfg) -> Parts:
         device=cfg.env.device,
         params=params,
         task=task_from(cfg.task),
+        body=cfg.body,
     )
     runtime = cfg.runtime
+    base = env.base_env
     agent = make_agent(
         cfg.model,
-        action_bound=params.action_bound,
-        in_features=feature_count(task_from(cfg.task)),
+        action_bound=action_bound_of(base.body, params),
+        action_dim=base.body.action_dim,
+        in_features=observation_width(task_from(cfg.task), base.body),
         kernel=runtime.kernel,
         inference=runtime.inference,
     )
@@ -304,6 +307,7 @@ class Trainer(Checkpointing):
                 trajectories=0,
                 task=task_from(self.cfg.task),
                 ranges=train.eval_ranges,
+                body=self.cfg.body,
             )
 
     def progress(self) -> float:
