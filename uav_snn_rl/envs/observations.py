@@ -14,10 +14,23 @@ from uav_snn_rl.envs import dynamics, layouts
 from uav_snn_rl.envs.tasks import TaskConfig
 
 
+# relative features: time to go is counted at no less than this fraction of v_max (a UAV at rest in front of a
+# plane is far from it in time, not infinitely far), and in at least one step (the plane is reached this step)
+_MIN_SPEED_FRACTION = 0.1
+_STEPS_SCALE = 20.0  # steps to go are divided by this (the fast policies' 40-step flights: ~13 steps a plane)
+_OPEN_SIDE = 5.0  # a side without a wall, in half sizes: the clip of the normalised observation
+
+
 def feature_scale(task: TaskConfig, params: dynamics.TaskParams) -> torch.Tensor:
     """What :class:`FeatureNorm` divides each feature by (``env.box`` for lengths, ``env.v_max`` for speeds, 1 for
     the shape and for offsets already in units of the opening's half size)."""
     box, v = params.box, params.v_max
+    if task.observation == "relative":
+        half = 0.5 * dynamics.FINAL_WINDOW_SIZE
+        scale = [box, _STEPS_SCALE, 1.0, 1.0, v, v, v, v, v, half, half, 1.0, 1.0, 1.0, 1.0, 1.0]
+        if task.observe_next:
+            scale += [_STEPS_SCALE, 1.0, 1.0, v, v, half, half, 1.0]
+        return torch.tensor(scale, dtype=torch.float32)
     scale = [box] * 3 + [v] * 3 + [box, box, 1.0, 1.0, 1.0] + [box] * 4
     if task.observe_next:
         scale += [box] * 5 + [1.0]
@@ -47,21 +60,88 @@ def task_features(
     x, y, z = pos.unbind(-1)
     K, box = geo.num_planes(None, None), params.box
     view = geo.view(state.target)
+    if task.observation == "relative":
+        return relative_features(state, geo, task, params, x, y, z, vel)
     cols, dy, dz, hw, hh = _opening_features(view, x, y, z)
-    if geo.walls:
-        walls = view.walls
-        in_corridor = ((state.target >= 1) & (state.target < K)).unsqueeze(-1)
-        clear = torch.stack([walls[:, 0] - y, y - walls[:, 1], walls[:, 2] - z, z - walls[:, 3]], -1)
-        clear = torch.where(in_corridor & torch.isfinite(clear), clear, box)
-    else:  # no wall in any row: every side open
-        clear = x.new_full((x.shape[0], 4), box)
+    clear = _clearances(state, geo, view, y, z, box)
     parts = [cols[:, :3], vel, cols[:, 3:], torch.stack([dy / hw, dz / hh], -1), clear]
     if task.observe_next:
         parts.append(_opening_features(geo.view((state.target + 1).clamp(max=K - 1)), x, y, z)[0])
     return torch.cat(parts, dim=-1)
 
 
+def _clearances(state, geo, view: layouts.PlaneView, y, z, open_value):
+    """``[B, 4]`` clearance to the left, right, top and bottom wall of the corridor the UAV is in (``open_value``
+    where that side is open, or before the first plane / after the last)."""
+    K = geo.num_planes(None, None)
+    if not geo.walls:  # no wall in any row: every side open
+        return y.new_full((y.shape[0], 4), open_value)
+    walls = view.walls
+    in_corridor = ((state.target >= 1) & (state.target < K)).unsqueeze(-1)
+    clear = torch.stack([walls[:, 0] - y, y - walls[:, 1], walls[:, 2] - z, z - walls[:, 3]], -1)
+    return torch.where(in_corridor & torch.isfinite(clear), clear, open_value)
+
+
+def relative_features(state, geo: layouts.LayoutGeometry, task: TaskConfig, params, x, y, z, vel):
+    """``task.observation=relative`` (docs/task.md): every geometric feature relative to the target opening and
+    normalised by its size or by the current speed, so that a wider layout range is an interpolation in them.
+
+    ``[xt - x, steps to xt, (y - cy)/hw, (z - cz)/hh, vx, vy, vz, (cy - y)/t, (cz - z)/t, hw, hh, e, the four
+    clearances / hw or hh (, steps from xt to the next plane, (y - cy')/hw', (z - cz')/hh', (cy' - cy)/t',
+    (cz' - cz)/t', hw', hh', e')]`` with t = steps to go x dt (the lateral speed that reaches the opening's centre
+    at the plane), primes for the next plane; steps are counted at max(vx, 0.1 v_max), at least 1."""
+    K, dt = geo.num_planes(None, None), params.dt
+    view = geo.view(state.target)
+    cy, cz, hw, hh, ell = layouts.nearest_opening(view, y, z)
+    vx = vel[:, 0]
+    per_step = vx.clamp(min=_MIN_SPEED_FRACTION * params.v_max) * dt  # distance flown in one step
+    dx = view.x - x
+    steps = dx / per_step
+    t = steps.clamp(min=1.0) * dt
+    clear = _clearances(state, geo, view, y, z, float("inf")) / torch.stack([hw, hw, hh, hh], -1)
+    cols = [dx, steps, (y - cy) / hw, (z - cz) / hh, vel[:, 0], vel[:, 1], vel[:, 2], (cy - y) / t, (cz - z) / t]
+    cols += [hw, hh, ell.to(torch.float32)]
+    out = [torch.stack(cols, -1), clear.clamp(max=_OPEN_SIDE)]
+    if task.observe_next:
+        after = geo.view((state.target + 1).clamp(max=K - 1))
+        ny, nz, nhw, nhh, nell = layouts.nearest_opening(after, y, z)
+        gap = (after.x - view.x) / per_step
+        tn = gap.clamp(min=1.0) * dt
+        cols = [gap, (y - ny) / nhw, (z - nz) / nhh, (ny - cy) / tn, (nz - cz) / tn, nhw, nhh, nell.to(torch.float32)]
+        out.append(torch.stack(cols, -1))
+    return torch.cat(out, dim=-1)
+
+
 def _opening_features(view: layouts.PlaneView, x, y, z):
     cy, cz, hw, hh, ell = layouts.nearest_opening(view, y, z)
     dy, dz = y - cy, z - cz
     return torch.stack([view.x - x, dy, dz, 2.0 * hw, 2.0 * hh, ell.to(torch.float32)], -1), dy, dz, hw, hh
+
+
+# Feature indices of the y- and z-like quantities per observation, and the wall pairs each mirror swaps:
+# ``(negated, swapped)``. Mirroring y about the box's centre line flips every y offset, y speed and y rate, and
+# exchanges the left and right walls (z likewise, top and bottom); sizes, x and shapes are unchanged.
+_MIRRORED = {
+    ("absolute", "y"): ((1, 4, 9, 16), (11, 12)),
+    ("absolute", "z"): ((2, 5, 10, 17), (13, 14)),
+    ("relative", "y"): ((2, 5, 7, 17, 19), (12, 13)),
+    ("relative", "z"): ((3, 6, 8, 18, 20), (14, 15)),
+}
+MIRROR_AXES = ("y", "z")
+
+
+def feature_mirror(task: TaskConfig, axis: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(sign, index)`` with ``mirrored = features[..., index] * sign``: the level's observation of the layout
+    mirrored in ``axis`` (y -> 2 cy0 - y about the nominal centre; the level's ranges, start, walls, wind and noise
+    are symmetric about it). The action mirrors by negating its ``axis`` component."""
+    if axis not in MIRROR_AXES:
+        raise ValueError(f"mirror axis must be one of {', '.join(MIRROR_AXES)}, got {axis!r}")
+    from uav_snn_rl.envs.tasks import feature_count
+
+    n = feature_count(task)
+    negated, (a, b) = _MIRRORED[(task.observation, axis)]
+    sign = torch.ones(n)
+    sign[[i for i in negated if i < n]] = -1.0
+    index = torch.arange(n)
+    index[a], index[b] = b, a
+    return sign, index

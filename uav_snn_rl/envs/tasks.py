@@ -20,6 +20,9 @@ SHAPES = ("rectangle", "ellipse")
 WALL_SIDES = ("left", "right", "top", "bottom")  # left = +y, right = -y (x forward, z up), top = +z, bottom = -z
 RANGE_SETS = ("train", "heldout")
 PAPER = "paper"
+# what a level's agent observes (docs/task.md "What the agent observes"): "absolute" lengths in units of the box;
+# "relative" every geometric feature in units of the target opening's half size or of steps at the current speed
+OBSERVATIONS = ("absolute", "relative")
 
 
 def _pair(lo: float, hi: float):
@@ -56,6 +59,7 @@ class TaskConfig:
     num_planes: int = 3  # K planes (1-8)
     max_openings: int = 2  # openings a plane can have (1-2)
     observe_next: bool = False  # the observation also carries the next plane's opening (lookahead)
+    observation: str = "absolute"  # "absolute" (lengths / box) or "relative" (half sizes, steps to go; task.md)
     hit_wall_penalty: float = 50.0  # subtracted when a wall is touched (as a missed window)
     window_rewards: Optional[List[float]] = None  # per plane; None: the paper's 40/80/150 for K=3, else 40..150
     track: Optional[List[Any]] = None  # a fixed track (list of planes, docs/task.md); replaces the ranges' layout
@@ -149,6 +153,8 @@ def feature_count(task: TaskConfig) -> int:
     """Width of the agent's observation for a level (6 for the paper task)."""
     if is_paper(task):
         return 6
+    if task.observation == "relative":
+        return 16 + (8 if task.observe_next else 0)
     return 15 + (6 if task.observe_next else 0)
 
 
@@ -225,6 +231,8 @@ def check_task(task: TaskConfig, box: float = 100.0) -> None:
         _fail("num_planes", k, f"a whole number in 1-{MAX_PLANES}")
     if task.max_openings not in (1, 2):
         _fail("max_openings", task.max_openings, "1 or 2")
+    if task.observation not in OBSERVATIONS:
+        _fail("observation", task.observation, f"one of {', '.join(OBSERVATIONS)}")
     if _finite("hit_wall_penalty", task.hit_wall_penalty) < 0:
         _fail("hit_wall_penalty", task.hit_wall_penalty, ">= 0")
     if task.window_rewards is not None:

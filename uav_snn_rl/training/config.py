@@ -22,6 +22,7 @@ from uav_snn_rl.runtime import device_problem
 
 COLLECTOR_KINDS = ("episode", "vector")  # one whole episode per update (paper) | TorchRL Collector, many envs
 LR_SCHEDULES = ("constant", "linear", "adaptive")
+MIRRORS = ("none", "y", "z", "yz")  # algorithm.mirror: the symmetry copies of each batch (training/symmetry.py)
 LOGGERS = ("wandb", "csv", "none")
 RESUME_WORDS = ("false", "true", "auto")  # beside the path of a checkpoint; auto: see uav_snn_rl/cli/train.py
 
@@ -57,6 +58,7 @@ class AlgorithmConfig:
     advantage_stats: str = "batch"  # batch: this batch's mean/std | running: moving averages over updates
     advantage_decay: float = 0.99  # running: the moving averages' decay per update (memory ~1/(1-decay) updates)
     min_update_steps: int = 2  # batches shorter than this skip the update (the paper)
+    mirror: str = "none"  # none | y | z | yz: each update also trains on the batch mirrored in y, z (yz: y, z, both)
 
 
 @dataclass
@@ -267,3 +269,4 @@ def _validate_algorithm(algorithm) -> None:
     _choice(algorithm.batch_cut, "algorithm.batch_cut", BATCH_CUTS)
     _choice(algorithm.advantage_stats, "algorithm.advantage_stats", ADVANTAGE_STATS)
     _check(0 <= algorithm.advantage_decay < 1, "algorithm.advantage_decay", algorithm.advantage_decay, "in [0, 1)")
+    _choice(algorithm.mirror, "algorithm.mirror", MIRRORS)

@@ -13,6 +13,10 @@ from __future__ import annotations
 
 import torch
 
+from uav_snn_rl.training.symmetry import with_mirrored_copies
+
+# what the loss reads of a batch whose advantages and returns are computed (and so what a mirrored copy keeps)
+LOSS_KEYS = ("observation", "action", "action_log_prob", "advantage", "value_target")
 # the per-minibatch statistics (their mean over an update is what gets logged)
 STAT_KEYS = (
     "loss/objective",
@@ -49,8 +53,9 @@ class PPOUpdate:
     ``progress`` is the fraction of the run's budget already used (the linear lr schedule reads it).
     """
 
-    def __init__(self, parts, algorithm):
+    def __init__(self, parts, algorithm, mirrors=()):
         self.parts, self.algorithm = parts, algorithm
+        self.mirrors = list(mirrors)  # symmetry copies of each batch (training/symmetry.py; algorithm.mirror)
         self._max_std = parts.agent.head.max_std  # the model's std cap, where a std schedule starts
 
     def schedule_exploration(self, progress: float) -> None:
@@ -69,9 +74,11 @@ class PPOUpdate:
         flat = batch.reshape(-1)
         if "mc_valid" in flat.keys():
             flat = flat[flat.get("mc_valid")]
-        n = flat.shape[0]
-        if n < algorithm.min_update_steps:  # e.g. batch_cut=drop left nothing complete
+        if flat.shape[0] < algorithm.min_update_steps:  # e.g. batch_cut=drop left nothing complete
             return {}
+        collected = flat
+        flat = with_mirrored_copies(flat, self.mirrors, LOSS_KEYS)
+        n = flat.shape[0]
         if algorithm.lr_schedule == "linear":
             self._set_lr_scale(max(0.0, 1.0 - progress))
         stats, epochs_run = self._epochs(flat, n)
@@ -80,7 +87,7 @@ class PPOUpdate:
             zip(STAT_KEYS, torch.stack([torch.stack([s[k] for k in STAT_KEYS]) for s in stats]).mean(0).tolist())
         )
         # the policy's exploration noise over the batch (std of the raw action, as sampled)
-        action_std = float(flat.get("scale").mean()) if "scale" in flat.keys() else float("nan")
+        action_std = float(collected.get("scale").mean()) if "scale" in collected.keys() else float("nan")
         return {
             "train/lr_actor": parts.opt_actor.param_groups[0]["lr"],
             "train/epochs": epochs_run,

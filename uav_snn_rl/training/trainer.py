@@ -42,6 +42,7 @@ from uav_snn_rl.training.checkpointing import Checkpointing
 from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
 from uav_snn_rl.training.logging import EpisodeLog, EvalHistory, MetricsLogger
 from uav_snn_rl.training.ppo import PPOUpdate
+from uav_snn_rl.training.symmetry import mirrors_of
 from uav_snn_rl.training.progress import TrainProgress
 
 # periodic evaluations draw their start states from this seed + the update count: never a training seed
@@ -246,7 +247,7 @@ class Trainer(Checkpointing):
         apply_runtime(cfg.runtime.threads, cfg.runtime.tune_malloc)
         seed_everything(cfg.seed)
         self.parts = build(cfg)
-        self.ppo = PPOUpdate(self.parts, cfg.algorithm)
+        self.ppo = PPOUpdate(self.parts, cfg.algorithm, mirrors_of(task_from(cfg.task), cfg.algorithm.mirror))
         self.episode = 0  # finished episodes
         self.frames = 0
         self.updates = 0

@@ -1,0 +1,96 @@
+"""Issue 26's levers on the env side: the relative observation and the mirror maps of a level's features."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from conf import load_task_yaml
+from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.envs import layouts
+from uav_snn_rl.envs.observations import MIRROR_AXES, feature_mirror, feature_scale, task_features
+from uav_snn_rl.envs.tasks import feature_count, task_from
+from uav_snn_rl.envs.torchrl_env import UAVWindowEnv
+
+
+def _level(name: str, observation: str):
+    return task_from({**load_task_yaml(name), "name": f"{name}_{observation}", "observation": observation})
+
+
+def _mirror_layout(layout: layouts.Layout, axis: int, centre: float) -> layouts.Layout:
+    """The layout reflected in y (axis 0) or z (axis 1) about ``centre``: centres reflected, the walls of the
+    two sides exchanged and reflected."""
+    center = layout.center.clone()
+    center[..., axis] = 2 * centre - center[..., axis]
+    walls = layout.walls.clone()
+    hi, lo = 2 * axis, 2 * axis + 1  # (left, right) or (top, bottom): the max and min bound of that axis
+    walls[..., hi], walls[..., lo] = 2 * centre - layout.walls[..., lo], 2 * centre - layout.walls[..., hi]
+    return layout._replace(center=center, walls=walls)
+
+
+def _flown_states(task, steps: int = 30, seed: int = 0):
+    """States and layouts of a batch of episodes flown with random actions, step after step (walls included)."""
+    env = UAVWindowEnv(num_envs=64, task=task, ranges="heldout", seed=seed)
+    env.reset()
+    gen = torch.Generator().manual_seed(seed)
+    out = []
+    for _ in range(steps):
+        action = (torch.rand((64, 3), generator=gen) * 2 - 1) * 0.7
+        action[:, 0] = 0.7  # forward, so that episodes reach the corridors and their walls
+        env.step_outputs(action)
+        out.append((env._state, env.track.packed.clone(), env.geometry().walls))
+    return env, out
+
+
+@pytest.mark.parametrize("observation", ["absolute", "relative"])
+@pytest.mark.parametrize("axis", MIRROR_AXES)
+def test_the_mirror_maps_give_the_features_of_the_mirrored_flight(observation, axis):
+    """Features of a mirrored state in the mirrored layout == the mirror map applied to the features: the map
+    is checked against the env's own feature function, walls and the next plane included."""
+    task = _level("full", observation)
+    params = D.TaskParams()
+    env, flown = _flown_states(task)
+    sign, index = feature_mirror(task, axis)
+    i = 1 if axis == "y" else 2
+    centre = params.window_center_y if axis == "y" else params.window_center_z
+    saw_walls = False
+    for state, packed, walls in flown:
+        layout = layouts.unpack(packed, task.max_openings)
+        geo = layouts.LayoutGeometry(packed, task.max_openings, task, walls)
+        mirrored = _mirror_layout(layout, i - 1, centre)
+        mgeo = layouts.LayoutGeometry(layouts.pack(mirrored), task.max_openings, task, walls)
+        pos, vel = state.pos.clone(), state.vel.clone()
+        pos[:, i], vel[:, i] = 2 * centre - pos[:, i], -vel[:, i]
+        mstate = state._replace(pos=pos, vel=vel)
+        want = D.normalize_features(task_features(state, geo, task, params), feature_scale(task, params))
+        got = D.normalize_features(task_features(mstate, mgeo, task, params), feature_scale(task, params))
+        torch.testing.assert_close(got, want[..., index] * sign, rtol=1e-5, atol=1e-4)
+        view = geo.view(state.target)
+        saw_walls |= bool((torch.isfinite(view.walls).any(-1) & (state.target >= 1)).any())
+    assert saw_walls and feature_count(task) == sign.shape[0]
+
+
+def test_relative_features_are_what_docs_say_on_a_fixed_track():
+    """One hand-computed case: 12 units before a 16 x 24 opening offset by (+4, -6), flying vx = 2."""
+    track = [
+        {"x": 60, "openings": [{"y": 54, "z": 44, "w": 16, "h": 24}]},
+        {"x": 72, "openings": [{"y": 50, "z": 50, "w": 20, "h": 20, "shape": "ellipse"}]},
+        {"x": 84, "openings": [{"y": 50, "z": 50, "w": 20, "h": 20}]},
+    ]
+    task = task_from({**load_task_yaml("offsets"), "name": "rel", "observation": "relative", "track": track})
+    env = UAVWindowEnv(num_envs=1, task=task, seed=0)
+    out = env.reset_all(state=[48.0, 50.0, 50.0, 2.0, 0.5, 0.0])
+    f = out["features"][0]
+    steps = 12.0 / (2.0 * 0.5)  # 12 units at 1 unit per step
+    want = [12.0, steps, -4 / 8, 6 / 12, 2.0, 0.5, 0.0, 4 / (steps * 0.5), -6 / (steps * 0.5), 8.0, 12.0, 0.0]
+    want += [5.0] * 4  # before the first plane: every side open
+    gap = 12.0 / 1.0
+    want += [gap, 0.0, 0.0, -4 / (gap * 0.5), 6 / (gap * 0.5), 10.0, 10.0, 1.0]
+    torch.testing.assert_close(f, torch.tensor(want))
+
+
+def test_an_unknown_observation_is_refused_in_one_line():
+    with pytest.raises(ValueError, match=r"^task.observation='polar' is invalid: must be one of absolute, relative"):
+        task_from({**load_task_yaml("offsets"), "observation": "polar"})
+    with pytest.raises(ValueError, match=r"^task.observation='relative' is invalid: .* with task.name=paper"):
+        task_from({"name": "paper", "observation": "relative"})
