@@ -94,3 +94,37 @@ def test_an_unknown_observation_is_refused_in_one_line():
         task_from({**load_task_yaml("offsets"), "observation": "polar"})
     with pytest.raises(ValueError, match=r"^task.observation='relative' is invalid: .* with task.name=paper"):
         task_from({"name": "paper", "observation": "relative"})
+
+
+def test_failure_replay_flies_failed_layouts_again_and_only_those():
+    """With replay_failed=1 every new episode after a failure flies a layout some episode failed on; the
+    layouts entering the ring are exactly those of the rows that ended without success."""
+    env = UAVWindowEnv(num_envs=32, task="offsets", seed=1, replay_failed=1.0, replay_size=64)
+    env.reset()
+    first = env.track.packed.clone()
+    out = None
+    for _ in range(40):  # flying straight at full speed misses most offset openings
+        out = env.step_outputs(torch.tensor([[0.7, 0.0, 0.0]]).expand(32, 3))
+        done = out["done"].squeeze(-1)
+        if bool(done.any()):
+            failed = done & ~out["success"].squeeze(-1)
+            ended = env.track.packed[failed].clone()
+            env._reset_rows(done)
+            stored = env.track.replay.store[: env.track.replay.count]
+            for layout in ended:  # every failed layout is in the ring
+                assert bool((stored == layout).flatten(1).all(-1).any())
+            for layout in env.track.packed[done]:  # every new episode flies a stored failure
+                assert bool((stored == layout).flatten(1).all(-1).any())
+    assert env.track.replay.count > 0 and not torch.equal(first, env.track.packed)
+
+
+def test_failure_replay_draws_nothing_until_an_episode_fails_and_bad_values_are_refused():
+    a = UAVWindowEnv(num_envs=8, task="offsets", seed=3, replay_failed=1.0)
+    b = UAVWindowEnv(num_envs=8, task="offsets", seed=3)
+    assert b.track.replay is None
+    for env in (a, b):
+        env.reset()
+        env._reset_rows(torch.ones(8, dtype=torch.bool))
+    assert torch.equal(a.track.packed, b.track.packed)
+    with pytest.raises(ValueError, match=r"^replay_failed=0.5 is invalid: must be 0 on the paper track"):
+        UAVWindowEnv(num_envs=1, replay_failed=0.5)

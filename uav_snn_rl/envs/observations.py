@@ -13,7 +13,6 @@ import torch
 from uav_snn_rl.envs import dynamics, layouts
 from uav_snn_rl.envs.tasks import TaskConfig
 
-
 # relative features: time to go is counted at no less than this fraction of v_max (a UAV at rest in front of a
 # plane is far from it in time, not infinitely far), and in at least one step (the plane is reached this step)
 _MIN_SPEED_FRACTION = 0.1

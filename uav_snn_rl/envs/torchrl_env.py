@@ -40,6 +40,9 @@ class UAVWindowEnv(EnvBase):
         task: None or ``"paper"``: the paper track; a level (name, mapping or validated ``TaskConfig``): its track,
             disturbances and features. ``ranges``: the level's ``"train"`` or ``"heldout"`` ranges.
         body: ``"point_mass"`` (the only body yet; ``dynamics.BODIES``).
+        replay_failed, replay_size: on a level, a new episode flies one of the last ``replay_size`` layouts an
+            episode failed on with probability ``replay_failed`` (:class:`~uav_snn_rl.envs.tracks.FailureReplay`;
+            ``curriculum.replay_failed``), else a fresh draw.
 
     Observations (all ``[num_envs, k]``): ``state`` (raw ``[x, y, z, vx, vy, vz]``), ``target_x`` (plane of
     the next window), ``window_size`` (w, h), ``passed_windows``, ``step_count``, ``event`` (a
@@ -63,6 +66,8 @@ class UAVWindowEnv(EnvBase):
         task=None,
         ranges: str = "train",
         body: str = dynamics.PointMass.name,
+        replay_failed: float = 0.0,
+        replay_size: int = 4096,
         **overrides,
     ):
         if int(num_envs) != num_envs or num_envs < 1:
@@ -97,6 +102,13 @@ class UAVWindowEnv(EnvBase):
             self.track.set_packed(layouts.pack(self.track.draw(None, self._next_window, self.rng)), first=True)
             if self.task.track is not None:
                 self.track.set_layout(self.task.track)
+        if replay_failed:
+            if self.task is None:
+                raise ValueError(
+                    f"replay_failed={replay_failed!r} is invalid: must be 0 on the paper track (one layout)"
+                )
+            self.track.set_replay(replay_failed, replay_size)
+        self._failed = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)  # the last episode, per row
 
     # ----------------------------------------------------------------------------------------- specs
     def _make_specs(self) -> None:
@@ -214,6 +226,8 @@ class UAVWindowEnv(EnvBase):
         if self.task is not None:
             family = saved["family"]
             self.track.set_packed(family["layout"].to(self.device))
+            if self.track.replay is not None and "replay" in family:
+                self.track.replay.load(family["replay"])
             self.disturbances.load(family)
             self.set_ranges(family["ranges"])
 
@@ -238,7 +252,14 @@ class UAVWindowEnv(EnvBase):
         rows = mask.nonzero().squeeze(-1)
         noise = torch.randn((int(rows.shape[0]), 5), generator=self.rng, device=self.device, dtype=torch.float32)
         drawn = self.track.draw(rows, self._next_window, self.rng)
-        self.track.set_packed(self.track.packed.index_copy(0, rows, layouts.pack(drawn)))
+        packed = layouts.pack(drawn)
+        replay = self.track.replay
+        if replay is not None and self.track.fixed is None:
+            replay.push(self.track.packed[rows[self._failed[rows]]])  # the layouts these rows just failed on
+            packed, replayed = replay.replace(packed, self.rng)
+            if bool(replayed.any()):
+                drawn = layouts.unpack(packed, self.task.max_openings)
+        self.track.set_packed(self.track.packed.index_copy(0, rows, packed))
         first = drawn.half[:, 0, 0] * 2.0  # the first plane's first opening: the episode's "window size"
         fresh = self.body.start(first, noise, self.params, drawn.planes[:, 0])
         self._state = dynamics.TaskState(*(old.index_copy(0, rows, new) for old, new in zip(self._state, fresh)))
@@ -305,6 +326,8 @@ class UAVWindowEnv(EnvBase):
             self.disturbances.observation_noise(self.rng),
             body=self.body,
         )
+        if track.replay is not None:
+            self._failed = (outputs["done"] & ~outputs["success"]).squeeze(-1)
         return outputs
 
 

@@ -50,6 +50,7 @@ class LevelTrack:
         self.ranges_name = "train"
         self.packed: torch.Tensor | None = None
         self.has_walls = False
+        self.replay: FailureReplay | None = None  # set_replay: training episodes replay failed layouts
 
     @property
     def ranges(self):
@@ -84,6 +85,11 @@ class LevelTrack:
     def geometry(self) -> layouts.LayoutGeometry:
         return layouts.LayoutGeometry(self.packed, self.level.max_openings, self.level, self.has_walls)
 
+    def set_replay(self, probability: float, size: int) -> None:
+        """From now on a new episode flies, with ``probability``, one of the last ``size`` layouts an episode
+        failed on (0: off); the layouts were drawn from the same ranges, so nothing outside them is flown."""
+        self.replay = FailureReplay(probability, size, self.device) if probability > 0 else None
+
     def draw(self, rows: torch.Tensor | None, next_window: torch.Tensor, rng: torch.Generator) -> layouts.Layout:
         """Layouts for the next episodes of ``rows`` (indices; None: every row); the curriculum's size ``s``
         (``next_window``) scales a drawn layout (sizes x s/20, centre offsets / (s/20)), never a fixed track."""
@@ -95,4 +101,48 @@ class LevelTrack:
         return layouts.sample_layout(self.ranges, self.level, n, rng, self.device, scale, self.nominal)
 
     def state(self) -> dict:
-        return {"layout": self.packed.clone(), "ranges": self.ranges_name}
+        out = {"layout": self.packed.clone(), "ranges": self.ranges_name}
+        if self.replay is not None:
+            out["replay"] = self.replay.state()
+        return out
+
+
+class FailureReplay:
+    """Where the policy fails, train more (issue 26, lever 4): a ring of the packed layouts of episodes that
+    ended without success, and the draw that hands them to new episodes (prioritised level replay with a
+    binary score, Jiang et al. 2021). Only layouts of the ranges the env drew from enter it."""
+
+    def __init__(self, probability: float, size: int, device):
+        if not 0 < probability <= 1 or int(size) < 1:
+            raise ValueError(f"replay needs a probability in (0, 1] and a size >= 1, got {probability!r}, {size!r}")
+        self.probability, self.size, self.device = float(probability), int(size), device
+        self.store: torch.Tensor | None = None  # [size, K, F] packed layouts
+        self.count = 0  # layouts written so far (the ring's next slot is count % size)
+
+    def push(self, packed: torch.Tensor) -> None:
+        n = int(packed.shape[0])
+        if n == 0:
+            return
+        if self.store is None:
+            self.store = packed.new_zeros((self.size, *packed.shape[1:]))
+        packed = packed[-self.size :]
+        slots = (self.count + torch.arange(packed.shape[0], device=packed.device)) % self.size
+        self.store[slots] = packed
+        self.count += n
+
+    def replace(self, packed: torch.Tensor, rng: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """``packed`` (the fresh draws of the reset rows) with some rows replaced by stored failures; and the
+        mask of replaced rows."""
+        n = int(packed.shape[0])
+        if self.count == 0 or n == 0:
+            return packed, torch.zeros(n, dtype=torch.bool, device=packed.device)
+        take = torch.rand(n, generator=rng, device=packed.device) < self.probability
+        pick = torch.randint(0, min(self.count, self.size), (n,), generator=rng, device=packed.device)
+        return torch.where(take.view(-1, 1, 1), self.store[pick], packed), take
+
+    def state(self) -> dict:
+        return {"store": None if self.store is None else self.store.clone(), "count": self.count}
+
+    def load(self, saved: dict) -> None:
+        self.store = None if saved["store"] is None else saved["store"].to(self.device)
+        self.count = int(saved["count"])

@@ -32,6 +32,8 @@ class CurriculumConfig:
     enabled: bool = WindowCurriculum.enabled  # False: every episode uses env.window_size
     start: float = WindowCurriculum.start  # opening size of the first episode (paper: 60)
     warmup: int = WindowCurriculum.warmup  # episodes over which the size shrinks linearly to env.window_size (800)
+    replay_failed: float = 0.0  # a level's training episode flies a recently failed layout with this probability
+    replay_size: int = 4096  # how many recently failed layouts are kept for replay (a ring)
 
 
 @dataclass
@@ -200,6 +202,9 @@ def _validate_task(cfg) -> None:
             level_task(task, task_params(dict(cfg.env)))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    replay = cfg.curriculum.replay_failed
+    _check(replay == 0 or not is_paper(task), "curriculum.replay_failed", replay, "0 with task=paper (one layout)")
+    _check(replay == 0 or task.track is None, "curriculum.replay_failed", replay, "0 with task.track (one layout)")
     if task.track is not None:
         _check(cfg.env.window_size == 20, "env.window_size", cfg.env.window_size, "20 with task.track")
         scaled = cfg.curriculum.enabled and cfg.curriculum.start != cfg.env.window_size
@@ -227,6 +232,8 @@ def _validate_env(env, curriculum) -> None:
     _check(0 < env.window_size <= params.box, "env.window_size", env.window_size, f"in (0, {params.box}] (the box)")
     _check(0 < curriculum.start <= params.box, "curriculum.start", curriculum.start, f"in (0, {params.box}]")
     _check(curriculum.warmup >= 0, "curriculum.warmup", curriculum.warmup, ">= 0")
+    _check(0 <= curriculum.replay_failed <= 1, "curriculum.replay_failed", curriculum.replay_failed, "in [0, 1]")
+    _check(curriculum.replay_size >= 1, "curriculum.replay_size", curriculum.replay_size, ">= 1")
 
 
 def _validate_model(model) -> None:

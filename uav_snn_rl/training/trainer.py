@@ -42,8 +42,8 @@ from uav_snn_rl.training.checkpointing import Checkpointing
 from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
 from uav_snn_rl.training.logging import EpisodeLog, EvalHistory, MetricsLogger
 from uav_snn_rl.training.ppo import PPOUpdate
-from uav_snn_rl.training.symmetry import mirrors_of
 from uav_snn_rl.training.progress import TrainProgress
+from uav_snn_rl.training.symmetry import mirrors_of
 
 # periodic evaluations draw their start states from this seed + the update count: never a training seed
 PERIODIC_EVAL_SEED = 10_000
@@ -134,6 +134,11 @@ def build(cfg) -> Parts:
         device=cfg.env.device,
         params=params,
         task=task_from(cfg.task),
+        **(
+            {"replay_failed": curriculum_cfg.replay_failed, "replay_size": curriculum_cfg.replay_size}
+            if (curriculum_cfg := cfg.curriculum).replay_failed > 0
+            else {}
+        ),
     )
     runtime = cfg.runtime
     agent = make_agent(
