@@ -83,7 +83,7 @@ def test_relative_features_are_what_docs_say_on_a_fixed_track():
     f = out["features"][0]
     steps = 12.0 / (2.0 * 0.5)  # 12 units at 1 unit per step
     want = [12.0, steps, -4 / 8, 6 / 12, 2.0, 0.5, 0.0, 4 / (steps * 0.5), -6 / (steps * 0.5), 8.0, 12.0, 0.0]
-    want += [5.0] * 4  # before the first plane: every side open
+    want += [3.0] * 4  # before the first plane: every side open (capped at 3 half sizes)
     gap = 12.0 / 1.0
     want += [gap, 0.0, 0.0, -4 / (gap * 0.5), 6 / (gap * 0.5), 10.0, 10.0, 1.0]
     torch.testing.assert_close(f, torch.tensor(want))

@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import torch
-from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs import CatTensors, Compose, TransformedEnv
 
 from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.curriculum import WindowCurriculum
 from uav_snn_rl.envs.dynamics import EVENT_NAMES, TaskParams
+from uav_snn_rl.envs.observations import CRITIC_OBSERVATION
 from uav_snn_rl.envs.tasks import TaskConfig, is_paper, task_from
 from uav_snn_rl.envs.torchrl_env import UAVTaskEnv, UAVWindowEnv
 from uav_snn_rl.envs.transforms import FeatureNorm, TanhActionScaling, TaskObservationNorm
 
 __all__ = [
+    "CRITIC_OBSERVATION",
     "EVENT_NAMES",
     "FeatureNorm",
     "TaskConfig",
@@ -64,4 +66,7 @@ def make_env(
         norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))
     else:
         norm = FeatureNorm(base.scale_vector)
-    return TransformedEnv(base, Compose(norm, TanhActionScaling(base.params.action_bound)))
+    parts = [norm, TanhActionScaling(base.params.action_bound)]
+    if base.privileged:  # the asymmetric critic's input: what the agent observes, then the privileged entry
+        parts.insert(1, CatTensors(["observation", "privileged"], CRITIC_OBSERVATION, del_keys=False))
+    return TransformedEnv(base, Compose(*parts))

@@ -13,11 +13,17 @@ import torch
 from uav_snn_rl.envs import dynamics, layouts
 from uav_snn_rl.envs.tasks import TaskConfig
 
+CRITIC_OBSERVATION = "critic_observation"  # an asymmetric critic's input: the observation, then ``privileged``
+
 # relative features: time to go is counted at no less than this fraction of v_max (a UAV at rest in front of a
-# plane is far from it in time, not infinitely far), and in at least one step (the plane is reached this step)
+# plane is far from it in time, not infinitely far), in at least one step and at most _MAX_STEPS
 _MIN_SPEED_FRACTION = 0.1
-_STEPS_SCALE = 20.0  # steps to go are divided by this (the fast policies' 40-step flights: ~13 steps a plane)
-_OPEN_SIDE = 5.0  # a side without a wall, in half sizes: the clip of the normalised observation
+_MAX_STEPS = 40.0
+_STEPS_SCALE = 40.0  # steps to go are divided by this (their cap: 1 reads "40 steps or more")
+_MAX_REQUIRED_SPEED = 2.0  # the lateral speed that reaches the opening's centre, at most this x v_max
+_OPEN_SIDE = 3.0  # clearances are capped at 3 half sizes (an open side reads 3) and divided by 3
+# Every relative feature stays O(1) after its scale: inputs of 5 (the clip) on many features at once saturated
+# the first spiking layer and held the policy's std at its cap (a run with them never learned).
 
 
 def feature_scale(task: TaskConfig, params: dynamics.TaskParams) -> torch.Tensor:
@@ -25,8 +31,9 @@ def feature_scale(task: TaskConfig, params: dynamics.TaskParams) -> torch.Tensor
     the shape and for offsets already in units of the opening's half size)."""
     box, v = params.box, params.v_max
     if task.observation == "relative":
-        half = 0.5 * dynamics.FINAL_WINDOW_SIZE
-        scale = [box, _STEPS_SCALE, 1.0, 1.0, v, v, v, v, v, half, half, 1.0, 1.0, 1.0, 1.0, 1.0]
+        half = 0.5 * box  # half sizes / (box / 2) = sizes / box, as the absolute features' w, h
+        side = _OPEN_SIDE
+        scale = [box, _STEPS_SCALE, 1.0, 1.0, v, v, v, v, v, half, half, 1.0, side, side, side, side]
         if task.observe_next:
             scale += [_STEPS_SCALE, 1.0, 1.0, v, v, half, half, 1.0]
         return torch.tensor(scale, dtype=torch.float32)
@@ -88,25 +95,35 @@ def relative_features(state, geo: layouts.LayoutGeometry, task: TaskConfig, para
     ``[xt - x, steps to xt, (y - cy)/hw, (z - cz)/hh, vx, vy, vz, (cy - y)/t, (cz - z)/t, hw, hh, e, the four
     clearances / hw or hh (, steps from xt to the next plane, (y - cy')/hw', (z - cz')/hh', (cy' - cy)/t',
     (cz' - cz)/t', hw', hh', e')]`` with t = steps to go x dt (the lateral speed that reaches the opening's centre
-    at the plane), primes for the next plane; steps are counted at max(vx, 0.1 v_max), at least 1."""
+    at the plane, at most 2 v_max), primes for the next plane; steps are counted at max(vx, 0.1 v_max), at least 1
+    and at most 40; clearances are capped at 3 half sizes (an open side reads 3)."""
     K, dt = geo.num_planes(None, None), params.dt
     view = geo.view(state.target)
     cy, cz, hw, hh, ell = layouts.nearest_opening(view, y, z)
     vx = vel[:, 0]
     per_step = vx.clamp(min=_MIN_SPEED_FRACTION * params.v_max) * dt  # distance flown in one step
     dx = view.x - x
-    steps = dx / per_step
+    steps = (dx / per_step).clamp(max=_MAX_STEPS)
     t = steps.clamp(min=1.0) * dt
     clear = _clearances(state, geo, view, y, z, float("inf")) / torch.stack([hw, hw, hh, hh], -1)
-    cols = [dx, steps, (y - cy) / hw, (z - cz) / hh, vel[:, 0], vel[:, 1], vel[:, 2], (cy - y) / t, (cz - z) / t]
+    top = _MAX_REQUIRED_SPEED * params.v_max
+    cols = [dx, steps, (y - cy) / hw, (z - cz) / hh, vel[:, 0], vel[:, 1], vel[:, 2]]
+    cols += [((cy - y) / t).clamp(-top, top), ((cz - z) / t).clamp(-top, top)]
     cols += [hw, hh, ell.to(torch.float32)]
     out = [torch.stack(cols, -1), clear.clamp(max=_OPEN_SIDE)]
     if task.observe_next:
         after = geo.view((state.target + 1).clamp(max=K - 1))
         ny, nz, nhw, nhh, nell = layouts.nearest_opening(after, y, z)
-        gap = (after.x - view.x) / per_step
+        gap = ((after.x - view.x) / per_step).clamp(max=_MAX_STEPS)
         tn = gap.clamp(min=1.0) * dt
-        cols = [gap, (y - ny) / nhw, (z - nz) / nhh, (ny - cy) / tn, (nz - cz) / tn, nhw, nhh, nell.to(torch.float32)]
+        cols = [
+            gap,
+            (y - ny) / nhw,
+            (z - nz) / nhh,
+            ((ny - cy) / tn).clamp(-top, top),
+            ((nz - cz) / tn).clamp(-top, top),
+        ]
+        cols += [nhw, nhh, nell.to(torch.float32)]
         out.append(torch.stack(cols, -1))
     return torch.cat(out, dim=-1)
 
@@ -144,3 +161,34 @@ def feature_mirror(task: TaskConfig, axis: str) -> tuple[torch.Tensor, torch.Ten
     index = torch.arange(n)
     index[a], index[b] = b, a
     return sign, index
+
+
+def privileged_count(task: TaskConfig) -> int:
+    """Width of a level's ``privileged`` entry (:func:`privileged_features`)."""
+    from uav_snn_rl.envs.tasks import feature_count
+
+    return feature_count(task) + task.num_planes * (1 + 6 * task.max_openings) + 3 + 1
+
+
+def privileged_features(state: dynamics.TaskState, geo: layouts.LayoutGeometry, task: TaskConfig, params, wind, delay):
+    """What an asymmetric critic sees of a level (issue 26, lever 3), normalised to [-5, 5]: the agent's features
+    of the *true* state (no sensor noise), every plane's openings relative to the UAV (x, y, z offsets / box,
+    half sizes / 10, present) and whether it is passed, the wind + gust acceleration / action bound and the delay
+    / its maximum. The actor never reads it."""
+    from uav_snn_rl.envs.tasks import MAX_DELAY
+
+    true = dynamics.normalize_features(task_features(state, geo, task, params), feature_scale(task, params))
+    packed, M = geo.packed, task.max_openings
+    B, K = packed.shape[0], packed.shape[1]
+    c, h = 1 + 2 * M, 1 + 4 * M
+    pos = state.pos
+    planes = packed[..., 0]
+    center, half = packed[..., 1:c].view(B, K, M, 2), packed[..., c:h].view(B, K, M, 2)
+    valid = packed[..., h + M : h + 2 * M]
+    offset = (center - pos[:, None, None, 1:]) / params.box
+    ahead = ((planes - pos[:, :1]) / params.box).unsqueeze(-1).expand(B, K, M)
+    openings = torch.cat([ahead.unsqueeze(-1), offset, half / (0.5 * dynamics.FINAL_WINDOW_SIZE), valid[..., None]], -1)
+    passed = (torch.arange(K, device=pos.device) < state.target.unsqueeze(-1)).to(torch.float32)
+    parts = [true, passed, openings.reshape(B, K * M * 6), wind / params.action_bound]
+    parts.append((delay.to(torch.float32) / MAX_DELAY).unsqueeze(-1))
+    return torch.cat(parts, -1).nan_to_num(nan=0.0, posinf=0.0, neginf=0.0).clamp(-5.0, 5.0)

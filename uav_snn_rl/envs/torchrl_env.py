@@ -18,7 +18,7 @@ from torchrl.envs import EnvBase
 
 from uav_snn_rl.envs import dynamics, layouts
 from uav_snn_rl.envs.disturbances import Disturbances
-from uav_snn_rl.envs.observations import feature_scale, level_entries
+from uav_snn_rl.envs.observations import feature_scale, level_entries, privileged_count, privileged_features
 from uav_snn_rl.envs.tasks import PAPER, check_track, feature_count, is_paper, level_task, task_from
 from uav_snn_rl.envs.tracks import LevelTrack, PaperTrack
 
@@ -43,6 +43,8 @@ class UAVWindowEnv(EnvBase):
         replay_failed, replay_size: on a level, a new episode flies one of the last ``replay_size`` layouts an
             episode failed on with probability ``replay_failed`` (:class:`~uav_snn_rl.envs.tracks.FailureReplay`;
             ``curriculum.replay_failed``), else a fresh draw.
+        privileged: on a level, also write ``privileged`` (what an asymmetric critic sees:
+            :func:`~uav_snn_rl.envs.observations.privileged_features`; ``model.critic_input=privileged``).
 
     Observations (all ``[num_envs, k]``): ``state`` (raw ``[x, y, z, vx, vy, vz]``), ``target_x`` (plane of
     the next window), ``window_size`` (w, h), ``passed_windows``, ``step_count``, ``event`` (a
@@ -68,6 +70,7 @@ class UAVWindowEnv(EnvBase):
         body: str = dynamics.PointMass.name,
         replay_failed: float = 0.0,
         replay_size: int = 4096,
+        privileged: bool = False,
         **overrides,
     ):
         if int(num_envs) != num_envs or num_envs < 1:
@@ -109,6 +112,13 @@ class UAVWindowEnv(EnvBase):
                 )
             self.track.set_replay(replay_failed, replay_size)
         self._failed = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)  # the last episode, per row
+        if privileged and self.task is None:
+            raise ValueError("privileged=True is invalid: must be False on the paper track (its state is observed)")
+        self.privileged = bool(privileged)
+        if self.privileged:
+            self.observation_spec["privileged"] = Bounded(
+                -5.0, 5.0, shape=(*self.batch_size, privileged_count(self.task)), device=self.device
+            )
 
     # ----------------------------------------------------------------------------------------- specs
     def _make_specs(self) -> None:
@@ -273,7 +283,13 @@ class UAVWindowEnv(EnvBase):
         out = reset_outputs(self._state, self._episode_reward, self.params)
         if self.task is not None:
             out.update(level_entries(self._state, self.geometry(), self.task, self.params, obs_noise))
+            if self.privileged:
+                out["privileged"] = self._privileged()
         return out
+
+    def _privileged(self) -> torch.Tensor:
+        d = self.disturbances
+        return privileged_features(self._state, self.geometry(), self.task, self.params, d.wind + d.gust, d.delay)
 
     def reset_all(self, layout=None, state=None) -> dict:
         """Start a new episode in every row; returns the reset outputs as plain tensors (what ``reset()`` puts in
@@ -328,6 +344,8 @@ class UAVWindowEnv(EnvBase):
         )
         if track.replay is not None:
             self._failed = (outputs["done"] & ~outputs["success"]).squeeze(-1)
+        if self.privileged:
+            outputs["privileged"] = self._privileged()
         return outputs
 
 

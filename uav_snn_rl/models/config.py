@@ -14,6 +14,7 @@ BACKENDS = ("fused", "snntorch")  # fused: layer-by-layer LIF (fast) | snntorch:
 KERNELS = ("auto", "native", "torch")  # the fused LIF loop: native C (auto: if it builds) | torch
 INFERENCE_MODES = ("event", "dense")  # the no-grad forward: row by row (event-driven) | layer by layer; same bits
 HEAD_RESETS = ("subtract", "none")  # output heads: fire and reset (paper) | leaky integrators
+CRITIC_INPUTS = ("observation", "privileged")  # what the critic reads: the actor's observation | that + privileged
 
 # speed-only settings that older checkpoints kept in their model config (now in the runtime group)
 _LEGACY_RUNTIME_KEYS = ("kernel", "inference", "compile")
@@ -34,10 +35,11 @@ class ModelConfig:
     min_std: float = 0.03  # std = softplus(m) + min_std, clamped to [min_std, max_std]
     max_std: float = 1.0
     backend: str = "fused"  # fused (layer-by-layer LIF) | snntorch (step-by-step snntorch.Leaky)
+    critic_input: str = "observation"  # observation | privileged (a level's critic also sees layout, wind, delay)
 
 
 DEFAULTS = ModelConfig()
-CHOICES = {"name": MODELS, "backend": BACKENDS, "head_reset": HEAD_RESETS}
+CHOICES = {"name": MODELS, "backend": BACKENDS, "head_reset": HEAD_RESETS, "critic_input": CRITIC_INPUTS}
 
 
 def model_config(cfg: Any = None) -> ModelConfig:

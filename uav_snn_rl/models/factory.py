@@ -155,13 +155,19 @@ def make_agent(
     action_dim: int | None = None,
     in_features: int | None = None,
     env: Any = None,
+    critic_obs_key: str = "observation",
+    critic_in_features: int | None = None,
     **runtime,
 ) -> Agent:
     """The actor and the critic of ``cfg`` (a model config; None: the paper's defaults); sizes not given come
-    from ``env`` as in :func:`make_actor`; ``**runtime``: ``kernel``, ``inference`` (see :func:`make_body`)."""
+    from ``env`` as in :func:`make_actor`; ``**runtime``: ``kernel``, ``inference`` (see :func:`make_body`).
+    ``critic_obs_key`` / ``critic_in_features``: what the critic reads (an asymmetric critic:
+    ``"critic_observation"``), by default the actor's observation."""
     in_features, action_dim, action_bound = env_shapes(env, "observation", in_features, action_dim, action_bound)
     actor = make_actor(cfg, action_dim, action_bound, in_features, **runtime)
-    critic = make_critic(cfg, in_features, **runtime)
+    if critic_obs_key == "observation" and critic_in_features is None:
+        critic_in_features = in_features
+    critic = make_critic(cfg, critic_in_features, critic_obs_key, env, **runtime)
     head = policy_head(actor)
     return Agent(actor, critic, head, head.body, network_body(critic))
 

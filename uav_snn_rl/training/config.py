@@ -16,7 +16,7 @@ from uav_snn_rl.envs.config import EnvConfig
 from uav_snn_rl.envs.curriculum import WindowCurriculum
 from uav_snn_rl.envs.tasks import RANGE_SETS, TaskConfig, is_paper, task_from
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES
-from uav_snn_rl.models.config import BACKENDS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
+from uav_snn_rl.models.config import BACKENDS, CRITIC_INPUTS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
 from uav_snn_rl.objectives.returns import ADVANTAGE_STATS, ADVANTAGES, BATCH_CUTS
 from uav_snn_rl.runtime import device_problem
 
@@ -202,6 +202,14 @@ def _validate_task(cfg) -> None:
             level_task(task, task_params(dict(cfg.env)))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    privileged = cfg.model.critic_input == "privileged"
+    _check(not privileged or not is_paper(task), "model.critic_input", "privileged", "observation with task=paper")
+    _check(
+        not privileged or cfg.algorithm.mirror == "none",
+        "model.critic_input",
+        "privileged",
+        "observation with algorithm.mirror (the privileged entry has no mirror map yet)",
+    )
     replay = cfg.curriculum.replay_failed
     _check(replay == 0 or not is_paper(task), "curriculum.replay_failed", replay, "0 with task=paper (one layout)")
     _check(replay == 0 or task.track is None, "curriculum.replay_failed", replay, "0 with task.track (one layout)")
@@ -237,7 +245,12 @@ def _validate_env(env, curriculum) -> None:
 
 
 def _validate_model(model) -> None:
-    for key, allowed in (("name", MODELS), ("backend", BACKENDS), ("head_reset", HEAD_RESETS)):
+    for key, allowed in (
+        ("name", MODELS),
+        ("backend", BACKENDS),
+        ("head_reset", HEAD_RESETS),
+        ("critic_input", CRITIC_INPUTS),
+    ):
         _choice(model[key], f"model.{key}", allowed)
     _check(model.num_steps >= 1, "model.num_steps", model.num_steps, ">= 1")
     _check(0 < model.beta <= 1, "model.beta", model.beta, "in (0, 1]")

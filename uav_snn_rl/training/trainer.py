@@ -22,6 +22,7 @@ from torchrl.objectives.value import GAE
 
 from uav_snn_rl.envs import WindowCurriculum, make_env, task_from, task_params
 from uav_snn_rl.envs.dynamics import EVENT_NAMES
+from uav_snn_rl.envs.observations import CRITIC_OBSERVATION, privileged_count
 from uav_snn_rl.envs.tasks import feature_count
 from uav_snn_rl.models import Agent, make_agent
 from uav_snn_rl.objectives import MonteCarloReturn, NormalizedReturns, RunningAdvantageNorm
@@ -54,6 +55,25 @@ def curriculum_of(cfg) -> WindowCurriculum:
     return WindowCurriculum(
         start=curriculum.start, end=cfg.env.window_size, warmup=curriculum.warmup, enabled=curriculum.enabled
     )
+
+
+def level_options(cfg) -> dict:
+    """The training env's options that only a level has: failure replay, the privileged entry."""
+    out = {}
+    if cfg.curriculum.replay_failed > 0:
+        out.update(replay_failed=cfg.curriculum.replay_failed, replay_size=cfg.curriculum.replay_size)
+    if cfg.model.critic_input == "privileged":
+        out["privileged"] = True
+    return out
+
+
+def critic_input(cfg) -> dict:
+    """What the critic reads: the actor's observation, or with ``model.critic_input=privileged`` that followed by
+    the level's privileged entry (an asymmetric actor-critic)."""
+    if cfg.model.critic_input != "privileged":
+        return {}
+    task = task_from(cfg.task)
+    return {"critic_obs_key": CRITIC_OBSERVATION, "critic_in_features": feature_count(task) + privileged_count(task)}
 
 
 def seed_everything(seed: int) -> None:
@@ -134,17 +154,14 @@ def build(cfg) -> Parts:
         device=cfg.env.device,
         params=params,
         task=task_from(cfg.task),
-        **(
-            {"replay_failed": curriculum_cfg.replay_failed, "replay_size": curriculum_cfg.replay_size}
-            if (curriculum_cfg := cfg.curriculum).replay_failed > 0
-            else {}
-        ),
+        **level_options(cfg),
     )
     runtime = cfg.runtime
     agent = make_agent(
         cfg.model,
         action_bound=params.action_bound,
         in_features=feature_count(task_from(cfg.task)),
+        **critic_input(cfg),
         kernel=runtime.kernel,
         inference=runtime.inference,
     )
