@@ -128,3 +128,77 @@ def test_failure_replay_draws_nothing_until_an_episode_fails_and_bad_values_are_
     assert torch.equal(a.track.packed, b.track.packed)
     with pytest.raises(ValueError, match=r"^replay_failed=0.5 is invalid: must be 0 on the paper track"):
         UAVWindowEnv(num_envs=1, replay_failed=0.5)
+
+
+def test_the_privileged_entry_is_the_true_state_the_whole_layout_wind_and_delay():
+    """On `full` (sensor noise, wind, delay): the entry starts with the agent's features of the noise-free
+    state, then per plane whether it is passed and each opening's offsets and sizes, then wind + gust and the
+    delay; the env's specs hold and the critic's input is the observation followed by it."""
+    from torchrl.envs.utils import check_env_specs
+
+    from uav_snn_rl.envs import CRITIC_OBSERVATION, make_env
+    from uav_snn_rl.envs.observations import privileged_count
+
+    env = make_env(num_envs=16, task="full", seed=2, privileged=True)
+    check_env_specs(env)
+    td = env.rollout(6, break_when_any_done=False)
+    base, task = env.base_env, env.base_env.task
+    priv = td["next", "privileged"][:, -1]
+    assert priv.shape[-1] == privileged_count(task)
+    params = base.params
+    true = D.normalize_features(task_features(base._state, base.geometry(), task, params), base.scale_vector)
+    F = feature_count(task)
+    torch.testing.assert_close(priv[:, :F], true)
+    assert not torch.equal(td["next", "observation"][:, -1], true)  # the agent's view is noisy, the critic's is not
+    K, M = task.num_planes, task.max_openings
+    torch.testing.assert_close(priv[:, F : F + K], (torch.arange(K) < base._state.target[:, None]).float())
+    layout = base.layout
+    x0 = layout.planes[:, 0] - base._state.pos[:, 0]
+    torch.testing.assert_close(priv[:, F + K], (x0 / params.box).clamp(-5, 5))  # plane 0, opening 0: x - x_uav
+    wind = base.disturbances.wind + base.disturbances.gust
+    torch.testing.assert_close(priv[:, -4:-1], wind / params.action_bound)
+    torch.testing.assert_close(priv[:, -1], base.disturbances.delay.float() / 8)
+    cat = td["next", CRITIC_OBSERVATION]
+    torch.testing.assert_close(cat, torch.cat([td["next", "observation"], td["next", "privileged"]], -1))
+    assert K * M * 6 + K + F + 4 == priv.shape[-1]
+
+
+def test_mirrored_copies_mirror_observation_and_action_and_keep_log_prob_advantage_and_returns():
+    from tensordict import TensorDict
+
+    from uav_snn_rl.training.ppo import LOSS_KEYS
+    from uav_snn_rl.training.symmetry import mirrors_of, with_mirrored_copies
+
+    task = _level("full", "relative")
+    n, F = 5, feature_count(task)
+    gen = torch.Generator().manual_seed(0)
+    flat = TensorDict(
+        {
+            "observation": torch.randn(n, F, generator=gen),
+            "action": torch.randn(n, 3, generator=gen),
+            "action_log_prob": torch.randn(n, generator=gen),
+            "advantage": torch.randn(n, 1, generator=gen),
+            "value_target": torch.randn(n, 1, generator=gen),
+            "other": torch.zeros(n, 2),
+        },
+        batch_size=[n],
+    )
+    mirrors = mirrors_of(task, "yz")
+    out = with_mirrored_copies(flat, mirrors, LOSS_KEYS)
+    assert out.shape == (4 * n,) and set(out.keys()) == set(LOSS_KEYS)
+    sy, iy = feature_mirror(task, "y")
+    sz, iz = feature_mirror(task, "z")
+    obs, act = flat["observation"], flat["action"]
+    y_obs = obs[:, iy] * sy
+    want_obs = [obs, y_obs, obs[:, iz] * sz, y_obs[:, iz] * sz]
+    want_act = [act, act * torch.tensor([1, -1, 1]), act * torch.tensor([1, 1, -1]), act * torch.tensor([1, -1, -1])]
+    for k in range(4):
+        part = out[k * n : (k + 1) * n]
+        torch.testing.assert_close(part["observation"], want_obs[k])
+        torch.testing.assert_close(part["action"], want_act[k])
+        for key in ("action_log_prob", "advantage", "value_target"):
+            torch.testing.assert_close(part[key], flat[key])
+    twice = [m(*m(obs, act)) for m in mirrors]  # each mirror is its own inverse
+    for o, a in twice:
+        torch.testing.assert_close(o, obs) and torch.testing.assert_close(a, act)
+    assert with_mirrored_copies(flat, mirrors_of(task, "none"), LOSS_KEYS) is flat
