@@ -18,7 +18,7 @@ from torchrl.envs import EnvBase
 
 from uav_snn_rl.envs import dynamics, layouts
 from uav_snn_rl.envs.disturbances import Disturbances
-from uav_snn_rl.envs.observations import feature_scale, level_entries
+from uav_snn_rl.envs.observations import feature_scale, level_entries, privileged_count, privileged_features
 from uav_snn_rl.envs.tasks import PAPER, check_track, feature_count, is_paper, level_task, task_from
 from uav_snn_rl.envs.tracks import LevelTrack, PaperTrack
 
@@ -41,6 +41,11 @@ class UAVWindowEnv(EnvBase):
             disturbances and features. ``ranges``: the level's ``"train"`` or ``"heldout"`` ranges.
         body: ``"point_mass"`` (the paper's) or ``"quadrotor"`` (:mod:`uav_snn_rl.envs.quadrotor`; CTBR actions
             in [-1, 1], ``features`` on every track); ``dynamics.BODIES``.
+        replay_failed, replay_size: on a level, a new episode flies one of the last ``replay_size`` layouts an
+            episode failed on with probability ``replay_failed`` (:class:`~uav_snn_rl.envs.tracks.FailureReplay`;
+            ``curriculum.replay_failed``), else a fresh draw.
+        privileged: on a level, also write ``privileged`` (what an asymmetric critic sees:
+            :func:`~uav_snn_rl.envs.observations.privileged_features`; ``model.critic_input=privileged``).
 
     Observations (all ``[num_envs, k]``): ``state`` (raw ``[x, y, z, vx, vy, vz]``), ``target_x`` (plane of
     the next window), ``window_size`` (w, h), ``passed_windows``, ``step_count``, ``event`` (a
@@ -64,6 +69,9 @@ class UAVWindowEnv(EnvBase):
         task=None,
         ranges: str = "train",
         body: str = dynamics.PointMass.name,
+        replay_failed: float = 0.0,
+        replay_size: int = 4096,
+        privileged: bool = False,
         **overrides,
     ):
         if int(num_envs) != num_envs or num_envs < 1:
@@ -74,6 +82,10 @@ class UAVWindowEnv(EnvBase):
         level = None if task is None or task == PAPER else task_from(task)  # where a level enters: validated once
         self.task = None if level is None or is_paper(level) else level_task(level, params)
         self.body = dynamics.body_of(body)
+        if self.body is not dynamics.PointMass and self.task is not None and self.task.observation != "absolute":
+            raise ValueError(  # the body's feature scale reads the velocities where the absolute layout has them
+                f"task.observation={self.task.observation!r} is invalid: must be absolute with body={self.body.name}"
+            )
         super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
         self.params, self.validate_actions, self.num_envs = params, validate_actions, int(num_envs)
         self.track = (
@@ -104,6 +116,20 @@ class UAVWindowEnv(EnvBase):
             self.track.set_packed(layouts.pack(self.track.draw(None, self._next_window, self.rng)), first=True)
             if self.task.track is not None:
                 self.track.set_layout(self.task.track)
+        if replay_failed:
+            if self.task is None:
+                raise ValueError(
+                    f"replay_failed={replay_failed!r} is invalid: must be 0 on the paper track (one layout)"
+                )
+            self.track.set_replay(replay_failed, replay_size)
+        self._failed = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)  # the last episode, per row
+        if privileged and self.task is None:
+            raise ValueError("privileged=True is invalid: must be False on the paper track (its state is observed)")
+        self.privileged = bool(privileged)
+        if self.privileged:
+            self.observation_spec["privileged"] = Bounded(
+                -5.0, 5.0, shape=(*self.batch_size, privileged_count(self.task)), device=self.device
+            )
 
     # ----------------------------------------------------------------------------------------- specs
     def _make_specs(self) -> None:
@@ -234,6 +260,8 @@ class UAVWindowEnv(EnvBase):
         if self.task is not None:
             family = saved["family"]
             self.track.set_packed(family["layout"].to(self.device))
+            if self.track.replay is not None and "replay" in family:
+                self.track.replay.load(family["replay"])
             self.disturbances.load(family)
             self.set_ranges(family["ranges"])
 
@@ -263,7 +291,14 @@ class UAVWindowEnv(EnvBase):
         rows = mask.nonzero().squeeze(-1)
         noise = torch.randn((int(rows.shape[0]), 5), generator=self.rng, device=self.device, dtype=torch.float32)
         drawn = self.track.draw(rows, self._next_window, self.rng)
-        self.track.set_packed(self.track.packed.index_copy(0, rows, layouts.pack(drawn)))
+        packed = layouts.pack(drawn)
+        replay = self.track.replay
+        if replay is not None and self.track.fixed is None:
+            replay.push(self.track.packed[rows[self._failed[rows]]])  # the layouts these rows just failed on
+            packed, replayed = replay.replace(packed, self.rng)
+            if bool(replayed.any()):
+                drawn = layouts.unpack(packed, self.task.max_openings)
+        self.track.set_packed(self.track.packed.index_copy(0, rows, packed))
         first = drawn.half[:, 0, 0] * 2.0  # the first plane's first opening: the episode's "window size"
         fresh = self.body.start(first, noise, self.params, drawn.planes[:, 0])
         self._state = dynamics.TaskState(*(old.index_copy(0, rows, new) for old, new in zip(self._state, fresh)))
@@ -278,9 +313,15 @@ class UAVWindowEnv(EnvBase):
         if self.task is not None:
             level_noise = None if obs_noise is None else obs_noise[:, :6]
             out.update(level_entries(self._state, self.geometry(), self.task, self.params, level_noise))
+            if self.privileged:
+                out["privileged"] = self._privileged()
         if self.observes_body:
             out["features"] = body_features(self.body, self._state, out, self.params, obs_noise)
         return out
+
+    def _privileged(self) -> torch.Tensor:
+        d = self.disturbances
+        return privileged_features(self._state, self.geometry(), self.task, self.params, d.wind + d.gust, d.delay)
 
     def reset_all(self, layout=None, state=None) -> dict:
         """Start a new episode in every row; returns the reset outputs as plain tensors (what ``reset()`` puts in
@@ -350,6 +391,10 @@ class UAVWindowEnv(EnvBase):
             self.disturbances.observation_noise(self.rng),
             body=self.body,
         )
+        if track.replay is not None:
+            self._failed = (outputs["done"] & ~outputs["success"]).squeeze(-1)
+        if self.privileged:
+            outputs["privileged"] = self._privileged()
         return outputs
 
 

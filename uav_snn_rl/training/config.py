@@ -16,12 +16,13 @@ from uav_snn_rl.envs.config import EnvConfig
 from uav_snn_rl.envs.curriculum import WindowCurriculum
 from uav_snn_rl.envs.tasks import RANGE_SETS, TaskConfig, is_paper, task_from
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES
-from uav_snn_rl.models.config import BACKENDS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
+from uav_snn_rl.models.config import BACKENDS, CRITIC_INPUTS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
 from uav_snn_rl.objectives.returns import ADVANTAGE_STATS, ADVANTAGES, BATCH_CUTS
 from uav_snn_rl.runtime import device_problem
 
 COLLECTOR_KINDS = ("episode", "vector")  # one whole episode per update (paper) | TorchRL Collector, many envs
 LR_SCHEDULES = ("constant", "linear", "adaptive")
+MIRRORS = ("none", "y", "z", "yz")  # algorithm.mirror: the symmetry copies of each batch (training/symmetry.py)
 LOGGERS = ("wandb", "csv", "none")
 RESUME_WORDS = ("false", "true", "auto")  # beside the path of a checkpoint; auto: see uav_snn_rl/cli/train.py
 
@@ -31,6 +32,8 @@ class CurriculumConfig:
     enabled: bool = WindowCurriculum.enabled  # False: every episode uses env.window_size
     start: float = WindowCurriculum.start  # opening size of the first episode (paper: 60)
     warmup: int = WindowCurriculum.warmup  # episodes over which the size shrinks linearly to env.window_size (800)
+    replay_failed: float = 0.0  # a level's training episode flies a recently failed layout with this probability
+    replay_size: int = 4096  # how many recently failed layouts are kept for replay (a ring)
 
 
 @dataclass
@@ -57,6 +60,7 @@ class AlgorithmConfig:
     advantage_stats: str = "batch"  # batch: this batch's mean/std | running: moving averages over updates
     advantage_decay: float = 0.99  # running: the moving averages' decay per update (memory ~1/(1-decay) updates)
     min_update_steps: int = 2  # batches shorter than this skip the update (the paper)
+    mirror: str = "none"  # none | y | z | yz: each update also trains on the batch mirrored in y, z (yz: y, z, both)
 
 
 @dataclass
@@ -200,6 +204,30 @@ def _validate_task(cfg) -> None:
             level_task(task, task_params(dict(cfg.env)))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    privileged = cfg.model.critic_input == "privileged"
+    _check(not privileged or not is_paper(task), "model.critic_input", "privileged", "observation with task=paper")
+    _check(
+        not privileged or cfg.algorithm.mirror == "none",
+        "model.critic_input",
+        "privileged",
+        "observation with algorithm.mirror (the privileged entry has no mirror map yet)",
+    )
+    quad = cfg.body != "point_mass"
+    _check(
+        not quad or cfg.algorithm.mirror == "none",
+        "algorithm.mirror",
+        cfg.algorithm.mirror,
+        f"none with body={cfg.body} (its attitude features have no mirror map yet)",
+    )
+    _check(
+        not quad or task.observation == "absolute",
+        "task.observation",
+        task.observation,
+        f"absolute with body={cfg.body} (its speed features are scaled for the absolute layout)",
+    )
+    replay = cfg.curriculum.replay_failed
+    _check(replay == 0 or not is_paper(task), "curriculum.replay_failed", replay, "0 with task=paper (one layout)")
+    _check(replay == 0 or task.track is None, "curriculum.replay_failed", replay, "0 with task.track (one layout)")
     if task.track is not None:
         _check(cfg.env.window_size == 20, "env.window_size", cfg.env.window_size, "20 with task.track")
         scaled = cfg.curriculum.enabled and cfg.curriculum.start != cfg.env.window_size
@@ -234,10 +262,17 @@ def _validate_env(env, curriculum) -> None:
     _check(0 < env.window_size <= params.box, "env.window_size", env.window_size, f"in (0, {params.box}] (the box)")
     _check(0 < curriculum.start <= params.box, "curriculum.start", curriculum.start, f"in (0, {params.box}]")
     _check(curriculum.warmup >= 0, "curriculum.warmup", curriculum.warmup, ">= 0")
+    _check(0 <= curriculum.replay_failed <= 1, "curriculum.replay_failed", curriculum.replay_failed, "in [0, 1]")
+    _check(curriculum.replay_size >= 1, "curriculum.replay_size", curriculum.replay_size, ">= 1")
 
 
 def _validate_model(model) -> None:
-    for key, allowed in (("name", MODELS), ("backend", BACKENDS), ("head_reset", HEAD_RESETS)):
+    for key, allowed in (
+        ("name", MODELS),
+        ("backend", BACKENDS),
+        ("head_reset", HEAD_RESETS),
+        ("critic_input", CRITIC_INPUTS),
+    ):
         _choice(model[key], f"model.{key}", allowed)
     _check(model.num_steps >= 1, "model.num_steps", model.num_steps, ">= 1")
     _check(0 < model.beta <= 1, "model.beta", model.beta, "in (0, 1]")
@@ -276,3 +311,4 @@ def _validate_algorithm(algorithm) -> None:
     _choice(algorithm.batch_cut, "algorithm.batch_cut", BATCH_CUTS)
     _choice(algorithm.advantage_stats, "algorithm.advantage_stats", ADVANTAGE_STATS)
     _check(0 <= algorithm.advantage_decay < 1, "algorithm.advantage_decay", algorithm.advantage_decay, "in [0, 1)")
+    _choice(algorithm.mirror, "algorithm.mirror", MIRRORS)

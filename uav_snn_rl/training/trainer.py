@@ -21,7 +21,8 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from uav_snn_rl.envs import WindowCurriculum, make_env, task_from, task_params
-from uav_snn_rl.envs.dynamics import EVENT_NAMES, action_bound_of
+from uav_snn_rl.envs.dynamics import EVENT_NAMES, action_bound_of, body_of
+from uav_snn_rl.envs.observations import CRITIC_OBSERVATION, privileged_count
 from uav_snn_rl.models import Agent, make_agent
 from uav_snn_rl.objectives import MonteCarloReturn, NormalizedReturns, RunningAdvantageNorm
 from uav_snn_rl.policy import observation_width
@@ -43,6 +44,7 @@ from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
 from uav_snn_rl.training.logging import EpisodeLog, EvalHistory, MetricsLogger
 from uav_snn_rl.training.ppo import PPOUpdate
 from uav_snn_rl.training.progress import TrainProgress
+from uav_snn_rl.training.symmetry import mirrors_of
 
 # periodic evaluations draw their start states from this seed + the update count: never a training seed
 PERIODIC_EVAL_SEED = 10_000
@@ -53,6 +55,26 @@ def curriculum_of(cfg) -> WindowCurriculum:
     return WindowCurriculum(
         start=curriculum.start, end=cfg.env.window_size, warmup=curriculum.warmup, enabled=curriculum.enabled
     )
+
+
+def level_options(cfg) -> dict:
+    """The training env's options that only a level has: failure replay, the privileged entry."""
+    out = {}
+    if cfg.curriculum.replay_failed > 0:
+        out.update(replay_failed=cfg.curriculum.replay_failed, replay_size=cfg.curriculum.replay_size)
+    if cfg.model.critic_input == "privileged":
+        out["privileged"] = True
+    return out
+
+
+def critic_input(cfg) -> dict:
+    """What the critic reads: the actor's observation, or with ``model.critic_input=privileged`` that followed by
+    the level's privileged entry (an asymmetric actor-critic)."""
+    if cfg.model.critic_input != "privileged":
+        return {}
+    task = task_from(cfg.task)
+    width = observation_width(task, body_of(cfg.body)) + privileged_count(task)
+    return {"critic_obs_key": CRITIC_OBSERVATION, "critic_in_features": width}
 
 
 def seed_everything(seed: int) -> None:
@@ -134,6 +156,7 @@ def build(cfg) -> Parts:
         params=params,
         task=task_from(cfg.task),
         body=cfg.body,
+        **level_options(cfg),
     )
     runtime = cfg.runtime
     base = env.base_env
@@ -142,6 +165,7 @@ def build(cfg) -> Parts:
         action_bound=action_bound_of(base.body, params),
         action_dim=base.body.action_dim,
         in_features=observation_width(task_from(cfg.task), base.body),
+        **critic_input(cfg),
         kernel=runtime.kernel,
         inference=runtime.inference,
     )
@@ -249,7 +273,7 @@ class Trainer(Checkpointing):
         apply_runtime(cfg.runtime.threads, cfg.runtime.tune_malloc)
         seed_everything(cfg.seed)
         self.parts = build(cfg)
-        self.ppo = PPOUpdate(self.parts, cfg.algorithm)
+        self.ppo = PPOUpdate(self.parts, cfg.algorithm, mirrors_of(task_from(cfg.task), cfg.algorithm.mirror))
         self.episode = 0  # finished episodes
         self.frames = 0
         self.updates = 0
