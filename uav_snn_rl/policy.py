@@ -13,6 +13,7 @@ from tensordict.nn import InteractionType, set_interaction_type
 
 from uav_snn_rl.checkpoint import load_checkpoint, load_state_checked
 from uav_snn_rl.envs import TanhActionScaling, TaskParams, dynamics, is_paper, task_from, task_params
+from uav_snn_rl.envs.bodies import action_bound_of, body_of
 from uav_snn_rl.envs.tasks import TaskConfig, feature_count
 from uav_snn_rl.models import make_actor
 
@@ -39,12 +40,12 @@ def load_actor(path: str):
 
     data = load_checkpoint(path)
     params = task_params(dict(data["env_config"]))
-    body = dynamics.body_of(checkpoint_body(data))
+    body = body_of(checkpoint_body(data))
     in_features = observation_width(checkpoint_task(data), body)
     actor = make_actor(
         OmegaConf.create(data["model_config"]),
         action_dim=body.action_dim,
-        action_bound=dynamics.action_bound_of(body, params),
+        action_bound=action_bound_of(body, params),
         in_features=in_features,
     )
     load_state_checked(actor, data["actor"], "actor", path)

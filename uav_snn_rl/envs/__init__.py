@@ -6,6 +6,7 @@ import torch
 from torchrl.envs import CatTensors, Compose, TransformedEnv
 
 from uav_snn_rl.envs import dynamics
+from uav_snn_rl.envs.bodies import action_bound_of
 from uav_snn_rl.envs.curriculum import WindowCurriculum
 from uav_snn_rl.envs.dynamics import EVENT_NAMES, TaskParams
 from uav_snn_rl.envs.observations import CRITIC_OBSERVATION
@@ -67,7 +68,7 @@ def make_env(
         norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))
     else:
         norm = FeatureNorm(base.scale_vector)
-    parts = [norm, TanhActionScaling(dynamics.action_bound_of(base.body, base.params))]
+    parts = [norm, TanhActionScaling(action_bound_of(base.body, base.params))]
     if base.privileged:  # the asymmetric critic's input: what the agent observes, then the privileged entry
         parts.insert(1, CatTensors(["observation", "privileged"], CRITIC_OBSERVATION, del_keys=False))
     return TransformedEnv(base, Compose(*parts))

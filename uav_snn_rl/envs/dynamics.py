@@ -462,27 +462,6 @@ class PointMass:
         return pos, vel, oob
 
 
-BODIES = {PointMass.name: PointMass}  # uav_snn_rl.envs.quadrotor adds the quadrotor (issue 28)
-
-
-def body_of(name):
-    """The body called ``name`` (or a body object of a known kind, e.g. a quadrotor with other parameters);
-    anything else is refused in one line."""
-    import uav_snn_rl.envs.quadrotor  # noqa: F401  (registers itself in BODIES)
-
-    if not isinstance(name, str) and getattr(name, "name", None) in BODIES:
-        return name
-    if name not in BODIES:
-        raise ValueError(f"body={name!r} is invalid: must be one of {', '.join(BODIES)}")
-    return BODIES[name]
-
-
-def action_bound_of(body, params: TaskParams) -> float:
-    """The bound of the body's action (the env clips to it, the tanh scaling reaches it): ``env.action_bound``
-    for the point mass's acceleration, the quadrotor's own 1 for its normalised command."""
-    return params.action_bound if body is PointMass else float(body.action_bound)
-
-
 def _shaping(xp, k, x_prev, x, misalign, lateral_speed, in_opening, plane_after):
     """Step 7 of the spec: progress, alignment, stability and corridor terms (summed in that order by the caller)."""
     progress = xp.clip(
@@ -547,11 +526,7 @@ def step(state: TaskState, action, params: TaskParams, geometry=None, disturbanc
     x_prev = xp.unbind(state.pos)[0]
     # 1. count, clip, integrate
     steps = state.steps + 1
-    moved = body.integrate(xp, k, state, action.to(torch.float32) if xp is _TorchOps else action, disturbance)
-    pos, vel, oob = moved[:3]
-    body_state, crashed = (state.body, None) if len(moved) == 3 else moved[3:]  # a body with its own state
-    if crashed is not None:  # a crash ends the episode as leaving the box does (its penalty, no other term)
-        oob = oob | crashed
+    pos, vel, oob, body_state, crashed = _moved(xp, k, state, action, disturbance, body)
     # 2. base step penalty
     reward = xp.full_like(x_prev, -k.step_penalty)
     # 3. out of bounds: penalty, clip back into the box (in _integrate), terminate; no environment terms
@@ -595,13 +570,29 @@ def step(state: TaskState, action, params: TaskParams, geometry=None, disturbanc
     plane_after = geo.plane(xp, k, target)
     progress, align, stability, corridor = _shaping(xp, k, x_prev, x, misalign, lateral_speed, inside, plane_after)
     reward = reward + progress + align - stability + corridor
-    event = _ending(xp, steps, truncated, passed_now, missed, success, oob)
+    event = _with_body_events(xp, _ending(xp, steps, truncated, passed_now, missed, success, oob), hit_wall, crashed)
+    new = TaskState(pos, vel, target, passed, steps, state.window, body_state)
+    return StepOutcome(new, reward, terminated, truncated, event)
+
+
+def _moved(xp, k, state, action, disturbance, body):
+    """Step 1's integration by the body: ``(pos, vel, oob, body state, crashed or None)``. A body with its own
+    state (the quadrotor) also reports crashes, which end the episode as leaving the box does (its penalty, no
+    other term)."""
+    moved = body.integrate(xp, k, state, action.to(torch.float32) if xp is _TorchOps else action, disturbance)
+    if len(moved) == 3:
+        return (*moved, state.body, None)
+    pos, vel, oob, body_state, crashed = moved
+    return pos, vel, oob | crashed, body_state, crashed
+
+
+def _with_body_events(xp, event, hit_wall, crashed):
+    """The family's wall hit and the quadrotor's crash override the paper's event codes (None: not on this task)."""
     if hit_wall is not None:
         event = xp.where(hit_wall, EVENT_HIT_WALL, event)
     if crashed is not None:
         event = xp.where(crashed, EVENT_CRASHED, event)
-    new = TaskState(pos, vel, target, passed, steps, state.window, body_state)
-    return StepOutcome(new, reward, terminated, truncated, event)
+    return event
 
 
 def ending_event(event, truncated):

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from uav_snn_rl.envs import dynamics
+from uav_snn_rl.envs.bodies import action_bound_of, body_of
 
 RESET_OPTIONS = ("state", "window_size")
 POINT_MASS = dynamics.PointMass  # the default body: the hot path calls dynamics.step without the keyword
@@ -47,7 +48,7 @@ class UAVWindowGymEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
-        self.body = dynamics.body_of(body)  # the TorchRL env's body part (numpy scalars here)
+        self.body = body_of(body)  # the TorchRL env's body part (numpy scalars here)
         if self.body is not POINT_MASS:
             raise ValueError(f"body={body!r} runs on the TorchRL env: gymnasium.make('UAVWindow-v0', body={body!r})")
         self.render_size = _check_size(render_size)
@@ -150,7 +151,7 @@ def make_gym_env(task=None, **kwargs) -> gym.Env:
     the point mass (``body="quadrotor"``) flies :class:`UAVTaskGymEnv` on every track, the paper's too."""
     from uav_snn_rl.envs.tasks import PAPER, is_paper, task_from
 
-    body = dynamics.body_of(kwargs.get("body", POINT_MASS.name))
+    body = body_of(kwargs.get("body", POINT_MASS.name))
     paper = task is None or is_paper(task if isinstance(task, str) else task_from(task))
     if paper and body is POINT_MASS:
         return UAVWindowGymEnv(**kwargs)
@@ -185,7 +186,7 @@ class UAVTaskGymEnv(gym.Env):
         self._scale = self._env.scale_vector
         bound = np.full(n, 5.0, dtype=np.float32) * (1.0 if self.normalize_obs else self._scale.numpy())
         self.observation_space = gym.spaces.Box(-bound, bound, dtype=np.float32)
-        b = dynamics.action_bound_of(self._env.body, self.params)
+        b = action_bound_of(self._env.body, self.params)
         self.action_space = gym.spaces.Box(-b, b, shape=(self._dim,), dtype=np.float32)
         self._done, self._started, self._passed = False, False, 0
 

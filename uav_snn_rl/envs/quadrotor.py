@@ -280,5 +280,4 @@ def paper_target_features(state: dynamics.TaskState, params: dynamics.TaskParams
     return torch.cat([offsets, state.vel], -1)
 
 
-QUADROTOR = Quadrotor()
-dynamics.BODIES[QUADROTOR.name] = QUADROTOR
+QUADROTOR = Quadrotor()  # the default Crazyflie; envs/bodies.py names it

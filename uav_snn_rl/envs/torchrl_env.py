@@ -17,6 +17,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from uav_snn_rl.envs import dynamics, layouts
+from uav_snn_rl.envs.bodies import action_bound_of, body_of
 from uav_snn_rl.envs.disturbances import Disturbances
 from uav_snn_rl.envs.observations import feature_scale, level_entries, privileged_count, privileged_features
 from uav_snn_rl.envs.tasks import PAPER, check_track, feature_count, is_paper, level_task, task_from
@@ -40,7 +41,7 @@ class UAVWindowEnv(EnvBase):
         task: None or ``"paper"``: the paper track; a level (name, mapping or validated ``TaskConfig``): its track,
             disturbances and features. ``ranges``: the level's ``"train"`` or ``"heldout"`` ranges.
         body: ``"point_mass"`` (the paper's) or ``"quadrotor"`` (:mod:`uav_snn_rl.envs.quadrotor`; CTBR actions
-            in [-1, 1], ``features`` on every track); ``dynamics.BODIES``.
+            in [-1, 1], ``features`` on every track); ``envs/bodies.py``.
         replay_failed, replay_size: on a level, a new episode flies one of the last ``replay_size`` layouts an
             episode failed on with probability ``replay_failed`` (:class:`~uav_snn_rl.envs.tracks.FailureReplay`;
             ``curriculum.replay_failed``), else a fresh draw.
@@ -81,7 +82,7 @@ class UAVWindowEnv(EnvBase):
             params = dataclasses.replace(params, **overrides)
         level = None if task is None or task == PAPER else task_from(task)  # where a level enters: validated once
         self.task = None if level is None or is_paper(level) else level_task(level, params)
-        self.body = dynamics.body_of(body)
+        self.body = body_of(body)
         if self.body is not dynamics.PointMass and self.task is not None and self.task.observation != "absolute":
             raise ValueError(  # the body's feature scale reads the velocities where the absolute layout has them
                 f"task.observation={self.task.observation!r} is invalid: must be absolute with body={self.body.name}"
@@ -116,6 +117,10 @@ class UAVWindowEnv(EnvBase):
             self.track.set_packed(layouts.pack(self.track.draw(None, self._next_window, self.rng)), first=True)
             if self.task.track is not None:
                 self.track.set_layout(self.task.track)
+        self._set_level_options(replay_failed, replay_size, privileged)
+
+    def _set_level_options(self, replay_failed: float, replay_size: int, privileged: bool) -> None:
+        """Failure replay and the privileged entry: a level's only (the paper track has one layout, observed)."""
         if replay_failed:
             if self.task is None:
                 raise ValueError(
@@ -154,7 +159,7 @@ class UAVWindowEnv(EnvBase):
         if self.task is not None or self.observes_body:
             width = (feature_count(self.task) if self.task is not None else 6) + getattr(self.body, "extra_features", 0)
             self.observation_spec["features"] = Unbounded(shape=(*B, width), device=dev)
-        bound, dim = dynamics.action_bound_of(self.body, params), self.body.action_dim
+        bound, dim = action_bound_of(self.body, params), self.body.action_dim
         self.action_spec = Bounded(-bound, bound, shape=(*B, dim), device=dev)
         self.reward_spec = Unbounded(shape=(*B, 1), device=dev)
         self.done_spec = Composite(

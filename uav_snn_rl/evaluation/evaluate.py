@@ -14,13 +14,13 @@ from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.envs.utils import step_mdp
 
 from uav_snn_rl.envs import is_paper, make_env, task_from
+from uav_snn_rl.envs.bodies import action_bound_of
 from uav_snn_rl.envs.dynamics import (
     ENDING_EVENTS,
     EVENT_NAMES,
     FINAL_WINDOW_SIZE,
     PointMass,
     TaskParams,
-    action_bound_of,
 )
 from uav_snn_rl.envs.layouts import layout_as_track
 from uav_snn_rl.evaluation.baselines import (

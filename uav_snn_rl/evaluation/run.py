@@ -35,14 +35,8 @@ def evaluate_run(
     ``train`` or ``heldout`` ranges (the paper task has none); ``device``: where the learned policy and its
     env run (the baselines fly on the CPU); ``body`` None: the checkpoint's (the point mass for a baseline)."""
     from uav_snn_rl.envs import task_from
-    from uav_snn_rl.envs.tasks import RANGE_SETS
 
-    if ranges not in RANGE_SETS:
-        raise ValueError(f"ranges={ranges!r} is invalid: must be one of {', '.join(RANGE_SETS)}")
-    if policy not in POLICIES:
-        raise ValueError(f"policy={policy!r} is invalid: must be one of {', '.join(POLICIES)}")
-    if episodes < 1:
-        raise ValueError(f"episodes={episodes!r} is invalid: must be >= 1")
+    _check_arguments(policy, episodes, ranges)
     actor, params = None, TaskParams()
     if policy == "learned":
         if not checkpoint:
@@ -74,3 +68,14 @@ def evaluate_run(
     out.write_text(json.dumps(results, indent=1))
     results["path"] = str(out)
     return results
+
+
+def _check_arguments(policy: str, episodes: int, ranges: str) -> None:
+    from uav_snn_rl.envs.tasks import RANGE_SETS
+
+    if ranges not in RANGE_SETS:
+        raise ValueError(f"ranges={ranges!r} is invalid: must be one of {', '.join(RANGE_SETS)}")
+    if policy not in POLICIES:
+        raise ValueError(f"policy={policy!r} is invalid: must be one of {', '.join(POLICIES)}")
+    if episodes < 1:
+        raise ValueError(f"episodes={episodes!r} is invalid: must be >= 1")

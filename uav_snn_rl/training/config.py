@@ -242,9 +242,8 @@ def _validate_resume(resume) -> None:
 
 
 def body_names():
-    from uav_snn_rl.envs.dynamics import BODIES, body_of
+    from uav_snn_rl.envs.bodies import BODIES
 
-    body_of("point_mass")  # registers every body
     return BODIES
 
 

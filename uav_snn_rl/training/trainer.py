@@ -21,7 +21,8 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from uav_snn_rl.envs import WindowCurriculum, make_env, task_from, task_params
-from uav_snn_rl.envs.dynamics import EVENT_NAMES, action_bound_of, body_of
+from uav_snn_rl.envs.bodies import action_bound_of, body_of
+from uav_snn_rl.envs.dynamics import EVENT_NAMES
 from uav_snn_rl.envs.observations import CRITIC_OBSERVATION, privileged_count
 from uav_snn_rl.models import Agent, make_agent
 from uav_snn_rl.objectives import MonteCarloReturn, NormalizedReturns, RunningAdvantageNorm

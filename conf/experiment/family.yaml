@@ -1,0 +1,29 @@
+# @package _global_
+# The task family's preset (issue 26): the fast preset on a level, with what the generalisation ablation kept
+# (docs/results.md, "Generalisation"; each line below names its measurement). Training draws only from the
+# level's training ranges; the periodic and final evaluations fly its held-out ranges.
+#   uav-snn-train experiment=family task=offsets          # any level: offsets, shapes, corridor, wind, full
+defaults:
+  - override /collector: vector
+  - override /curriculum: none
+  - override /task: offsets  # the level; task=NAME picks another (shapes, corridor, wind, full)
+experiment_name: family
+seed: 0
+model:
+  head_reset: none         # the fast preset's read-out (leaky-integrator heads, unsquashed mean)
+  squash_mean: false
+algorithm:
+  mirror: yz               # each update also trains on the batch mirrored in y, in z and in both: the task is
+                           # symmetric under both, and a lateral move seen on one side is learned on the other;
+                           # offsets SNN seed 0 held out 84-85% at 786-852k frames against 80% without (results.md)
+  epochs: 4                # the fast preset's update
+  minibatch_size: 4096
+  actor_lr: 2.0e-3
+  critic_lr: 2.0e-3
+  entropy_coeff: 0.0
+train:
+  episodes: 1000000        # the frame budget ends the run
+  max_frames: 2000000      # issue 26's budget per job
+  eval_every: 4            # a held-out evaluation (1000 episodes) every 4 updates (65,536 frames)
+  eval_ranges: heldout
+  checkpoint_every: 2000
