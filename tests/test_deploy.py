@@ -247,3 +247,28 @@ def test_quantize_and_nir_runtime_options_need_a_policy_that_uses_them():
     ):
         with pytest.raises(ValueError, match=match):
             run_eval(OmegaConf.structured(EvalConfig(progress=False, **kw)), "/nonexistent/never-written")
+
+
+@pytest.mark.parametrize("nir_runtime", NIR_RUNTIMES)
+def test_a_quadrotor_policy_flies_its_body_in_the_runtime_and_another_body_is_refused(nir_runtime, tmp_path):
+    """A quadrotor checkpoint (22 inputs: the paper's 6 target features and 16 of its own; 4 CTBR actions) is
+    exported with its body in the graph's metadata and flown on the quadrotor, as the PyTorch policy flies it."""
+    torch.manual_seed(0)
+    cfg = {"head_reset": "none", "init_std": 0.25, "squash_mean": False, "name": "snn"}
+    actor = make_actor(OmegaConf.create(cfg), in_features=22, action_dim=4, action_bound=1.0).eval()
+    env = OmegaConf.to_container(OmegaConf.structured(EnvConfig))
+    env["max_steps"] = 20
+    ckpt = tmp_path / "quad.pt"
+    save_checkpoint(
+        ckpt, {"model_config": cfg, "actor": actor.state_dict(), "env_config": env, "config": {"body": "quadrotor"}}
+    )
+    export_main([f"checkpoint={ckpt}", f"out={tmp_path / 'q.nir'}", f"form={nir_runtime}"])
+    assert load_nir_runtime(tmp_path / "q.nir", nir_runtime).metadata["body"] == "quadrotor"
+    out = evaluate_nir(tmp_path / "ev", str(tmp_path / "q.nir"), nir_runtime, str(ckpt), episodes=4)
+    rows = {r["policy"]: r for r in out["rows"]}
+    rt, ours = rows[f"{nir_runtime} float32"], rows["pytorch float32"]
+    assert out["body"] == "quadrotor" and set(rt["events"]) >= {"crashed"}  # the quadrotor's own event is counted
+    assert rt["events"] == ours["events"] and rt["mean_steps"] == ours["mean_steps"]
+    assert rt["max_action_diff_no_flip"] <= ACTION_TOLERANCE
+    with pytest.raises(ValueError, match=r"^body='point_mass' but nir=.* body='quadrotor'"):
+        evaluate_nir(tmp_path / "ev2", str(tmp_path / "q.nir"), nir_runtime, episodes=2, body="point_mass")

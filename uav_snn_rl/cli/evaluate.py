@@ -114,7 +114,15 @@ def run_nir_eval(cfg, run_dir: str) -> dict:
     if not cfg.nir or not cfg.nir_runtime:
         raise ValueError("policy=nir needs nir=PATH and nir_runtime=NAME (norse | rockpool)")
     results = evaluate_nir(
-        run_dir, cfg.nir, cfg.nir_runtime, cfg.checkpoint, cfg.quantize, cfg.episodes, cfg.seed, cfg.ranges
+        run_dir,
+        cfg.nir,
+        cfg.nir_runtime,
+        cfg.checkpoint,
+        cfg.quantize,
+        cfg.episodes,
+        cfg.seed,
+        cfg.ranges,
+        body=cfg.body,
     )
     print(f"task {results['task']}, {results['episodes']} episodes, seed {results['seed']}")
     print_rows(results["rows"])

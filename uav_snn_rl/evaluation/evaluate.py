@@ -114,12 +114,15 @@ def evaluate_act(
     progress: Callable[[int, int, int], None] | None = None,
     task=None,
     ranges: str = "heldout",
+    body: str = PointMass.name,
 ) -> dict:
     """:func:`evaluate` for any deterministic policy ``act`` (tensordict -> tensordict writing ``"action"``, the
     raw ``u``; with a ``layout`` also the hidden spike trains under ``("spike_trains", "layerL")``, ``[B, T, N]``)
     flown on the same episodes as :func:`evaluate` with the same arguments."""
     task = task_from(task)
-    env = make_env(num_envs=episodes, window_size=window_size, seed=seed, params=params, task=task, ranges=ranges)
+    env = make_env(
+        num_envs=episodes, window_size=window_size, seed=seed, params=params, task=task, ranges=ranges, body=body
+    )
     fly = dict(episodes=episodes, window_size=window_size, seed=seed, trajectories=trajectories, progress=progress)
     return _evaluate_in(env, act, layout, label, True, params, task, ranges, **fly)
 

@@ -207,10 +207,15 @@ def evaluate_nir(
     seed: int = 0,
     ranges: str = "heldout",
     progress=None,
+    body: str | None = None,
 ) -> dict:
     """Rows (NIR runtime float32 [, int8] [, PyTorch float32 [, PyTorch int8+fixed point]]) on the same
-    episodes; writes ``run_dir/eval.json``. ValueError / NirFileError / MissingDependencyError on bad input."""
-    from uav_snn_rl.envs.tasks import feature_count, task_from
+    episodes; writes ``run_dir/eval.json``. ``body`` None: the graph's (its metadata's ``body``; the point mass
+    for graphs older than the quadrotor), else it must be that. ValueError / NirFileError / MissingDependencyError
+    on bad input."""
+    from uav_snn_rl.envs.bodies import body_of
+    from uav_snn_rl.envs.tasks import task_from
+    from uav_snn_rl.policy import observation_width
 
     check_quantize(quantize)
     if episodes < 1:
@@ -219,10 +224,14 @@ def evaluate_nir(
     meta = rt.metadata
     params, task_cfg, window = _task_of(meta, nir)
     task = task_from(task_cfg)
-    _check_shape(rt, feature_count(task), meta, nir)
+    flown = str(meta.get("body", "point_mass"))
+    if body is not None and body != flown:
+        raise ValueError(f"body={body!r} but nir={str(nir)!r} was exported from a policy of body={flown!r}")
+    _check_shape(rt, observation_width(task, body_of(flown)), meta, nir)
     reference = _reference(checkpoint, rt) if checkpoint else None
     layout = SpikeLayout(rt.in_features, tuple(rt.hidden_sizes), rt.out_features, rt.num_steps)
     fly = dict(episodes=episodes, window_size=window, seed=seed, task=task, ranges=ranges, progress=progress)
+    fly["body"] = flown
     rows = []
     nets = [("float32", rt)]
     if quantize == "int8":
@@ -235,6 +244,7 @@ def evaluate_nir(
         rows += _own_rows(reference, meta, layout, params, quantize, fly)
     # eval.json keeps the key it has always had ("runtime"): readers of earlier runs still read it
     out = {"nir": str(nir), "runtime": nir_runtime, "checkpoint": checkpoint, "quantize": quantize, "task": task.name}
+    out["body"] = flown
     out.update(ranges=fly["ranges"], episodes=episodes, seed=seed, window_size=window, rows=rows, metadata=meta)
     path = Path(run_dir) / DEPLOY_JSON
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -277,7 +287,7 @@ def quantized_rows(checkpoint: str, episodes: int = EVAL_EPISODES, seed: int = 0
     """``uav-snn-eval checkpoint=PATH quantize=int8``: the checkpoint's actor with int8 weights and 16-bit
     fixed-point states, as a row beside the float32 evaluation (same episodes)."""
     from uav_snn_rl.models import SpikingBody, policy_head
-    from uav_snn_rl.policy import checkpoint_task, load_actor
+    from uav_snn_rl.policy import checkpoint_body, checkpoint_task, load_actor
 
     actor, params, data = load_actor(checkpoint)
     head = policy_head(actor)
@@ -285,6 +295,7 @@ def quantized_rows(checkpoint: str, episodes: int = EVAL_EPISODES, seed: int = 0
         raise ValueError(f"quantize=int8 needs a spiking actor: checkpoint {checkpoint!r} is an ANN")
     window = float(dict(data.get("env_config") or {}).get("window_size", 20.0))
     fly = dict(episodes=episodes, window_size=window, seed=seed, task=checkpoint_task(data), ranges=ranges)
+    fly["body"] = checkpoint_body(data)
     meta = {"action_dim": head.action_dim, "action_bound": head.action_bound, "squash_mean": head.squash_mean}
     meta.update(min_std=head.min_std, max_std=head.max_std)
     act = _Act(_OwnNet(FixedPointBody(head.body)), meta, head)

@@ -40,7 +40,7 @@ Two forms of graph (``form=``):
     reset, synapse): :mod:`uav_snn_rl.export.nir_runtime_forms`; :mod:`uav_snn_rl.export.nir_runtimes` flies them.
 
 All store the read-out in ``graph.metadata`` (``readout``, ``num_steps``, ``action_bound``, ``min_std``, ...);
-from a checkpoint also the task (``env_config``, ``task_config``).
+from a checkpoint also the task (``env_config``, ``task_config``) and the ``body`` it flies.
 """
 
 from __future__ import annotations
@@ -354,11 +354,12 @@ def export_checkpoint(checkpoint: str, out: str = "policy.nir", form: str = "lif
     name = (load_checkpoint(checkpoint).get("model_config") or {}).get("name", "snn")
     if name != "snn":
         raise ValueError(f"only spiking actors can be exported: checkpoint {checkpoint!r} has model {name!r}")
-    from uav_snn_rl.policy import checkpoint_task, load_actor
+    from uav_snn_rl.policy import checkpoint_body, checkpoint_task, load_actor
 
     actor, _, data = load_actor(checkpoint)
     task = dataclasses.asdict(checkpoint_task(data))
-    # the task the policy flies (the env's parameters and level), so the graph alone can be flown
+    # the task the policy flies (the env's parameters, level and body), so the graph alone can be flown
     extra = {"env_config": json.dumps(dict(data["env_config"])), "task_config": json.dumps(task)}
+    extra["body"] = checkpoint_body(data)
     extra["observation"] = OBSERVATION_NOTE
     return write_nir(actor, out, form, extra)
