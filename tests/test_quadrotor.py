@@ -340,3 +340,18 @@ def test_the_pictures_draw_the_quadrotors_attitude(tmp_path):
     assert write_flights_animation(flights, D.TaskParams(), 20.0, tmp_path / "f.gif")[0].stat().st_size > 0
     plot_trajectories(r["trajectories"], D.TaskParams(), 20.0, tmp_path / "t.png")
     assert (tmp_path / "t.png").stat().st_size > 0
+
+
+def test_what_the_quadrotor_has_no_map_for_yet_is_refused_in_one_line(compose):
+    """The mirror maps and the relative features are written for the point mass's observation; the quadrotor's
+    attitude, rates and CTBR command have none yet, so those options are refused rather than silently wrong."""
+    from uav_snn_rl.envs import UAVWindowEnv
+    from uav_snn_rl.training.config import ConfigError, validate
+
+    with pytest.raises(ConfigError, match=r"^algorithm.mirror='yz' is invalid: must be none with body=quadrotor"):
+        validate(compose("experiment=family", "body=quadrotor"))
+    with pytest.raises(ConfigError, match=r"^task.observation='relative' is invalid: must be absolute with body="):
+        validate(compose("experiment=fast", "body=quadrotor", "task=offsets", "task.observation=relative"))
+    with pytest.raises(ValueError, match=r"^task.observation='relative' is invalid: must be absolute with body="):
+        UAVWindowEnv(task={"name": "offsets", "observation": "relative"}, body="quadrotor")
+    validate(compose("experiment=family", "body=quadrotor", "algorithm.mirror=none"))  # the rest of the preset flies

@@ -33,6 +33,7 @@ SWEPT = {
     "ablate_curriculum": {"curriculum": ["paper", "none"]},
     "ablate_shaping": {"env": ["default", "no_shaping"]},
     "task_family": {"task": ["offsets", "shapes", "corridor", "wind", "full"], "model": ["snn", "ann"]},
+    "quadrotor": {"task": ["paper", "offsets", "full"], "model": ["snn", "ann"]},
     "online": {"model": ["snn", "ann"]},
     "ablate_online": {
         "+online_ablation": [
@@ -48,8 +49,12 @@ SWEPT = {
     },
 }
 ONLINE_SWEEPS = {"online", "ablate_online"}  # on the online preset
-SEEDS = {"task_family": ["0", "1", "2"]}  # the others: 0-4
-FAST_SWEEPS = {"task_family"}  # on the fast preset (the others: the paper protocol)
+SEEDS = {"task_family": ["0", "1", "2"], "quadrotor": ["0", "1", "2"]}  # the others: 0-4
+# on a batched preset, with the name, budget and body the sweep states (the others: the paper protocol)
+BATCHED_SWEEPS = {
+    "task_family": ("family", 2_000_000, "point_mass"),
+    "quadrotor": ("fast", 1_000_000, "quadrotor"),
+}
 JOBLIB = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
 SLURM = "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
 SHAPING = ("progress_coeff", "align_max", "align_coeff", "stability_coeff", "corridor_bonus")
@@ -82,8 +87,10 @@ def test_sweep_config_composes(name):
     assert {"sweep", "resume", "logger"} <= set(h["job"]["config"]["override_dirname"]["exclude_keys"])
     assert cfg.logger.group == name and cfg.train.progress is False
     assert cfg.resume == "auto"  # run again in the same sweep dir: finished jobs skipped, the rest resumed or started
-    if name in FAST_SWEEPS:  # the fast preset underneath, with the budget the sweep states
-        assert cfg.experiment_name == "fast" and cfg.collector.kind == "vector" and cfg.train.max_frames == 1_000_000
+    if name in BATCHED_SWEEPS:  # the fast or the family preset underneath, with the budget the sweep states
+        preset, frames, body = BATCHED_SWEEPS[name]
+        assert (cfg.experiment_name, cfg.train.max_frames, cfg.body) == (preset, frames, body)
+        assert cfg.collector.kind == "vector"
     else:  # the paper protocol underneath, or its online preset
         name_of = "online" if name in ONLINE_SWEEPS else "paper"
         assert cfg.experiment_name == name_of and cfg.train.episodes == 3000 and cfg.collector.kind == "episode"

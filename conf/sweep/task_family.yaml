@@ -1,19 +1,20 @@
 # @package _global_
-# The task-family benchmark (docs/results.md, "Task family"): the fast preset, 1M frames, on every level but the paper's
-# (its fast-preset seeds are in docs/results.md already), SNN and ANN, seeds 0-2 (30 jobs); each run's final
-# evaluation flies 1000 episodes of the level's held-out ranges with the layout planner and random beside it.
+# The task-family benchmark (docs/results.md, "Task family" and "Generalisation"): the family preset
+# (conf/experiment/family.yaml: the fast preset with the y/z mirror copies, 2M frames) on every level but the
+# paper's, SNN and ANN, seeds 0-2 (30 jobs); each run's final evaluation flies 1000 episodes of the level's
+# held-out ranges with the layout planner and random beside it.
 #   make sweep SWEEP=task_family          # = uav-snn-train -m +sweep=task_family
-#   uav-snn-aggregate --task-table multirun/task_family/<date>   # the benchmark table
+#   uav-snn-aggregate --task-table multirun/task_family/<date> --train-ranges   # the benchmark table
+# The first table (docs/results.md, "Task family") was the fast preset at 1M frames:
+#   make sweep SWEEP=task_family ARGS="experiment=fast train.max_frames=1000000 train.eval_every=2"
 defaults:
-  - override /experiment: fast
+  - override /experiment: family
   - override /hydra/launcher: local  # joblib, 2 jobs at a time; hydra/launcher=slurm for a cluster
 
 resume: auto  # run again with the same hydra.sweep.dir: finished jobs skipped, killed ones resumed, the rest started
 logger:
   group: task_family  # W&B group = the sweep's name
 train:
-  max_frames: 1000000  # the fast preset's 600k leaves the held-out success still climbing on every level
-  eval_every: 2  # a held-out evaluation (1000 episodes) every 2 updates (32,768 frames): the learning curve
   progress: false  # no progress bars from parallel jobs: one line per tenth of the run instead
   video: 0
 runtime:
