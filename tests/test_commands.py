@@ -125,3 +125,24 @@ def test_qat_with_a_missing_checkpoint_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "missing.pt" in err[0]
     assert not (tmp_path / "out.pt").exists()
+
+
+def test_the_task_table_gives_a_quadrotor_run_its_flight_time_and_spikes(tmp_path, capsys):
+    """Steps are decisions: the quadrotor decides every 0.04 s (the paper's point mass every 0.5 s); spikes sum
+    the layers."""
+    run = tmp_path / "quad" / "model=snn,seed=0,task=paper"
+    _fake_run(run, 0, 0.99)
+    ev = json.loads((run / "eval.json").read_text())
+    ev.update(body="quadrotor", task="paper", spikes={"layer1": {"spikes_per_decision": 300.0}, "time_base": "1 ms"})
+    ev["spikes"]["layer2"] = {"spikes_per_decision": 50.5}
+    ev["baselines"]["pd"]["mean_steps_success"] = 100.0
+    (run / "eval.json").write_text(json.dumps(ev))
+    _fake_run(tmp_path / "quad" / "model=ann,seed=0,task=paper", 0, 0.98)
+    assert aggregate_main(["--task-table", str(tmp_path / "quad")]) == 0
+    out = capsys.readouterr().out
+    assert (
+        "| paper SNN seed 0 | 99.0% | - | success 990, timeout 10 | 39.0 | 1.56 | 350 | 12.1 nJ | 100.0 (4.00) |" in out
+    )
+    assert (
+        "| paper ANN seed 0 | 98.0% | - | success 990, timeout 10 | 39.0 | 19.50 | - | 12.1 nJ | 37.7 (18.85) |" in out
+    )

@@ -50,6 +50,8 @@ def collect(sweep: Path, train_ranges_success: Callable[[Path], float] | None = 
                 "success": ev["success_rate"],
                 "events": ev["events"],
                 "steps_success": ev["mean_steps_success"],
+                "body": ev.get("body") or "point_mass",
+                "spikes": _spikes_per_decision(ev),
                 "pd": ev["baselines"]["pd"]["success_rate"],
                 "pd_steps": ev["baselines"]["pd"]["mean_steps_success"],
                 "random": ev["baselines"]["random"]["success_rate"],
@@ -60,6 +62,20 @@ def collect(sweep: Path, train_ranges_success: Callable[[Path], float] | None = 
             }
         )
     return rows
+
+
+def _spikes_per_decision(ev: dict) -> float | None:
+    """Hidden-layer spikes per decision (all layers), None for an ANN."""
+    layers = [v for k, v in (ev.get("spikes") or {}).items() if k.startswith("layer") and isinstance(v, dict)]
+    return sum(v["spikes_per_decision"] for v in layers) if layers else None
+
+
+def control_dt(body: str) -> float:
+    """Seconds per decision of a body (its default parameters): the point mass's dt, the quadrotor's control step."""
+    from uav_snn_rl.envs.dynamics import TaskParams
+    from uav_snn_rl.envs.quadrotor import QuadrotorParams
+
+    return QuadrotorParams().control_dt if body == "quadrotor" else TaskParams().dt
 
 
 def _pct(values) -> str:
@@ -83,8 +99,10 @@ RUN_HEAD = (
     "training-ranges success",
     "ending events (of 1000)",
     "steps (successful)",
+    "flight time (s)",
+    "spikes / decision",
     "energy / decision",
-    "PD steps",
+    "PD steps (s)",
 )
 
 
@@ -107,9 +125,12 @@ def _run_row(r: dict) -> str:
     train = f"{100 * r['train_success']:.1f}%" if r["train_success"] is not None else "-"
     steps = f"{r['steps_success']:.1f}" if r["steps_success"] is not None else "-"
     name = f"{r['level']} {r['model'].upper()} seed {r['seed']}"
-    return markdown_row(
-        [name, f"{100 * r['success']:.1f}%", train, events, steps, f"{r['energy_nj']:.1f} nJ", f"{r['pd_steps']:.1f}"]
-    )
+    dt = control_dt(r["body"])
+    seconds = f"{r['steps_success'] * dt:.2f}" if r["steps_success"] is not None else "-"
+    spikes = f"{r['spikes']:.0f}" if r["spikes"] is not None else "-"
+    pd = f"{r['pd_steps']:.1f} ({r['pd_steps'] * dt:.2f})" if r["pd_steps"] is not None else "-"
+    cells = [name, f"{100 * r['success']:.1f}%", train, events, steps, seconds, spikes, f"{r['energy_nj']:.1f} nJ", pd]
+    return markdown_row(cells)
 
 
 def _order(r: dict) -> tuple:
@@ -124,6 +145,6 @@ def task_tables(rows: list[dict]) -> str:
     levels = [lv for lv in LEVEL_ORDER if any(k[0] == lv for k in by)]
     out = [markdown_row(HEAD), markdown_row(["---"] + ["---:"] * (len(HEAD) - 1))]
     out += [_level_row(lv, by.get((lv, "ann"), []), by.get((lv, "snn"), [])) for lv in levels]
-    out += ["", markdown_row(RUN_HEAD), markdown_row(["---", "---:", "---:", "---"] + ["---:"] * 3)]
+    out += ["", markdown_row(RUN_HEAD), markdown_row(["---", "---:", "---:", "---"] + ["---:"] * (len(RUN_HEAD) - 4))]
     out += [_run_row(r) for r in sorted(rows, key=_order)]
     return "\n".join(out)
