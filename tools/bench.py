@@ -5,6 +5,7 @@
     python tools/bench.py --json              # one JSON object, e.g. {"snn_actions_per_s_b4096": ...}
     python tools/bench.py --quick             # shorter measurements
     python tools/bench.py --compile           # also torch.compile'd inference (one-time compile reported)
+    python tools/bench.py --family            # only: SNN fast-preset training frames/s on `full` / on the paper task
 
 The training figures carry a roofline: ``snn_train_roofline_fraction`` is the SNN's fast-preset training
 throughput in dense-equivalent FLOPs (:func:`snn_update_flops_per_frame`) over the host's float32 matmul rate at
@@ -74,15 +75,29 @@ def compose_config(overrides: list[str]):
         return compose(config_name="config", overrides=[*overrides, *QUIET])
 
 
-def train_frames_per_second(name: str, frames: int) -> float:
-    """Frames/s of the fast preset's training loop (collection + update, no evaluation)."""
+def train_frames_per_second(name: str, frames: int, task: str = "paper") -> float:
+    """Frames/s of the fast preset's training loop (collection + update, no evaluation) on ``task``."""
     from uav_snn_rl.training.trainer import Trainer
 
-    cfg = compose_config(["experiment=fast", f"model={name}", f"train.max_frames={frames}", "train.eval_every=0"])
+    overrides = ["experiment=fast", f"model={name}", f"train.max_frames={frames}", "train.eval_every=0"]
+    cfg = compose_config([*overrides, f"task={task}"])
     with tempfile.TemporaryDirectory() as d:
         trainer = Trainer(cfg, d)
         summary = trainer.run()
     return summary["frames"] / summary["wall_time_s"]
+
+
+def family_ratio(frames: int, rounds: int) -> dict[str, float]:
+    """Issue 26's lever 7: the SNN's fast-preset training frames/s on `full` over the paper task's, in
+    interleaved rounds of one process (the median of each), so both see the same machine."""
+    rates: dict[str, list[float]] = {"paper": [], "full": []}
+    for _ in range(rounds):
+        for task in rates:
+            rates[task].append(train_frames_per_second("snn", frames, task))
+    med = {task: sorted(v)[len(v) // 2] for task, v in rates.items()}
+    out = {f"snn_fast_train_frames_per_s_{task}": v for task, v in med.items()}
+    out["snn_train_full_over_paper"] = med["full"] / med["paper"]
+    return out
 
 
 def update_seconds(name: str, repeats: int = 3) -> dict[str, float]:
@@ -188,6 +203,10 @@ def roofline(train_frames_per_s: float, seconds: float, update_s: float | None =
     return out
 
 
+def _family_table(out: dict[str, float]) -> str:
+    return "\n".join(f"{k:<40} {v:>12,.2f}" for k, v in out.items())
+
+
 def print_table(out: dict[str, float]) -> None:
     print(f"{'measure':<36}{'value':>16}")
     for k, v in out.items():
@@ -201,6 +220,7 @@ def main() -> None:
     ap.add_argument("--compile", action="store_true", help="also measure torch.compile'd inference")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--no-tune-malloc", action="store_true", help="leave glibc's mmap threshold (the trainer tunes it)")
+    ap.add_argument("--family", action="store_true", help="only the SNN's training rate on `full` against the paper's")
     args = ap.parse_args()
     if not args.no_tune_malloc:
         from uav_snn_rl.runtime import tune_malloc
@@ -208,6 +228,10 @@ def main() -> None:
         tune_malloc()
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.family:
+        out = family_ratio(16384 if args.quick else 65536, 1 if args.quick else 3)
+        print(json.dumps({k: round(v, 4) for k, v in out.items()}) if args.json else _family_table(out))
+        return
     out = inference_rates(0.5 if args.quick else 2.0, args.compile)
     for name in ("snn", "ann"):
         out[f"{name}_fast_train_frames_per_s"] = train_frames_per_second(name, 16384 if args.quick else 65536)
