@@ -349,9 +349,9 @@ def test_what_the_quadrotor_has_no_map_for_yet_is_refused_in_one_line(compose):
     from uav_snn_rl.training.config import ConfigError, validate
 
     with pytest.raises(ConfigError, match=r"^algorithm.mirror='yz' is invalid: must be none with body=quadrotor"):
-        validate(compose("experiment=family", "body=quadrotor"))
+        validate(compose("experiment=fast", "body=quadrotor", "algorithm.mirror=yz"))
     with pytest.raises(ConfigError, match=r"^task.observation='relative' is invalid: must be absolute with body="):
         validate(compose("experiment=fast", "body=quadrotor", "task=offsets", "task.observation=relative"))
     with pytest.raises(ValueError, match=r"^task.observation='relative' is invalid: must be absolute with body="):
         UAVWindowEnv(task={"name": "offsets", "observation": "relative"}, body="quadrotor")
-    validate(compose("experiment=family", "body=quadrotor", "algorithm.mirror=none"))  # the rest of the preset flies
+    validate(compose("experiment=family", "body=quadrotor", "task=full"))  # the preset itself flies it

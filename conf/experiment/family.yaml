@@ -12,10 +12,10 @@ seed: 0
 model:
   head_reset: none         # the fast preset's read-out (leaky-integrator heads, unsquashed mean)
   squash_mean: false
+  critic_input: privileged # an asymmetric critic: it also reads the true state, every opening, the wind and the
+                           # delay (the actor does not); offsets SNN seed 0: 87.0% held out at 1M frames against
+                           # 79.3% without, as the mirror copies' 86.5% at 2.5x less time per frame (results.md)
 algorithm:
-  mirror: yz               # each update also trains on the batch mirrored in y, in z and in both: the task is
-                           # symmetric under both, and a lateral move seen on one side is learned on the other;
-                           # offsets SNN seed 0 held out 84-85% at 786-852k frames against 80% without (results.md)
   epochs: 4                # the fast preset's update
   minibatch_size: 4096
   actor_lr: 2.0e-3
