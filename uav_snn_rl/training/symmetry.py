@@ -30,7 +30,8 @@ class Mirror:
         self.sign, self.index, self.action_sign = sign, index, action_sign
 
     def __call__(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return obs[..., self.index] * self.sign, action * self.action_sign
+        dev = obs.device  # the maps are built on the CPU; the batch lives on env.device
+        return obs[..., self.index.to(dev)] * self.sign.to(dev), action * self.action_sign.to(dev)
 
 
 def _axis_mirror(task: TaskConfig | None, axis: str, action_dim: int = 3) -> Mirror:

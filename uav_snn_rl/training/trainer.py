@@ -21,7 +21,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from uav_snn_rl.envs import WindowCurriculum, make_env, task_from, task_params
-from uav_snn_rl.envs.bodies import action_bound_of, body_of
+from uav_snn_rl.envs.bodies import action_bound_of
 from uav_snn_rl.envs.dynamics import EVENT_NAMES
 from uav_snn_rl.envs.observations import CRITIC_OBSERVATION, privileged_count
 from uav_snn_rl.models import Agent, make_agent
@@ -68,14 +68,12 @@ def level_options(cfg) -> dict:
     return out
 
 
-def critic_input(cfg) -> dict:
-    """What the critic reads: the actor's observation, or with ``model.critic_input=privileged`` that followed by
-    the level's privileged entry (an asymmetric actor-critic)."""
+def critic_input(cfg, task, actor_width: int) -> dict:
+    """What the critic reads: the actor's observation (``actor_width`` features), or with
+    ``model.critic_input=privileged`` that followed by the level's privileged entry (an asymmetric actor-critic)."""
     if cfg.model.critic_input != "privileged":
         return {}
-    task = task_from(cfg.task)
-    width = observation_width(task, body_of(cfg.body)) + privileged_count(task)
-    return {"critic_obs_key": CRITIC_OBSERVATION, "critic_in_features": width}
+    return {"critic_obs_key": CRITIC_OBSERVATION, "critic_in_features": actor_width + privileged_count(task)}
 
 
 def seed_everything(seed: int) -> None:
@@ -161,12 +159,14 @@ def build(cfg) -> Parts:
     )
     runtime = cfg.runtime
     base = env.base_env
+    task = task_from(cfg.task)
+    width = observation_width(task, base.body)  # what the actor reads (and a privileged critic before its entry)
     agent = make_agent(
         cfg.model,
         action_bound=action_bound_of(base.body, params),
         action_dim=base.body.action_dim,
-        in_features=observation_width(task_from(cfg.task), base.body),
-        **critic_input(cfg),
+        in_features=width,
+        **critic_input(cfg, task, width),
         kernel=runtime.kernel,
         inference=runtime.inference,
     )
