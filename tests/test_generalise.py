@@ -130,6 +130,82 @@ def test_failure_replay_draws_nothing_until_an_episode_fails_and_bad_values_are_
         UAVWindowEnv(num_envs=1, replay_failed=0.5)
 
 
+def test_edge_draws_stay_inside_the_training_ranges_and_favour_their_ends():
+    """curriculum.edge_power: training layouts (and winds) drawn toward the training ranges' ends, never outside
+    them; the probability draws (walls, shapes) and every held-out draw stay as they were."""
+    n = 4096
+    for level in ("offsets", "full"):
+        task = task_from(level)
+        uniform = UAVWindowEnv(num_envs=n, task=level, seed=5)
+        edged = UAVWindowEnv(num_envs=n, task=level, seed=5, edge_power=0.3)
+        lay, ref = edged.track.layout, uniform.track.layout
+        tr = task.train
+        for value, (lo, hi) in ((lay.center[..., 0, 0], tr.center_y), (lay.half[..., 0, 1] * 2, tr.height)):
+            assert float(value.min()) >= lo and float(value.max()) <= hi
+        gaps = lay.planes[:, 1:] - lay.planes[:, :-1]
+        assert float(gaps.min()) >= tr.spacing[0] - 1e-4 and float(gaps.max()) <= tr.spacing[1] + 1e-4
+        outer = lambda c: ((c - 50).abs() > 0.8 * (tr.center_y[1] - 50)).float().mean()  # noqa: E731
+        # uniform: 20% of centres in the outer fifth of the range; power 0.3: 1 - 0.8^(1/0.3) = 52%
+        assert float(outer(ref.center[..., 0, 0])) == pytest.approx(0.2, abs=0.03)
+        assert float(outer(lay.center[..., 0, 0])) == pytest.approx(1 - 0.8 ** (1 / 0.3), abs=0.03)
+        assert torch.equal(lay.ellipse, ref.ellipse) and torch.equal(lay.valid, ref.valid)
+        assert torch.equal(torch.isfinite(lay.walls), torch.isfinite(ref.walls))
+    uniform.reset()
+    edged.reset()
+    wind = edged.disturbances.wind  # full: the wind per axis in [-w, w], toward its ends
+    assert float(wind.abs().max()) <= task.train.wind
+    assert float((wind.abs() > 0.8 * task.train.wind).float().mean()) > 0.45
+    for env in (uniform, edged):  # held out: the same uniform draws whatever the option
+        env.set_ranges("heldout")
+        env.reset()
+    assert torch.equal(uniform.track.packed, edged.track.packed)
+    assert torch.equal(uniform.disturbances.wind, edged.disturbances.wind)
+
+
+def test_edge_draws_refuse_bad_powers_in_one_line(compose):
+    from uav_snn_rl.training.config import ConfigError, validate
+    from uav_snn_rl.training.trainer import level_options
+
+    cfg = compose("task=offsets", "curriculum.edge_power=0.3")
+    validate(cfg)
+    assert level_options(cfg) == {"edge_power": 0.3}  # the training env's option; evaluations never get it
+    with pytest.raises(ConfigError, match=r"^curriculum\.edge_power=0\.0 is invalid: must be in \(0, 1\]"):
+        validate(compose("task=offsets", "curriculum.edge_power=0"))
+    with pytest.raises(ConfigError, match=r"^curriculum\.edge_power=0\.5 is invalid: must be 1 with task=paper"):
+        validate(compose("task=paper", "curriculum.edge_power=0.5"))
+    for bad in (0, -0.5, 1.5):
+        with pytest.raises(ValueError, match=r"^edge_power=.* is invalid: must be in \(0, 1\]"):
+            UAVWindowEnv(num_envs=1, task="offsets", edge_power=bad)
+    with pytest.raises(ValueError, match=r"^edge_power=0.5 is invalid: must be 1 on the paper track"):
+        UAVWindowEnv(num_envs=1, edge_power=0.5)
+
+
+def test_lateral_demand_of_a_fixed_track_and_the_evaluations_success_by_it():
+    """Planes at 60, 70, 85; openings 20 wide at y = 50, 72, 40 and z = 50: the move from plane 1 to 2 needs
+    22 - 10 - 10 = 2 in y over 10 (0.2), from 2 to 3 needs 32 - 20 = 12 over 15 (0.8): the layout's demand is 0.8.
+    A second opening on plane 3 at y = 75 overlaps plane 2's: that transition needs nothing, the demand 0.2."""
+    task = task_from("offsets")
+
+    def track(third):
+        o = lambda y: {"y": y, "z": 50, "w": 20, "h": 20}  # noqa: E731
+        return [{"x": 60, "openings": [o(50)]}, {"x": 70, "openings": [o(72)]}, {"x": 85, "openings": third}]
+
+    one = layouts.track_layout(track([{"y": 40, "z": 50, "w": 20, "h": 20}]), task, 2)
+    assert layouts.lateral_demand(one).tolist() == pytest.approx([0.8, 0.8])
+    two_task = task_from({**load_task_yaml("full"), "name": "two"})
+    second = [{"y": 40, "z": 50, "w": 20, "h": 20}, {"y": 75, "z": 50, "w": 10, "h": 10}]
+    two = layouts.track_layout(track(second), two_task, 1)
+    assert layouts.lateral_demand(two).tolist() == pytest.approx([0.2])
+    bins = layouts.success_by_demand(one, torch.tensor([True, False]))
+    assert bins == [{"demand": [0.6, None], "episodes": 2, "success_rate": 0.5}]
+
+    from uav_snn_rl.evaluation import evaluate
+
+    out = evaluate("pd", D.TaskParams(), episodes=64, task="offsets", ranges="heldout", trajectories=0)
+    assert sum(b["episodes"] for b in out["success_by_demand"]) == 64
+    assert all(b["success_rate"] == 1.0 for b in out["success_by_demand"])  # the planner flies every bin
+
+
 def test_the_privileged_entry_is_the_true_state_the_whole_layout_wind_and_delay():
     """On `full` (sensor noise, wind, delay): the entry starts with the agent's features of the noise-free
     state, then per plane whether it is passed and each opening's offsets and sizes, then wind + gust and the

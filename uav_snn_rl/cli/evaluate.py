@@ -65,6 +65,11 @@ def print_table(results: dict) -> None:
         )
     for r in rows:
         print(f"  {r['policy']:<8} events: " + ", ".join(f"{k} {v}" for k, v in r["events"].items()))
+    if "success_by_demand" in results:  # a level: success against the sharpest lateral move a layout asks for
+        print("  success by lateral demand (lateral move / plane spacing; episodes):")
+        for r in rows:
+            cells = (_demand_cell(b) for b in r.get("success_by_demand", []))
+            print(f"  {r['policy']:<8} " + ", ".join(cells))
     if results["time_optimal_steps"] is not None:  # the point mass's bound (None for another body)
         print(
             f"  time-optimal flight: {results['time_optimal_steps']} steps at full thrust, "
@@ -85,6 +90,12 @@ def print_table(results: dict) -> None:
         e = results["energy"]
         snn = f"SNN {e['snn_pj_per_decision']:.0f} pJ vs " if "snn_pj_per_decision" in e else ""
         print(f"\nenergy per decision (estimate): {snn}ANN {e['ann_pj_per_decision']:.0f} pJ\n  {e['formula']}")
+
+
+def _demand_cell(b: dict) -> str:
+    lo, hi = b["demand"]
+    span = f"[{lo:g}, {hi:g})" if hi is not None else f">= {lo:g}"
+    return f"{span} {100 * b['success_rate']:.1f}% ({b['episodes']})"
 
 
 def print_rows(rows: list[dict]) -> None:

@@ -7,6 +7,7 @@ import math
 
 import torch
 
+from uav_snn_rl.envs.layouts import toward_edges
 from uav_snn_rl.envs.tasks import MAX_DELAY, RangesConfig
 
 
@@ -27,6 +28,7 @@ class Disturbances:
         self.ranges: RangesConfig | None = None
         self.active = False
         self.extra_std: torch.Tensor | None = None
+        self.edge_power = 1.0  # < 1: the wind drawn toward its range's ends (the env sets it for training draws)
 
     def set_ranges(self, ranges: RangesConfig | None, extra_std=None) -> None:
         """``extra_std``: the std of a body's own sensors (the quadrotor's attitude and rates), drawn after the
@@ -42,7 +44,10 @@ class Disturbances:
     def start(self, rows: torch.Tensor, rng: torch.Generator) -> None:
         """New episodes in ``rows`` (indices): a wind and a delay drawn, the gust and the queue zeroed."""
         ranges, n, dev = self.ranges, int(rows.shape[0]), self.device
-        wind = (2.0 * torch.rand((n, 3), generator=rng, device=dev) - 1.0) * ranges.wind
+        u = torch.rand((n, 3), generator=rng, device=dev)
+        if self.edge_power != 1.0:
+            u = toward_edges(u, self.edge_power)
+        wind = (2.0 * u - 1.0) * ranges.wind
         delay = torch.randint(ranges.delay[0], ranges.delay[1] + 1, (n,), generator=rng, device=dev)
         self.wind = self.wind.index_copy(0, rows, wind)
         self.gust = self.gust.index_fill(0, rows, 0.0)

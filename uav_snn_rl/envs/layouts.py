@@ -168,6 +168,44 @@ class LayoutGeometry:
         return hit_wall(self.view(target), target, self.packed.shape[1], y, z)
 
 
+DEMAND_BINS = (0.0, 0.2, 0.4, 0.6, INF)  # lateral demand bins of the evaluations (offsets' training max: 0.6)
+
+
+def lateral_demand(layout: Layout) -> torch.Tensor:
+    """``[B]`` the sharpest lateral move a layout asks for: over its plane-to-plane transitions, the lateral
+    distance (y or z, whichever is larger) from the edge of an opening of plane k to the nearest edge of one of
+    plane k + 1 (0 where they overlap), divided by the planes' spacing; the easiest pair of openings counts.
+    Held-out layouts fail where this is large (results.md, "Generalisation")."""
+    c, h, v = layout.center, layout.half, layout.valid  # [B, K, M, 2], [B, K, M]
+    if c.shape[1] < 2:
+        return torch.zeros(c.shape[0], device=c.device)
+    gap = (c[:, 1:].unsqueeze(2) - c[:, :-1].unsqueeze(3)).abs()  # [B, K-1, M from, M to, 2]
+    need = (gap - h[:, 1:].unsqueeze(2) - h[:, :-1].unsqueeze(3)).clamp(min=0).amax(-1)
+    pair = v[:, :-1].unsqueeze(3) & v[:, 1:].unsqueeze(2)
+    need = torch.where(pair, need, INF).flatten(2).amin(-1)  # [B, K-1]
+    spacing = layout.planes[:, 1:] - layout.planes[:, :-1]
+    return (need / spacing).amax(-1)
+
+
+def success_by_demand(layout: Layout, success: torch.Tensor) -> list[dict]:
+    """Episodes and success rate per :data:`DEMAND_BINS` bin of :func:`lateral_demand` (empty bins left out)."""
+    demand = lateral_demand(layout).cpu()
+    success = success.bool().cpu()
+    out = []
+    for lo, hi in zip(DEMAND_BINS[:-1], DEMAND_BINS[1:]):
+        rows = (demand >= lo) & (demand < hi)
+        n = int(rows.sum())
+        if n:
+            out.append(
+                {
+                    "demand": [lo, hi if math.isfinite(hi) else None],
+                    "episodes": n,
+                    "success_rate": float(success[rows].float().mean()),
+                }
+            )
+    return out
+
+
 # --------------------------------------------------------------------------------------------- drawing
 
 
@@ -179,14 +217,21 @@ def sample_layout(
     device,
     scale: float | torch.Tensor = 1.0,
     nominal: tuple[float, float] = (50.0, 50.0),
+    edge_power: float = 1.0,
 ) -> Layout:
     """``batch`` layouts drawn from ``ranges`` (one uniform draw for all their numbers). ``scale`` >= 1 is the
-    curriculum: sizes times ``scale``, centre offsets from ``nominal`` divided by it (1: the level itself)."""
+    curriculum: sizes times ``scale``, centre offsets from ``nominal`` divided by it (1: the level itself).
+    ``edge_power`` < 1 pushes each ranged number toward its range's ends (:func:`toward_edges`); the draws of
+    the probabilities (shapes, second openings, walls) stay uniform."""
     K, M = task.num_planes, task.max_openings
     if isinstance(scale, torch.Tensor):
         scale = scale.view(-1, 1, 1)  # one curriculum factor per row
     sizes = (1, K - 1, K * M, K * M, K * M, K * M, K * M, K * M, 4 * K)
-    u = torch.rand((batch, sum(sizes)), generator=gen, device=device).split(sizes, dim=-1)
+    u = torch.rand((batch, sum(sizes)), generator=gen, device=device)
+    if edge_power != 1.0:  # the ranged numbers are the first 6 groups
+        ranged = sum(sizes[:6])
+        u = torch.cat([toward_edges(u[:, :ranged], edge_power), u[:, ranged:]], dim=-1)
+    u = u.split(sizes, dim=-1)
 
     def between(lo_hi, x):
         return float(lo_hi[0]) + (float(lo_hi[1]) - float(lo_hi[0])) * x
@@ -204,6 +249,15 @@ def sample_layout(
     sides = u[8].view(batch, K, 4) < ranges.wall_prob
     center, half = torch.stack([cy, cz], -1), torch.stack([hw, hh], -1)
     return Layout(planes, center, half, ellipse, valid, wall_bounds(center, half, valid, sides))
+
+
+def toward_edges(u: torch.Tensor, power: float) -> torch.Tensor:
+    """Uniform draws ``u`` in [0, 1) pushed toward 0 and 1: ``0.5 + 0.5 sign(s) |s|^power`` with ``s = 2u - 1``.
+    ``power`` 1 leaves them uniform; below 1 more of them land near a range's ends, none outside it
+    (``curriculum.edge_power``: the layouts at the edges of the training ranges are the ones held out ranges
+    extend, docs/task.md)."""
+    s = 2.0 * u - 1.0
+    return 0.5 + 0.5 * s.sign() * s.abs().pow(power)
 
 
 def wall_bounds(center, half, valid, sides) -> torch.Tensor:

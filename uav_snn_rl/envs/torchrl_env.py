@@ -45,6 +45,9 @@ class UAVWindowEnv(EnvBase):
         replay_failed, replay_size: on a level, a new episode flies one of the last ``replay_size`` layouts an
             episode failed on with probability ``replay_failed`` (:class:`~uav_snn_rl.envs.tracks.FailureReplay`;
             ``curriculum.replay_failed``), else a fresh draw.
+        edge_power: on a level, draws of the TRAINING ranges (layout numbers and wind) are pushed toward the
+            ranges' ends (:func:`~uav_snn_rl.envs.layouts.toward_edges`; 1: uniform; ``curriculum.edge_power``);
+            held-out draws stay uniform.
         privileged: on a level, also write ``privileged`` (what an asymmetric critic sees:
             :func:`~uav_snn_rl.envs.observations.privileged_features`; ``model.critic_input=privileged``).
 
@@ -73,6 +76,7 @@ class UAVWindowEnv(EnvBase):
         replay_failed: float = 0.0,
         replay_size: int = 4096,
         privileged: bool = False,
+        edge_power: float = 1.0,
         **overrides,
     ):
         if int(num_envs) != num_envs or num_envs < 1:
@@ -107,6 +111,7 @@ class UAVWindowEnv(EnvBase):
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
         self.set_seed(seed)
+        self._edge_power = self._checked_edge_power(edge_power)
         self.set_ranges(ranges)
         if self.task is not None:
             self.scale_vector = feature_scale(self.task, params).to(self.device)
@@ -118,6 +123,13 @@ class UAVWindowEnv(EnvBase):
             if self.task.track is not None:
                 self.track.set_layout(self.task.track)
         self._set_level_options(replay_failed, replay_size, privileged)
+
+    def _checked_edge_power(self, power) -> float:
+        if not 0 < float(power) <= 1:
+            raise ValueError(f"edge_power={power!r} is invalid: must be in (0, 1] (1: uniform draws)")
+        if float(power) != 1 and self.task is None:
+            raise ValueError(f"edge_power={power!r} is invalid: must be 1 on the paper track (nothing is drawn)")
+        return float(power)
 
     def _set_level_options(self, replay_failed: float, replay_size: int, privileged: bool) -> None:
         """Failure replay and the privileged entry: a level's only (the paper track has one layout, observed)."""
@@ -221,6 +233,10 @@ class UAVWindowEnv(EnvBase):
         self.track.set_ranges(name)
         extra = self.body.noise_std(self.ranges) if self.observes_body else None  # its attitude and rate sensors
         self.disturbances.set_ranges(self.ranges, extra)
+        edge = self._edge_power if name == "train" else 1.0  # held-out draws stay uniform: the yardstick
+        self.disturbances.edge_power = edge
+        if self.task is not None:
+            self.track.edge_power = edge
 
     def set_layout(self, track) -> None:
         """Fly a fixed track (the yaml form, checked here) from the next episode on; ``None`` draws again."""

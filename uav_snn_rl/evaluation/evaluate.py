@@ -22,7 +22,7 @@ from uav_snn_rl.envs.dynamics import (
     PointMass,
     TaskParams,
 )
-from uav_snn_rl.envs.layouts import layout_as_track
+from uav_snn_rl.envs.layouts import layout_as_track, success_by_demand
 from uav_snn_rl.evaluation.baselines import (
     LayoutPlanner,
     PDController,
@@ -143,7 +143,8 @@ def _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, 
         {"xyz": p, "success": bool(succ[i]), "event": EVENT_NAMES[int(outcome["event"][i])]}
         for i, p in enumerate(paths)
     ]
-    if layouts is not None:
+    if layouts is not None:  # a level: where its layouts ask for a sharp lateral move, and how that went
+        out["success_by_demand"] = success_by_demand(layouts, succ)
         for i, t in enumerate(out["trajectories"]):
             t["layout"] = layout_as_track(layouts, i)
     if attitude is not None:

@@ -34,6 +34,7 @@ class CurriculumConfig:
     warmup: int = WindowCurriculum.warmup  # episodes over which the size shrinks linearly to env.window_size (800)
     replay_failed: float = 0.0  # a level's training episode flies a recently failed layout with this probability
     replay_size: int = 4096  # how many recently failed layouts are kept for replay (a ring)
+    edge_power: float = 1.0  # < 1: a level's training draws pushed toward its training ranges' ends (1: uniform)
 
 
 @dataclass
@@ -228,6 +229,9 @@ def _validate_task(cfg) -> None:
     replay = cfg.curriculum.replay_failed
     _check(replay == 0 or not is_paper(task), "curriculum.replay_failed", replay, "0 with task=paper (one layout)")
     _check(replay == 0 or task.track is None, "curriculum.replay_failed", replay, "0 with task.track (one layout)")
+    edge = cfg.curriculum.edge_power
+    _check(edge == 1 or not is_paper(task), "curriculum.edge_power", edge, "1 with task=paper (one layout)")
+    _check(edge == 1 or task.track is None, "curriculum.edge_power", edge, "1 with task.track (one layout)")
     if task.track is not None:
         _check(cfg.env.window_size == 20, "env.window_size", cfg.env.window_size, "20 with task.track")
         scaled = cfg.curriculum.enabled and cfg.curriculum.start != cfg.env.window_size
@@ -263,6 +267,7 @@ def _validate_env(env, curriculum) -> None:
     _check(curriculum.warmup >= 0, "curriculum.warmup", curriculum.warmup, ">= 0")
     _check(0 <= curriculum.replay_failed <= 1, "curriculum.replay_failed", curriculum.replay_failed, "in [0, 1]")
     _check(curriculum.replay_size >= 1, "curriculum.replay_size", curriculum.replay_size, ">= 1")
+    _check(0 < curriculum.edge_power <= 1, "curriculum.edge_power", curriculum.edge_power, "in (0, 1] (1: uniform)")
 
 
 def _validate_model(model) -> None:

@@ -59,10 +59,12 @@ def curriculum_of(cfg) -> WindowCurriculum:
 
 
 def level_options(cfg) -> dict:
-    """The training env's options that only a level has: failure replay, the privileged entry."""
+    """The training env's options that only a level has: failure replay, edge draws, the privileged entry."""
     out = {}
     if cfg.curriculum.replay_failed > 0:
         out.update(replay_failed=cfg.curriculum.replay_failed, replay_size=cfg.curriculum.replay_size)
+    if cfg.curriculum.edge_power != 1:
+        out["edge_power"] = cfg.curriculum.edge_power
     if cfg.model.critic_input == "privileged":
         out["privileged"] = True
     return out
