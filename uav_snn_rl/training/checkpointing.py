@@ -13,7 +13,7 @@ from uav_snn_rl.training.config import Config
 
 # the config sections a resumed run must share with its checkpoint (runtime, train, logger may change); the
 # body (a top-level key) is checked beside them
-SCIENCE_SECTIONS = ("model", "env", "task", "algorithm", "collector", "curriculum")
+SCIENCE_SECTIONS = ("model", "env", "task", "algorithm", "collector", "curriculum", "imitation")
 # run files appended row by row; episodes.csv is rewritten from its first rows instead (EpisodeLog)
 APPENDED_FILES = (EVAL_HISTORY_CSV, METRICS_CSV)
 

@@ -99,6 +99,19 @@ class RuntimeConfig:
 
 
 @dataclass
+class ImitationConfig:
+    """DAgger from the layout planner before PPO (training/imitation.py); a level of the task family only."""
+
+    rounds: int = 0  # DAgger rounds before PPO (0: off); round 0 flies the planner, later rounds the student
+    steps: int = 100  # env steps per round, every row of the batched env (collector.num_envs x steps frames)
+    epochs: int = 10  # passes over the labels so far after each round
+    minibatch_size: int = 4096  # labels per Adam step
+    lr: float = 1e-3  # Adam, the actor's negative log-likelihood of the planner's raw action
+    keep: int = 400_000  # labels kept for the fit (the newest)
+    critic_warmup: int = 4  # PPO updates after imitation in which only the critic learns (the actor stays)
+
+
+@dataclass
 class LoggerConfig:
     name: str = "wandb"  # wandb (offline files) | csv | none
     project: str = "uav-snn-rl"  # W&B project name
@@ -115,6 +128,7 @@ class Config:
     task: TaskConfig = field(default_factory=TaskConfig)  # the level of the task family (conf/task/, docs/task.md)
     body: str = "point_mass"  # the env's body: point_mass (the paper's) | quadrotor (docs/task.md)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    imitation: ImitationConfig = field(default_factory=ImitationConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
@@ -149,6 +163,7 @@ def validate(cfg) -> None:
     _choice(cfg.body, "body", tuple(body_names()))
     _validate_model(cfg.model)
     _validate_algorithm(cfg.algorithm)
+    _validate_imitation(cfg.imitation)
     final_max_std, model = cfg.algorithm.final_max_std, cfg.model
     _check(
         final_max_std == 0 or model.min_std <= final_max_std <= model.max_std,
@@ -226,6 +241,8 @@ def _validate_task(cfg) -> None:
         task.observation,
         f"absolute with body={cfg.body} (its speed features are scaled for the absolute layout)",
     )
+    rounds = cfg.imitation.rounds
+    _check(rounds == 0 or not is_paper(task), "imitation.rounds", rounds, "0 with task=paper (no layout planner)")
     replay = cfg.curriculum.replay_failed
     _check(replay == 0 or not is_paper(task), "curriculum.replay_failed", replay, "0 with task=paper (one layout)")
     _check(replay == 0 or task.track is None, "curriculum.replay_failed", replay, "0 with task.track (one layout)")
@@ -236,6 +253,14 @@ def _validate_task(cfg) -> None:
         _check(cfg.env.window_size == 20, "env.window_size", cfg.env.window_size, "20 with task.track")
         scaled = cfg.curriculum.enabled and cfg.curriculum.start != cfg.env.window_size
         _check(not scaled, "curriculum.enabled", True, "false with task.track (a fixed track is not scaled)")
+
+
+def _validate_imitation(imitation) -> None:
+    for key in ("rounds", "critic_warmup"):
+        _check(getattr(imitation, key) >= 0, f"imitation.{key}", getattr(imitation, key), ">= 0")
+    for key in ("steps", "epochs", "minibatch_size", "keep"):
+        _check(getattr(imitation, key) >= 1, f"imitation.{key}", getattr(imitation, key), ">= 1")
+    _check(imitation.lr > 0, "imitation.lr", imitation.lr, "> 0")
 
 
 def _validate_resume(resume) -> None:

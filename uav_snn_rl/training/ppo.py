@@ -57,6 +57,7 @@ class PPOUpdate:
         self.parts, self.algorithm = parts, algorithm
         self.mirrors = list(mirrors)  # symmetry copies of each batch (training/symmetry.py; algorithm.mirror)
         self._max_std = parts.agent.head.max_std  # the model's std cap, where a std schedule starts
+        self.train_actor = True  # False: the update's steps move the critic only (a critic warm-up)
 
     def schedule_exploration(self, progress: float) -> None:
         """With ``final_max_std`` > 0, the policy's std cap at ``progress`` (linear from the model's cap). The
@@ -150,7 +151,8 @@ class PPOUpdate:
         total.backward()
         gn_a = clip_grad_norm(parts.actor.parameters(), algorithm.max_grad_norm)
         gn_c = clip_grad_norm(parts.critic.parameters(), algorithm.max_grad_norm)
-        parts.opt_actor.step()
+        if self.train_actor:
+            parts.opt_actor.step()
         parts.opt_critic.step()
         zero = torch.zeros((), device=out["loss_objective"].device)
         return {

@@ -373,7 +373,10 @@ class Trainer(Checkpointing):
         return self.final_results
 
     def update(self, batch) -> dict:
-        """One PPO update on ``batch``; its statistics by name ({} when the batch was too short)."""
+        """One PPO update on ``batch``; its statistics by name ({} when the batch was too short). The first
+        ``imitation.critic_warmup`` updates after imitation train the critic alone."""
+        im = self.cfg.imitation
+        self.ppo.train_actor = not (im.rounds > 0 and self.updates < im.critic_warmup)
         stats = self.ppo(batch, self.progress())
         if stats:
             self.updates += 1
@@ -416,6 +419,9 @@ class Trainer(Checkpointing):
             run_id=self.run_id,
         )
         self.run_id = logger.run_id
+        evals = EvalHistory(self.run_dir / EVAL_HISTORY_CSV)
+        if self.cfg.imitation.rounds > 0 and self._resume_from is None:  # before the collector resets the env
+            self.imitate(logger, evals)
         episodes = EpisodeLog(self.run_dir / EPISODES_CSV, keep_first=self.episode if self._resume_from else None)
         by_frames = cfg.train.max_frames > 0  # the fast preset's budget is frames
         display = TrainProgress(
@@ -427,7 +433,23 @@ class Trainer(Checkpointing):
         self.collector = self.make_collector()
         self._restore_collector(self.collector)
         recent = deque((int(r["success"]) for r in episodes.kept), maxlen=ROLLING_WINDOW)  # a resumed run's too
-        return _Session(logger, episodes, EvalHistory(self.run_dir / EVAL_HISTORY_CSV), self.collector, display, recent)
+        return _Session(logger, episodes, evals, self.collector, display, recent)
+
+    def imitate(self, logger: MetricsLogger, evals: EvalHistory) -> None:
+        """DAgger from the layout planner (``imitation.*``, training/imitation.py): its frames count in the
+        budget and its seconds in the training time; a checkpoint after it, so a resumed run never repeats it."""
+        from uav_snn_rl.training.imitation import PlannerImitation
+
+        im = self.cfg.imitation
+        dagger = PlannerImitation(self.parts, im.rounds, im.steps, im.epochs, im.minibatch_size, im.lr, im.keep)
+        t0 = time.perf_counter()
+        out = dagger.run(lambda r, stats: logger.log({**stats, "imitation/round": r}, step=0))
+        self.frames += out["frames"]
+        self.elapsed += time.perf_counter() - t0
+        self._t_segment = time.perf_counter() - self.elapsed
+        if self.cfg.train.eval_every:
+            self._record_evaluation(logger, evals)  # the imitated policy, before any PPO update
+        self.save()
 
     def iteration(self, s: _Session) -> None:
         """Collect one batch, update on it, log its episodes; evaluate and checkpoint when due."""
@@ -477,9 +499,12 @@ class Trainer(Checkpointing):
         }
 
     def _periodic_evaluation(self, s: _Session) -> None:
+        self._record_evaluation(s.logger, s.evals)
+
+    def _record_evaluation(self, logger: MetricsLogger, evals: EvalHistory) -> None:
         t_eval = time.perf_counter()
         ev = self.evaluate_now()
-        s.evals.append(
+        evals.append(
             {
                 "updates": self.updates,
                 "frames": self.frames,
@@ -488,7 +513,7 @@ class Trainer(Checkpointing):
                 "mean_steps_success": ev["mean_steps_success"],
             }
         )
-        s.logger.log(
+        logger.log(
             {
                 "eval/success_rate": ev["success_rate"],
                 "eval/mean_reward": ev["mean_reward"],
