@@ -108,20 +108,17 @@ class UAVWindowEnv(EnvBase):
         if self.body is not dynamics.PointMass:
             self._state = self.body.start(self._next_window, torch.zeros(self.num_envs, 5, device=self.device), params)
         self._make_specs()
-        if seed is None:
-            seed = int(torch.empty((), dtype=torch.int64).random_().item())
-        self.set_seed(seed)
+        self.set_seed(int(torch.empty((), dtype=torch.int64).random_().item()) if seed is None else seed)
         self._edge_power = self._checked_edge_power(edge_power)
         self.set_ranges(ranges)
         if self.task is not None:
             self.scale_vector = feature_scale(self.task, params).to(self.device)
-        if self.observes_body:  # the quadrotor observes itself on every track (its features, docs/task.md)
-            target = feature_scale(self.task, params) if self.task is not None else _paper_scale(params)
-            self.scale_vector = self.body.feature_scale(target).to(self.device)
-        if self.task is not None:
             self.track.set_packed(layouts.pack(self.track.draw(None, self._next_window, self.rng)), first=True)
             if self.task.track is not None:
                 self.track.set_layout(self.task.track)
+        if self.observes_body:  # the quadrotor observes itself on every track (its features, docs/task.md)
+            target = feature_scale(self.task, params) if self.task is not None else _paper_scale(params)
+            self.scale_vector = self.body.feature_scale(target).to(self.device)
         self._set_level_options(replay_failed, replay_size, privileged)
 
     def _checked_edge_power(self, power) -> float:
