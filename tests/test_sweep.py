@@ -52,7 +52,7 @@ ONLINE_SWEEPS = {"online", "ablate_online"}  # on the online preset
 SEEDS = {"task_family": ["0", "1", "2"], "quadrotor": ["0", "1", "2"]}  # the others: 0-4
 # on a batched preset, with the name, budget and body the sweep states (the others: the paper protocol)
 BATCHED_SWEEPS = {
-    "task_family": ("family", 2_000_000, "point_mass"),
+    "task_family": ("family", 600_000, "point_mass"),
     "quadrotor": ("fast", 1_000_000, "quadrotor"),
 }
 JOBLIB = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"

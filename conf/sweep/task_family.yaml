@@ -1,6 +1,6 @@
 # @package _global_
 # The task-family benchmark (docs/results.md, "Task family" and "Generalisation"): the family preset
-# (conf/experiment/family.yaml: the fast preset on a level with 2M frames) on every level but the
+# (conf/experiment/family.yaml: imitation of the planner, then PPO, 600k frames) on every level but the
 # paper's, SNN and ANN, seeds 0-2 (30 jobs); each run's final evaluation flies 1000 episodes of the level's
 # held-out ranges with the layout planner and random beside it.
 #   make sweep SWEEP=task_family          # = uav-snn-train -m +sweep=task_family
