@@ -198,6 +198,8 @@ def test_lateral_demand_of_a_fixed_track_and_the_evaluations_success_by_it():
     assert layouts.lateral_demand(two).tolist() == pytest.approx([0.2])
     bins = layouts.success_by_demand(one, torch.tensor([True, False]))
     assert bins == [{"demand": [0.6, None], "episodes": 2, "success_rate": 0.5}]
+    timed = layouts.success_by_demand(one, torch.tensor([True, False]), torch.tensor([50, 30]))
+    assert timed[0]["mean_steps_success"] == 50.0  # the successful flights' length only
 
     from uav_snn_rl.evaluation import evaluate
 

@@ -66,7 +66,7 @@ def print_table(results: dict) -> None:
     for r in rows:
         print(f"  {r['policy']:<8} events: " + ", ".join(f"{k} {v}" for k, v in r["events"].items()))
     if "success_by_demand" in results:  # a level: success against the sharpest lateral move a layout asks for
-        print("  success by lateral demand (lateral move / plane spacing; episodes):")
+        print("  success by lateral demand (lateral move / plane spacing; episodes; steps of the successes):")
         for r in rows:
             cells = (_demand_cell(b) for b in r.get("success_by_demand", []))
             print(f"  {r['policy']:<8} " + ", ".join(cells))
@@ -95,7 +95,8 @@ def print_table(results: dict) -> None:
 def _demand_cell(b: dict) -> str:
     lo, hi = b["demand"]
     span = f"[{lo:g}, {hi:g})" if hi is not None else f">= {lo:g}"
-    return f"{span} {100 * b['success_rate']:.1f}% ({b['episodes']})"
+    steps = b.get("mean_steps_success")
+    return f"{span} {100 * b['success_rate']:.1f}% ({b['episodes']}; {f'{steps:.0f}' if steps is not None else '-'})"
 
 
 def print_rows(rows: list[dict]) -> None:

@@ -187,8 +187,10 @@ def lateral_demand(layout: Layout) -> torch.Tensor:
     return (need / spacing).amax(-1)
 
 
-def success_by_demand(layout: Layout, success: torch.Tensor) -> list[dict]:
-    """Episodes and success rate per :data:`DEMAND_BINS` bin of :func:`lateral_demand` (empty bins left out)."""
+def success_by_demand(layout: Layout, success: torch.Tensor, steps: torch.Tensor | None = None) -> list[dict]:
+    """Episodes and success rate per :data:`DEMAND_BINS` bin of :func:`lateral_demand` (empty bins left out);
+    with ``steps`` (each episode's length) also the mean length of the bin's successful flights (None if none):
+    a controller that slows down where a layout asks for it flies those bins longer."""
     demand = lateral_demand(layout).cpu()
     success = success.bool().cpu()
     out = []
@@ -196,13 +198,12 @@ def success_by_demand(layout: Layout, success: torch.Tensor) -> list[dict]:
         rows = (demand >= lo) & (demand < hi)
         n = int(rows.sum())
         if n:
-            out.append(
-                {
-                    "demand": [lo, hi if math.isfinite(hi) else None],
-                    "episodes": n,
-                    "success_rate": float(success[rows].float().mean()),
-                }
-            )
+            row = {"demand": [lo, hi if math.isfinite(hi) else None], "episodes": n}
+            row["success_rate"] = float(success[rows].float().mean())
+            if steps is not None:
+                flown = steps.cpu()[rows & success]
+                row["mean_steps_success"] = float(flown.float().mean()) if flown.numel() else None
+            out.append(row)
     return out
 
 

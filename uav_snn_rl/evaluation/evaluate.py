@@ -144,7 +144,7 @@ def _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, 
         for i, p in enumerate(paths)
     ]
     if layouts is not None:  # a level: where its layouts ask for a sharp lateral move, and how that went
-        out["success_by_demand"] = success_by_demand(layouts, succ)
+        out["success_by_demand"] = success_by_demand(layouts, succ, outcome["steps"])
         for i, t in enumerate(out["trajectories"]):
             t["layout"] = layout_as_track(layouts, i)
     if attitude is not None:
