@@ -8,19 +8,31 @@ import torch
 QUIET = ("train.progress=false", "train.report=false", "train.video=0", "logger=none")
 
 
+# a small batched run on `offsets`: 16 envs, 256 frames per update, 12 imitation steps per round
+SMALL = (
+    "experiment=fast",
+    "task=offsets",
+    "collector.num_envs=16",
+    "collector.frames_per_batch=256",
+    "algorithm.minibatch_size=128",
+    "imitation.steps=12",
+    "imitation.epochs=2",
+    "imitation.minibatch_size=64",
+    *QUIET,
+)
+# with two rounds of imitation, one critic warm-up update and an evaluation after every update
+IMITATED = (
+    *SMALL,
+    "imitation.rounds=2",
+    "imitation.critic_warmup=1",
+    "train.eval_every=1",
+    "train.eval_episodes=8",
+    "train.final_eval=false",
+)
+
+
 def _small(compose, *extra):
-    return compose(
-        "experiment=fast",
-        "task=offsets",
-        "collector.num_envs=16",
-        "collector.frames_per_batch=256",
-        "algorithm.minibatch_size=128",
-        "imitation.steps=12",
-        "imitation.epochs=2",
-        "imitation.minibatch_size=64",
-        *QUIET,
-        *extra,
-    )
+    return compose(*SMALL, *extra)
 
 
 def test_round_zero_flies_the_planner_and_labels_each_state_with_its_raw_action(compose, tmp_path):
@@ -67,15 +79,7 @@ def test_imitation_runs_before_ppo_counts_its_frames_and_is_not_repeated_on_resu
     from uav_snn_rl.runfiles import read_eval_history
     from uav_snn_rl.training.trainer import Trainer
 
-    cfg = _small(
-        compose,
-        "imitation.rounds=2",
-        "imitation.critic_warmup=1",
-        "train.max_frames=1024",
-        "train.eval_every=1",
-        "train.eval_episodes=8",
-        "train.final_eval=false",
-    )
+    cfg = compose(*IMITATED, "train.max_frames=1024")
     trainer = Trainer(cfg, tmp_path)
     seen = []  # per PPO update: did the actor move
     update = trainer.update
@@ -93,30 +97,11 @@ def test_imitation_runs_before_ppo_counts_its_frames_and_is_not_repeated_on_resu
     assert history[0]["updates"] == 0 and history[0]["frames"] == 2 * 12 * 16  # 2 rounds x 12 steps x 16 envs
     assert trainer.frames >= 1024 and trainer.updates == (1024 - 384) // 256 + 1
 
-    resumed = Trainer(compose(*cfg_overrides(cfg), "resume=true", "train.max_frames=1536"), tmp_path)
+    resumed = Trainer(compose(*IMITATED, "resume=true", "train.max_frames=1536"), tmp_path)
     frames = resumed.frames
     resumed.imitate = lambda *a: pytest.fail("a resumed run imitated again")
     resumed.run()
     assert resumed.frames > frames
-
-
-def cfg_overrides(cfg):
-    return (
-        "experiment=fast",
-        "task=offsets",
-        "collector.num_envs=16",
-        "collector.frames_per_batch=256",
-        "algorithm.minibatch_size=128",
-        "imitation.steps=12",
-        "imitation.epochs=2",
-        "imitation.minibatch_size=64",
-        "imitation.rounds=2",
-        "imitation.critic_warmup=1",
-        "train.eval_every=1",
-        "train.eval_episodes=8",
-        "train.final_eval=false",
-        *QUIET,
-    )
 
 
 @pytest.mark.parametrize(
