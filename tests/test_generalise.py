@@ -184,6 +184,9 @@ def test_lateral_demand_of_a_fixed_track_and_the_evaluations_success_by_it():
     """Planes at 60, 70, 85; openings 20 wide at y = 50, 72, 40 and z = 50: the move from plane 1 to 2 needs
     22 - 10 - 10 = 2 in y over 10 (0.2), from 2 to 3 needs 32 - 20 = 12 over 15 (0.8): the layout's demand is 0.8.
     A second opening on plane 3 at y = 75 overlaps plane 2's: that transition needs nothing, the demand 0.2."""
+    from uav_snn_rl.evaluation import evaluate
+    from uav_snn_rl.evaluation.evaluate import success_by_demand
+
     task = task_from("offsets")
 
     def track(third):
@@ -196,12 +199,10 @@ def test_lateral_demand_of_a_fixed_track_and_the_evaluations_success_by_it():
     second = [{"y": 40, "z": 50, "w": 20, "h": 20}, {"y": 75, "z": 50, "w": 10, "h": 10}]
     two = layouts.track_layout(track(second), two_task, 1)
     assert layouts.lateral_demand(two).tolist() == pytest.approx([0.2])
-    bins = layouts.success_by_demand(one, torch.tensor([True, False]))
+    bins = success_by_demand(one, torch.tensor([True, False]))
     assert bins == [{"demand": [0.6, None], "episodes": 2, "success_rate": 0.5}]
-    timed = layouts.success_by_demand(one, torch.tensor([True, False]), torch.tensor([50, 30]))
+    timed = success_by_demand(one, torch.tensor([True, False]), torch.tensor([50, 30]))
     assert timed[0]["mean_steps_success"] == 50.0  # the successful flights' length only
-
-    from uav_snn_rl.evaluation import evaluate
 
     out = evaluate("pd", D.TaskParams(), episodes=64, task="offsets", ranges="heldout", trajectories=0)
     assert sum(b["episodes"] for b in out["success_by_demand"]) == 64

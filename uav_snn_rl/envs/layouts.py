@@ -168,9 +168,6 @@ class LayoutGeometry:
         return hit_wall(self.view(target), target, self.packed.shape[1], y, z)
 
 
-DEMAND_BINS = (0.0, 0.2, 0.4, 0.6, INF)  # lateral demand bins of the evaluations (offsets' training max: 0.6)
-
-
 def lateral_demand(layout: Layout) -> torch.Tensor:
     """``[B]`` the sharpest lateral move a layout asks for: over its plane-to-plane transitions, the lateral
     distance (y or z, whichever is larger) from the edge of an opening of plane k to the nearest edge of one of
@@ -185,26 +182,6 @@ def lateral_demand(layout: Layout) -> torch.Tensor:
     need = torch.where(pair, need, INF).flatten(2).amin(-1)  # [B, K-1]
     spacing = layout.planes[:, 1:] - layout.planes[:, :-1]
     return (need / spacing).amax(-1)
-
-
-def success_by_demand(layout: Layout, success: torch.Tensor, steps: torch.Tensor | None = None) -> list[dict]:
-    """Episodes and success rate per :data:`DEMAND_BINS` bin of :func:`lateral_demand` (empty bins left out);
-    with ``steps`` (each episode's length) also the mean length of the bin's successful flights (None if none):
-    a controller that slows down where a layout asks for it flies those bins longer."""
-    demand = lateral_demand(layout).cpu()
-    success = success.bool().cpu()
-    out = []
-    for lo, hi in zip(DEMAND_BINS[:-1], DEMAND_BINS[1:]):
-        rows = (demand >= lo) & (demand < hi)
-        n = int(rows.sum())
-        if n:
-            row = {"demand": [lo, hi if math.isfinite(hi) else None], "episodes": n}
-            row["success_rate"] = float(success[rows].float().mean())
-            if steps is not None:
-                flown = steps.cpu()[rows & success]
-                row["mean_steps_success"] = float(flown.float().mean()) if flown.numel() else None
-            out.append(row)
-    return out
 
 
 # --------------------------------------------------------------------------------------------- drawing

@@ -51,7 +51,7 @@ class LevelTrack:
         self.packed: torch.Tensor | None = None
         self.has_walls = False
         self.replay: FailureReplay | None = None  # set_replay: training episodes replay failed layouts
-        self.edge_power = 1.0  # < 1: training draws pushed toward the training ranges' ends (layouts.toward_edges)
+        self.edge_power = 1.0  # < 1: draws pushed toward the ranges' ends (layouts.toward_edges; the env sets it)
 
     @property
     def ranges(self):
@@ -99,8 +99,7 @@ class LevelTrack:
         size = next_window[:, 0] if rows is None else next_window[rows, 0]
         scale = (size / dynamics.FINAL_WINDOW_SIZE).clamp(min=1e-6)
         n = int(size.shape[0])
-        edge = self.edge_power if self.ranges_name == "train" else 1.0  # held-out draws stay uniform: the yardstick
-        return layouts.sample_layout(self.ranges, self.level, n, rng, self.device, scale, self.nominal, edge)
+        return layouts.sample_layout(self.ranges, self.level, n, rng, self.device, scale, self.nominal, self.edge_power)
 
     def state(self) -> dict:
         out = {"layout": self.packed.clone(), "ranges": self.ranges_name}

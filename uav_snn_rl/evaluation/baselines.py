@@ -161,3 +161,12 @@ def time_optimal_steps(params: TaskParams, accel: float | None = None) -> int:
         if x >= last:
             return step
     return params.max_steps
+
+
+def reference_controller(env):
+    """The upper reference of ``env`` (a :class:`~uav_snn_rl.envs.UAVTaskEnv`), env-scale actions from the raw
+    state: the quadrotor's :class:`QuadrotorPlanner` on any track, the :class:`LayoutPlanner` on a level, the
+    :class:`PDController` on the paper track (``uav-snn-eval policy=pd``; the imitation's teacher)."""
+    if env.body is not dynamics.PointMass:
+        return QuadrotorPlanner(env)
+    return PDController(env.params) if env.task is None else LayoutPlanner(env)

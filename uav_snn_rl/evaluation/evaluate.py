@@ -5,6 +5,7 @@ Each row of the batched env flies one episode; rows that have ended are ignored 
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,14 +23,8 @@ from uav_snn_rl.envs.dynamics import (
     PointMass,
     TaskParams,
 )
-from uav_snn_rl.envs.layouts import layout_as_track, success_by_demand
-from uav_snn_rl.evaluation.baselines import (
-    LayoutPlanner,
-    PDController,
-    QuadrotorPlanner,
-    RandomController,
-    time_optimal_steps,
-)
+from uav_snn_rl.envs.layouts import lateral_demand, layout_as_track
+from uav_snn_rl.evaluation.baselines import RandomController, reference_controller, time_optimal_steps
 from uav_snn_rl.evaluation.spikes import SpikeRecorder, energy_per_decision
 from uav_snn_rl.models import SpikingBody, network_body
 from uav_snn_rl.models.factory import TRAINS_KEY, with_spike_trains
@@ -38,6 +33,7 @@ from uav_snn_rl.reporting.stats import wilson_interval
 POLICIES = ("learned", "pd", "random")
 EVAL_EPISODES = 1000  # episodes of a final evaluation (uav-snn-eval, train.eval_episodes)
 KEPT_TRAJECTORIES = 20  # evaluated flights whose xyz paths are kept (the report's 3-D plot)
+DEMAND_BINS = (0.0, 0.2, 0.4, 0.6, math.inf)  # lateral demand bins of a level's evaluation (offsets' training max: 0.6)
 _OUTCOMES = {"reward": "episode_reward", "steps": "step_count", "windows": "passed_windows", "success": "success"}
 
 
@@ -155,6 +151,26 @@ def _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, 
     return out
 
 
+def success_by_demand(layout, success: torch.Tensor, steps: torch.Tensor | None = None) -> list[dict]:
+    """Episodes and success rate per :data:`DEMAND_BINS` bin of :func:`lateral_demand` (empty bins left out);
+    with ``steps`` (each episode's length) also the mean length of the bin's successful flights (None if none):
+    a controller that slows down where a layout asks for it flies those bins longer."""
+    demand = lateral_demand(layout).cpu()
+    success = success.bool().cpu()
+    out = []
+    for lo, hi in zip(DEMAND_BINS[:-1], DEMAND_BINS[1:]):
+        rows = (demand >= lo) & (demand < hi)
+        n = int(rows.sum())
+        if n:
+            row = {"demand": [lo, hi if math.isfinite(hi) else None], "episodes": n}
+            row["success_rate"] = float(success[rows].float().mean())
+            if steps is not None:
+                flown = steps.cpu()[rows & success]
+                row["mean_steps_success"] = float(flown.float().mean()) if flown.numel() else None
+            out.append(row)
+    return out
+
+
 def _device_of(module) -> torch.device:
     """Where a module's parameters live (the evaluation env is built there: one device switch)."""
     return next(module.parameters()).device
@@ -177,10 +193,8 @@ def _learned(actor, deterministic: bool):
 def _baseline(policy: str, params: TaskParams, seed: int, base_env=None):
     body = PointMass if base_env is None else base_env.body
     bound = action_bound_of(body, params)
-    if policy == "pd" and body is not PointMass:
-        controller = QuadrotorPlanner(base_env)
-    elif policy == "pd":
-        controller = PDController(params) if base_env.task is None else LayoutPlanner(base_env)
+    if policy == "pd":
+        controller = reference_controller(base_env)
     else:
         controller = RandomController(params, seed, body.action_dim, bound)
 
