@@ -128,6 +128,79 @@ def test_imitation_on_the_paper_task_is_refused(compose):
         validate(compose("imitation.rounds=2"))
     with pytest.raises(ValueError, match=r"^imitation needs a level of the task family"):
         teacher_of(make_env(num_envs=1).base_env)
+    with pytest.raises(ConfigError, match=r"^imitation\.anchor=0\.5 is invalid: must be 0 with task=paper"):
+        validate(compose("imitation.anchor=0.5"))
+
+
+def test_the_quadrotor_imitates_its_reference_on_the_paper_track_too(compose):
+    """Its reference controller flies any track, so the paper layout has a teacher with body=quadrotor."""
+    from uav_snn_rl.envs import make_env
+    from uav_snn_rl.evaluation.baselines import QuadrotorPlanner
+    from uav_snn_rl.training.config import validate
+    from uav_snn_rl.training.imitation import teacher_of
+
+    validate(compose("experiment=fast", "body=quadrotor", "imitation.rounds=2", "imitation.anchor=0.5"))
+    env = make_env(num_envs=4, seed=1, body="quadrotor")
+    td = env.reset()
+    u = teacher_of(env.base_env)(td["state"])
+    assert u.shape == (4, 4) and torch.isfinite(u).all()  # the quadrotor's command is normalised: bound 1
+    torch.testing.assert_close(torch.tanh(u), QuadrotorPlanner(env.base_env)(td["state"]).clamp(-0.999, 0.999))
+
+
+@pytest.mark.parametrize(
+    "override, needle",
+    [
+        ("imitation.anchor=-1", r"^imitation\.anchor=-1\.0 is invalid: must be >= 0"),
+        ("algorithm.mirror=y", r"^imitation\.anchor=1\.0 is invalid: must be 0 with algorithm\.mirror"),
+        ("collector=episode", r"^imitation\.anchor=1\.0 is invalid: must be 0 with collector\.kind=episode"),
+    ],
+)
+def test_bad_anchors_are_refused_with_their_key(compose, override, needle):
+    from uav_snn_rl.training.config import ConfigError, validate
+
+    with pytest.raises(ConfigError, match=needle):
+        validate(compose("experiment=fast", "task=offsets", "imitation.anchor=1", override))
+
+
+def _teacher_nll(parts, obs, labels) -> float:
+    from tensordict import TensorDict
+
+    with torch.no_grad():
+        dist = parts.actor.get_dist(TensorDict({"observation": obs}, batch_size=[obs.shape[0]]))
+        return float(-dist.log_prob(labels).mean())
+
+
+def test_the_anchor_keeps_ppo_near_the_teacher(compose, tmp_path):
+    """With imitation.anchor the PPO updates also fit the teacher's labels of the batch's own states: from the
+    same imitated start and seed, the anchored run ends nearer the teacher than the plain one, and logs it."""
+    from uav_snn_rl.training.imitation import PlannerImitation
+    from uav_snn_rl.training.trainer import Trainer, seed_everything
+
+    nll, logged = {}, {}
+    for anchor in (0.0, 5.0):
+        cfg = compose(
+            *IMITATED,
+            "model=ann",
+            "imitation.critic_warmup=0",
+            "train.max_frames=2048",
+            "train.eval_every=0",
+            f"imitation.anchor={anchor}",
+        )
+        trainer = Trainer(cfg, tmp_path / str(anchor))
+        update = trainer.update
+
+        def spy(batch, update=update, anchor=anchor):
+            out = update(batch)
+            logged.setdefault(anchor, []).append(out)
+            return out
+
+        trainer.update = spy
+        trainer.run()
+        seed_everything(123)  # the same probe states for both runs: the teacher's own flight
+        probe = PlannerImitation(trainer.parts, 1, 12, 1, 64, 1e-3, 10_000)
+        nll[anchor] = _teacher_nll(trainer.parts, *probe.fly(teacher_acts=True)[:2])
+    assert "loss/imitation" in logged[5.0][0] and "loss/imitation" not in logged[0.0][0]
+    assert nll[5.0] < nll[0.0] - 0.1
 
 
 @pytest.mark.slow

@@ -100,7 +100,8 @@ class RuntimeConfig:
 
 @dataclass
 class ImitationConfig:
-    """DAgger from the layout planner before PPO (training/imitation.py); a level of the task family only."""
+    """DAgger from the layout planner before PPO (training/imitation.py); a level of the task family, or any
+    track with body=quadrotor (its reference controller flies the paper's layout too)."""
 
     rounds: int = 0  # DAgger rounds before PPO (0: off); round 0 flies the planner, later rounds the student
     steps: int = 100  # env steps per round, every row of the batched env (collector.num_envs x steps frames)
@@ -109,6 +110,7 @@ class ImitationConfig:
     lr: float = 1e-3  # Adam, the actor's negative log-likelihood of the planner's raw action
     keep: int = 400_000  # labels kept for the fit (the newest)
     critic_warmup: int = 4  # PPO updates after imitation in which only the critic learns (the actor stays)
+    anchor: float = 0.0  # > 0: PPO's actor loss adds this x the teacher's NLL on each minibatch's states (0: off)
 
 
 @dataclass
@@ -241,8 +243,7 @@ def _validate_task(cfg) -> None:
         task.observation,
         f"absolute with body={cfg.body} (its speed features are scaled for the absolute layout)",
     )
-    rounds = cfg.imitation.rounds
-    _check(rounds == 0 or not is_paper(task), "imitation.rounds", rounds, "0 with task=paper (no layout planner)")
+    _validate_teacher(cfg, task, quad)
     replay = cfg.curriculum.replay_failed
     _check(replay == 0 or not is_paper(task), "curriculum.replay_failed", replay, "0 with task=paper (one layout)")
     _check(replay == 0 or task.track is None, "curriculum.replay_failed", replay, "0 with task.track (one layout)")
@@ -255,12 +256,34 @@ def _validate_task(cfg) -> None:
         _check(not scaled, "curriculum.enabled", True, "false with task.track (a fixed track is not scaled)")
 
 
+def _validate_teacher(cfg, task, quad: bool) -> None:
+    """``imitation.*`` needs a teacher: a level's planner, or the quadrotor's reference on any track."""
+    no_teacher = is_paper(task) and not quad  # the point mass's paper track: the paper's protocol, no planner
+    for key in ("rounds", "anchor"):
+        value = getattr(cfg.imitation, key)
+        _check(value == 0 or not no_teacher, f"imitation.{key}", value, "0 with task=paper (no layout planner)")
+    anchor = cfg.imitation.anchor
+    _check(
+        anchor == 0 or cfg.algorithm.mirror == "none",
+        "imitation.anchor",
+        anchor,
+        "0 with algorithm.mirror (mirrored copies carry no teacher labels)",
+    )
+    _check(
+        anchor == 0 or cfg.collector.kind == "vector",
+        "imitation.anchor",
+        anchor,
+        "0 with collector.kind=episode (the vector collector's policy labels the states)",
+    )
+
+
 def _validate_imitation(imitation) -> None:
     for key in ("rounds", "critic_warmup"):
         _check(getattr(imitation, key) >= 0, f"imitation.{key}", getattr(imitation, key), ">= 0")
     for key in ("steps", "epochs", "minibatch_size", "keep"):
         _check(getattr(imitation, key) >= 1, f"imitation.{key}", getattr(imitation, key), ">= 1")
     _check(imitation.lr > 0, "imitation.lr", imitation.lr, "> 0")
+    _check(imitation.anchor >= 0, "imitation.anchor", imitation.anchor, ">= 0")
 
 
 def _validate_resume(resume) -> None:

@@ -22,8 +22,9 @@ import time
 
 import torch
 from tensordict import TensorDict
-from tensordict.nn import InteractionType, set_interaction_type
+from tensordict.nn import InteractionType, TensorDictModule, TensorDictSequential, set_interaction_type
 
+from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.bodies import action_bound_of
 
 _EDGE = 1.0 - 1e-3  # a saturated teacher action (|a| = b) becomes u = atanh(0.999) = 3.8, not infinity
@@ -33,7 +34,7 @@ def teacher_of(base_env):
     """The raw action ``u`` the planner of ``base_env``'s body would take in the env's current state."""
     from uav_snn_rl.evaluation.baselines import reference_controller
 
-    if base_env.task is None:
+    if base_env.task is None and base_env.body is dynamics.PointMass:
         raise ValueError("imitation needs a level of the task family (the planner reads its layout), not task=paper")
     planner = reference_controller(base_env)
     bound = action_bound_of(base_env.body, base_env.params)
@@ -42,6 +43,13 @@ def teacher_of(base_env):
         return torch.atanh((planner(state) / bound).clamp(-_EDGE, _EDGE))
 
     return teacher
+
+
+def with_teacher_labels(actor, teacher) -> TensorDictSequential:
+    """``actor``, then ``teacher`` on the same step's ``"state"`` into ``"teacher_action"``: the collecting
+    policy of ``imitation.anchor``. The teacher reads the env's current layout, wind and delay, so it labels a
+    state only while that state is flown, never afterwards from a batch."""
+    return TensorDictSequential(actor, TensorDictModule(teacher, in_keys=["state"], out_keys=["teacher_action"]))
 
 
 class PlannerImitation:

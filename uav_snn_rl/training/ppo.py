@@ -53,9 +53,15 @@ class PPOUpdate:
     ``progress`` is the fraction of the run's budget already used (the linear lr schedule reads it).
     """
 
-    def __init__(self, parts, algorithm, mirrors=()):
+    def __init__(self, parts, algorithm, mirrors=(), anchor: float = 0.0):
         self.parts, self.algorithm = parts, algorithm
         self.mirrors = list(mirrors)  # symmetry copies of each batch (training/symmetry.py; algorithm.mirror)
+        if anchor > 0 and self.mirrors:
+            raise ValueError("an imitation anchor takes no mirrored copies (their teacher labels are not mirrored)")
+        # imitation.anchor: the actor's loss also carries anchor x the negative log-likelihood of the teacher's
+        # action, which the collecting policy wrote beside each state (training/imitation.py:with_teacher_labels)
+        self.anchor = anchor
+        self.stat_keys = STAT_KEYS + (("loss/imitation",) if anchor > 0 else ())
         self._max_std = parts.agent.head.max_std  # the model's std cap, where a std schedule starts
         self.train_actor = True  # False: the update's steps move the critic only (a critic warm-up)
 
@@ -78,6 +84,8 @@ class PPOUpdate:
         if flat.shape[0] < algorithm.min_update_steps:  # e.g. batch_cut=drop left nothing complete
             return {}
         collected = flat
+        if self.anchor > 0 and "teacher_action" not in flat.keys():
+            raise KeyError("imitation.anchor > 0 needs the batch's teacher labels: collect with with_teacher_labels")
         flat = with_mirrored_copies(flat, self.mirrors, LOSS_KEYS)
         n = flat.shape[0]
         if algorithm.lr_schedule == "linear":
@@ -85,7 +93,10 @@ class PPOUpdate:
         stats, epochs_run = self._epochs(flat, n)
         # one [minibatches, keys] stack, averaged per key (the arithmetic the logged figures have always had)
         means = dict(
-            zip(STAT_KEYS, torch.stack([torch.stack([s[k] for k in STAT_KEYS]) for s in stats]).mean(0).tolist())
+            zip(
+                self.stat_keys,
+                torch.stack([torch.stack([s[k] for k in self.stat_keys]) for s in stats]).mean(0).tolist(),
+            )
         )
         # the policy's exploration noise over the batch (std of the raw action, as sampled)
         action_std = float(collected.get("scale").mean()) if "scale" in collected.keys() else float("nan")
@@ -142,6 +153,11 @@ class PPOUpdate:
         parts, algorithm = self.parts, self.algorithm
         out = parts.loss(minibatch)
         total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+        extra = {}
+        if self.anchor > 0:
+            dist = parts.actor.get_dist(minibatch.select("observation"))
+            extra["loss/imitation"] = -dist.log_prob(minibatch.get("teacher_action")).mean()
+            total = total + self.anchor * extra["loss/imitation"]
         # k3 from the loss's mean ratio and k1 = -mean(log r)
         kl_k3 = out["mean_ratio"] - 1 + out["kl_approx"]
         if algorithm.lr_schedule == "adaptive":
@@ -166,6 +182,7 @@ class PPOUpdate:
             "train/grad_norm_actor": gn_a.detach(),
             "train/grad_norm_critic": gn_c.detach(),
             "train/approx_kl_k3": kl_k3.detach(),
+            **{k: v.detach() for k, v in extra.items()},
         }
 
     def _steer_lr(self, kl: float) -> None:

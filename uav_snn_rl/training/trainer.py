@@ -276,7 +276,8 @@ class Trainer(Checkpointing):
         apply_runtime(cfg.runtime.threads, cfg.runtime.tune_malloc)
         seed_everything(cfg.seed)
         self.parts = build(cfg)
-        self.ppo = PPOUpdate(self.parts, cfg.algorithm, mirrors_of(task_from(cfg.task), cfg.algorithm.mirror))
+        mirrors = mirrors_of(task_from(cfg.task), cfg.algorithm.mirror)
+        self.ppo = PPOUpdate(self.parts, cfg.algorithm, mirrors, anchor=cfg.imitation.anchor)
         self.episode = 0  # finished episodes
         self.frames = 0
         self.updates = 0
@@ -312,9 +313,12 @@ class Trainer(Checkpointing):
                 compile_dynamics=runtime.compile_dynamics,
             )
         frames_per_batch = self.cfg.collector.frames_per_batch
-        return VectorCollector(
-            parts.env, parts.actor, frames_per_batch, parts.curriculum.size, start_episode=self.episode
-        )
+        policy = parts.actor
+        if self.cfg.imitation.anchor > 0:  # the teacher labels each state as it is flown (it reads the env's now)
+            from uav_snn_rl.training.imitation import teacher_of, with_teacher_labels
+
+            policy = with_teacher_labels(parts.actor, teacher_of(parts.env.base_env))
+        return VectorCollector(parts.env, policy, frames_per_batch, parts.curriculum.size, start_episode=self.episode)
 
     def evaluate_now(self) -> dict:
         """Deterministic evaluation on the task proper (window = env.window_size), as ``uav-snn-eval``."""
