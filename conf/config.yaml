@@ -13,7 +13,8 @@ defaults:
   - experiment: paper
   - _self_
 
-body: point_mass  # the env's body: point_mass (the paper's) | quadrotor (docs/task.md "The quadrotor body")
+# body: the env's body, point_mass (the schema's default, the paper's) | quadrotor (docs/task.md "The quadrotor
+# body"; experiment=quadrotor sets it). Not set here: this file comes last and would undo an experiment's body.
 
 hydra:
   run:

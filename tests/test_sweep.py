@@ -53,7 +53,7 @@ SEEDS = {"task_family": ["0", "1", "2"], "quadrotor": ["0", "1", "2"]}  # the ot
 # on a batched preset, with the name, budget and body the sweep states (the others: the paper protocol)
 BATCHED_SWEEPS = {
     "task_family": ("family", 600_000, "point_mass"),
-    "quadrotor": ("fast", 1_000_000, "quadrotor"),
+    "quadrotor": ("quadrotor", 600_000, "quadrotor"),
 }
 JOBLIB = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
 SLURM = "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"

@@ -1,20 +1,20 @@
 # @package _global_
-# The quadrotor benchmark (issue 28; docs/results.md, "Quadrotor"): the fast preset with body=quadrotor on the
-# paper layout and on two levels, SNN and ANN, seeds 0-2 (18 jobs); each run's final evaluation flies 1000
-# episodes (a level's held-out ranges) with the geometric reference controller and random beside it.
+# The quadrotor benchmark (issue 28; docs/results.md, "Quadrotor"): the quadrotor preset (imitation of the
+# reference controller, then PPO, 600k frames) on the paper layout and on two levels, SNN and ANN, seeds 0-2
+# (18 jobs); each run's final evaluation flies 1000 episodes (a level's held-out ranges) with the geometric
+# reference controller and random beside it.
 #   make sweep SWEEP=quadrotor                               # = uav-snn-train -m +sweep=quadrotor
 #   uav-snn-aggregate --task-table multirun/quadrotor/<date> --train-ranges
+# The first table (PPO alone) was the fast preset at 1M frames:
+#   make sweep SWEEP=quadrotor ARGS="experiment=fast body=quadrotor train.max_frames=1000000"
 defaults:
-  - override /experiment: fast
+  - override /experiment: quadrotor
   - override /hydra/launcher: local  # joblib, 2 jobs at a time
 
 resume: auto  # the same hydra.sweep.dir again: finished jobs skipped, killed ones resumed
-body: quadrotor
 logger:
   group: quadrotor
 train:
-  max_frames: 1000000  # the task-family benchmark's budget (conf/sweep/task_family.yaml)
-  eval_every: 4  # a periodic evaluation (1000 episodes, held-out on a level) every 4 updates (65,536 frames)
   progress: false
   video: 0
 runtime:
