@@ -226,3 +226,29 @@ def test_the_imitated_snn_flies_held_out_offsets_layouts(compose):
         ranges="heldout",
     )
     assert out["success_rate"] >= 0.95
+
+
+@pytest.mark.slow
+def test_the_imitated_snn_flies_held_out_offsets_layouts_on_the_quadrotor(compose):
+    """Issue 28: four rounds of DAgger from the quadrotor's reference controller (102k frames) and no PPO: the
+    SNN flies >= 95% of 500 held-out episodes of `offsets` (the reference 100%; PPO alone 35-46% at 1M frames)."""
+    from uav_snn_rl.evaluation import evaluate
+    from uav_snn_rl.training.imitation import PlannerImitation
+    from uav_snn_rl.training.trainer import build, seed_everything
+
+    seed_everything(0)
+    cfg = compose("experiment=quadrotor", "task=offsets", *QUIET)
+    parts = build(cfg)
+    PlannerImitation(parts, 4, 100, 10, 4096, 1e-3, 400_000).run()
+    out = evaluate(
+        "learned",
+        parts.env.base_env.params,
+        episodes=500,
+        seed=20_000,
+        actor=parts.actor,
+        trajectories=0,
+        task=cfg.task,
+        ranges="heldout",
+        body=cfg.body,
+    )
+    assert out["success_rate"] >= 0.95

@@ -6,7 +6,7 @@
 #   make sweep SWEEP=quadrotor                               # = uav-snn-train -m +sweep=quadrotor
 #   uav-snn-aggregate --task-table multirun/quadrotor/<date> --train-ranges
 # The first table (PPO alone) was the fast preset at 1M frames:
-#   make sweep SWEEP=quadrotor ARGS="experiment=fast body=quadrotor train.max_frames=1000000"
+#   make sweep SWEEP=quadrotor ARGS="experiment=fast body=quadrotor train.max_frames=1000000 train.eval_every=4"
 defaults:
   - override /experiment: quadrotor
   - override /hydra/launcher: local  # joblib, 2 jobs at a time
