@@ -5,6 +5,7 @@ gymnasium adapter, bad parameters and the crash event; the point mass keeps its 
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
@@ -22,10 +23,17 @@ from uav_snn_rl.envs.tasks import feature_count
 # ------------------------------------------------------------------------------------------------
 # The reference: plain numpy float64, one row, written from docs/task.md (not from the env's code)
 # ------------------------------------------------------------------------------------------------
-M, ARM, J = 0.027, 0.0397, np.array([1.4e-5, 1.4e-5, 2.17e-5])
-KF, KM, TW, TAU_M, DRAG, G = 3.16e-10, 7.94e-12, 2.25, 0.03, 0.0056, 9.81
-MAX_RATE, K_RATE = np.array([8.0, 8.0, 3.0]), np.array([20.0, 20.0, 10.0])
-H, SUB, TILT, SCALE, BOX = 0.004, 10, 60.0, 0.1, 100.0
+# the two airframes of docs/task.md: the Crazyflie 2.x (body=quadrotor) and the PX4 x500 (body=x500)
+CRAZYFLIE = SimpleNamespace(
+    M=0.027, ARM=0.0397, J=np.array([1.4e-5, 1.4e-5, 2.17e-5]), KF=3.16e-10, KM=7.94e-12, TW=2.25, TAU_M=0.03,
+    DRAG=0.0056, MAX_RATE=np.array([8.0, 8.0, 3.0]), K_RATE=np.array([20.0, 20.0, 10.0]),
+)  # fmt: skip
+X500_REF = SimpleNamespace(
+    M=2.064, ARM=0.2461, J=np.array([0.0238, 0.0239, 0.0440]), KF=9.375e-8, KM=1.5e-9, TW=1.69, TAU_M=0.025,
+    DRAG=0.25, MAX_RATE=np.array([3.84, 3.84, 3.49]), K_RATE=np.array([10.0, 10.0, 5.0]),
+)  # fmt: skip
+AIRFRAMES = {"quadrotor": CRAZYFLIE, "x500": X500_REF}
+G, H, SUB, TILT, SCALE, BOX = 9.81, 0.004, 10, 60.0, 0.1, 100.0
 
 
 def quat_to_rot(q):
@@ -52,29 +60,28 @@ def quat_mul(a, b):
     )
 
 
-def allocation():
+def allocation(a=CRAZYFLIE):
     """[T, tau_x, tau_y, tau_z] = A f for the X frame: motors at (+-d, +-d), spins as docs/task.md states."""
-    d = ARM / math.sqrt(2)
+    d = a.ARM / math.sqrt(2)
     xs, ys, spins = np.array([d, -d, -d, d]), np.array([-d, -d, d, d]), np.array([-1.0, 1.0, -1.0, 1.0])
-    return np.stack([np.ones(4), ys, -xs, spins * KM / KF])
+    return np.stack([np.ones(4), ys, -xs, spins * a.KM / a.KF])
 
 
-A = allocation()
-A_INV = np.linalg.inv(A)
-
-
-def ref_control_step(p, v, q, w, f, cmd, wind=None):
-    """One control step of docs/task.md in metres; returns (p, v, q, w, f, ground contact)."""
+def ref_control_step(p, v, q, w, f, cmd, wind=None, a=CRAZYFLIE):
+    """One control step of docs/task.md in metres for airframe ``a``; returns (p, v, q, w, f, ground contact)."""
+    A = allocation(a)
+    A_INV = np.linalg.inv(A)
+    M, J = a.M, a.J
     c = np.clip(cmd, -1, 1)
-    t_max = TW * M * G
-    thrust_cmd, rate_cmd = (c[0] + 1) / 2 * t_max, c[1:] * MAX_RATE
+    t_max = a.TW * M * G
+    thrust_cmd, rate_cmd = (c[0] + 1) / 2 * t_max, c[1:] * a.MAX_RATE
     ground = False
     for _ in range(SUB):
-        tau_cmd = J * K_RATE * (rate_cmd - w) + np.cross(w, J * w)
+        tau_cmd = J * a.K_RATE * (rate_cmd - w) + np.cross(w, J * w)
         f_cmd = np.clip(A_INV @ np.concatenate([[thrust_cmd], tau_cmd]), 0.0, t_max / 4)
-        f = f_cmd + (f - f_cmd) * math.exp(-H / TAU_M)
+        f = f_cmd + (f - f_cmd) * math.exp(-H / a.TAU_M)
         wrench = A @ f
-        acc = (quat_to_rot(q) @ np.array([0, 0, wrench[0]]) - DRAG * v + (0 if wind is None else wind)) / M
+        acc = (quat_to_rot(q) @ np.array([0, 0, wrench[0]]) - a.DRAG * v + (0 if wind is None else wind)) / M
         v = v + H * (acc - np.array([0, 0, G]))
         p = p + H * v
         w = w + H * (wrench[1:] - np.cross(w, J * w)) / J
@@ -103,8 +110,8 @@ def _env(n=1, task=None, body="quadrotor", **kw):
     return UAVWindowEnv(num_envs=n, seed=0, task=task, body=body, **kw)
 
 
-def _hover_cmd():
-    return 2.0 / TW - 1.0
+def _hover_cmd(a=CRAZYFLIE):
+    return 2.0 / a.TW - 1.0
 
 
 def _split(env, row):
@@ -113,29 +120,32 @@ def _split(env, row):
     return pos * SCALE, vel * SCALE, b[:4], b[4:7], b[7:11]
 
 
-@pytest.mark.parametrize("task", [None, "offsets"])
-def test_the_env_follows_the_float64_reference_step_by_step(task):
+@pytest.mark.parametrize("body, task", [("quadrotor", None), ("quadrotor", "offsets"), ("x500", None)])
+def test_the_env_follows_the_float64_reference_step_by_step(body, task):
     """Random command sequences; every control step starts the reference from the env's state."""
     n = 24
-    env = _env(n, task)
+    a = AIRFRAMES[body]
+    env = _env(n, task, body=body)
     env.reset_all()
     gen = torch.Generator().manual_seed(1)
     active = np.ones(n, dtype=bool)
     seen = set()
     for step in range(60):
         cmd = (torch.rand(n, 4, generator=gen) * 2.4 - 1.2) * torch.tensor([0.4, 0.5, 0.5, 0.5])
-        cmd[:, 0] += _hover_cmd() + 0.05
+        cmd[:, 0] += _hover_cmd(a) + 0.05
         before = [_split(env, i) for i in range(n)]
         out = env.step_outputs(cmd)
         for i in np.nonzero(active)[0]:
-            p, v, q, w, f, ground = ref_control_step(*before[i], cmd[i].double().numpy())
+            p, v, q, w, f, ground = ref_control_step(*before[i], cmd[i].double().numpy(), a=a)
             got = _split(env, i)
             p_units = np.clip(p / SCALE, 0.0, BOX)
             np.testing.assert_allclose(got[0] / SCALE, p_units, atol=2e-4, err_msg=f"position, step {step} row {i}")
             np.testing.assert_allclose(got[1], v, atol=2e-5, err_msg=f"velocity, step {step} row {i}")
             np.testing.assert_allclose(got[2], q, atol=2e-6, err_msg=f"quaternion, step {step} row {i}")
             np.testing.assert_allclose(got[3], w, atol=1e-4, err_msg=f"rates, step {step} row {i}")
-            np.testing.assert_allclose(got[4], f, atol=1e-7, err_msg=f"motors, step {step} row {i}")
+            # float32 thrusts: the tolerance scales with the airframe's thrust (the Crazyflie's 1e-7 N at 0.149 N)
+            f_tol = 1e-7 * (a.TW * a.M) / (CRAZYFLIE.TW * CRAZYFLIE.M)
+            np.testing.assert_allclose(got[4], f, atol=f_tol, err_msg=f"motors, step {step} row {i}")
             event = D.EVENT_NAMES[int(out["event"][i])]
             want = ref_event(p / SCALE, q, ground)
             if want is not None:
@@ -147,11 +157,12 @@ def test_the_env_follows_the_float64_reference_step_by_step(task):
     assert "crashed" in seen  # the random commands did tilt some rows beyond the limit
 
 
-def test_hover_at_the_hover_thrust_stays_put():
-    env = _env(2)
+@pytest.mark.parametrize("body", ["quadrotor", "x500"])
+def test_hover_at_the_hover_thrust_stays_put(body):
+    env = _env(2, body=body)
     env.reset_all(state=torch.tensor([[30.0, 50.0, 50.0, 0.0, 0.0, 0.0]] * 2))
     for _ in range(75):  # 3 s
-        out = env.step_outputs(torch.tensor([[_hover_cmd(), 0.0, 0.0, 0.0]] * 2))
+        out = env.step_outputs(torch.tensor([[_hover_cmd(AIRFRAMES[body]), 0.0, 0.0, 0.0]] * 2))
     assert not bool(out["done"].any())
     np.testing.assert_allclose(out["state"][:, :3].numpy(), [[30.0, 50.0, 50.0]] * 2, atol=1e-3)  # 0.1 mm
     np.testing.assert_allclose(out["state"][:, 3:].numpy(), 0.0, atol=1e-3)
@@ -164,17 +175,17 @@ def test_free_fall_with_zero_thrust_follows_the_motor_lag_then_g():
     that within the integrator's first order."""
     env = _env(1, body=Quadrotor(QuadrotorParams(drag=0.0)))
     env.reset_all(state=torch.tensor([[30.0, 50.0, 90.0, 0.0, 0.0, 0.0]]))
-    alpha, v, drop_scheme, vz_prev = math.exp(-H / TAU_M), 0.0, 0.0, 0.0
+    alpha, v, drop_scheme, vz_prev = math.exp(-H / CRAZYFLIE.TAU_M), 0.0, 0.0, 0.0
     for k in range(1, 26):
         out = env.step_outputs(torch.tensor([[-1.0, 0.0, 0.0, 0.0]]))
         for n in range((k - 1) * SUB + 1, k * SUB + 1):
             v += H * G * (1 - alpha**n)
             drop_scheme += H * v
         t = k * 0.04
-        drop = 0.5 * G * t * t - G * TAU_M * (t - TAU_M * (1 - math.exp(-t / TAU_M)))
+        drop = 0.5 * G * t * t - G * CRAZYFLIE.TAU_M * (t - CRAZYFLIE.TAU_M * (1 - math.exp(-t / CRAZYFLIE.TAU_M)))
         z = float(out["state"][0, 2]) * SCALE
         assert abs((9.0 - z) - drop_scheme) < 1e-5 + 1e-5 * drop_scheme, (t, 9.0 - z, drop_scheme)
-        assert abs((9.0 - z) - drop) < G * t * (H + TAU_M * (1 - alpha)), (t, 9.0 - z, drop)
+        assert abs((9.0 - z) - drop) < G * t * (H + CRAZYFLIE.TAU_M * (1 - alpha)), (t, 9.0 - z, drop)
         vz = float(out["state"][0, 5]) * SCALE
         if t > 0.6:  # motors at exp(-20) of hover: free fall at g
             assert abs((vz - vz_prev) / 0.04 + G) < 1e-3
@@ -187,8 +198,8 @@ def test_a_body_rate_step_follows_the_stated_lag():
     env = _env(1)
     env.reset_all(state=torch.tensor([[30.0, 50.0, 50.0, 0.0, 0.0, 0.0]]))
     cmd = 0.25
-    w_star, k = cmd * MAX_RATE[0], K_RATE[0]
-    wn, zeta = math.sqrt(k / TAU_M), 1 / (2 * math.sqrt(k * TAU_M))
+    w_star, k = cmd * CRAZYFLIE.MAX_RATE[0], CRAZYFLIE.K_RATE[0]
+    wn, zeta = math.sqrt(k / CRAZYFLIE.TAU_M), 1 / (2 * math.sqrt(k * CRAZYFLIE.TAU_M))
     wd = wn * math.sqrt(1 - zeta**2)
     for i in range(1, 8):
         env.step_outputs(torch.tensor([[_hover_cmd(), cmd, 0.0, 0.0]]))
@@ -218,9 +229,9 @@ def test_the_quaternion_stays_unit_and_the_observation_carries_the_attitude():
     assert make_env(num_envs=2, body="quadrotor").observation_spec["observation"].shape == (2, 22)
 
 
-@pytest.mark.parametrize("task", [None, "full"])
-def test_specs_pass_check_env_specs(task):
-    check_env_specs(make_env(num_envs=3, seed=0, task=task, body="quadrotor"))
+@pytest.mark.parametrize("body, task", [("quadrotor", None), ("quadrotor", "full"), ("x500", "full")])
+def test_specs_pass_check_env_specs(body, task):
+    check_env_specs(make_env(num_envs=3, seed=0, task=task, body=body))
 
 
 @pytest.mark.parametrize("task", [None, "offsets"])
@@ -280,6 +291,8 @@ def test_every_level_flies_with_the_quadrotor_and_its_reference_controller_passe
 
     r = evaluate("pd", D.TaskParams(), episodes=16, task="paper", body="quadrotor")
     assert r["success_rate"] == 1.0 and r["body"] == "quadrotor" and "crashed" in r["events"]
+    r = evaluate("pd", D.TaskParams(), episodes=16, task="paper", body="x500")  # its own gains (else 22%)
+    assert r["success_rate"] == 1.0 and r["body"] == "x500"
     for task in ("offsets", "shapes", "corridor", "wind", "full"):
         env = make_env(num_envs=4, seed=0, task=task, body="quadrotor")
         td = env.rollout(5, break_when_any_done=False)
@@ -315,13 +328,15 @@ def test_the_config_has_a_body_key_refused_in_one_line_when_unknown(compose):
     from uav_snn_rl.training.trainer import build
 
     assert compose().body == "point_mass"
-    with pytest.raises(ConfigError, match=r"^body='blimp' is invalid: must be one of point_mass, quadrotor$"):
+    with pytest.raises(ConfigError, match=r"^body='blimp' is invalid: must be one of point_mass, quadrotor, x500$"):
         validate(compose("body=blimp"))
     cfg = compose("experiment=fast", "body=quadrotor", "task=offsets", "collector.num_envs=4")
     validate(cfg)
     parts = build(cfg)
     assert parts.env.base_env.body.name == "quadrotor" and parts.env.action_spec.shape[-1] == 4
     assert parts.env.observation_spec["observation"].shape[-1] == 21 + 16
+    parts = build(compose("experiment=quadrotor", "body=x500", "task=offsets", "collector.num_envs=4"))
+    assert parts.env.base_env.body.name == "x500" and parts.env.base_env.body.p.mass == 2.064
 
 
 def test_the_pictures_draw_the_quadrotors_attitude(tmp_path):

@@ -7,9 +7,9 @@ Its own module so that the layers stay acyclic: ``dynamics`` (the point mass, th
 from __future__ import annotations
 
 from uav_snn_rl.envs.dynamics import PointMass, TaskParams
-from uav_snn_rl.envs.quadrotor import QUADROTOR
+from uav_snn_rl.envs.quadrotor import QUADROTOR, X500
 
-BODIES = {PointMass.name: PointMass, QUADROTOR.name: QUADROTOR}
+BODIES = {PointMass.name: PointMass, QUADROTOR.name: QUADROTOR, X500.name: X500}
 
 
 def body_of(name):

@@ -126,7 +126,10 @@ class Quadrotor:
     state_width = STATE_WIDTH
     extra_features = EXTRA_FEATURES
 
-    def __init__(self, params: QuadrotorParams | None = None):
+    def __init__(self, params: QuadrotorParams | None = None, name: str = "quadrotor", reference: dict | None = None):
+        self.name = name  # body=NAME (envs/bodies.py)
+        # the gains of its reference controller that differ from QuadrotorPlanner's (tuned for the Crazyflie)
+        self.reference = dict(reference or {})
         self.p = p = params or QuadrotorParams()
         self.f_max = p.max_thrust / 4.0
         self.alpha = math.exp(-p.sim_dt / p.motor_tau)
@@ -281,3 +284,22 @@ def paper_target_features(state: dynamics.TaskState, params: dynamics.TaskParams
 
 
 QUADROTOR = Quadrotor()  # the default Crazyflie; envs/bodies.py names it
+
+# An inspection-class quadrotor: PX4's Gazebo x500 (PX4/PX4-gazebo-models models/x500_base/model.sdf and
+# models/x500/model.sdf; every number and its derivation in docs/task.md, "The inspection-class body").
+X500_PARAMS = QuadrotorParams(
+    mass=2.064,  # kg: base 2.0 + four 0.016 kg rotors
+    arm=0.2461,  # m: rotors at (+-0.174, +-0.174)
+    inertia=(0.0238, 0.0239, 0.0440),  # kg m^2: base link plus the rotor links (parallel axes)
+    kf=9.375e-8,  # N / rpm^2: motorConstant 8.54858e-6 N / (rad/s)^2
+    km=1.500e-9,  # N m / rpm^2: momentConstant 0.016 m x kf
+    thrust_to_weight=1.69,  # 4 kf w_max^2 / (m g), maxRotVelocity 1000 rad/s
+    motor_tau=0.025,  # s: timeConstantDown (Up is 0.0125); one lag, the slower
+    drag=0.25,  # kg/s: rotorDragCoefficient 8.06e-5 x 4 rotors x the hover speed 770 rad/s
+    max_rate=(3.84, 3.84, 3.49),  # rad/s: PX4's MC_ROLLRATE_MAX, MC_PITCHRATE_MAX 220, MC_YAWRATE_MAX 200 deg/s
+    rate_gain=(10.0, 10.0, 5.0),  # 1/s: ours (half the Crazyflie's), below the motors' 1/tau = 40/s
+)
+# its reference flies tilted at most 30 deg (45 needs 1.41 of its 1.69 thrust-to-weight just to hold height)
+# and steers more gently: held out, offsets 99.7% and full 67.3% of 300 episodes against 32.7% and ~22% on the
+# paper layout with the Crazyflie's gains (docs/task.md, "The inspection-class body")
+X500 = Quadrotor(X500_PARAMS, name="x500", reference={"max_tilt": 30.0, "kv": 2.0, "a_lat": 1.0})

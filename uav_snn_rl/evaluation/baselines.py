@@ -168,5 +168,5 @@ def reference_controller(env):
     state: the quadrotor's :class:`QuadrotorPlanner` on any track, the :class:`LayoutPlanner` on a level, the
     :class:`PDController` on the paper track (``uav-snn-eval policy=pd``; the imitation's teacher)."""
     if env.body is not dynamics.PointMass:
-        return QuadrotorPlanner(env)
+        return QuadrotorPlanner(env, **env.body.reference)  # its airframe's gains (envs/quadrotor.py)
     return PDController(env.params) if env.task is None else LayoutPlanner(env)

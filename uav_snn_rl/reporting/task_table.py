@@ -71,11 +71,12 @@ def _spikes_per_decision(ev: dict) -> float | None:
 
 
 def control_dt(body: str) -> float:
-    """Seconds per decision of a body (its default parameters): the point mass's dt, the quadrotor's control step."""
-    from uav_snn_rl.envs.dynamics import TaskParams
-    from uav_snn_rl.envs.quadrotor import QuadrotorParams
+    """Seconds per decision of a body (its default parameters): the point mass's dt, a quadrotor's control step."""
+    from uav_snn_rl.envs.bodies import body_of
+    from uav_snn_rl.envs.dynamics import PointMass, TaskParams
 
-    return QuadrotorParams().control_dt if body == "quadrotor" else TaskParams().dt
+    kind = body_of(body)
+    return TaskParams().dt if kind is PointMass else kind.p.control_dt
 
 
 def _pct(values) -> str:
