@@ -370,3 +370,22 @@ def test_what_the_quadrotor_has_no_map_for_yet_is_refused_in_one_line(compose):
     with pytest.raises(ValueError, match=r"^task.observation='relative' is invalid: must be absolute with body="):
         UAVWindowEnv(task={"name": "offsets", "observation": "relative"}, body="quadrotor")
     validate(compose("experiment=family", "body=quadrotor", "task=full"))  # the preset itself flies it
+
+
+def test_the_reference_gains_tool_flies_the_body_with_the_gains_it_is_given(capsys):
+    """tools/reference_gains.py: the x500's own gains fly the paper layout, the Crazyflie's (its defaults) do not."""
+    import sys
+
+    from tests.conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "tools"))
+    import reference_gains
+
+    reference_gains.main(["--body", "x500", "--tasks", "paper", "--episodes", "8", "--gains", "{}", "max_tilt=30,kv=2"])
+    defaults, tuned = capsys.readouterr().out.strip().splitlines()
+    assert defaults.startswith("defaults  paper") and "100.0%" not in defaults
+    assert tuned.startswith("{'max_tilt': 30.0, 'kv': 2.0}  paper") and "100.0%" in tuned
+    with pytest.raises(SystemExit, match=r"^error: gains 'kv' is invalid: must be KEY=VALUE$"):
+        reference_gains.parse_gains("kv")
+    with pytest.raises(SystemExit, match=r"^error: --body must be a quadrotor"):
+        reference_gains.main(["--body", "point_mass"])
