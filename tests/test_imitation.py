@@ -204,40 +204,17 @@ def test_the_anchor_keeps_ppo_near_the_teacher(compose, tmp_path):
 
 
 @pytest.mark.slow
-def test_the_imitated_snn_flies_held_out_offsets_layouts(compose):
-    """Issue 26: four rounds of DAgger (102k frames) and no PPO: the SNN flies >= 95% of 500 held-out episodes
-    of `offsets` (the planner flies 100%; PPO alone 79-87% at 1M frames, docs/results.md)."""
+@pytest.mark.parametrize("preset", ["fast", "quadrotor"])  # the point mass, the quadrotor
+def test_the_imitated_snn_flies_held_out_offsets_layouts(compose, preset):
+    """Issues 26 and 28: four rounds of DAgger (102k frames) and no PPO: the SNN flies >= 95% of 500 held-out
+    episodes of `offsets`, on the point mass from its layout planner (which flies 100%; PPO alone 79-87% at 1M
+    frames) and on the quadrotor from its reference controller (100%; PPO alone 35-46%), docs/results.md."""
     from uav_snn_rl.evaluation import evaluate
     from uav_snn_rl.training.imitation import PlannerImitation
     from uav_snn_rl.training.trainer import build, seed_everything
 
     seed_everything(0)
-    cfg = compose("experiment=fast", "task=offsets", *QUIET)
-    parts = build(cfg)
-    PlannerImitation(parts, 4, 100, 10, 4096, 1e-3, 400_000).run()
-    out = evaluate(
-        "learned",
-        parts.env.base_env.params,
-        episodes=500,
-        seed=20_000,
-        actor=parts.actor,
-        trajectories=0,
-        task=cfg.task,
-        ranges="heldout",
-    )
-    assert out["success_rate"] >= 0.95
-
-
-@pytest.mark.slow
-def test_the_imitated_snn_flies_held_out_offsets_layouts_on_the_quadrotor(compose):
-    """Issue 28: four rounds of DAgger from the quadrotor's reference controller (102k frames) and no PPO: the
-    SNN flies >= 95% of 500 held-out episodes of `offsets` (the reference 100%; PPO alone 35-46% at 1M frames)."""
-    from uav_snn_rl.evaluation import evaluate
-    from uav_snn_rl.training.imitation import PlannerImitation
-    from uav_snn_rl.training.trainer import build, seed_everything
-
-    seed_everything(0)
-    cfg = compose("experiment=quadrotor", "task=offsets", *QUIET)
+    cfg = compose(f"experiment={preset}", "task=offsets", *QUIET)
     parts = build(cfg)
     PlannerImitation(parts, 4, 100, 10, 4096, 1e-3, 400_000).run()
     out = evaluate(
