@@ -105,18 +105,27 @@ def test_imitation_runs_before_ppo_counts_its_frames_and_is_not_repeated_on_resu
 
 
 @pytest.mark.parametrize(
-    "override, needle",
+    "overrides, needle",
     [
-        ("imitation.rounds=-1", r"^imitation\.rounds=-1 is invalid: must be >= 0"),
-        ("imitation.steps=0", r"^imitation\.steps=0 is invalid: must be >= 1"),
-        ("imitation.lr=0", r"^imitation\.lr=0\.0 is invalid: must be > 0"),
+        (["imitation.rounds=-1"], r"^imitation\.rounds=-1 is invalid: must be >= 0"),
+        (["imitation.steps=0"], r"^imitation\.steps=0 is invalid: must be >= 1"),
+        (["imitation.lr=0"], r"^imitation\.lr=0\.0 is invalid: must be > 0"),
+        (["imitation.anchor=-1"], r"^imitation\.anchor=-1\.0 is invalid: must be >= 0"),
+        (
+            ["imitation.anchor=1", "algorithm.mirror=y"],
+            r"^imitation\.anchor=1\.0 is invalid: must be 0 with algorithm\.mirror",
+        ),
+        (
+            ["imitation.anchor=1", "collector=episode"],
+            r"^imitation\.anchor=1\.0 is invalid: must be 0 with collector\.kind=",
+        ),
     ],
 )
-def test_bad_imitation_values_are_refused_with_their_key(compose, override, needle):
+def test_bad_imitation_values_are_refused_with_their_key(compose, overrides, needle):
     from uav_snn_rl.training.config import ConfigError, validate
 
     with pytest.raises(ConfigError, match=needle):
-        validate(compose("task=offsets", override))
+        validate(compose("experiment=fast", "task=offsets", *overrides))
 
 
 def test_imitation_on_the_paper_task_is_refused(compose):
@@ -145,21 +154,6 @@ def test_the_quadrotor_imitates_its_reference_on_the_paper_track_too(compose):
     u = teacher_of(env.base_env)(td["state"])
     assert u.shape == (4, 4) and torch.isfinite(u).all()  # the quadrotor's command is normalised: bound 1
     torch.testing.assert_close(torch.tanh(u), QuadrotorPlanner(env.base_env)(td["state"]).clamp(-0.999, 0.999))
-
-
-@pytest.mark.parametrize(
-    "override, needle",
-    [
-        ("imitation.anchor=-1", r"^imitation\.anchor=-1\.0 is invalid: must be >= 0"),
-        ("algorithm.mirror=y", r"^imitation\.anchor=1\.0 is invalid: must be 0 with algorithm\.mirror"),
-        ("collector=episode", r"^imitation\.anchor=1\.0 is invalid: must be 0 with collector\.kind=episode"),
-    ],
-)
-def test_bad_anchors_are_refused_with_their_key(compose, override, needle):
-    from uav_snn_rl.training.config import ConfigError, validate
-
-    with pytest.raises(ConfigError, match=needle):
-        validate(compose("experiment=fast", "task=offsets", "imitation.anchor=1", override))
 
 
 def _teacher_nll(parts, obs, labels) -> float:
