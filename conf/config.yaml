@@ -13,8 +13,8 @@ defaults:
   - experiment: paper
   - _self_
 
-# body: the env's body, point_mass (the schema's default, the paper's) | quadrotor (docs/task.md "The quadrotor
-# body"; experiment=quadrotor sets it). Not set here: this file comes last and would undo an experiment's body.
+# body: the env's body, point_mass (the schema's default, the paper's) | quadrotor | x500 (docs/task.md "The
+# quadrotor body"; experiment=quadrotor sets it). Not set here: this file comes last and would undo an experiment's.
 
 hydra:
   run:

@@ -128,7 +128,7 @@ class Config:
     experiment_name: str = "paper"  # set by the experiment group; names the output folder
     env: EnvConfig = field(default_factory=EnvConfig)
     task: TaskConfig = field(default_factory=TaskConfig)  # the level of the task family (conf/task/, docs/task.md)
-    body: str = "point_mass"  # the env's body: point_mass (the paper's) | quadrotor (docs/task.md)
+    body: str = "point_mass"  # the env's body: point_mass (the paper's) | quadrotor (Crazyflie) | x500 (docs/task.md)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
