@@ -385,7 +385,11 @@ def test_the_reference_gains_tool_flies_the_body_with_the_gains_it_is_given(caps
     defaults, tuned = capsys.readouterr().out.strip().splitlines()
     assert defaults.startswith("defaults  paper") and "100.0%" not in defaults
     assert tuned.startswith("{'max_tilt': 30.0, 'kv': 2.0}  paper") and "100.0%" in tuned
-    with pytest.raises(SystemExit, match=r"^error: gains 'kv' is invalid: must be KEY=VALUE$"):
+    with pytest.raises(SystemExit, match=r"^error: gains 'kv' is invalid: must be KEY=VALUE with KEY one of v_max,"):
         reference_gains.parse_gains("kv")
+    with pytest.raises(SystemExit, match=r"^error: gains 'gain=2' is invalid: must be KEY=VALUE with KEY one of"):
+        reference_gains.parse_gains("gain=2")
+    with pytest.raises(SystemExit, match=r"^error: gains 'kv=fast' is invalid: 'fast' is not a number$"):
+        reference_gains.parse_gains("kv=fast")
     with pytest.raises(SystemExit, match=r"^error: --body must be a quadrotor"):
         reference_gains.main(["--body", "point_mass"])

@@ -17,16 +17,25 @@ import torch
 
 
 def parse_gains(text: str) -> dict:
-    """``"max_tilt=30,kv=2"`` -> {"max_tilt": 30.0, "kv": 2.0}; ``"{}"`` -> {} (QuadrotorPlanner's defaults)."""
+    """``"max_tilt=30,kv=2"`` -> {"max_tilt": 30.0, "kv": 2.0}; ``"{}"`` -> {} (QuadrotorPlanner's defaults).
+    Every key must be a gain of ``QuadrotorPlanner`` and every value a number, else one line names the item."""
+    import inspect
+
+    from uav_snn_rl.evaluation.baselines import QuadrotorPlanner
+
+    known = [k for k in inspect.signature(QuadrotorPlanner).parameters if k != "env"]
     text = text.strip()
     if text in ("", "{}"):
         return {}
     out = {}
     for item in text.split(","):
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"error: gains {item!r} is invalid: must be KEY=VALUE")
-        out[key.strip()] = float(value)
+        key, sep, value = (part.strip() for part in item.partition("="))
+        if not sep or key not in known:
+            raise SystemExit(f"error: gains {item!r} is invalid: must be KEY=VALUE with KEY one of {', '.join(known)}")
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise SystemExit(f"error: gains {item!r} is invalid: {value!r} is not a number") from None
     return out
 
 

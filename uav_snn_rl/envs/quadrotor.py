@@ -299,7 +299,6 @@ X500_PARAMS = QuadrotorParams(
     max_rate=(3.84, 3.84, 3.49),  # rad/s: PX4's MC_ROLLRATE_MAX, MC_PITCHRATE_MAX 220, MC_YAWRATE_MAX 200 deg/s
     rate_gain=(10.0, 10.0, 5.0),  # 1/s: ours (half the Crazyflie's), below the motors' 1/tau = 40/s
 )
-# its reference flies tilted at most 30 deg (45 needs 1.41 of its 1.69 thrust-to-weight just to hold height)
-# and steers more gently: held out, offsets 99.7% and full 67.3% of 300 episodes against 32.7% and ~22% on the
-# paper layout with the Crazyflie's gains (docs/task.md, "The inspection-class body")
+# its reference tilts at most 30 deg (45 needs 1.41 of its 1.69 thrust-to-weight just to hold height) and
+# steers more gently than the Crazyflie's; how these were chosen: tools/reference_gains.py, docs/task.md
 X500 = Quadrotor(X500_PARAMS, name="x500", reference={"max_tilt": 30.0, "kv": 2.0, "a_lat": 1.0})
