@@ -3,19 +3,21 @@
 from __future__ import annotations
 
 import torch
-from torchrl.envs import CatTensors, Compose, TransformedEnv
+from torchrl.envs import TransformedEnv
 
 from uav_snn_rl.envs import dynamics
-from uav_snn_rl.envs.bodies import action_bound_of
 from uav_snn_rl.envs.curriculum import WindowCurriculum
 from uav_snn_rl.envs.dynamics import EVENT_NAMES, TaskParams
 from uav_snn_rl.envs.observations import CRITIC_OBSERVATION
+from uav_snn_rl.envs.spec import DEFAULT_BODY, EnvSpec, build_env, task_params
 from uav_snn_rl.envs.tasks import TaskConfig, is_paper, task_from
 from uav_snn_rl.envs.torchrl_env import UAVTaskEnv, UAVWindowEnv
 from uav_snn_rl.envs.transforms import FeatureNorm, TanhActionScaling, TaskObservationNorm
 
 __all__ = [
     "CRITIC_OBSERVATION",
+    "DEFAULT_BODY",
+    "EnvSpec",
     "EVENT_NAMES",
     "FeatureNorm",
     "TaskConfig",
@@ -33,24 +35,14 @@ __all__ = [
 ]
 
 
-def task_params(env_cfg) -> TaskParams:
-    """The :class:`TaskParams` of an env config (a mapping, a dataclass or an OmegaConf node); keys that are
-    not task parameters (``window_size``, ``device``) are left out."""
-    if not isinstance(env_cfg, dict):
-        from omegaconf import OmegaConf
-
-        env_cfg = OmegaConf.to_container(OmegaConf.structured(env_cfg), resolve=True)
-    fields = TaskParams.__dataclass_fields__
-    return TaskParams(**{k: v for k, v in env_cfg.items() if k in fields})
-
-
 def make_env(
     num_envs: int = 1,
-    window_size: float = dynamics.FINAL_WINDOW_SIZE,
+    window_size: float | None = None,
     seed: int | None = 0,
     device: torch.device | str = "cpu",
     task=None,
     ranges: str = "train",
+    spec: EnvSpec | None = None,
     **overrides,
 ) -> TransformedEnv:
     """The agent's view of the task: ``"observation"`` is the normalised observation and ``"action"`` the raw
@@ -62,13 +54,10 @@ def make_env(
     a transform: the paper track's 6-D :class:`TaskObservationNorm`, a level's :class:`FeatureNorm` of its
     ``features`` (:func:`~uav_snn_rl.envs.observations.task_features`). ``body="quadrotor"`` (an override) flies
     the quadrotor: its features on every track (:class:`FeatureNorm`), its CTBR command scaled by ``tanh``.
+    ``spec`` (an :class:`EnvSpec`) gives the env it defines instead (``task``/``ranges`` then unused;
+    ``window_size`` None: the spec's): :meth:`EnvSpec.make_env`. ``window_size`` None otherwise: 20.
     """
-    base = UAVWindowEnv(num_envs, device, window_size, seed, task=task, ranges=ranges, **overrides)
-    if base.task is None and not base.observes_body:
-        norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))
-    else:
-        norm = FeatureNorm(base.scale_vector)
-    parts = [norm, TanhActionScaling(action_bound_of(base.body, base.params))]
-    if base.privileged:  # the asymmetric critic's input: what the agent observes, then the privileged entry
-        parts.insert(1, CatTensors(["observation", "privileged"], CRITIC_OBSERVATION, del_keys=False))
-    return TransformedEnv(base, Compose(*parts))
+    if spec is not None:
+        return spec.make_env(num_envs, seed=seed, device=device, window_size=window_size, **overrides)
+    window = dynamics.FINAL_WINDOW_SIZE if window_size is None else window_size
+    return build_env(num_envs, window, seed, device, task, ranges, **overrides)

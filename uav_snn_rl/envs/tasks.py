@@ -12,7 +12,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, List, Optional
 
-from uav_snn_rl.envs.dynamics import NUM_WINDOWS, TaskParams, refuse
+from uav_snn_rl.envs.dynamics import NUM_WINDOWS, TaskParams
+from uav_snn_rl.envs.refusals import refuse
 
 MAX_PLANES = 8
 MAX_DELAY = 8
@@ -120,12 +121,12 @@ def level_task(task: TaskConfig, params: TaskParams) -> TaskConfig:
     for name in PAPER_LAYOUT:
         if getattr(params, name) != getattr(paper, name):
             rule = f"{getattr(paper, name)!r} with task={task.name} (a level's planes: task.train/heldout, task.track)"
-            refuse(name, getattr(params, name), rule)
+            refuse(f"env.{name}", getattr(params, name), rule)
     if params.window_rewards == paper.window_rewards:
         return task
     if task.window_rewards is not None or task.num_planes != NUM_WINDOWS:
         rule = f"{paper.window_rewards!r} with task={task.name}: its stage rewards are task.window_rewards"
-        refuse("window_rewards", params.window_rewards, rule)
+        refuse("env.window_rewards", params.window_rewards, rule)
     level = replace(task, window_rewards=list(params.window_rewards))
     object.__setattr__(level, "_validated", True)
     return level
@@ -161,19 +162,14 @@ def feature_count(task: TaskConfig) -> int:
 # ----------------------------------------------------------------------------------------------- checks
 
 
-def _track_error(key: str, value, rule: str):
-    """The one wording of every refusal here (the config validator's): ``KEY=VALUE is invalid: must be RULE``."""
-    raise ValueError(f"{key}={value!r} is invalid: must be {rule}")
-
-
 def _number(key, value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        _track_error(key, value, "a finite number")
+        refuse(key, value, "a finite number")
     return float(value)
 
 
-def _fail(key: str, value, rule: str):
-    _track_error(f"task.{key}", value, rule)
+def _fail(key: str, value, rule: str):  # every refusal is worded by envs/refusals.py
+    refuse(f"task.{key}", value, rule)
 
 
 def _finite(key: str, value) -> float:
@@ -271,21 +267,21 @@ def check_track(track, task: TaskConfig, box: float = 100.0, prefix: str = "task
     with one line naming the key when a plane is out of order or outside the box, an opening lies outside
     the box, a size is <= 0, a shape or side is unknown, or the count of planes is outside 1-8."""
     if not isinstance(track, (list, tuple)) or not 1 <= len(track) <= MAX_PLANES:
-        _track_error(prefix, track, f"a list of 1-{MAX_PLANES} planes")
+        refuse(prefix, track, f"a list of 1-{MAX_PLANES} planes")
     if len(track) != task.num_planes:
-        _track_error(prefix, f"{len(track)} planes", f"task.num_planes={task.num_planes} planes")
+        refuse(prefix, f"{len(track)} planes", f"task.num_planes={task.num_planes} planes")
     last = 0.0
     for i, plane in enumerate(track):
         key = f"{prefix}[{i}]"
         if not isinstance(plane, dict) or set(plane) - {"x", "openings", "walls"}:
-            _track_error(key, plane, "a mapping with keys x, openings and optionally walls")
+            refuse(key, plane, "a mapping with keys x, openings and optionally walls")
         x = _number(f"{key}.x", plane.get("x"))
         if not last < x < box:
-            _track_error(f"{key}.x", x, f"inside ({last:g}, {box:g}) (planes in increasing x, inside the box)")
+            refuse(f"{key}.x", x, f"inside ({last:g}, {box:g}) (planes in increasing x, inside the box)")
         last = x
         openings = plane.get("openings")
         if not isinstance(openings, (list, tuple)) or not 1 <= len(openings) <= task.max_openings:
-            _track_error(f"{key}.openings", openings, f"a list of 1-{task.max_openings} openings")
+            refuse(f"{key}.openings", openings, f"a list of 1-{task.max_openings} openings")
         for j, o in enumerate(openings):
             _check_opening(f"{key}.openings[{j}]", o, box)
         walls = plane.get("walls") or []
@@ -293,19 +289,19 @@ def check_track(track, task: TaskConfig, box: float = 100.0, prefix: str = "task
             rule = f"a list of sides from {WALL_SIDES}" + (
                 " (the first plane has no corridor before it)" if i == 0 else ""
             )
-            _track_error(f"{key}.walls", walls, rule)
+            refuse(f"{key}.walls", walls, rule)
 
 
 def _check_opening(key: str, o, box: float) -> None:
     if not isinstance(o, dict) or set(o) - {"y", "z", "w", "h", "shape"} or not {"y", "z", "w", "h"} <= set(o):
-        _track_error(key, o, "a mapping with keys y, z, w, h and optionally shape")
+        refuse(key, o, "a mapping with keys y, z, w, h and optionally shape")
     for c in ("y", "z"):
         v = _number(f"{key}.{c}", o[c])
         if not 0.0 <= v <= box:
-            _track_error(f"{key}.{c}", v, f"inside [0, {box:g}] (the box)")
+            refuse(f"{key}.{c}", v, f"inside [0, {box:g}] (the box)")
     for s in ("w", "h"):
         v = _number(f"{key}.{s}", o[s])
         if not 0.0 < v <= box:
-            _track_error(f"{key}.{s}", v, f"in (0, {box:g}]")
+            refuse(f"{key}.{s}", v, f"in (0, {box:g}]")
     if o.get("shape", "rectangle") not in SHAPES:
-        _track_error(f"{key}.shape", o.get("shape"), f"one of {', '.join(SHAPES)}")
+        refuse(f"{key}.shape", o.get("shape"), f"one of {', '.join(SHAPES)}")
