@@ -6,6 +6,7 @@ import json
 import pytest
 import torch
 
+from uav_snn_rl.envs import EnvSpec
 from uav_snn_rl.envs.dynamics import TaskParams
 from uav_snn_rl.evaluation.baselines import time_optimal_steps
 from uav_snn_rl.evaluation.evaluate import evaluate
@@ -39,7 +40,7 @@ def test_spike_recorder_on_known_trains():
 
 def test_pd_baseline_flies_the_task_near_the_time_optimal_bound():
     params = TaskParams()
-    r = evaluate("pd", params, episodes=64, seed=1)
+    r = evaluate("pd", EnvSpec(params=params), episodes=64, seed=1)
     assert r["success_rate"] == 1.0 and r["events"]["success"] == 64
     assert r["success_ci95"][0] > 0.9
     assert abs(r["mean_steps_success"] - time_optimal_steps(params)) <= 1.0
@@ -47,13 +48,13 @@ def test_pd_baseline_flies_the_task_near_the_time_optimal_bound():
 
 
 def test_random_baseline_rarely_succeeds():
-    r = evaluate("random", TaskParams(), episodes=64, seed=0)
+    r = evaluate("random", EnvSpec(), episodes=64, seed=0)
     assert r["success_rate"] < 0.2 and sum(r["events"].values()) == 64
 
 
 def test_learned_policy_eval_to_report(tmp_path):
     torch.manual_seed(0)
-    r = evaluate("learned", TaskParams(), episodes=16, seed=0, actor=make_actor(), trajectories=4)
+    r = evaluate("learned", EnvSpec(), episodes=16, seed=0, actor=make_actor(), trajectories=4)
     assert set(r["spikes"]) >= {"layer1", "layer2", "time_base"} and r["spikes"]["decisions"] > 0
     assert 0 < r["energy"]["snn_pj_per_decision"] < r["energy"]["ann_pj_per_decision"]
     assert len(r["trajectories"]) == 4 and len(r["trajectories"][0]["xyz"]) >= 2

@@ -6,7 +6,7 @@ from omegaconf import OmegaConf
 
 from uav_snn_rl.checkpoint import save_checkpoint
 from uav_snn_rl.cli.aggregate import main as aggregate_main
-from uav_snn_rl.envs import task_params
+from uav_snn_rl.envs import EnvSpec, task_params
 from uav_snn_rl.evaluation.flight_profile import flight_profile
 from uav_snn_rl.models import make_actor
 from uav_snn_rl.training.config import EnvConfig
@@ -24,7 +24,7 @@ class FullThrust(torch.nn.Module):
 
 def test_full_thrust_profile_matches_the_dynamics():
     params = task_params(OmegaConf.structured(EnvConfig))
-    prof = flight_profile(FullThrust(), params, episodes=16, seed=0)
+    prof = flight_profile(FullThrust(), EnvSpec(params=params), episodes=16, seed=0)
     rows = prof["rows"]
     assert rows[0]["flying"] == 16 and all(r["a_x"] == pytest.approx(0.7) for r in rows)
     assert rows[0]["std_x"] == pytest.approx(0.25)

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from conf import load_task_yaml
+from uav_snn_rl.envs import EnvSpec, layouts
 from uav_snn_rl.envs import dynamics as D
-from uav_snn_rl.envs import layouts
 from uav_snn_rl.envs.observations import MIRROR_AXES, feature_mirror, feature_scale, task_features
 from uav_snn_rl.envs.tasks import feature_count, task_from
 from uav_snn_rl.envs.torchrl_env import UAVWindowEnv
@@ -204,7 +204,7 @@ def test_lateral_demand_of_a_fixed_track_and_the_evaluations_success_by_it():
     timed = success_by_demand(one, torch.tensor([True, False]), torch.tensor([50, 30]))
     assert timed[0]["mean_steps_success"] == 50.0  # the successful flights' length only
 
-    out = evaluate("pd", D.TaskParams(), episodes=64, task="offsets", ranges="heldout", trajectories=0)
+    out = evaluate("pd", EnvSpec(task="offsets", ranges="heldout"), episodes=64, trajectories=0)
     assert sum(b["episodes"] for b in out["success_by_demand"]) == 64
     assert all(b["success_rate"] == 1.0 for b in out["success_by_demand"])  # the planner flies every bin
 

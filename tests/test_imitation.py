@@ -212,14 +212,6 @@ def test_the_imitated_snn_flies_held_out_offsets_layouts(compose, preset):
     parts = build(cfg)
     PlannerImitation(parts, 4, 100, 10, 4096, 1e-3, 400_000).run()
     out = evaluate(
-        "learned",
-        parts.env.base_env.params,
-        episodes=500,
-        seed=20_000,
-        actor=parts.actor,
-        trajectories=0,
-        task=cfg.task,
-        ranges="heldout",
-        body=cfg.body,
+        "learned", parts.spec.evaluation("heldout"), episodes=500, seed=20_000, actor=parts.actor, trajectories=0
     )
     assert out["success_rate"] >= 0.95

@@ -285,7 +285,8 @@ def test_cli_exports_a_training_checkpoint(tmp_path, capsys):
     main([f"checkpoint={ckpt}", f"out={out}"])
     assert capsys.readouterr().out.strip().splitlines() == [f"wrote {out}"]
 
-    actor, params, _ = load_actor(str(ckpt))
+    actor, spec, _ = load_actor(str(ckpt))
+    params = spec.params
     obs = 3.0 * torch.randn(32, 6, generator=torch.Generator().manual_seed(1))
     graph = nir.read(out)
     assert graph.metadata["action_bound"] == pytest.approx(params.action_bound)

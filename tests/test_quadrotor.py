@@ -15,7 +15,7 @@ from gymnasium.utils.env_checker import check_env
 from torchrl.envs.utils import check_env_specs
 
 import uav_snn_rl  # noqa: F401  (registers UAVWindow-v0)
-from uav_snn_rl.envs import UAVWindowEnv, make_env, task_from
+from uav_snn_rl.envs import EnvSpec, UAVWindowEnv, make_env, task_from
 from uav_snn_rl.envs import dynamics as D
 from uav_snn_rl.envs.quadrotor import Quadrotor, QuadrotorParams
 from uav_snn_rl.envs.tasks import feature_count
@@ -289,9 +289,9 @@ def test_a_crash_ends_the_episode_on_the_ground_or_beyond_the_tilt_limit():
 def test_every_level_flies_with_the_quadrotor_and_its_reference_controller_passes():
     from uav_snn_rl.evaluation.evaluate import evaluate
 
-    r = evaluate("pd", D.TaskParams(), episodes=16, task="paper", body="quadrotor")
+    r = evaluate("pd", EnvSpec(task="paper", body="quadrotor"), episodes=16)
     assert r["success_rate"] == 1.0 and r["body"] == "quadrotor" and "crashed" in r["events"]
-    r = evaluate("pd", D.TaskParams(), episodes=16, task="paper", body="x500")  # its own gains (else 22%)
+    r = evaluate("pd", EnvSpec(task="paper", body="x500"), episodes=16)  # its own gains (else 22%)
     assert r["success_rate"] == 1.0 and r["body"] == "x500"
     for task in ("offsets", "shapes", "corridor", "wind", "full"):
         env = make_env(num_envs=4, seed=0, task=task, body="quadrotor")
@@ -348,7 +348,7 @@ def test_the_pictures_draw_the_quadrotors_attitude(tmp_path):
     assert np.allclose(arm1[:, 2], 50.0) and np.allclose(arm2[:, 2], 50.0) and np.allclose(up[1], [50, 50, 51])
     half = math.pi / 4  # rolled by 90 degrees: the thrust axis points along -y
     assert np.allclose(body_segments([0, 0, 0], [math.cos(half), math.sin(half), 0, 0], size=2.0)[2][1], [0, -1, 0])
-    r = evaluate("pd", D.TaskParams(), episodes=4, task="offsets", body="quadrotor", trajectories=2)
+    r = evaluate("pd", EnvSpec(task="offsets", body="quadrotor"), episodes=4, trajectories=2)
     t = r["trajectories"][0]
     assert len(t["attitude"]) == len(t["xyz"]) and np.allclose(np.linalg.norm(t["attitude"], axis=1), 1, atol=1e-5)
     flights = [{**f, "xyz": f["xyz"][:6], "attitude": f["attitude"][:6]} for f in r["trajectories"]]

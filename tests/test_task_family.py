@@ -408,11 +408,11 @@ def test_gymnasium_make_takes_a_level_its_space_matches_and_a_layout_can_be_set(
 
 
 def test_the_layout_planner_flies_every_level():
-    from uav_snn_rl.envs import TaskParams
+    from uav_snn_rl.envs import EnvSpec
     from uav_snn_rl.evaluation.evaluate import evaluate
 
     for level in ("offsets", "corridor"):
-        r = evaluate("pd", TaskParams(), episodes=64, task=level, ranges="heldout", trajectories=2)
+        r = evaluate("pd", EnvSpec(task=level, ranges="heldout"), episodes=64, trajectories=2)
         assert r["success_rate"] >= 0.95, level
         assert r["task"] == level and r["ranges"] == "heldout" and "layout" in r["trajectories"][0]
 
@@ -439,6 +439,7 @@ def test_a_short_training_run_on_a_level_then_its_evaluation_on_either_ranges(co
     import json
 
     from uav_snn_rl.cli.train import run
+    from uav_snn_rl.envs import EnvSpec
     from uav_snn_rl.evaluation.run import evaluate_run
 
     cfg = compose(
@@ -459,16 +460,19 @@ def test_a_short_training_run_on_a_level_then_its_evaluation_on_either_ranges(co
     assert set(results["events"]) == {"success", "missed_window", "out_of_bounds", "timeout", "hit_wall"}
     assert results["baselines"]["pd"]["success_rate"] > 0.8
     assert (tmp_path / "figures" / "trajectories_3d.png").exists()
+    final = str(tmp_path / "checkpoints" / "final.pt")
     train = evaluate_run(
         tmp_path / "train_ranges",
-        checkpoint=str(tmp_path / "checkpoints" / "final.pt"),
+        checkpoint=final,
+        spec=EnvSpec.from_checkpoint(final, ranges="train"),
         episodes=16,
-        ranges="train",
         baselines=False,
     )
     assert train["task"] == "full" and train["ranges"] == "train" and train["episodes"] == 16
     with pytest.raises(ValueError, match="trained on task='full'"):
-        evaluate_run(tmp_path / "x", checkpoint=str(tmp_path / "checkpoints" / "final.pt"), episodes=4, task="paper")
+        evaluate_run(tmp_path / "x", checkpoint=final, spec=EnvSpec(task="paper"), episodes=4)
+    with pytest.raises(ValueError, match="trained on task='full'"):
+        EnvSpec.from_checkpoint(final, task="paper")
 
 
 def test_the_curriculum_size_scales_sizes_up_and_offsets_down():

@@ -40,8 +40,9 @@ def parse_gains(text: str) -> dict:
 
 
 def main(argv=None) -> None:
+    from uav_snn_rl.envs import EnvSpec
     from uav_snn_rl.envs.bodies import body_of
-    from uav_snn_rl.envs.dynamics import PointMass, TaskParams
+    from uav_snn_rl.envs.dynamics import PointMass
     from uav_snn_rl.envs.quadrotor import Quadrotor
     from uav_snn_rl.evaluation import evaluate
 
@@ -58,16 +59,8 @@ def main(argv=None) -> None:
     for gains in [body.reference] if args.gains is None else [parse_gains(g) for g in args.gains]:
         airframe = Quadrotor(body.p, name=body.name, reference=gains)  # the same body, other reference gains
         for task in args.tasks:
-            out = evaluate(
-                "pd",
-                TaskParams(),
-                episodes=args.episodes,
-                seed=0,
-                trajectories=0,
-                task=None if task == "paper" else task,
-                ranges="heldout",
-                body=airframe,
-            )
+            spec = EnvSpec(task=None if task == "paper" else task, ranges="heldout", body=airframe)
+            out = evaluate("pd", spec, episodes=args.episodes, seed=0, trajectories=0)
             failures = {k: v for k, v in out["events"].items() if v and k != "success"}
             print(
                 f"{gains or 'defaults'}  {task:8s} {100 * out['success_rate']:5.1f}%  "

@@ -12,45 +12,37 @@ from tensordict import TensorDict
 from tensordict.nn import InteractionType, set_interaction_type
 
 from uav_snn_rl.checkpoint import load_checkpoint, load_state_checked
-from uav_snn_rl.envs import TanhActionScaling, TaskParams, dynamics, is_paper, task_from, task_params
-from uav_snn_rl.envs.bodies import action_bound_of, body_of
-from uav_snn_rl.envs.tasks import TaskConfig, feature_count
+from uav_snn_rl.envs import DEFAULT_BODY, EnvSpec, TanhActionScaling, TaskParams, dynamics
+from uav_snn_rl.envs.tasks import TaskConfig
 from uav_snn_rl.models import make_actor
 
 
 def checkpoint_task(data: dict) -> TaskConfig:
     """The level a checkpoint was trained on (the paper task for checkpoints older than the task family)."""
-    return task_from(data.get("task_config"))
+    return EnvSpec.from_checkpoint(data).task
 
 
 def checkpoint_body(data: dict) -> str:
     """The body a checkpoint was trained with (the point mass for checkpoints older than the quadrotor)."""
-    return str(dict(data.get("config") or {}).get("body", dynamics.PointMass.name))
-
-
-def observation_width(task: TaskConfig, body) -> int:
-    """Width of the agent's observation: the level's features (6 on the paper task) and what the body adds."""
-    return feature_count(task) + getattr(body, "extra_features", 0)
+    return EnvSpec.from_checkpoint(data).body
 
 
 def load_actor(path: str):
-    """``(actor, task params, checkpoint dict)`` of a training checkpoint, the actor in eval mode; the level
-    it was trained on is :func:`checkpoint_task` of the dict, its body :func:`checkpoint_body`."""
+    """``(actor, env spec, checkpoint dict)`` of a training checkpoint, the actor in eval mode; the spec
+    (:meth:`EnvSpec.from_checkpoint`) is the env it was trained on: its physics, level, body, opening size."""
     from omegaconf import OmegaConf
 
     data = load_checkpoint(path)
-    params = task_params(dict(data["env_config"]))
-    body = body_of(checkpoint_body(data))
-    in_features = observation_width(checkpoint_task(data), body)
+    spec = EnvSpec.from_checkpoint(data)
     actor = make_actor(
         OmegaConf.create(data["model_config"]),
-        action_dim=body.action_dim,
-        action_bound=action_bound_of(body, params),
-        in_features=in_features,
+        action_dim=spec.action_dim,
+        action_bound=spec.action_bound,
+        in_features=spec.observation_width,
     )
     load_state_checked(actor, data["actor"], "actor", path)
     actor.eval()
-    return actor, params, data
+    return actor, spec, data
 
 
 class Policy:
@@ -93,15 +85,15 @@ class Policy:
 
 def load_policy(path: str, deterministic: bool = True) -> Policy:
     """The policy of a training checkpoint as a callable: raw state -> env action."""
-    actor, params, data = load_actor(path)
-    if checkpoint_body(data) != dynamics.PointMass.name:
+    actor, spec, data = load_actor(path)
+    if spec.body != DEFAULT_BODY:
         raise ValueError(
-            f"{path} flies body={checkpoint_body(data)!r}: load_policy maps the point mass's raw states; feed the "
+            f"{path} flies body={spec.body!r}: load_policy maps the point mass's raw states; feed the "
             "env's 'observation' to load_actor(path)[0]"
         )
-    if not is_paper(checkpoint_task(data)):
+    if not spec.is_paper:
         raise ValueError(
-            f"{path} was trained on task={checkpoint_task(data).name!r}: load_policy maps raw states of the paper "
+            f"{path} was trained on task={spec.task.name!r}: load_policy maps raw states of the paper "
             "task; for a level, feed the env's 'observation' to load_actor(path)[0]"
         )
-    return Policy(actor, params, data["model_config"], deterministic)
+    return Policy(actor, spec.params, data["model_config"], deterministic)

@@ -133,15 +133,12 @@ def _train_ranges_success(run: Path) -> float:
 
     cached = run / EVAL_TRAIN_JSON
     if not cached.is_file():
+        from uav_snn_rl.envs import EnvSpec
         from uav_snn_rl.evaluation.run import evaluate_run
 
-        out = evaluate_run(
-            run / TRAIN_RANGES_DIR,
-            checkpoint=str(run / FINAL_CHECKPOINT),
-            ranges="train",
-            baselines=False,
-            trajectories=0,
-        )
+        checkpoint = str(run / FINAL_CHECKPOINT)
+        spec = EnvSpec.from_checkpoint(checkpoint, ranges="train")
+        out = evaluate_run(run / TRAIN_RANGES_DIR, checkpoint=checkpoint, spec=spec, baselines=False, trajectories=0)
         cached.write_text(json.dumps({k: out[k] for k in ("success_rate", "events", "mean_steps_success")}))
     return read_json(cached, ("success_rate",))["success_rate"]
 
@@ -212,6 +209,7 @@ def _curve_group(text: str):
 
 def _flight_profile(args) -> int:
     from uav_snn_rl.checkpoint import CheckpointError
+    from uav_snn_rl.envs import DEFAULT_BODY
     from uav_snn_rl.evaluation.flight_profile import FAST, flight_profile
     from uav_snn_rl.policy import load_actor
 
@@ -219,11 +217,12 @@ def _flight_profile(args) -> int:
         raise AggregateError("--every and --steps must be >= 1")
     for path in args.inputs:
         try:
-            actor, params, _ = load_actor(str(path))
-        except CheckpointError as exc:
+            actor, spec, _ = load_actor(str(path))  # the checkpoint's own env: its level and body
+        except (CheckpointError, ValueError) as exc:
             raise AggregateError(str(exc)) from None
-        prof = flight_profile(actor, params, args.episodes, args.seed)
-        print(f"{path}  (a_x <= {params.action_bound:g}, v_x <= {params.v_max:g})")
+        prof, params = flight_profile(actor, spec, args.episodes, args.seed), spec.params
+        bound = f"a_x <= {params.action_bound:g}" if spec.body == DEFAULT_BODY else f"body={spec.body}"
+        print(f"{path}  ({bound}, v_x <= {params.v_max:g})")
         print("| step | flying | a_x | v_x | std_x |")
         print("|---:|---:|---:|---:|---:|")
         for r in prof["rows"][: args.steps : args.every]:

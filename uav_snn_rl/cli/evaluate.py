@@ -36,9 +36,9 @@ class EvalConfig:
     deterministic: bool = True  # learned policy: the mean action (true) or a sample (false)
     baselines: bool = True  # also evaluate pd and random beside the learned policy
     seed: int = 0  # seeds the evaluation env (start states) and the random baseline
-    task: Optional[Any] = None  # task=NAME: a level of conf/task/ (None: the checkpoint's; paper for a baseline)
+    task: Optional[Any] = None  # task=NAME (a level of conf/task/) or task.KEY=V (on the checkpoint's level; None: it)
     ranges: str = "heldout"  # task family: the level's train or (wider, never trained on) heldout ranges
-    body: Optional[str] = None  # point_mass | quadrotor (None: the checkpoint's; the point mass for a baseline)
+    body: Optional[str] = None  # point_mass | quadrotor | x500 (None: the checkpoint's; the point mass for a baseline)
     trajectories: int = KEPT_TRAJECTORIES  # trajectories kept for the 3-D plot
     video: int = 0  # > 0: write RUN/flights.gif (and flights.mp4 when ffmpeg is present) of this many flights
     nir: Optional[str] = None  # policy=nir: an exported .nir graph (uav-snn-export-nir form=norse|rockpool)
@@ -143,13 +143,13 @@ def run_nir_eval(cfg, run_dir: str) -> dict:
 
 
 def run_eval(cfg, run_dir: str) -> dict:
-    from uav_snn_rl.evaluation.run import evaluate_run
+    from uav_snn_rl.envs.refusals import require
+    from uav_snn_rl.evaluation.run import eval_spec, evaluate_run
     from uav_snn_rl.export.quantize import check_quantize
     from uav_snn_rl.runtime import apply_runtime
 
     problem = device_problem(cfg.device)
-    if problem:
-        raise ValueError(f"device={cfg.device!r} is invalid: must be {problem}")
+    require(problem is None, "device", cfg.device, problem or "")
     check_quantize(cfg.quantize)
     if cfg.quantize != "none" and cfg.policy not in ("learned", "nir"):
         raise ValueError(f"quantize={cfg.quantize} needs a spiking policy (learned or nir), not policy={cfg.policy}")
@@ -158,8 +158,11 @@ def run_eval(cfg, run_dir: str) -> dict:
     if cfg.policy == "nir":
         apply_runtime(cfg.threads)
         return run_nir_eval(cfg, run_dir)
-    if cfg.video < 0:
-        raise ValueError(f"video={cfg.video!r} is invalid: must be >= 0 (flights in the animation)")
+    require(cfg.video >= 0, "video", cfg.video, ">= 0 (flights in the animation)")
+    # the env flown: the checkpoint's own (or a baseline's), with every override given applied or refused
+    spec = eval_spec(
+        cfg.checkpoint if cfg.policy == "learned" else None, cfg.task, cfg.body, cfg.ranges, cfg.window_size
+    )
     apply_runtime(cfg.threads)  # and the allocator tuning: the batched evaluation's large activations
     bar = _EvalBar(cfg.episodes) if cfg.progress else None
     try:
@@ -167,52 +170,47 @@ def run_eval(cfg, run_dir: str) -> dict:
             run_dir,
             policy=cfg.policy,
             checkpoint=cfg.checkpoint,
+            spec=spec,
             episodes=cfg.episodes,
-            window_size=cfg.window_size,
             deterministic=cfg.deterministic,
             baselines=cfg.baselines,
             seed=cfg.seed,
             trajectories=max(cfg.trajectories, cfg.video),
             progress=bar,
-            task=cfg.task,
-            ranges=cfg.ranges,
             device=cfg.device,
-            body=cfg.body,
         )
     finally:
         if bar is not None:
             bar.close()
     print_table(results)
     if cfg.quantize == "int8" and cfg.policy == "learned":
-        results = _add_int8(cfg, results)
+        results = _add_int8(cfg, results, spec)
     print(f"\nwrote {results['path']}")
     if cfg.video:
-        write_video(results, run_dir, cfg.video)
+        write_video(results, run_dir, cfg.video, spec)
     return results
 
 
-def _add_int8(cfg, results: dict) -> dict:
+def _add_int8(cfg, results: dict, spec) -> dict:
     """quantize=int8: the same episodes with int8 weights and fixed-point states, beside float32 (in eval.json)."""
     import json
 
     from uav_snn_rl.export.deploy import quantized_rows, result_row
 
-    rows = [result_row("pytorch float32", results)] + quantized_rows(cfg.checkpoint, cfg.episodes, cfg.seed, cfg.ranges)
+    rows = [result_row("pytorch float32", results)] + quantized_rows(cfg.checkpoint, spec, cfg.episodes, cfg.seed)
     print_rows(rows)
     results["quantized"] = rows
     Path(results["path"]).write_text(json.dumps({k: v for k, v in results.items() if k != "path"}, indent=1))
     return results
 
 
-def write_video(results: dict, run_dir: str, flights: int) -> None:
-    """Animate the first ``flights`` evaluated flights into RUN/flights.gif (and .mp4 with ffmpeg)."""
-    from uav_snn_rl.envs import task_params
+def write_video(results: dict, run_dir: str, flights: int, spec) -> None:
+    """Animate the first ``flights`` evaluated flights (of the env ``spec``) into RUN/flights.gif (and .mp4 with
+    ffmpeg)."""
     from uav_snn_rl.envs.render import ffmpeg_missing_message, write_flights_animation
-    from uav_snn_rl.policy import load_actor
 
-    params = load_actor(results["checkpoint"])[1] if results.get("checkpoint") else task_params({})
     paths = write_flights_animation(
-        results["trajectories"][:flights], params, results["window_size"], Path(run_dir) / FLIGHTS_GIF
+        results["trajectories"][:flights], spec.params, results["window_size"], Path(run_dir) / FLIGHTS_GIF
     )
     for path in paths:
         print(f"wrote {path}")

@@ -33,14 +33,14 @@ def main(argv: list[str] | None = None) -> int:
 
     from uav_snn_rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
     from uav_snn_rl.export.qat import finetune_int8
-    from uav_snn_rl.policy import checkpoint_task, load_actor
+    from uav_snn_rl.policy import load_actor
 
     torch.set_num_threads(1)
     torch.manual_seed(0)
     start = time.time()
     try:
-        actor, params, data = load_actor(args.checkpoint)
-        tuned, history = finetune_int8(actor, params, checkpoint_task(data), **options)
+        actor, spec, _ = load_actor(args.checkpoint)  # the checkpoint's own env: its level and body
+        tuned, history = finetune_int8(actor, spec, **options)
         raw = load_checkpoint(args.checkpoint)
         raw["actor"] = tuned.state_dict()
         raw["qat"] = {"source": args.checkpoint, **options, "mse_before_after_each_round": history}

@@ -30,7 +30,7 @@ def run(cfg: DictConfig, run_dir: str) -> dict:
     from uav_snn_rl.cli.evaluate import print_table
     from uav_snn_rl.training.trainer import Trainer
 
-    validate(cfg)
+    spec = validate(cfg)  # the env the config defines: built (and checked) once
     auto = resolve_auto_resume(cfg, run_dir)
     if auto == "skip":
         print(f"skipped (finished): {run_dir}")
@@ -38,7 +38,7 @@ def run(cfg: DictConfig, run_dir: str) -> dict:
     if auto == "resume":
         print(f"resuming from {LAST_CHECKPOINT}: {run_dir}")
     with Preemption():
-        trainer = Trainer(cfg, run_dir)
+        trainer = Trainer(cfg, run_dir, spec)
         summary = trainer.run()
     if trainer.final_results is not None:
         print_table(trainer.final_results)

@@ -14,12 +14,11 @@ import torch
 from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.envs.utils import step_mdp
 
-from uav_snn_rl.envs import is_paper, make_env, task_from
+from uav_snn_rl.envs import EnvSpec, is_paper
 from uav_snn_rl.envs.bodies import action_bound_of
 from uav_snn_rl.envs.dynamics import (
     ENDING_EVENTS,
     EVENT_NAMES,
-    FINAL_WINDOW_SIZE,
     PointMass,
     TaskParams,
 )
@@ -39,46 +38,33 @@ _OUTCOMES = {"reward": "episode_reward", "steps": "step_count", "windows": "pass
 
 def evaluate(
     policy: str,
-    params: TaskParams,
+    spec: EnvSpec,
     episodes: int = EVAL_EPISODES,
-    window_size: float = FINAL_WINDOW_SIZE,
     seed: int = 0,
     actor=None,
     deterministic: bool = True,
     trajectories: int = KEPT_TRAJECTORIES,
     progress: Callable[[int, int, int], None] | None = None,
-    task=None,
-    ranges: str = "heldout",
-    body: str = PointMass.name,
 ) -> dict:
     """Run ``episodes`` episodes of ``policy`` ("learned" needs ``actor``) and return the metrics dict.
 
+    ``spec``: the env flown (:class:`~uav_snn_rl.envs.EnvSpec`: its physics, level, body, range set and opening
+    size; its training-only options are left out). On a level ``pd`` is the :class:`LayoutPlanner`, which reads
+    each episode's true layout; with a quadrotor body its :class:`QuadrotorPlanner` on every track.
     ``progress(step, episodes ended, successes so far)`` is called after every env step, if given.
-    ``task``: a level of the task family (None: the paper task), flown on its ``ranges`` ("train" or
-    "heldout"); there ``pd`` is the :class:`LayoutPlanner`, which reads each episode's true layout. ``body``:
-    the env's body (``"quadrotor"``: ``pd`` is its :class:`QuadrotorPlanner` on every track).
     """
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
-    task = task_from(task)
+    spec = spec.evaluation()
     device = _device_of(actor) if policy == "learned" and actor is not None else torch.device("cpu")
-    env = make_env(
-        num_envs=episodes,
-        window_size=window_size,
-        seed=seed,
-        params=params,
-        task=task,
-        ranges=ranges,
-        device=device,
-        body=body,
-    )
+    env = spec.make_env(episodes, seed=seed, device=device)
     net = network_body(actor) if policy == "learned" and actor is not None else None
-    act = _learned(actor, deterministic) if policy == "learned" else _baseline(policy, params, seed, env.base_env)
+    act = _learned(actor, deterministic) if policy == "learned" else _baseline(policy, spec.params, seed, env.base_env)
     layout = SpikeLayout.of(net) if isinstance(net, SpikingBody) else None
-    fly = dict(episodes=episodes, window_size=window_size, seed=seed, trajectories=trajectories, progress=progress)
-    out = _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, **fly)
+    fly = dict(episodes=episodes, seed=seed, trajectories=trajectories, progress=progress)
+    out = _evaluate_in(env, act, layout, policy, deterministic, spec, **fly)
     if net is not None and layout is None:  # an ANN: the energy of the same shape as MACs
         out.update(_spike_metrics(net, None, out["mean_steps"]))
     return out
@@ -101,39 +87,33 @@ class SpikeLayout:
 def evaluate_act(
     act,
     layout: SpikeLayout | None,
-    params: TaskParams,
+    spec: EnvSpec,
     label: str = "learned",
     episodes: int = EVAL_EPISODES,
-    window_size: float = FINAL_WINDOW_SIZE,
     seed: int = 0,
     trajectories: int = KEPT_TRAJECTORIES,
     progress: Callable[[int, int, int], None] | None = None,
-    task=None,
-    ranges: str = "heldout",
-    body: str = PointMass.name,
 ) -> dict:
     """:func:`evaluate` for any deterministic policy ``act`` (tensordict -> tensordict writing ``"action"``, the
     raw ``u``; with a ``layout`` also the hidden spike trains under ``("spike_trains", "layerL")``, ``[B, T, N]``)
     flown on the same episodes as :func:`evaluate` with the same arguments."""
-    task = task_from(task)
-    env = make_env(
-        num_envs=episodes, window_size=window_size, seed=seed, params=params, task=task, ranges=ranges, body=body
-    )
-    fly = dict(episodes=episodes, window_size=window_size, seed=seed, trajectories=trajectories, progress=progress)
-    return _evaluate_in(env, act, layout, label, True, params, task, ranges, **fly)
+    spec = spec.evaluation()
+    env = spec.make_env(episodes, seed=seed)
+    fly = dict(episodes=episodes, seed=seed, trajectories=trajectories, progress=progress)
+    return _evaluate_in(env, act, layout, label, True, spec, **fly)
 
 
-def _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, **fly) -> dict:
-    episodes, window_size, seed = fly["episodes"], fly["window_size"], fly["seed"]
+def _evaluate_in(env, act, layout, policy, deterministic, spec: EnvSpec, **fly) -> dict:
+    episodes, seed, params, task = fly["episodes"], fly["seed"], spec.params, spec.task
     recorder = SpikeRecorder(layout.hidden, layout.num_steps) if layout is not None else None
     n_traj = min(fly["trajectories"], episodes)
     outcome, paths, layouts, attitude = _fly(env, act, params, episodes, n_traj, recorder, fly["progress"])
     crashes = env.base_env.body is not PointMass
-    out = _metrics(policy, deterministic, params, episodes, window_size, seed, outcome, crashes)
+    out = _metrics(policy, deterministic, params, episodes, spec.window_size, seed, outcome, crashes)
     if crashes:  # the point mass's time-optimal flight says nothing about it
         out.update(body=env.base_env.body.name, time_optimal_steps=None, time_optimal_steps_paper_mean=None)
     out["task"] = task.name
-    out["ranges"] = None if is_paper(task) else ranges
+    out["ranges"] = None if is_paper(task) else spec.ranges
     succ = outcome["success"].bool()
     out["trajectories"] = [
         {"xyz": p, "success": bool(succ[i]), "event": EVENT_NAMES[int(outcome["event"][i])]}

@@ -10,21 +10,25 @@ while accelerating, or cruising below the speed limit (``uav-snn-aggregate --fli
 
 from __future__ import annotations
 
+from uav_snn_rl.envs.spec import DEFAULT_BODY
+
 FAST = 0.95  # "fast": v_x at this fraction of v_max
 
 
-def flight_profile(actor, params, episodes: int = 200, seed: int = 0, window_size: float = 20.0) -> dict:
+def flight_profile(actor, spec, episodes: int = 200, seed: int = 0, window_size: float = 20.0) -> dict:
     """Per-step means (over episodes still flying) of a_x, v_x and the x std; the step v_x first reached FAST of
-    v_max (episodes that never did are left out) and the successful episodes' mean length."""
+    v_max (episodes that never did are left out) and the successful episodes' mean length. ``spec``: the env
+    flown (an :class:`~uav_snn_rl.envs.EnvSpec`, a checkpoint's: its level, body and physics; its range set).
+    a_x is the point mass's commanded acceleration; for another body (whose action is no acceleration) the
+    x-acceleration it reached, the change of v_x over the step."""
     import torch
     from tensordict.nn import InteractionType, set_interaction_type
     from torchrl.envs.utils import step_mdp
 
-    from uav_snn_rl.envs import make_env
-
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
-    env = make_env(num_envs=episodes, window_size=window_size, seed=seed, params=params)
+    params, commanded = spec.params, spec.body == DEFAULT_BODY
+    env = spec.evaluation().make_env(episodes, seed=seed, window_size=window_size)
     active = torch.ones(episodes, dtype=torch.bool)
     reached = torch.full((episodes,), -1, dtype=torch.long)
     rows, lengths, success = [], torch.zeros(episodes), torch.zeros(episodes, dtype=torch.bool)
@@ -33,19 +37,15 @@ def flight_profile(actor, params, episodes: int = 200, seed: int = 0, window_siz
         for step in range(params.max_steps):
             td = actor(td)
             vx = td["state"][:, 3]
-            ax = params.action_bound * torch.tanh(td["action"][:, 0])
             fast = (vx >= FAST * params.v_max) & (reached < 0) & active
             reached[fast] = step
-            rows.append(
-                {
-                    "step": step,
-                    "flying": int(active.sum()),
-                    "a_x": float(ax[active].mean()),
-                    "v_x": float(vx[active].mean()),
-                    "std_x": float(td["scale"][active, 0].mean()),
-                }
-            )
+            ax = params.action_bound * torch.tanh(td["action"][:, 0]) if commanded else None
+            row = {"step": step, "flying": int(active.sum()), "a_x": None, "v_x": float(vx[active].mean())}
+            row["std_x"] = float(td["scale"][active, 0].mean())
             td = env.step(td)
+            ax = (td["next", "state"][:, 3] - vx) / params.dt if ax is None else ax
+            row["a_x"] = float(ax[active].mean())
+            rows.append({k: row[k] for k in ("step", "flying", "a_x", "v_x", "std_x")})
             done = td["next", "done"].squeeze(-1) & active
             lengths[done] = td["next", "step_count"].squeeze(-1)[done].float()
             success[done] = td["next", "success"].squeeze(-1)[done]

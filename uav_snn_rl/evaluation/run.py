@@ -6,7 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from uav_snn_rl.envs.dynamics import FINAL_WINDOW_SIZE, TaskParams
+from uav_snn_rl.envs import EnvSpec
+from uav_snn_rl.envs.refusals import require
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES, KEPT_TRAJECTORIES, POLICIES, evaluate
 from uav_snn_rl.runfiles import EVAL_JSON
 
@@ -15,54 +16,39 @@ def evaluate_run(
     run_dir: str | Path,
     policy: str = "learned",
     checkpoint: str | None = None,
+    spec: EnvSpec | None = None,
     episodes: int = EVAL_EPISODES,
-    window_size: float | None = None,
     deterministic: bool = True,
     baselines: bool = True,
     seed: int = 0,
     trajectories: int = KEPT_TRAJECTORIES,
     progress=None,
-    task=None,
-    ranges: str = "heldout",
     device: str = "cpu",
-    body: str | None = None,
 ) -> dict:
     """Evaluate ``policy`` (``learned`` needs ``checkpoint``) on ``episodes`` episodes at once; with
     ``baselines`` the PD and random controllers fly the same episodes beside it. Writes ``run_dir/eval.json``.
-    ``window_size`` None: the checkpoint's own ``env.window_size`` (the task it was trained for), else the
-    spec's. ``progress``: see :func:`~uav_snn_rl.evaluation.evaluate.evaluate` (the learned pass only).
-    ``task`` None: the checkpoint's level (the paper task for a baseline); ``ranges``: that level's
-    ``train`` or ``heldout`` ranges (the paper task has none); ``device``: where the learned policy and its
-    env run (the baselines fly on the CPU); ``body`` None: the checkpoint's (the point mass for a baseline)."""
-    from uav_snn_rl.envs import task_from
-
-    _check_arguments(policy, episodes, ranges)
-    actor, params = None, TaskParams()
+    ``spec``: the env flown (:func:`eval_spec`); None: the checkpoint's own on its held-out ranges (the paper
+    task for a baseline), a given one must be one the checkpoint's policy reads. ``progress``: see
+    :func:`~uav_snn_rl.evaluation.evaluate.evaluate` (the learned pass only); ``device``: where the learned
+    policy and its env run (the baselines fly on the CPU)."""
+    _check_arguments(policy, episodes)
+    actor = None
     if policy == "learned":
         if not checkpoint:
             raise ValueError("policy=learned needs checkpoint=PATH")
-        from uav_snn_rl.policy import checkpoint_body, checkpoint_task, load_actor
+        from uav_snn_rl.policy import load_actor
 
-        actor, params, data = load_actor(checkpoint)
-        if body is not None and body != checkpoint_body(data):
-            raise ValueError(f"body={body!r} but the checkpoint was trained with body={checkpoint_body(data)!r}")
-        body = checkpoint_body(data)
+        actor, stored, _ = load_actor(checkpoint)
+        if spec is None:
+            spec = stored.overridden(ranges="heldout")
+        stored.check_policy_reads(spec)
         actor.to(device)
-        trained = checkpoint_task(data)
-        if task is not None and task_from(task).name != trained.name:
-            raise ValueError(f"task={task_from(task).name!r} but the checkpoint was trained on task={trained.name!r}")
-        task = trained
-        if window_size is None:
-            window_size = dict(data.get("env_config") or {}).get("window_size", FINAL_WINDOW_SIZE)
-    window_size = FINAL_WINDOW_SIZE if window_size is None else float(window_size)
-    params.check_window_size(window_size)
-    task = task_from(task)
-    kw = dict(params=params, episodes=episodes, window_size=window_size, seed=seed, trajectories=trajectories)
-    kw.update(task=task, ranges=ranges, body=body or "point_mass")
-    results = evaluate(policy, actor=actor, deterministic=deterministic, progress=progress, **kw)
+    spec = EnvSpec(ranges="heldout") if spec is None else spec
+    kw = dict(episodes=episodes, seed=seed, trajectories=trajectories)
+    results = evaluate(policy, spec, actor=actor, deterministic=deterministic, progress=progress, **kw)
     results["checkpoint"] = checkpoint
     if policy == "learned" and baselines:
-        results["baselines"] = {name: evaluate(name, **kw) for name in ("pd", "random")}
+        results["baselines"] = {name: evaluate(name, spec, **kw) for name in ("pd", "random")}
     out = Path(run_dir) / EVAL_JSON
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=1))
@@ -70,12 +56,18 @@ def evaluate_run(
     return results
 
 
-def _check_arguments(policy: str, episodes: int, ranges: str) -> None:
-    from uav_snn_rl.envs.tasks import RANGE_SETS
+def eval_spec(
+    checkpoint: str | None = None, task=None, body=None, ranges: str = "heldout", window_size=None
+) -> EnvSpec:
+    """The env ``uav-snn-eval`` flies: a checkpoint's own with the overrides given (each applies or is refused
+    in one line naming the key, :meth:`EnvSpec.from_checkpoint`), or without one a baseline's (the paper task,
+    the point mass and the opening size 20 unless given)."""
+    if checkpoint:
+        return EnvSpec.from_checkpoint(checkpoint, task=task, body=body, ranges=ranges, window_size=window_size)
+    given = {k: v for k, v in (("task", task), ("body", body), ("window_size", window_size)) if v is not None}
+    return EnvSpec(ranges=ranges, **given)
 
-    if ranges not in RANGE_SETS:
-        raise ValueError(f"ranges={ranges!r} is invalid: must be one of {', '.join(RANGE_SETS)}")
-    if policy not in POLICIES:
-        raise ValueError(f"policy={policy!r} is invalid: must be one of {', '.join(POLICIES)}")
-    if episodes < 1:
-        raise ValueError(f"episodes={episodes!r} is invalid: must be >= 1")
+
+def _check_arguments(policy: str, episodes: int) -> None:
+    require(policy in POLICIES, "policy", policy, f"one of {', '.join(POLICIES)}")
+    require(episodes >= 1, "episodes", episodes, ">= 1")

@@ -23,6 +23,8 @@ from pathlib import Path
 import torch
 from torch.nn import functional
 
+from uav_snn_rl.envs import EnvSpec
+from uav_snn_rl.envs.refusals import require
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES, SpikeLayout, evaluate_act
 from uav_snn_rl.export.nir_export import action_from_membrane
 from uav_snn_rl.export.nir_runtimes import NirFileError, NirRuntimePolicy, load_nir_runtime, metadata_json
@@ -154,16 +156,15 @@ class _OwnNet:
         return m, [t.movedim(0, -2) for t in trains]
 
 
-def _task_of(meta: dict, path):
-    from uav_snn_rl.envs import task_params
-
+def _spec_of(meta: dict, path) -> EnvSpec:
+    """The env an exported graph flies, from its metadata (``env_config``, ``task_config``, ``body``)."""
     env_cfg, task_cfg = metadata_json(meta, "env_config"), metadata_json(meta, "task_config")
     if env_cfg is None or task_cfg is None:
         raise NirFileError(
             f"nir={str(path)!r} does not say which task it flies (no env_config/task_config): "
             "export it from a checkpoint with uav-snn-export-nir"
         )
-    return task_params(env_cfg), task_cfg, float(env_cfg.get("window_size", 20.0))
+    return EnvSpec.from_records(env_cfg, task_cfg, {"body": meta.get("body")})
 
 
 def _check_shape(rt: NirRuntimePolicy, in_features: int, meta: dict, path) -> None:
@@ -213,39 +214,31 @@ def evaluate_nir(
     episodes; writes ``run_dir/eval.json``. ``body`` None: the graph's (its metadata's ``body``; the point mass
     for graphs older than the quadrotor), else it must be that. ValueError / NirFileError / MissingDependencyError
     on bad input."""
-    from uav_snn_rl.envs.bodies import body_of
-    from uav_snn_rl.envs.tasks import task_from
-    from uav_snn_rl.policy import observation_width
-
     check_quantize(quantize)
-    if episodes < 1:
-        raise ValueError(f"episodes={episodes!r} is invalid: must be >= 1")
+    require(episodes >= 1, "episodes", episodes, ">= 1")
     rt = load_nir_runtime(nir, nir_runtime)
     meta = rt.metadata
-    params, task_cfg, window = _task_of(meta, nir)
-    task = task_from(task_cfg)
-    flown = str(meta.get("body", "point_mass"))
-    if body is not None and body != flown:
-        raise ValueError(f"body={body!r} but nir={str(nir)!r} was exported from a policy of body={flown!r}")
-    _check_shape(rt, observation_width(task, body_of(flown)), meta, nir)
+    spec = _spec_of(meta, nir).overridden(ranges=ranges)
+    if body is not None and body != spec.body:
+        raise ValueError(f"body={body!r} but nir={str(nir)!r} was exported from a policy of body={spec.body!r}")
+    _check_shape(rt, spec.observation_width, meta, nir)
     reference = _reference(checkpoint, rt) if checkpoint else None
     layout = SpikeLayout(rt.in_features, tuple(rt.hidden_sizes), rt.out_features, rt.num_steps)
-    fly = dict(episodes=episodes, window_size=window, seed=seed, task=task, ranges=ranges, progress=progress)
-    fly["body"] = flown
+    fly = dict(episodes=episodes, seed=seed, progress=progress)
     rows = []
     nets = [("float32", rt)]
     if quantize == "int8":
         nets.append(("int8", NirRuntimePolicy(nir_runtime, quantize_graph(rt.graph), meta)))
     for precision, net in nets:
         act = _Act(net, meta, reference.head if reference is not None else None, margins=precision == "float32")
-        result = evaluate_act(act, layout, params, label=f"{nir_runtime} {precision}", **fly)
+        result = evaluate_act(act, layout, spec, label=f"{nir_runtime} {precision}", **fly)
         rows.append(result_row(f"{nir_runtime} {precision}", result, act, net))
     if reference is not None:
-        rows += _own_rows(reference, meta, layout, params, quantize, fly)
+        rows += _own_rows(reference, meta, layout, spec, quantize, fly)
     # eval.json keeps the key it has always had ("runtime"): readers of earlier runs still read it
-    out = {"nir": str(nir), "runtime": nir_runtime, "checkpoint": checkpoint, "quantize": quantize, "task": task.name}
-    out["body"] = flown
-    out.update(ranges=fly["ranges"], episodes=episodes, seed=seed, window_size=window, rows=rows, metadata=meta)
+    out = {"nir": str(nir), "runtime": nir_runtime, "checkpoint": checkpoint, "quantize": quantize}
+    out.update(task=spec.task.name, body=spec.body, ranges=spec.ranges, episodes=episodes, seed=seed)
+    out.update(window_size=spec.window_size, rows=rows, metadata=meta)
     path = Path(run_dir) / DEPLOY_JSON
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=1, default=str))
@@ -253,15 +246,15 @@ def evaluate_nir(
     return out
 
 
-def _own_rows(reference, meta, layout, params, quantize, fly) -> list[dict]:
+def _own_rows(reference, meta, layout, spec: EnvSpec, quantize, fly) -> list[dict]:
     """The PyTorch policy itself (the checkpoint's actor, as uav-snn-eval flies it), and with int8 our neuron
     with int8 weights and 16-bit fixed-point states."""
     from uav_snn_rl.evaluation.evaluate import evaluate
 
-    rows = [result_row("pytorch float32", evaluate("learned", params, actor=reference.actor, **fly))]
+    rows = [result_row("pytorch float32", evaluate("learned", spec, actor=reference.actor, **fly))]
     if quantize == "int8":
         act = _Act(_OwnNet(FixedPointBody(reference.head.body)), meta, reference.head)
-        rows.append(result_row("pytorch int8", evaluate_act(act, layout, params, label="pytorch int8", **fly), act))
+        rows.append(result_row("pytorch int8", evaluate_act(act, layout, spec, label="pytorch int8", **fly), act))
     return rows
 
 
@@ -283,21 +276,21 @@ def _reference(checkpoint: str, rt: NirRuntimePolicy) -> _Reference:
     return _Reference(actor, head)
 
 
-def quantized_rows(checkpoint: str, episodes: int = EVAL_EPISODES, seed: int = 0, ranges: str = "heldout"):
+def quantized_rows(checkpoint: str, spec: EnvSpec | None = None, episodes: int = EVAL_EPISODES, seed: int = 0):
     """``uav-snn-eval checkpoint=PATH quantize=int8``: the checkpoint's actor with int8 weights and 16-bit
-    fixed-point states, as a row beside the float32 evaluation (same episodes)."""
+    fixed-point states, as a row beside the float32 evaluation (same episodes: the same ``spec``; None: the
+    checkpoint's own on its held-out ranges)."""
     from uav_snn_rl.models import SpikingBody, policy_head
-    from uav_snn_rl.policy import checkpoint_body, checkpoint_task, load_actor
+    from uav_snn_rl.policy import load_actor
 
-    actor, params, data = load_actor(checkpoint)
+    actor, stored, _ = load_actor(checkpoint)
     head = policy_head(actor)
     if not isinstance(head.body, SpikingBody):
         raise ValueError(f"quantize=int8 needs a spiking actor: checkpoint {checkpoint!r} is an ANN")
-    window = float(dict(data.get("env_config") or {}).get("window_size", 20.0))
-    fly = dict(episodes=episodes, window_size=window, seed=seed, task=checkpoint_task(data), ranges=ranges)
-    fly["body"] = checkpoint_body(data)
+    spec = stored.overridden(ranges="heldout") if spec is None else spec
+    stored.check_policy_reads(spec)
     meta = {"action_dim": head.action_dim, "action_bound": head.action_bound, "squash_mean": head.squash_mean}
     meta.update(min_std=head.min_std, max_std=head.max_std)
     act = _Act(_OwnNet(FixedPointBody(head.body)), meta, head)
-    result = evaluate_act(act, SpikeLayout.of(head.body), params, label="pytorch int8", **fly)
+    result = evaluate_act(act, SpikeLayout.of(head.body), spec, label="pytorch int8", episodes=episodes, seed=seed)
     return [result_row("pytorch int8", result, act)]

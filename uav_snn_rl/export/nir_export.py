@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from uav_snn_rl.envs.refusals import refuse
 from uav_snn_rl.export.nir_runtime_forms import NEVER_FIRES, NIR_RUNTIME_FORMS
 
 try:
@@ -95,7 +96,7 @@ def require_nir() -> None:
 
 def _check_form(form: str) -> None:
     if form not in FORMS:
-        raise ValueError(f"form={form!r} is invalid: must be one of {', '.join(FORMS)}")
+        refuse("form", form, f"one of {', '.join(FORMS)}")
 
 
 def _policy_head(actor):
@@ -354,12 +355,12 @@ def export_checkpoint(checkpoint: str, out: str = "policy.nir", form: str = "lif
     name = (load_checkpoint(checkpoint).get("model_config") or {}).get("name", "snn")
     if name != "snn":
         raise ValueError(f"only spiking actors can be exported: checkpoint {checkpoint!r} has model {name!r}")
-    from uav_snn_rl.policy import checkpoint_body, checkpoint_task, load_actor
+    from uav_snn_rl.policy import load_actor
 
-    actor, _, data = load_actor(checkpoint)
-    task = dataclasses.asdict(checkpoint_task(data))
+    actor, spec, data = load_actor(checkpoint)
+    task = dataclasses.asdict(spec.task)
     # the task the policy flies (the env's parameters, level and body), so the graph alone can be flown
     extra = {"env_config": json.dumps(dict(data["env_config"])), "task_config": json.dumps(task)}
-    extra["body"] = checkpoint_body(data)
+    extra["body"] = spec.body
     extra["observation"] = OBSERVATION_NOTE
     return write_nir(actor, out, form, extra)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import torch
 
+from uav_snn_rl.envs.refusals import require
 from uav_snn_rl.export.nir_export import MissingDependencyError, require_nir, warnings_quiet
 
 NIR_RUNTIMES = ("norse", "rockpool")
@@ -37,8 +38,7 @@ class NirFileError(ValueError):
 
 def check_nir_runtime(name: str) -> None:
     """ValueError for an unknown runtime name; MissingDependencyError (with the install line) if not installed."""
-    if name not in NIR_RUNTIMES:
-        raise ValueError(f"nir_runtime={name!r} is invalid: must be one of {', '.join(NIR_RUNTIMES)}")
+    require(name in NIR_RUNTIMES, "nir_runtime", name, f"one of {', '.join(NIR_RUNTIMES)}")
     require_nir()
     try:
         importlib.import_module(NIR_RUNTIME_PACKAGES[name])

@@ -53,17 +53,18 @@ def _latent(layer: nn.Linear) -> torch.Tensor:
     return layer.parametrizations.weight.original if parametrize.is_parametrized(layer, "weight") else layer.weight
 
 
-def _observations(student, params, task, episodes: int, seed: int) -> torch.Tensor:
-    """The observations the deterministic student meets on the level's training ranges, [N, F]."""
+def _observations(student, spec, episodes: int, seed: int) -> torch.Tensor:
+    """The observations the deterministic student meets on its env's training ranges at the opening size 20
+    (the checkpoint's level and body), [N, F]."""
     from tensordict.nn import InteractionType, set_interaction_type
     from torchrl.envs.utils import step_mdp
 
-    from uav_snn_rl.envs import make_env
+    from uav_snn_rl.envs.dynamics import FINAL_WINDOW_SIZE
 
-    env = make_env(num_envs=episodes, seed=seed, params=params, task=task, ranges="train")
+    env = spec.evaluation("train").make_env(episodes, seed=seed, window_size=FINAL_WINDOW_SIZE)
     td, seen, active = env.reset(), [], torch.ones(episodes, dtype=torch.bool)
     with torch.no_grad(), set_interaction_type(InteractionType.DETERMINISTIC):
-        for _ in range(params.max_steps):
+        for _ in range(spec.params.max_steps):
             seen.append(td["observation"][active])
             td = env.step(student(td))
             active &= ~td["next", "done"].squeeze(-1)
@@ -73,10 +74,11 @@ def _observations(student, params, task, episodes: int, seed: int) -> torch.Tens
     return torch.cat(seen)
 
 
-def finetune_int8(actor, params, task, rounds: int = 4, episodes: int = 256, steps: int = 150, lr: float = 1e-4):
-    """Distil ``actor`` into its int8 student (see the module docstring); returns (fine-tuned actor with plain
-    float weights, per round the mean squared env-action difference on its observations before and after its
-    steps)."""
+def finetune_int8(actor, spec, rounds: int = 4, episodes: int = 256, steps: int = 150, lr: float = 1e-4):
+    """Distil ``actor`` into its int8 student (see the module docstring) on the env of ``spec`` (an
+    :class:`~uav_snn_rl.envs.EnvSpec`, the checkpoint's: its physics, level and body); returns (fine-tuned actor
+    with plain float weights, per round the mean squared env-action difference on its observations before and
+    after its steps)."""
     from uav_snn_rl.models import policy_head
 
     student = int8_student(actor)
@@ -85,7 +87,7 @@ def finetune_int8(actor, params, task, rounds: int = 4, episodes: int = 256, ste
     opt = torch.optim.Adam(head.parameters(), lr=lr)
     gen, history = torch.Generator().manual_seed(0), []
     for r in range(rounds):
-        obs = _observations(student, params, task, episodes, seed=1000 + r)
+        obs = _observations(student, spec, episodes, seed=1000 + r)
         with torch.no_grad():
             target = bound * torch.tanh(teacher(obs)[0])
         history.append([_mse(head, obs, target, bound)])

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from uav_snn_rl.envs.refusals import require
+
 QUANT_MODES = ("none", "int8")
 INT8_MAX = 127
 STATE_BITS = 16  # the fixed-point word of membranes, threshold, leak and biases
@@ -27,8 +29,7 @@ STATE_FRAC_BITS = 10  # Q5.10: range [-32, 32), resolution 2^-10 (the trained po
 
 
 def check_quantize(mode: str) -> None:
-    if mode not in QUANT_MODES:
-        raise ValueError(f"quantize={mode!r} is invalid: must be one of {', '.join(QUANT_MODES)}")
+    require(mode in QUANT_MODES, "quantize", mode, f"one of {', '.join(QUANT_MODES)}")
 
 
 def int_weights(w) -> tuple[np.ndarray, float]:

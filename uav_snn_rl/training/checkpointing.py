@@ -8,6 +8,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from uav_snn_rl import checkpoint as ckpt
+from uav_snn_rl.envs.spec import DEFAULT_BODY
 from uav_snn_rl.runfiles import EVAL_HISTORY_CSV, LAST_CHECKPOINT, METRICS_CSV
 from uav_snn_rl.training.config import Config
 
@@ -87,7 +88,7 @@ class Checkpointing:
     def _load(self, path: Path) -> None:
         data = ckpt.load_checkpoint(path)
         self._check_same_science(data.get("config", {}), path)
-        there = dict(data.get("config", {})).get("body", "point_mass")  # older checkpoints: the point mass
+        there = dict(data.get("config", {})).get("body", DEFAULT_BODY)  # older checkpoints: the point mass
         if there != self.cfg.body:
             here = self.cfg.body
             raise ckpt.CheckpointError(

@@ -14,7 +14,9 @@ from hydra.core.config_store import ConfigStore
 
 from uav_snn_rl.envs.config import EnvConfig
 from uav_snn_rl.envs.curriculum import WindowCurriculum
-from uav_snn_rl.envs.tasks import RANGE_SETS, TaskConfig, is_paper, task_from
+from uav_snn_rl.envs.refusals import require
+from uav_snn_rl.envs.spec import DEFAULT_BODY, EnvSpec
+from uav_snn_rl.envs.tasks import RANGE_SETS, TaskConfig
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES
 from uav_snn_rl.models.config import BACKENDS, CRITIC_INPUTS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
 from uav_snn_rl.objectives.returns import ADVANTAGE_STATS, ADVANTAGES, BATCH_CUTS
@@ -128,7 +130,7 @@ class Config:
     experiment_name: str = "paper"  # set by the experiment group; names the output folder
     env: EnvConfig = field(default_factory=EnvConfig)
     task: TaskConfig = field(default_factory=TaskConfig)  # the level of the task family (conf/task/, docs/task.md)
-    body: str = "point_mass"  # the env's body: point_mass (the paper's) | quadrotor (Crazyflie) | x500 (docs/task.md)
+    body: str = DEFAULT_BODY  # the env's body: point_mass (the paper's) | quadrotor (Crazyflie) | x500 (docs/task.md)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -153,17 +155,17 @@ class ConfigError(ValueError):
 
 
 def _check(ok: bool, key: str, value, rule: str) -> None:
-    if not ok:
-        raise ConfigError(f"{key}={value!r} is invalid: must be {rule}")
+    require(ok, key, value, rule, ConfigError)  # the one wording of a refusal (envs/refusals.py)
 
 
-def validate(cfg) -> None:
-    """Every value with a domain, checked before any work."""
+def validate(cfg) -> EnvSpec:
+    """Every value with a domain, checked before any work; the env the config defines (its :class:`EnvSpec`,
+    whose constructor checks the rules between the env's own fields)."""
     _validate_resume(cfg.resume)
     _validate_env(cfg.env, cfg.curriculum)
-    _validate_task(cfg)
     _choice(cfg.body, "body", tuple(body_names()))
     _validate_model(cfg.model)
+    spec = _validate_task(cfg)
     _validate_algorithm(cfg.algorithm)
     _validate_imitation(cfg.imitation)
     final_max_std, model = cfg.algorithm.final_max_std, cfg.model
@@ -208,60 +210,42 @@ def validate(cfg) -> None:
         name,
         "a non-empty name without '/' (it names the output folder)",
     )
+    return spec
 
 
-def _validate_task(cfg) -> None:
-    """The level enters here: its own keys, the env.* keys it cannot apply (``envs/tasks.py:level_task``), and a
-    fixed track's opening size (the curriculum scales drawn layouts, never a fixed track)."""
-    from uav_snn_rl.envs import task_params
-    from uav_snn_rl.envs.tasks import level_task
-
+def _validate_task(cfg) -> EnvSpec:
+    """The env enters here: :meth:`EnvSpec.from_config` checks the level, its body, its opening size and the
+    training env's options (the rules between them live on the spec); then the rules that tie the env to the
+    algorithm and the teacher."""
     try:
-        task = task_from(cfg.task)
-        if not is_paper(task):
-            level_task(task, task_params(dict(cfg.env)))
+        spec = EnvSpec.from_config(cfg)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    privileged = cfg.model.critic_input == "privileged"
-    _check(not privileged or not is_paper(task), "model.critic_input", "privileged", "observation with task=paper")
+    task, privileged = spec.task, spec.privileged
     _check(
         not privileged or cfg.algorithm.mirror == "none",
         "model.critic_input",
         "privileged",
         "observation with algorithm.mirror (the privileged entry has no mirror map yet)",
     )
-    quad = cfg.body != "point_mass"
     _check(
-        not quad or cfg.algorithm.mirror == "none",
+        spec.body == DEFAULT_BODY or cfg.algorithm.mirror == "none",
         "algorithm.mirror",
         cfg.algorithm.mirror,
         f"none with body={cfg.body} (its attitude features have no mirror map yet)",
     )
-    _check(
-        not quad or task.observation == "absolute",
-        "task.observation",
-        task.observation,
-        f"absolute with body={cfg.body} (its speed features are scaled for the absolute layout)",
-    )
-    _validate_teacher(cfg, task, quad)
-    replay = cfg.curriculum.replay_failed
-    _check(replay == 0 or not is_paper(task), "curriculum.replay_failed", replay, "0 with task=paper (one layout)")
-    _check(replay == 0 or task.track is None, "curriculum.replay_failed", replay, "0 with task.track (one layout)")
-    edge = cfg.curriculum.edge_power
-    _check(edge == 1 or not is_paper(task), "curriculum.edge_power", edge, "1 with task=paper (one layout)")
-    _check(edge == 1 or task.track is None, "curriculum.edge_power", edge, "1 with task.track (one layout)")
+    _validate_teacher(cfg, spec)
     if task.track is not None:
-        _check(cfg.env.window_size == 20, "env.window_size", cfg.env.window_size, "20 with task.track")
         scaled = cfg.curriculum.enabled and cfg.curriculum.start != cfg.env.window_size
         _check(not scaled, "curriculum.enabled", True, "false with task.track (a fixed track is not scaled)")
+    return spec
 
 
-def _validate_teacher(cfg, task, quad: bool) -> None:
+def _validate_teacher(cfg, spec: EnvSpec) -> None:
     """``imitation.*`` needs a teacher: a level's planner, or the quadrotor's reference on any track."""
-    no_teacher = is_paper(task) and not quad  # the point mass's paper track: the paper's protocol, no planner
     for key in ("rounds", "anchor"):
         value = getattr(cfg.imitation, key)
-        _check(value == 0 or not no_teacher, f"imitation.{key}", value, "0 with task=paper (no layout planner)")
+        _check(value == 0 or spec.has_teacher, f"imitation.{key}", value, "0 with task=paper (no layout planner)")
     anchor = cfg.imitation.anchor
     _check(
         anchor == 0 or cfg.algorithm.mirror == "none",
@@ -310,12 +294,8 @@ def _validate_env(env, curriculum) -> None:
         params = task_params(dict(env))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    _check(0 < env.window_size <= params.box, "env.window_size", env.window_size, f"in (0, {params.box}] (the box)")
     _check(0 < curriculum.start <= params.box, "curriculum.start", curriculum.start, f"in (0, {params.box}]")
     _check(curriculum.warmup >= 0, "curriculum.warmup", curriculum.warmup, ">= 0")
-    _check(0 <= curriculum.replay_failed <= 1, "curriculum.replay_failed", curriculum.replay_failed, "in [0, 1]")
-    _check(curriculum.replay_size >= 1, "curriculum.replay_size", curriculum.replay_size, ">= 1")
-    _check(0 < curriculum.edge_power <= 1, "curriculum.edge_power", curriculum.edge_power, "in (0, 1] (1: uniform)")
 
 
 def _validate_model(model) -> None:

@@ -20,13 +20,11 @@ from omegaconf import OmegaConf
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from uav_snn_rl.envs import WindowCurriculum, make_env, task_from, task_params
-from uav_snn_rl.envs.bodies import action_bound_of
+from uav_snn_rl.envs import EnvSpec, WindowCurriculum
 from uav_snn_rl.envs.dynamics import EVENT_NAMES
 from uav_snn_rl.envs.observations import CRITIC_OBSERVATION, privileged_count
 from uav_snn_rl.models import Agent, make_agent
 from uav_snn_rl.objectives import MonteCarloReturn, NormalizedReturns, RunningAdvantageNorm
-from uav_snn_rl.policy import observation_width
 from uav_snn_rl.reporting.blocks import block_table
 from uav_snn_rl.reporting.blocks import summary as block_summary
 from uav_snn_rl.reporting.report import write_report
@@ -58,24 +56,13 @@ def curriculum_of(cfg) -> WindowCurriculum:
     )
 
 
-def level_options(cfg) -> dict:
-    """The training env's options that only a level has: failure replay, edge draws, the privileged entry."""
-    out = {}
-    if cfg.curriculum.replay_failed > 0:
-        out.update(replay_failed=cfg.curriculum.replay_failed, replay_size=cfg.curriculum.replay_size)
-    if cfg.curriculum.edge_power != 1:
-        out["edge_power"] = cfg.curriculum.edge_power
-    if cfg.model.critic_input == "privileged":
-        out["privileged"] = True
-    return out
-
-
-def critic_input(cfg, task, actor_width: int) -> dict:
-    """What the critic reads: the actor's observation (``actor_width`` features), or with
-    ``model.critic_input=privileged`` that followed by the level's privileged entry (an asymmetric actor-critic)."""
-    if cfg.model.critic_input != "privileged":
+def critic_input(spec: EnvSpec) -> dict:
+    """What the critic reads: the actor's observation, or with ``model.critic_input=privileged`` (the spec's
+    ``privileged``) that followed by the level's privileged entry (an asymmetric actor-critic)."""
+    if not spec.privileged:
         return {}
-    return {"critic_obs_key": CRITIC_OBSERVATION, "critic_in_features": actor_width + privileged_count(task)}
+    width = spec.observation_width + privileged_count(spec.task)
+    return {"critic_obs_key": CRITIC_OBSERVATION, "critic_in_features": width}
 
 
 def seed_everything(seed: int) -> None:
@@ -114,6 +101,7 @@ class Parts:
     opt_actor: torch.optim.Optimizer
     opt_critic: torch.optim.Optimizer
     curriculum: WindowCurriculum
+    spec: EnvSpec  # the env they were built for
 
     @property
     def actor(self):
@@ -146,29 +134,18 @@ def make_returns(algorithm, critic):
     return estimator
 
 
-def build(cfg) -> Parts:
-    params = task_params(OmegaConf.to_container(cfg.env, resolve=True))
+def build(cfg, spec: EnvSpec | None = None) -> Parts:
+    """The run's parts from its config; ``spec``: the config's :class:`EnvSpec` when already built."""
+    spec = EnvSpec.from_config(cfg) if spec is None else spec
     curriculum = curriculum_of(cfg)
-    env = make_env(
-        num_envs=cfg.collector.num_envs,
-        window_size=curriculum.size(0),
-        seed=cfg.seed,
-        device=cfg.env.device,
-        params=params,
-        task=task_from(cfg.task),
-        body=cfg.body,
-        **level_options(cfg),
-    )
+    env = spec.make_env(cfg.collector.num_envs, seed=cfg.seed, device=cfg.env.device, window_size=curriculum.size(0))
     runtime = cfg.runtime
-    base = env.base_env
-    task = task_from(cfg.task)
-    width = observation_width(task, base.body)  # what the actor reads (and a privileged critic before its entry)
     agent = make_agent(
         cfg.model,
-        action_bound=action_bound_of(base.body, params),
-        action_dim=base.body.action_dim,
-        in_features=width,
-        **critic_input(cfg, task, width),
+        action_bound=spec.action_bound,
+        action_dim=spec.action_dim,
+        in_features=spec.observation_width,  # what the actor reads (and a privileged critic before its entry)
+        **critic_input(spec),
         kernel=runtime.kernel,
         inference=runtime.inference,
     )
@@ -198,7 +175,7 @@ def build(cfg) -> Parts:
     returns = make_returns(algorithm, agent.critic)
     if isinstance(returns, NormalizedReturns):
         returns.norm.to(cfg.env.device)  # its moments live beside the advantages
-    parts = Parts(env, agent, returns, loss, opt_actor, opt_critic, curriculum)
+    parts = Parts(env, agent, returns, loss, opt_actor, opt_critic, curriculum, spec)
     check_devices(parts, cfg.env.device)
     return parts
 
@@ -269,14 +246,16 @@ class _Session:
 class Trainer(Checkpointing):
     """The run: build the parts, loop collect -> update -> log -> evaluate -> checkpoint, then finish."""
 
-    def __init__(self, cfg, run_dir: str | Path):
+    def __init__(self, cfg, run_dir: str | Path, spec: EnvSpec | None = None):
+        """``spec``: the config's :class:`EnvSpec` when already built (``validate``'s), else built here."""
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         (self.run_dir / CHECKPOINTS_DIR).mkdir(exist_ok=True)
         apply_runtime(cfg.runtime.threads, cfg.runtime.tune_malloc)
         seed_everything(cfg.seed)
-        self.parts = build(cfg)
-        mirrors = mirrors_of(task_from(cfg.task), cfg.algorithm.mirror)
+        self.parts = build(cfg, spec)
+        self.spec = self.parts.spec
+        mirrors = mirrors_of(self.spec.task, cfg.algorithm.mirror)
         self.ppo = PPOUpdate(self.parts, cfg.algorithm, mirrors, anchor=cfg.imitation.anchor)
         self.episode = 0  # finished episodes
         self.frames = 0
@@ -330,15 +309,11 @@ class Trainer(Checkpointing):
         with torch.random.fork_rng(devices=[]):
             return evaluate(
                 "learned",
-                self.parts.env.base_env.params,
+                self.spec.evaluation(train.eval_ranges),
                 episodes=train.eval_episodes,
-                window_size=self.cfg.env.window_size,
                 seed=PERIODIC_EVAL_SEED + self.updates,
                 actor=self.parts.actor,
                 trajectories=0,
-                task=task_from(self.cfg.task),
-                ranges=train.eval_ranges,
-                body=self.cfg.body,
             )
 
     def progress(self) -> float:
@@ -353,13 +328,13 @@ class Trainer(Checkpointing):
         from uav_snn_rl.evaluation.run import evaluate_run
 
         train = self.cfg.train
+        checkpoint = str(self.run_dir / FINAL_CHECKPOINT)
         self.final_results = evaluate_run(
             self.run_dir,
-            checkpoint=str(self.run_dir / FINAL_CHECKPOINT),
+            checkpoint=checkpoint,
+            spec=EnvSpec.from_checkpoint(checkpoint, ranges=train.eval_ranges),  # as uav-snn-eval flies it
             episodes=train.eval_episodes,
-            window_size=self.cfg.env.window_size,
             trajectories=max(KEPT_TRAJECTORIES, train.video),
-            ranges=train.eval_ranges,
             device=self.cfg.env.device,
         )
         if train.video:
@@ -369,8 +344,8 @@ class Trainer(Checkpointing):
                 str(p)
                 for p in write_flights_animation(
                     self.final_results["trajectories"][: train.video],
-                    self.parts.env.base_env.params,
-                    self.cfg.env.window_size,
+                    self.spec.params,
+                    self.spec.window_size,
                     self.run_dir / FLIGHTS_GIF,
                 )
             ]
