@@ -13,6 +13,7 @@ from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
 
+from uav_snn_rl.envs.spec import DEFAULT_BODY
 from uav_snn_rl.reporting.tables import markdown_row
 from uav_snn_rl.runfiles import EVAL_HISTORY_CSV, EVAL_JSON, read_eval, read_eval_history
 
@@ -50,7 +51,7 @@ def collect(sweep: Path, train_ranges_success: Callable[[Path], float] | None = 
                 "success": ev["success_rate"],
                 "events": ev["events"],
                 "steps_success": ev["mean_steps_success"],
-                "body": ev.get("body") or "point_mass",
+                "body": ev.get("body") or DEFAULT_BODY,
                 "spikes": _spikes_per_decision(ev),
                 "pd": ev["baselines"]["pd"]["success_rate"],
                 "pd_steps": ev["baselines"]["pd"]["mean_steps_success"],
