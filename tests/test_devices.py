@@ -10,7 +10,9 @@ import importlib
 import torch
 from tensordict import TensorDict
 
+from uav_snn_rl.envs import EnvSpec
 from uav_snn_rl.envs import dynamics as D
+from uav_snn_rl.envs import spec as spec_module
 from uav_snn_rl.envs.torchrl_env import transition
 from uav_snn_rl.models import make_agent
 from uav_snn_rl.training.trainer import build, check_devices
@@ -73,16 +75,16 @@ def test_evaluation_flies_on_the_actor_device(monkeypatch):
     """The evaluation env is built where the actor's parameters are (no second switch to forget)."""
     seen = []
 
-    def make_env(**kwargs):
-        seen.append(kwargs["device"])
+    def build_env(num_envs, window_size, seed, device, task, ranges, **overrides):
+        seen.append(device)
         raise _Seen  # the device is all this test needs
 
-    monkeypatch.setattr(evaluate_module, "make_env", make_env)
+    monkeypatch.setattr(spec_module, "build_env", build_env)  # what EnvSpec.make_env builds with
     actor = make_agent(None).actor
     for device in ("cpu", META):
         actor.to(device)
         try:
-            evaluate_module.evaluate("learned", D.TaskParams(), episodes=2, actor=actor)
+            evaluate_module.evaluate("learned", EnvSpec(), episodes=2, actor=actor)
         except _Seen:
             pass
     assert seen == [torch.device("cpu"), META]

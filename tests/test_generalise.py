@@ -164,11 +164,10 @@ def test_edge_draws_stay_inside_the_training_ranges_and_favour_their_ends():
 
 def test_edge_draws_refuse_bad_powers_in_one_line(compose):
     from uav_snn_rl.training.config import ConfigError, validate
-    from uav_snn_rl.training.trainer import level_options
 
-    cfg = compose("task=offsets", "curriculum.edge_power=0.3")
-    validate(cfg)
-    assert level_options(cfg) == {"edge_power": 0.3}  # the training env's option; evaluations never get it
+    spec = validate(compose("task=offsets", "curriculum.edge_power=0.3"))
+    assert spec.training_options() == {"edge_power": 0.3}  # the training env's option; evaluations never get it
+    assert spec.evaluation().training_options() == {}
     with pytest.raises(ConfigError, match=r"^curriculum\.edge_power=0\.0 is invalid: must be in \(0, 1\]"):
         validate(compose("task=offsets", "curriculum.edge_power=0"))
     with pytest.raises(ConfigError, match=r"^curriculum\.edge_power=0\.5 is invalid: must be 1 with task=paper"):
