@@ -246,6 +246,17 @@ def test_nir_export_and_eval_policy_nir_fly_the_checkpoints_env(runs, kind, tmp_
     assert rows["norse float32"]["events"] == rows["pytorch float32"]["events"]
 
 
+def test_eval_policy_nir_flies_a_level_given_on_evaluation_or_refuses_it(runs, tmp_path):
+    from uav_snn_rl.cli.export_nir import main as export_main
+
+    graph = tmp_path / "p.nir"
+    export_main([f"checkpoint={_final(runs, 'offsets')}", f"out={graph}", "form=norse"])
+    nir = ("policy=nir", f"nir={graph}", "nir_runtime=norse", "episodes=2")
+    assert _eval(tmp_path / "a", *nir, "task=full")["task"] == "full"
+    with pytest.raises(ValueError, match=r"^task='paper' is invalid: must be what the policy reads: 21 features"):
+        _eval(tmp_path / "b", *nir, "task=paper")
+
+
 def test_aggregate_evaluates_each_runs_final_policy_on_its_training_ranges(runs, capsys):
     from uav_snn_rl.cli.aggregate import main as aggregate_main
 

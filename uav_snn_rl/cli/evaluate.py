@@ -135,6 +135,8 @@ def run_nir_eval(cfg, run_dir: str) -> dict:
         cfg.seed,
         cfg.ranges,
         body=cfg.body,
+        task=cfg.task,
+        window_size=cfg.window_size,
     )
     print(f"task {results['task']}, {results['episodes']} episodes, seed {results['seed']}")
     print_rows(results["rows"])

@@ -209,18 +209,22 @@ def evaluate_nir(
     ranges: str = "heldout",
     progress=None,
     body: str | None = None,
+    task=None,
+    window_size: float | None = None,
 ) -> dict:
     """Rows (NIR runtime float32 [, int8] [, PyTorch float32 [, PyTorch int8+fixed point]]) on the same
     episodes; writes ``run_dir/eval.json``. ``body`` None: the graph's (its metadata's ``body``; the point mass
-    for graphs older than the quadrotor), else it must be that. ValueError / NirFileError / MissingDependencyError
-    on bad input."""
+    for graphs older than the quadrotor), else it must be that. ``task``, ``ranges``, ``window_size``: overrides
+    of the graph's env (:meth:`EnvSpec.from_checkpoint`'s: applied when the graph reads it, else refused in
+    one line). ValueError / NirFileError / MissingDependencyError on bad input."""
     check_quantize(quantize)
     require(episodes >= 1, "episodes", episodes, ">= 1")
     rt = load_nir_runtime(nir, nir_runtime)
     meta = rt.metadata
-    spec = _spec_of(meta, nir).overridden(ranges=ranges)
-    if body is not None and body != spec.body:
-        raise ValueError(f"body={body!r} but nir={str(nir)!r} was exported from a policy of body={spec.body!r}")
+    stored = _spec_of(meta, nir)
+    if body is not None and body != stored.body:
+        raise ValueError(f"body={body!r} but nir={str(nir)!r} was exported from a policy of body={stored.body!r}")
+    spec = stored.overridden(task=task, ranges=ranges, window_size=window_size)
     _check_shape(rt, spec.observation_width, meta, nir)
     reference = _reference(checkpoint, rt) if checkpoint else None
     layout = SpikeLayout(rt.in_features, tuple(rt.hidden_sizes), rt.out_features, rt.num_steps)
