@@ -328,11 +328,10 @@ class Trainer(Checkpointing):
         from uav_snn_rl.evaluation.run import evaluate_run
 
         train = self.cfg.train
-        checkpoint = str(self.run_dir / FINAL_CHECKPOINT)
         self.final_results = evaluate_run(
             self.run_dir,
-            checkpoint=checkpoint,
-            spec=EnvSpec.from_checkpoint(checkpoint, ranges=train.eval_ranges),  # as uav-snn-eval flies it
+            checkpoint=str(self.run_dir / FINAL_CHECKPOINT),
+            spec=self.spec.evaluation(train.eval_ranges),  # the checkpoint's own env, as uav-snn-eval flies it
             episodes=train.eval_episodes,
             trajectories=max(KEPT_TRAJECTORIES, train.video),
             device=self.cfg.env.device,
