@@ -105,7 +105,7 @@ def task_from(cfg) -> TaskConfig:
 
 def check_range_set(name: str) -> None:
     if name not in RANGE_SETS:
-        raise ValueError(f"ranges must be one of {', '.join(RANGE_SETS)}, got {name!r}")
+        refuse("ranges", name, f"one of {', '.join(RANGE_SETS)}")
 
 
 PAPER_LAYOUT = ("box", "entry_x", "corridor_length")  # the paper track's geometry (env.*); a level has its own

@@ -23,6 +23,7 @@ from uav_snn_rl.envs.dynamics import (
     TaskParams,
 )
 from uav_snn_rl.envs.layouts import lateral_demand, layout_as_track
+from uav_snn_rl.envs.refusals import require
 from uav_snn_rl.evaluation.baselines import RandomController, reference_controller, time_optimal_steps
 from uav_snn_rl.evaluation.spikes import SpikeRecorder, energy_per_decision
 from uav_snn_rl.models import SpikingBody, network_body
@@ -53,10 +54,8 @@ def evaluate(
     each episode's true layout; with a quadrotor body its :class:`QuadrotorPlanner` on every track.
     ``progress(step, episodes ended, successes so far)`` is called after every env step, if given.
     """
-    if policy not in POLICIES:
-        raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes!r}")
+    require(policy in POLICIES, "policy", policy, f"one of {', '.join(POLICIES)}")
+    require(episodes >= 1, "episodes", episodes, ">= 1")
     spec = spec.evaluation()
     device = _device_of(actor) if policy == "learned" and actor is not None else torch.device("cpu")
     env = spec.make_env(episodes, seed=seed, device=device)

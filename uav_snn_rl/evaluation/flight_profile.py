@@ -10,6 +10,7 @@ while accelerating, or cruising below the speed limit (``uav-snn-aggregate --fli
 
 from __future__ import annotations
 
+from uav_snn_rl.envs.refusals import require
 from uav_snn_rl.envs.spec import DEFAULT_BODY
 
 FAST = 0.95  # "fast": v_x at this fraction of v_max
@@ -25,8 +26,7 @@ def flight_profile(actor, spec, episodes: int = 200, seed: int = 0, window_size:
     from tensordict.nn import InteractionType, set_interaction_type
     from torchrl.envs.utils import step_mdp
 
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes!r}")
+    require(episodes >= 1, "episodes", episodes, ">= 1")
     params, commanded = spec.params, spec.body == DEFAULT_BODY
     env = spec.evaluation().make_env(episodes, seed=seed, window_size=window_size)
     active = torch.ones(episodes, dtype=torch.bool)
