@@ -629,7 +629,7 @@ def test_task_keys_the_paper_task_does_not_read_are_refused(override, key):
 
 
 def test_the_body_is_a_part_and_an_unknown_body_is_refused_in_one_line():
-    assert UAVWindowEnv(num_envs=1).body is D.PointMass and make_env(task="offsets").base_env.body is D.PointMass
+    assert UAVWindowEnv(num_envs=1).body is D.POINT_MASS and make_env(task="offsets").base_env.body is D.POINT_MASS
     for make in (lambda: UAVWindowEnv(num_envs=1, body="blimp"), lambda: UAVTaskEnv(body="blimp")):
         with pytest.raises(ValueError, match="^body='blimp' is invalid: must be one of point_mass, quadrotor, x500$"):
             make()

@@ -41,7 +41,7 @@ def parse_gains(text: str) -> dict:
 
 def main(argv=None) -> None:
     from uav_snn_rl.envs.bodies import body_of
-    from uav_snn_rl.envs.dynamics import PointMass, TaskParams
+    from uav_snn_rl.envs.dynamics import TaskParams
     from uav_snn_rl.envs.quadrotor import Quadrotor
     from uav_snn_rl.evaluation import evaluate
 
@@ -52,7 +52,7 @@ def main(argv=None) -> None:
     ap.add_argument("--episodes", type=int, default=300)
     args = ap.parse_args(argv)
     body = body_of(args.body)
-    if body is PointMass:
+    if not isinstance(body, Quadrotor):
         raise SystemExit("error: --body must be a quadrotor (the point mass's planners have no gains here)")
     torch.set_num_threads(1)
     for gains in [body.reference] if args.gains is None else [parse_gains(g) for g in args.gains]:

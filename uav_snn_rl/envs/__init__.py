@@ -64,7 +64,7 @@ def make_env(
     the quadrotor: its features on every track (:class:`FeatureNorm`), its CTBR command scaled by ``tanh``.
     """
     base = UAVWindowEnv(num_envs, device, window_size, seed, task=task, ranges=ranges, **overrides)
-    if base.task is None and not base.observes_body:
+    if not base.writes_features:  # the paper track flown by the point mass: the 6-D state
         norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))
     else:
         norm = FeatureNorm(base.scale_vector)

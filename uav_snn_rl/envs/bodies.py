@@ -1,4 +1,6 @@
-"""The bodies of the one env, by name (``body=``): the paper's point mass and the quadrotor (issue 28).
+"""The bodies of the one env, by name (``body=``): the paper's point mass, the Crazyflie-class quadrotor and the
+inspection-class x500 (issue 28). Adding a body is its module (the interface of
+:class:`~uav_snn_rl.envs.dynamics.PointMass`) and one entry in :data:`BODIES`.
 
 Its own module so that the layers stay acyclic: ``dynamics`` (the point mass, the task's rules) <- ``quadrotor``
 <- ``bodies``; everything that picks a body by name imports this.
@@ -6,10 +8,11 @@ Its own module so that the layers stay acyclic: ``dynamics`` (the point mass, th
 
 from __future__ import annotations
 
-from uav_snn_rl.envs.dynamics import PointMass, TaskParams
+from uav_snn_rl.envs.dynamics import POINT_MASS, TaskParams
 from uav_snn_rl.envs.quadrotor import QUADROTOR, X500
 
-BODIES = {PointMass.name: PointMass, QUADROTOR.name: QUADROTOR, X500.name: X500}
+BODIES = {POINT_MASS.name: POINT_MASS, QUADROTOR.name: QUADROTOR, X500.name: X500}
+DEFAULT_BODY = POINT_MASS.name  # the paper's
 
 
 def body_of(name):
@@ -25,4 +28,4 @@ def body_of(name):
 def action_bound_of(body, params: TaskParams) -> float:
     """The bound of the body's action (the env clips to it, the tanh scaling reaches it): ``env.action_bound``
     for the point mass's acceleration, the quadrotor's own 1 for its normalised command."""
-    return params.action_bound if body is PointMass else float(body.action_bound)
+    return float(body_of(body).action_bound(params))

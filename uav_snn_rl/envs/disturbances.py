@@ -42,8 +42,11 @@ class Disturbances:
         self.active = any(v > 0 for v in (*noises, ranges.delay[1]))
 
     def start(self, rows: torch.Tensor, rng: torch.Generator) -> None:
-        """New episodes in ``rows`` (indices): a wind and a delay drawn, the gust and the queue zeroed."""
+        """New episodes in ``rows`` (indices): a wind and a delay drawn, the gust and the queue zeroed (nothing
+        without ranges: the paper track)."""
         ranges, n, dev = self.ranges, int(rows.shape[0]), self.device
+        if ranges is None:
+            return
         u = torch.rand((n, 3), generator=rng, device=dev)
         if self.edge_power != 1.0:
             u = toward_edges(u, self.edge_power)

@@ -422,18 +422,57 @@ def _inside(xp, k, y, z, window):
     return (abs(y - k.window_center_y) <= half * w) & (abs(z - k.window_center_z) <= half * h)
 
 
+class Moved(NamedTuple):
+    """What a body's :meth:`integrate` returns: the new position and velocity (task units, units/s), whether it
+    left the box, its own new state (``TaskState.body``) and whether it crashed (``None``: a body that cannot)."""
+
+    pos: torch.Tensor
+    vel: torch.Tensor
+    oob: torch.Tensor
+    body: torch.Tensor
+    crashed: torch.Tensor | None
+
+
 class PointMass:
     """The paper's body (``spec/environment.md`` "State, action, dynamics"): a point mass that sets its own
-    acceleration. Its state is the ``pos`` and ``vel`` of :class:`TaskState`, its parameters ``env.dt``,
-    ``env.v_max``, ``env.action_bound`` and the start's ``env.start_*``; its action a 3-D acceleration. A body is
-    this interface (``start``, ``integrate``): the track, rewards and events read only position and velocity."""
+    acceleration. Its state is the ``pos`` and ``vel`` of :class:`TaskState` (nothing of its own), its numbers the
+    task's (``env.dt``, ``env.v_max``, ``env.action_bound``, the start's ``env.start_*``: every method is handed
+    the env's :class:`TaskParams`), its action a 3-D acceleration.
+
+    A body is this interface (the quadrotor, :class:`~uav_snn_rl.envs.quadrotor.Quadrotor`, has the same):
+    ``name``, ``action_dim``, ``state_width``, ``extra_features``, ``can_crash``, :meth:`action_bound`,
+    :meth:`control_dt`, :meth:`start`, :meth:`integrate`, :meth:`feature_scale`, :meth:`noise_std`,
+    :meth:`features`; its reference controller is ``evaluation/baselines.py``'s for its kind. The track, rewards
+    and events read only position and velocity."""
 
     name = "point_mass"
     action_dim = 3
     state_width = 0
+    extra_features = 0  # observes nothing of itself beyond the track's features
+    can_crash = False
 
-    @staticmethod
-    def start(window, noise, params: TaskParams, entry=None) -> TaskState:
+    def __eq__(self, other):  # every point mass is the same body (torch.compile's guards, config checks)
+        return type(other) is PointMass
+
+    def __hash__(self):
+        return hash(PointMass)
+
+    def action_bound(self, params: TaskParams) -> float:
+        """The bound the env clips the action to (and the tanh scaling reaches): ``env.action_bound``."""
+        return params.action_bound
+
+    def control_dt(self, params: TaskParams) -> float:
+        """Seconds per decision (the gust's time step): ``env.dt``."""
+        return params.dt
+
+    def check_level(self, level) -> None:
+        """Every level's observation suits it."""
+
+    def speed_limit(self, params: TaskParams) -> float:
+        """Its per-axis speed limit (the state spec's bound): ``env.v_max``."""
+        return params.v_max
+
+    def start(self, window, noise, params: TaskParams, entry=None) -> TaskState:
         """:func:`start_state`; ``entry`` (torch ``[B]``, a level's first plane) moves x0 to ``max(0, entry -
         start_offset)``."""
         fresh = start_state(window, noise, params)
@@ -442,8 +481,7 @@ class PointMass:
         x0 = (entry - params.start_offset).clamp(min=0.0)  # the start is relative to the entry
         return fresh._replace(pos=torch.cat([x0.unsqueeze(-1), fresh.pos[:, 1:]], dim=-1))
 
-    @staticmethod
-    def integrate(xp, k, state: TaskState, action, disturbance=None):
+    def integrate(self, xp, k, state: TaskState, action, disturbance=None) -> Moved:
         """Step 1 of the spec (clip the action, integrate) and step 3's test and clip back into the box.
         ``disturbance`` (task family only, torch ``[B, 3]``): an acceleration added to the clipped action (wind)."""
         if disturbance is None:
@@ -459,7 +497,22 @@ class PointMass:
         pos = xp.vmap(lambda q, v: q + v * k.dt, state.pos, vel)
         oob = xp.any_outside(pos, 0.0, k.box)
         pos = xp.vmap(lambda q: xp.clip(q, 0.0, k.box), pos)
-        return pos, vel, oob
+        return Moved(pos, vel, oob, state.body, None)
+
+    def feature_scale(self, target_scale: torch.Tensor) -> torch.Tensor:
+        """What the observation divides the features by: the track's own scale (the point mass adds nothing)."""
+        return target_scale
+
+    def noise_std(self, ranges) -> None:
+        """Std of the body's own sensors beyond position and velocity: none."""
+        return None
+
+    def features(self, state: TaskState, target: torch.Tensor, noise=None) -> torch.Tensor:
+        """The observation's features: the track's target features as they are."""
+        return target
+
+
+POINT_MASS = PointMass()  # the paper's body; envs/bodies.py names it
 
 
 def _shaping(xp, k, x_prev, x, misalign, lateral_speed, in_opening, plane_after):
@@ -483,11 +536,26 @@ def _ending(xp, steps, truncated, passed_now, missed, success, oob):
     return xp.where(oob, EVENT_OUT_OF_BOUNDS, event)
 
 
-class _PaperGeometry:
-    """The paper task's geometry: three planes, one square opening per plane centred at (cy, cz), no walls.
-    The task family (:mod:`uav_snn_rl.envs.layouts`) supplies the same four hooks from a per-episode layout."""
+class PaperGeometry:
+    """The paper track's geometry: three planes, one square opening per plane centred at (cy, cz), no walls.
+    A level's :class:`~uav_snn_rl.envs.layouts.LayoutGeometry` supplies the same hooks from per-row layouts."""
 
     walls = False
+    openings_differ = False  # every plane's opening is the same: the step need not look it up again
+
+    @staticmethod
+    def observation(state, params: TaskParams, noise=None) -> dict:
+        """The track's observation entries beyond the state's own (``target_x`` is the state's): none."""
+        return {}
+
+    @staticmethod
+    def target_features(state: TaskState, params: TaskParams) -> torch.Tensor:
+        """The paper track's target features in physical units, ``[xt - x, y - cy, z - cz, vx, vy, vz]`` (what a
+        body that observes itself reads of the track; torch only)."""
+        x, y, z = state.pos.unbind(-1)
+        xt = target_plane(state.target, params)
+        offsets = torch.stack([xt - x, y - params.window_center_y, z - params.window_center_z], -1)
+        return torch.cat([offsets, state.vel], -1)
 
     @staticmethod
     def plane(xp, k, target):
@@ -514,7 +582,7 @@ class _PaperGeometry:
         return (dy <= half_w) & (dz <= half_h)
 
 
-def step(state: TaskState, action, params: TaskParams, geometry=None, disturbance=None, body=PointMass) -> StepOutcome:
+def step(state: TaskState, action, params: TaskParams, geometry=None, disturbance=None, body=POINT_MASS) -> StepOutcome:
     """One step of every episode in the batch, exactly as the spec's "One step, in order".
 
     Torch: ``action`` is ``[B, 3]``. Numpy (one episode): 3 ``np.float32``; the outcome's fields are scalars.
@@ -522,7 +590,7 @@ def step(state: TaskState, action, params: TaskParams, geometry=None, disturbanc
     family's hooks (torch only; ``docs/task.md``): walls end an episode with ``EVENT_HIT_WALL``; ``body`` moves."""
     xp = array_namespace(state.steps)
     k = xp.constants(params)
-    geo = _PaperGeometry if geometry is None else geometry
+    geo = PAPER_GEOMETRY if geometry is None else geometry
     x_prev = xp.unbind(state.pos)[0]
     # 1. count, clip, integrate
     steps = state.steps + 1
@@ -562,7 +630,7 @@ def step(state: TaskState, action, params: TaskParams, geometry=None, disturbanc
     truncated = (steps >= k.max_steps) & xp.logical_not(terminated)
     reward = reward - k.timeout_penalty * (truncated & xp.logical_not(passed_now))
     # 7. shaping terms, on every step, against the target as it is after step 5
-    if geometry is not None:  # the family's next opening may differ from the one just crossed
+    if geo.openings_differ:  # the family's next opening may differ from the one just crossed
         cy, cz, half_w, half_h = geo.opening(xp, k, state, target, y, z)
         dy, dz = abs(y - cy), abs(z - cz)
         inside = geo.inside_plane(xp, k, state, target, dy, dz, half_w, half_h, y, z)
@@ -575,15 +643,16 @@ def step(state: TaskState, action, params: TaskParams, geometry=None, disturbanc
     return StepOutcome(new, reward, terminated, truncated, event)
 
 
+PAPER_GEOMETRY = PaperGeometry()
+
+
 def _moved(xp, k, state, action, disturbance, body):
     """Step 1's integration by the body: ``(pos, vel, oob, body state, crashed or None)``. A body with its own
     state (the quadrotor) also reports crashes, which end the episode as leaving the box does (its penalty, no
     other term)."""
     moved = body.integrate(xp, k, state, action.to(torch.float32) if xp is _TorchOps else action, disturbance)
-    if len(moved) == 3:
-        return (*moved, state.body, None)
-    pos, vel, oob, body_state, crashed = moved
-    return pos, vel, oob | crashed, body_state, crashed
+    oob = moved.oob if moved.crashed is None else moved.oob | moved.crashed
+    return moved.pos, moved.vel, oob, moved.body, moved.crashed
 
 
 def _with_body_events(xp, event, hit_wall, crashed):

@@ -18,7 +18,7 @@ from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.bodies import action_bound_of, body_of
 
 RESET_OPTIONS = ("state", "window_size")
-POINT_MASS = dynamics.PointMass  # the default body: the hot path calls dynamics.step without the keyword
+POINT_MASS = dynamics.POINT_MASS  # the default body: the hot path calls dynamics.step without the keyword
 
 
 class UAVWindowGymEnv(gym.Env):

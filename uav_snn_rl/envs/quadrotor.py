@@ -122,9 +122,10 @@ class Quadrotor:
 
     name = "quadrotor"
     action_dim = 4
-    action_bound = 1.0
+    command_bound = 1.0  # the normalised CTBR command's bound
     state_width = STATE_WIDTH
     extra_features = EXTRA_FEATURES
+    can_crash = True
 
     def __init__(self, params: QuadrotorParams | None = None, name: str = "quadrotor", reference: dict | None = None):
         self.name = name  # body=NAME (envs/bodies.py)
@@ -143,6 +144,25 @@ class Quadrotor:
     def __hash__(self):
         return hash((Quadrotor, self.p))
 
+    def action_bound(self, params: dynamics.TaskParams) -> float:
+        """The bound of its normalised command: 1 (whatever ``env.action_bound`` says of the point mass)."""
+        return self.command_bound
+
+    def control_dt(self, params: dynamics.TaskParams) -> float:
+        """Seconds per decision (the gust's time step): its own ``control_dt``."""
+        return self.p.control_dt
+
+    def check_level(self, level) -> None:
+        """Its feature scale reads the velocities where the absolute layout has them."""
+        if level is not None and level.observation != "absolute":
+            raise ValueError(
+                f"task.observation={level.observation!r} is invalid: must be absolute with body={self.name}"
+            )
+
+    def speed_limit(self, params: dynamics.TaskParams) -> float:
+        """No speed limit but its own physics."""
+        return float("inf")
+
     # ------------------------------------------------------------------------------------------ start
     def rest(self, n: int, device) -> torch.Tensor:
         """``[n, 15]`` body state of a level hover: identity attitude, no rates, hover thrusts, hover command."""
@@ -152,12 +172,12 @@ class Quadrotor:
 
     def start(self, window, noise, params: dynamics.TaskParams, entry=None) -> dynamics.TaskState:
         """The point mass's start (position, velocity in task units and units/s), hovering level."""
-        fresh = dynamics.PointMass.start(window, noise, params, entry)
+        fresh = dynamics.POINT_MASS.start(window, noise, params, entry)
         return fresh._replace(body=self.rest(fresh.pos.shape[0], fresh.pos.device))
 
     # -------------------------------------------------------------------------------------- integrate
-    def integrate(self, xp, k, state: dynamics.TaskState, action, disturbance=None):
-        """One control step; returns ``(pos, vel, oob, body, crashed)`` (task units, units/s; torch only).
+    def integrate(self, xp, k, state: dynamics.TaskState, action, disturbance=None) -> dynamics.Moved:
+        """One control step (task units, units/s; torch only).
         ``disturbance`` (``[B, 3]``, a level's wind + gust acceleration as the point mass feels it) acts as the
         force ``m g d / env.action_bound``: the same share of the weight as of the point mass's thrust limit."""
         if xp is not dynamics._TorchOps:
@@ -186,7 +206,7 @@ class Quadrotor:
         oob = (pos[:, 0] < 0) | (pos[:, 0] > k.box) | (pos[:, 1] < 0) | (pos[:, 1] > k.box) | (pos[:, 2] > k.box)
         pos = pos.clamp(0.0, k.box)
         new_body = torch.stack((*q, *w, *f, *c.unbind(-1)), -1)
-        return pos, vel, oob, new_body, crashed
+        return dynamics.Moved(pos, vel, oob, new_body, crashed)
 
     def _substep(self, st, thrust_cmd, rate_cmd, wind):
         p, h = self.p, self.p.sim_dt
@@ -275,12 +295,7 @@ def rotation_matrix(q: torch.Tensor) -> torch.Tensor:
     return torch.stack([torch.stack(r, -1) for r in rows], -2)
 
 
-def paper_target_features(state: dynamics.TaskState, params: dynamics.TaskParams) -> torch.Tensor:
-    """The paper track's target features in physical units, ``[xt - x, y - cy, z - cz, vx, vy, vz]``."""
-    x, y, z = state.pos.unbind(-1)
-    xt = dynamics.target_plane(state.target, params)
-    offsets = torch.stack([xt - x, y - params.window_center_y, z - params.window_center_z], -1)
-    return torch.cat([offsets, state.vel], -1)
+paper_target_features = dynamics.PaperGeometry.target_features  # the paper track's, in physical units
 
 
 QUADROTOR = Quadrotor()  # the default Crazyflie; envs/bodies.py names it

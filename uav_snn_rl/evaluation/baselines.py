@@ -12,6 +12,7 @@ import torch
 
 from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.dynamics import TaskParams
+from uav_snn_rl.envs.quadrotor import Quadrotor
 
 
 class PDController:
@@ -167,6 +168,15 @@ def reference_controller(env):
     """The upper reference of ``env`` (a :class:`~uav_snn_rl.envs.UAVTaskEnv`), env-scale actions from the raw
     state: the quadrotor's :class:`QuadrotorPlanner` on any track, the :class:`LayoutPlanner` on a level, the
     :class:`PDController` on the paper track (``uav-snn-eval policy=pd``; the imitation's teacher)."""
-    if env.body is not dynamics.PointMass:
-        return QuadrotorPlanner(env, **env.body.reference)  # its airframe's gains (envs/quadrotor.py)
+    return REFERENCES[type(env.body)](env)
+
+
+def _point_mass_reference(env):
     return PDController(env.params) if env.task is None else LayoutPlanner(env)
+
+
+# each body kind's reference controller (a new body adds its entry here)
+REFERENCES = {
+    dynamics.PointMass: _point_mass_reference,
+    Quadrotor: lambda env: QuadrotorPlanner(env, **env.body.reference),  # its airframe's gains (envs/quadrotor.py)
+}

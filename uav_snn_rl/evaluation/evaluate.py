@@ -20,7 +20,7 @@ from uav_snn_rl.envs.dynamics import (
     ENDING_EVENTS,
     EVENT_NAMES,
     FINAL_WINDOW_SIZE,
-    PointMass,
+    POINT_MASS,
     TaskParams,
 )
 from uav_snn_rl.envs.layouts import lateral_demand, layout_as_track
@@ -49,7 +49,7 @@ def evaluate(
     progress: Callable[[int, int, int], None] | None = None,
     task=None,
     ranges: str = "heldout",
-    body: str = PointMass.name,
+    body: str = POINT_MASS.name,
 ) -> dict:
     """Run ``episodes`` episodes of ``policy`` ("learned" needs ``actor``) and return the metrics dict.
 
@@ -110,7 +110,7 @@ def evaluate_act(
     progress: Callable[[int, int, int], None] | None = None,
     task=None,
     ranges: str = "heldout",
-    body: str = PointMass.name,
+    body: str = POINT_MASS.name,
 ) -> dict:
     """:func:`evaluate` for any deterministic policy ``act`` (tensordict -> tensordict writing ``"action"``, the
     raw ``u``; with a ``layout`` also the hidden spike trains under ``("spike_trains", "layerL")``, ``[B, T, N]``)
@@ -128,7 +128,7 @@ def _evaluate_in(env, act, layout, policy, deterministic, params, task, ranges, 
     recorder = SpikeRecorder(layout.hidden, layout.num_steps) if layout is not None else None
     n_traj = min(fly["trajectories"], episodes)
     outcome, paths, layouts, attitude = _fly(env, act, params, episodes, n_traj, recorder, fly["progress"])
-    crashes = env.base_env.body is not PointMass
+    crashes = env.base_env.body.can_crash
     out = _metrics(policy, deterministic, params, episodes, window_size, seed, outcome, crashes)
     if crashes:  # the point mass's time-optimal flight says nothing about it
         out.update(body=env.base_env.body.name, time_optimal_steps=None, time_optimal_steps_paper_mean=None)
@@ -191,7 +191,7 @@ def _learned(actor, deterministic: bool):
 
 
 def _baseline(policy: str, params: TaskParams, seed: int, base_env=None):
-    body = PointMass if base_env is None else base_env.body
+    body = POINT_MASS if base_env is None else base_env.body
     bound = action_bound_of(body, params)
     if policy == "pd":
         controller = reference_controller(base_env)

@@ -73,10 +73,10 @@ def _spikes_per_decision(ev: dict) -> float | None:
 def control_dt(body: str) -> float:
     """Seconds per decision of a body (its default parameters): the point mass's dt, a quadrotor's control step."""
     from uav_snn_rl.envs.bodies import body_of
-    from uav_snn_rl.envs.dynamics import PointMass, TaskParams
+    from uav_snn_rl.envs.dynamics import TaskParams
 
     kind = body_of(body)
-    return TaskParams().dt if kind is PointMass else kind.p.control_dt
+    return kind.control_dt(TaskParams())
 
 
 def _pct(values) -> str:

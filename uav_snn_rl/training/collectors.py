@@ -125,9 +125,10 @@ class EpisodeCollector:
         return data
 
 
-def _observed_transition(state, episode_reward, action, params, body=dynamics.PointMass):
-    """The env's transition followed by the observation transform (one graph when compiled)."""
-    state, episode_reward, out = transition(state, episode_reward, action, params, body=body)
+def _observed_transition(state, episode_reward, action, params, *track, body=dynamics.POINT_MASS):
+    """The env's transition followed by the observation transform (one graph when compiled); ``track``: the
+    geometry, disturbance and sensor noise :meth:`UAVWindowEnv.step_outputs` hands over."""
+    state, episode_reward, out = transition(state, episode_reward, action, params, *track, body=body)
     out["observation"] = dynamics.observation_from_raw(out["state"], out["target_x"].squeeze(-1), params)
     return state, episode_reward, out
 

@@ -34,7 +34,7 @@ def teacher_of(base_env):
     """The raw action ``u`` the planner of ``base_env``'s body would take in the env's current state."""
     from uav_snn_rl.evaluation.baselines import reference_controller
 
-    if base_env.task is None and base_env.body is dynamics.PointMass:
+    if base_env.task is None and base_env.body == dynamics.POINT_MASS:
         raise ValueError("imitation needs a level of the task family (the planner reads its layout), not task=paper")
     planner = reference_controller(base_env)
     bound = action_bound_of(base_env.body, base_env.params)
