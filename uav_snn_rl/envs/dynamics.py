@@ -441,9 +441,10 @@ class PointMass:
 
     A body is this interface (the quadrotor, :class:`~uav_snn_rl.envs.quadrotor.Quadrotor`, has the same):
     ``name``, ``action_dim``, ``state_width``, ``extra_features``, ``can_crash``, :meth:`action_bound`,
-    :meth:`control_dt`, :meth:`start`, :meth:`integrate`, :meth:`feature_scale`, :meth:`noise_std`,
-    :meth:`features`; its reference controller is ``evaluation/baselines.py``'s for its kind. The track, rewards
-    and events read only position and velocity."""
+    :meth:`control_dt`, :meth:`speed_limit`, :meth:`check_level`, :meth:`start`, :meth:`integrate`,
+    :meth:`feature_scale`, :meth:`noise_std`, :meth:`features`; its reference controller is
+    :data:`~uav_snn_rl.envs.bodies.REFERENCES`' entry. The track, rewards and events read only position and
+    velocity."""
 
     name = "point_mass"
     action_dim = 3

@@ -25,15 +25,13 @@ from tensordict import TensorDict
 from tensordict.nn import InteractionType, TensorDictModule, TensorDictSequential, set_interaction_type
 
 from uav_snn_rl.envs import dynamics
-from uav_snn_rl.envs.bodies import action_bound_of
+from uav_snn_rl.envs.bodies import action_bound_of, reference_controller
 
 _EDGE = 1.0 - 1e-3  # a saturated teacher action (|a| = b) becomes u = atanh(0.999) = 3.8, not infinity
 
 
 def teacher_of(base_env):
     """The raw action ``u`` the planner of ``base_env``'s body would take in the env's current state."""
-    from uav_snn_rl.evaluation.baselines import reference_controller
-
     if base_env.task is None and base_env.body == dynamics.POINT_MASS:
         raise ValueError("imitation needs a level of the task family (the planner reads its layout), not task=paper")
     planner = reference_controller(base_env)
