@@ -117,7 +117,7 @@ class ImitationConfig:
 class LoggerConfig:
     name: str = "wandb"  # wandb (offline files) | csv | none
     project: str = "uav-snn-rl"  # W&B project name
-    mode: str = "offline"  # W&B mode; offline never touches the network
+    mode: str = "offline"  # W&B mode: offline (never touches the network; `wandb sync` later) | online | disabled
     group: Optional[str] = None  # W&B group (sweeps set it)
 
 
@@ -201,6 +201,10 @@ def validate(cfg) -> None:
     problem = device_problem(str(cfg.env.device))
     _check(problem is None, "env.device", str(cfg.env.device), problem or "")
     _choice(cfg.logger.name, "logger.name", LOGGERS)
+    if cfg.logger.name == "wandb":
+        from uav_snn_rl.training.logging import check_wandb_mode
+
+        check_wandb_mode(str(cfg.logger.mode))  # before any work: online needs a key
     name = str(cfg.experiment_name)
     _check(
         bool(name) and "/" not in name and name not in (".", ".."),

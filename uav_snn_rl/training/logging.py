@@ -55,6 +55,31 @@ class EvalHistory:
             f.write(",".join(str(row[k]) for k in self.COLUMNS) + "\n")
 
 
+WANDB_MODES = ("offline", "online", "disabled")
+
+
+def check_wandb_mode(mode: str, environ=os.environ, netrc_path: str | None = None) -> None:
+    """``logger.mode`` is one of :data:`WANDB_MODES`; ``online`` needs an API key (``WANDB_API_KEY`` or ``wandb
+    login``'s netrc entry), else one line says how to get one or to sync an offline run later (nothing is sent
+    to find out)."""
+    if mode not in WANDB_MODES:
+        raise ValueError(f"logger.mode={mode!r} is invalid: must be one of {', '.join(WANDB_MODES)}")
+    if mode != "online" or environ.get("WANDB_API_KEY"):
+        return
+    import netrc
+
+    host = environ.get("WANDB_BASE_URL", "https://api.wandb.ai").split("://")[-1].split("/")[0]
+    try:
+        if netrc.netrc(netrc_path).authenticators(host):
+            return
+    except (FileNotFoundError, netrc.NetrcParseError):
+        pass
+    raise ValueError(
+        "logger.mode=online is invalid without a W&B API key: set WANDB_API_KEY or run `wandb login`, "
+        "or keep logger.mode=offline and upload later with `wandb sync RUN_DIR/wandb/offline-run-*`"
+    )
+
+
 class MetricsLogger:
     """A thin front over TorchRL-style scalar logging: ``log(dict, step)``.
 
@@ -81,6 +106,7 @@ class MetricsLogger:
         self._wandb = None
         self._csv = None
         if name == "wandb":
+            check_wandb_mode(mode)
             os.environ.setdefault("WANDB_SILENT", "true")
             if mode == "offline":
                 os.environ["WANDB_MODE"] = "offline"
