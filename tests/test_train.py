@@ -151,8 +151,11 @@ def test_cli_runs_and_rejects_bad_input_without_traceback(tmp_path):
     ok = run_cli(["train.episodes=2", "logger=none", "train.progress=false", f"hydra.run.dir={tmp_path}/run"], ROOT)
     assert ok.returncode == 0, ok.stderr
     assert "Training summary" in ok.stdout and (tmp_path / "run" / ".hydra" / "config.yaml").exists()
+    log = (tmp_path / "run" / "train.log").read_text()  # train.log holds what the run printed
+    assert "Training summary" in log and ok.stdout.strip().splitlines()[-1] in log
     bad = run_cli(["env.dt=-1", f"hydra.run.dir={tmp_path}/bad"], ROOT)
     assert bad.returncode == 2 and "env.dt=-1.0 is invalid" in bad.stderr and "Traceback" not in bad.stderr
+    assert "env.dt=-1.0 is invalid" in (tmp_path / "bad" / "train.log").read_text()
     typo = run_cli(["algorithm.gama=0.9", f"hydra.run.dir={tmp_path}/typo"], ROOT)
     assert typo.returncode != 0 and "gama" in typo.stderr
 

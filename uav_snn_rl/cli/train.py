@@ -165,20 +165,23 @@ def _print_evaluations(run_dir: Path) -> None:
 @hydra.main(version_base="1.3", config_path="pkg://uav_snn_rl.conf", config_name="config")
 def _main(cfg: DictConfig) -> None:
     from uav_snn_rl.checkpoint import CheckpointError
+    from uav_snn_rl.cli.runlog import RunLog
 
-    try:
-        run(cfg, HydraConfig.get().runtime.output_dir)
-    except (ConfigError, CheckpointError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(2)
-    except OSError as exc:
-        if exc.filename is None:
-            raise
-        print(f"error: {exc.filename}: {exc.strerror}", file=sys.stderr)
-        sys.exit(2)
-    except KeyboardInterrupt as exc:
-        print(f"interrupted: {exc}", file=sys.stderr)
-        sys.exit(130)
+    run_dir = HydraConfig.get().runtime.output_dir
+    with RunLog(run_dir):  # train.log holds what the run prints
+        try:
+            run(cfg, run_dir)
+        except (ConfigError, CheckpointError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            sys.exit(2)
+        except OSError as exc:
+            if exc.filename is None:
+                raise
+            print(f"error: {exc.filename}: {exc.strerror}", file=sys.stderr)
+            sys.exit(2)
+        except KeyboardInterrupt as exc:
+            print(f"interrupted: {exc}", file=sys.stderr)
+            sys.exit(130)
 
 
 def missing_launcher(argv: list[str]) -> str | None:
