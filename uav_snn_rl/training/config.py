@@ -158,7 +158,10 @@ def _check(ok: bool, key: str, value, rule: str) -> None:
 
 
 def validate(cfg) -> None:
-    """Every value with a domain, checked before any work."""
+    """Every value with a domain, checked before any work; no key the schema does not know."""
+    from uav_snn_rl.training.config_keys import check_known_keys
+
+    check_known_keys(cfg, Config, ConfigError)
     _validate_resume(cfg.resume)
     _validate_env(cfg.env, cfg.curriculum)
     _validate_task(cfg)

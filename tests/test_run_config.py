@@ -1,5 +1,5 @@
-"""W&B modes: offline by default, online only with a key (refused in one line before any work), never a
-traceback from wandb itself."""
+"""The run's configuration and logging: W&B modes (offline by default, online only with a key, refused in one
+line before any work), keys the schema does not know (refused even when added with `+`)."""
 
 import pytest
 
@@ -42,3 +42,14 @@ def test_the_config_refuses_online_without_a_key_before_any_work(compose, monkey
     monkeypatch.delenv("NETRC", raising=False)
     with pytest.raises(ValueError, match="^logger.mode=online is invalid without a W&B API key"):
         validate(compose("logger.mode=online"))
+
+
+def test_a_key_the_schema_does_not_know_is_refused_even_with_plus(compose):
+    from uav_snn_rl.training.config import ConfigError, validate
+
+    typo = r"^algorithm.actr_lr is not a config key .*did you mean algorithm.actor_lr\?$"
+    with pytest.raises(ConfigError, match=typo):
+        validate(compose("+algorithm.actr_lr=1e-3"))
+    with pytest.raises(ConfigError, match=r"^nonsense is not a config key"):
+        validate(compose("+nonsense=1"))
+    validate(compose("experiment=quadrotor", "+sweep=quadrotor"))  # a sweep's @package _global_ keys are known
