@@ -53,3 +53,26 @@ def test_a_key_the_schema_does_not_know_is_refused_even_with_plus(compose):
     with pytest.raises(ConfigError, match=r"^nonsense is not a config key"):
         validate(compose("+nonsense=1"))
     validate(compose("experiment=quadrotor", "+sweep=quadrotor"))  # a sweep's @package _global_ keys are known
+
+
+def test_imitation_shows_progress_from_its_first_second(compose, tmp_path, capsys):
+    from uav_snn_rl.training.trainer import Trainer
+
+    cfg = compose(
+        "experiment=quadrotor",
+        "task=paper",
+        "imitation.rounds=2",
+        "imitation.steps=4",
+        "collector.num_envs=8",
+        "collector.frames_per_batch=64",
+        "algorithm.minibatch_size=32",
+        "train.max_frames=128",
+        "train.eval_every=0",
+        "train.final_eval=false",
+        "train.report=false",
+        "train.progress=false",
+        "logger=none",
+    )
+    Trainer(cfg, str(tmp_path)).run()
+    err = capsys.readouterr().err.splitlines()
+    assert err[:3] == ["[imitation] 0/2 rounds", "[imitation] 1/2 rounds", "[imitation] 2/2 rounds"]

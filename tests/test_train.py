@@ -414,7 +414,7 @@ def test_speed_switches_live_in_the_runtime_group_only(compose):
     assert not science & set(cfg.runtime)
 
 
-def test_without_a_bar_progress_is_one_line_per_tenth_with_the_success_rate(capsys):
+def test_without_a_bar_progress_is_a_first_line_then_one_per_tenth_with_the_success_rate(capsys):
     from uav_snn_rl.training.progress import TrainProgress
 
     p = TrainProgress(bar=False, total=50, initial=0, unit="episode")
@@ -422,7 +422,8 @@ def test_without_a_bar_progress_is_one_line_per_tenth_with_the_success_rate(caps
         p.update(1, success=i / 50, reward=1.0, window=20.0)
     p.close()
     lines = capsys.readouterr().err.splitlines()
-    assert len(lines) == 10 and lines[0].startswith("[train] 5/50 episodes") and lines[-1].startswith("[train] 50/50")
+    assert len(lines) == 11 and lines[0] == "[train] 0/50 episodes" and lines[1].startswith("[train] 5/50 episodes")
+    assert lines[-1].startswith("[train] 50/50")
     assert lines[-1].endswith("success (last 100 episodes) 98%")
 
 

@@ -15,6 +15,12 @@ class TrainProgress:
             from tqdm import tqdm
 
             self._bar = tqdm(total=total, initial=initial, desc=label, unit=unit, dynamic_ncols=True)
+        else:  # a line from the first second, then one per tenth
+            self._line()
+
+    def _line(self, rate: str = "") -> None:
+        sys.stderr.write(f"[{self.label}] {min(self.done, self.total)}/{self.total} {self.unit}s{rate}\n")
+        sys.stderr.flush()
 
     def _tenth(self) -> int:
         return 10 * self.done // max(self.total, 1)
@@ -30,9 +36,7 @@ class TrainProgress:
                 self._bar.set_postfix(success=f"{success:.0%}", reward=f"{reward:.0f}", w=f"{window:.1f}")
         elif self._tenth() >= self._next_tenth:
             self._next_tenth = self._tenth() + 1
-            rate = "" if success is None else f"  success (last 100 episodes) {success:.0%}"
-            sys.stderr.write(f"[{self.label}] {min(self.done, self.total)}/{self.total} {self.unit}s{rate}\n")
-            sys.stderr.flush()
+            self._line("" if success is None else f"  success (last 100 episodes) {success:.0%}")
 
     def close(self) -> None:
         if self._bar is not None:

@@ -446,8 +446,17 @@ class Trainer(Checkpointing):
 
         im = self.cfg.imitation
         dagger = PlannerImitation(self.parts, im.rounds, im.steps, im.epochs, im.minibatch_size, im.lr, im.keep)
+        display = TrainProgress(self.cfg.train.progress, im.rounds, 0, "round", label="imitation")
+
+        def report(r: int, stats: dict) -> None:
+            logger.log({**stats, "imitation/round": r}, step=0)
+            display.update(1)
+
         t0 = time.perf_counter()
-        out = dagger.run(lambda r, stats: logger.log({**stats, "imitation/round": r}, step=0))
+        try:
+            out = dagger.run(report)
+        finally:
+            display.close()
         self.frames += out["frames"]
         self.elapsed += time.perf_counter() - t0
         self._t_segment = time.perf_counter() - self.elapsed
