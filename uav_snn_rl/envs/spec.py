@@ -17,15 +17,14 @@ from typing import Any
 
 from torchrl.envs import CatTensors, Compose, TransformedEnv
 
-from uav_snn_rl.envs.bodies import BODIES, action_bound_of, body_of
-from uav_snn_rl.envs.dynamics import FINAL_WINDOW_SIZE, PointMass, TaskParams
+from uav_snn_rl.envs.bodies import BODIES, DEFAULT_BODY, action_bound_of, body_of
+from uav_snn_rl.envs.dynamics import FINAL_WINDOW_SIZE, TaskParams
 from uav_snn_rl.envs.observations import CRITIC_OBSERVATION
 from uav_snn_rl.envs.refusals import refuse, require
 from uav_snn_rl.envs.tasks import RANGE_SETS, TaskConfig, feature_count, is_paper, level_task, task_from
 from uav_snn_rl.envs.torchrl_env import UAVWindowEnv
 from uav_snn_rl.envs.transforms import FeatureNorm, TanhActionScaling, TaskObservationNorm
 
-DEFAULT_BODY = PointMass.name  # the paper's body: the default of a config, and of checkpoints older than the quadrotor
 # the fields only the training env reads (evaluation envs are built without them), with their defaults
 TRAINING_OPTIONS = {"replay_failed": 0.0, "replay_size": 4096, "edge_power": 1.0, "privileged": False}
 # the spec's fields an evaluation may override: the level, its ranges, the body, the opening size
@@ -255,7 +254,7 @@ class EnvSpec:
 def build_env(num_envs, window_size, seed, device, task, ranges, **overrides) -> TransformedEnv:
     """:func:`~uav_snn_rl.envs.make_env`'s body: :class:`UAVWindowEnv` and the agent's transforms."""
     base = UAVWindowEnv(num_envs, device, window_size, seed, task=task, ranges=ranges, **overrides)
-    if base.task is None and not base.observes_body:
+    if not base.writes_features:  # the paper track flown by the point mass: the 6-D state
         norm = TaskObservationNorm(base.params, compile=bool(overrides.get("compile_transition", False)))
     else:
         norm = FeatureNorm(base.scale_vector)

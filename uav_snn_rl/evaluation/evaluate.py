@@ -19,7 +19,7 @@ from uav_snn_rl.envs.bodies import action_bound_of
 from uav_snn_rl.envs.dynamics import (
     ENDING_EVENTS,
     EVENT_NAMES,
-    PointMass,
+    POINT_MASS,
     TaskParams,
 )
 from uav_snn_rl.envs.layouts import lateral_demand, layout_as_track
@@ -107,7 +107,7 @@ def _evaluate_in(env, act, layout, policy, deterministic, spec: EnvSpec, **fly) 
     recorder = SpikeRecorder(layout.hidden, layout.num_steps) if layout is not None else None
     n_traj = min(fly["trajectories"], episodes)
     outcome, paths, layouts, attitude = _fly(env, act, params, episodes, n_traj, recorder, fly["progress"])
-    crashes = env.base_env.body is not PointMass
+    crashes = env.base_env.body.can_crash
     out = _metrics(policy, deterministic, params, episodes, spec.window_size, seed, outcome, crashes)
     if crashes:  # the point mass's time-optimal flight says nothing about it
         out.update(body=env.base_env.body.name, time_optimal_steps=None, time_optimal_steps_paper_mean=None)
@@ -170,7 +170,7 @@ def _learned(actor, deterministic: bool):
 
 
 def _baseline(policy: str, params: TaskParams, seed: int, base_env=None):
-    body = PointMass if base_env is None else base_env.body
+    body = POINT_MASS if base_env is None else base_env.body
     bound = action_bound_of(body, params)
     if policy == "pd":
         controller = reference_controller(base_env)

@@ -119,7 +119,7 @@ class ImitationConfig:
 class LoggerConfig:
     name: str = "wandb"  # wandb (offline files) | csv | none
     project: str = "uav-snn-rl"  # W&B project name
-    mode: str = "offline"  # W&B mode; offline never touches the network
+    mode: str = "offline"  # W&B mode: offline (never touches the network; `wandb sync` later) | online | disabled
     group: Optional[str] = None  # W&B group (sweeps set it)
 
 
@@ -159,8 +159,11 @@ def _check(ok: bool, key: str, value, rule: str) -> None:
 
 
 def validate(cfg) -> EnvSpec:
-    """Every value with a domain, checked before any work; the env the config defines (its :class:`EnvSpec`,
-    whose constructor checks the rules between the env's own fields)."""
+    """Every value with a domain, checked before any work; no key the schema does not know. Returns the env the
+    config defines (its :class:`EnvSpec`, whose constructor checks the rules between the env's own fields)."""
+    from uav_snn_rl.training.config_keys import check_known_keys
+
+    check_known_keys(cfg, Config, ConfigError)
     _validate_resume(cfg.resume)
     _validate_env(cfg.env, cfg.curriculum)
     _choice(cfg.body, "body", tuple(body_names()))
@@ -203,6 +206,10 @@ def validate(cfg) -> EnvSpec:
     problem = device_problem(str(cfg.env.device))
     _check(problem is None, "env.device", str(cfg.env.device), problem or "")
     _choice(cfg.logger.name, "logger.name", LOGGERS)
+    if cfg.logger.name == "wandb":
+        from uav_snn_rl.training.logging import check_wandb_mode
+
+        check_wandb_mode(str(cfg.logger.mode))  # before any work: online needs a key
     name = str(cfg.experiment_name)
     _check(
         bool(name) and "/" not in name and name not in (".", ".."),
