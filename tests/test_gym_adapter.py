@@ -70,8 +70,10 @@ def test_reset_distribution_and_seed():
     assert not np.array_equal(a, c)
     d, _ = env.reset()  # continues the seeded stream: a new start
     assert not np.array_equal(d, b)
-    assert info == {"passed_windows": 0, "event": 0, "window_size": 20.0, "steps": 0}
-    assert [type(v) for v in info.values()] == [np.int64, np.int64, np.float64, np.int64]  # what TorchRL's readers read
+    state = info.pop("state")
+    assert info == {"passed_windows": 0, "event": 0, "window_size": 20.0, "steps": 0, "success": False}
+    assert [type(v) for v in info.values()] == [np.int64, np.int64, np.float64, np.int64, np.bool_]  # TorchRL reads
+    assert state.dtype == np.float32 and (state == a).all()  # the raw state: the observation itself here
 
 
 def test_reset_options_state_and_window():

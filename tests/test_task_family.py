@@ -399,12 +399,13 @@ def test_gymnasium_make_takes_a_level_its_space_matches_and_a_layout_can_be_set(
     track = [_plane(60, (45, 55, 16, 12, "ellipse")), _plane(72, (52, 48, 20, 20)), _plane(84, (50, 50, 22, 18))]
     obs, info = env.reset(seed=1, options={"layout": track})
     assert env.observation_space.contains(obs)
-    assert [p["x"] for p in info["layout"]] == [60.0, 72.0, 84.0]
-    assert info["layout"][0]["openings"][0]["shape"] == "ellipse"
+    layout = env.unwrapped.layout  # the episode's track (not in info: every info holds arrays, docs/design.md)
+    assert [p["x"] for p in layout] == [60.0, 72.0, 84.0]
+    assert layout[0]["openings"][0]["shape"] == "ellipse"
     obs, _, _, _, info = env.step(np.array([0.7, 0.0, 0.0], dtype=np.float32))
     assert obs.shape == (21,) and info["steps"] == 1
-    _, info = env.reset(seed=2)
-    assert [p["x"] for p in info["layout"]] != [60.0, 72.0, 84.0]  # the given layout was for one episode
+    env.reset(seed=2)
+    assert [p["x"] for p in env.unwrapped.layout] != [60.0, 72.0, 84.0]  # the given layout was for one episode
 
 
 def test_the_layout_planner_flies_every_level():

@@ -1,7 +1,12 @@
-"""`UAVWindow-v0`: a gymnasium adapter running the task's own functions on one numpy episode.
+"""`UAVWindow-v0`: the gymnasium view of the one env, one contract on every track and body.
 
-:mod:`uav_snn_rl.envs.dynamics` is written once against an array namespace; here it runs on numpy float32
-scalars (no tensor dispatch per step), bit-equal to the batched TorchRL env (``tests/test_gym_adapter.py``).
+Two adapters keep it (``docs/design.md`` "Gymnasium env": the keywords, the reset options and the ``info``
+table): :class:`UAVTaskGymEnv`, one row of the TorchRL env (:class:`~uav_snn_rl.envs.torchrl_env.UAVWindowEnv`
+with ``num_envs=1``, stepped by ``step_outputs``) for any track and body, and :class:`UAVWindowGymEnv`, the
+paper task's point mass on numpy float32 scalars (:mod:`uav_snn_rl.envs.dynamics` is written once against an
+array namespace; no tensor dispatch per step, bit-equal to the TorchRL env: ``tests/test_gym_adapter.py``), which
+``gym.make`` picks for that case because it steps about 5-25x faster (``docs/performance.md``, "The gymnasium
+adapter's numpy twin"). ``backend="torch"`` flies the paper point mass on the TorchRL row too.
 """
 
 from __future__ import annotations
@@ -16,25 +21,117 @@ import torch
 
 from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.bodies import action_bound_of, body_of
+from uav_snn_rl.envs.tasks import check_range_set
 
-RESET_OPTIONS = ("state", "window_size")
+RESET_OPTIONS = ("state", "window_size", "layout")
+DEFAULT_RANGES = "train"  # where an agent learns (as UAVWindowEnv and make_env); uav-snn-eval's default is heldout
+BACKENDS = ("auto", "numpy", "torch")
+TORCH_OPTIONS = ("compile_transition",)  # UAVWindowEnv options the torch adapter passes on (besides TaskParams)
+# every info of every reset and step, every track and body: key -> (numpy dtype, shape); docs/design.md's table
+INFO_SPEC = {
+    "passed_windows": (np.int64, ()),
+    "event": (np.int64, ()),
+    "window_size": (np.float64, ()),
+    "steps": (np.int64, ()),
+    "success": (np.bool_, ()),
+    "state": (np.float32, (6,)),
+}
 POINT_MASS = dynamics.POINT_MASS  # the default body: the hot path calls dynamics.step without the keyword
 
 
-class UAVWindowGymEnv(gym.Env):
-    """Gymnasium view of the task: observation = raw state ``[x, y, z, vx, vy, vz]`` (float32), action =
-    acceleration (clipped to +-action_bound by the env). ``normalize_obs=True`` gives the agent's 6-D
-    normalised observation instead. ``reset(options={"state": [6 floats], "window_size": w})`` starts from a
-    given state / opening size. ``info``: ``passed_windows``, ``event`` (the step's event as the TorchRL env's
-    code: ``EVENT_NAMES[info["event"]]`` is the spec's name, ``"none"`` for 0), ``window_size``, ``steps``, and
-    on the last step ``success``; all numpy scalars of fixed dtypes, so TorchRL's ``GymEnv`` (its info readers,
-    ``num_envs=N``) reads them.
+def make_gym_env(task=None, body: str = POINT_MASS.name, backend: str = "auto", **kwargs) -> gym.Env:
+    """``gymnasium.make("UAVWindow-v0", ...)``'s entry point. ``task`` None or ``"paper"`` (the paper track) or a
+    level of the task family; ``body`` any of ``envs/bodies.py``; ``backend``: ``"auto"`` steps the paper task's
+    point mass on numpy (:class:`UAVWindowGymEnv`) and everything else on the TorchRL row
+    (:class:`UAVTaskGymEnv`), ``"torch"`` everything on the TorchRL row, ``"numpy"`` only the paper point mass."""
+    from uav_snn_rl.envs.tasks import is_paper, task_from
 
-    ``render_mode="rgb_array"``: :meth:`render` returns a ``[H, W, 3]`` uint8 frame (``render_size`` = (W, H))
-    of the box, the window planes with their openings and the flight so far (matplotlib, no screen needed).
-    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is invalid: must be one of {', '.join(BACKENDS)}")
+    kind = body_of(body)
+    numpy_case = kind is POINT_MASS and (task is None or is_paper(task if isinstance(task, str) else task_from(task)))
+    if backend == "numpy" and not numpy_case:
+        raise ValueError(
+            f"backend='numpy' is invalid: must be torch or auto with task={task!r}, body={kind.name!r} "
+            "(the numpy twin flies the paper task's point mass only)"
+        )
+    if numpy_case and backend != "torch":
+        return UAVWindowGymEnv(body=body, **kwargs)
+    return UAVTaskGymEnv(task=task, body=body, **kwargs)
+
+
+class _Contract(gym.Env):
+    """What both adapters share: the keywords' checks, ``info`` (:data:`INFO_SPEC`), the reset options, render."""
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def _setup(self, render_mode, render_size, ranges, normalize_obs) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        check_range_set(ranges)
+        if not isinstance(normalize_obs, (bool, np.bool_)):
+            raise ValueError(f"normalize_obs must be True or False, got {normalize_obs!r}")
+        self.render_mode, self.render_size = render_mode, _check_size(render_size)
+        self.ranges, self.normalize_obs = ranges, bool(normalize_obs)
+        self._path: list[tuple[float, float, float]] = []
+        self._renderer = None
+
+    @staticmethod
+    def _options(options, level: bool) -> dict:
+        options = dict(options or {})
+        unknown = set(options) - set(RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; known: {', '.join(map(repr, RESET_OPTIONS))}")
+        if "layout" in options and not level:
+            raise ValueError("options['layout'] needs a level of the task family (task=...); the paper track is fixed")
+        return options
+
+    def _info(self, passed, event, steps, success, state) -> dict:
+        return {
+            "passed_windows": np.int64(passed),
+            "event": np.int64(event),
+            "window_size": np.float64(self.window_size),
+            "steps": np.int64(steps),
+            "success": np.bool_(success),
+            "state": np.asarray(state, dtype=np.float32).reshape(6).copy(),
+        }
+
+    def _moved(self, pos) -> None:
+        if self.render_mode is not None:
+            self._path.append(tuple(float(v) for v in pos))
+
+    @property
+    def layout(self) -> list[dict] | None:
+        """The running episode's track in the yaml form of ``docs/task.md`` (None on the paper track)."""
+        return None
+
+    def render(self):
+        """The current frame (``render_mode="rgb_array"``: ``[H, W, 3]`` uint8 of the box, the planes and their
+        openings, the flight so far), else None as gymnasium expects."""
+        if self.render_mode is None:
+            return None
+        from uav_snn_rl.envs.render import FrameRenderer
+
+        track = self.layout
+        if self._renderer is None or not self._renderer.matches(self.params, self.window_size, self.render_size, track):
+            self.close()
+            self._renderer = FrameRenderer(self.params, self.window_size, self.render_size, track)
+        return self._renderer.frame(self._path)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class UAVWindowGymEnv(_Contract):
+    """The paper task's point mass on numpy float32 scalars (what ``gym.make("UAVWindow-v0")`` builds).
+
+    Observation: the raw state ``[x, y, z, vx, vy, vz]`` (float32); ``normalize_obs=True``: the agent's 6-D
+    normalised observation. Action: acceleration (clipped to +-action_bound by the env). Keywords, reset options
+    and ``info``: the contract of ``docs/design.md`` ("Gymnasium env"); ``ranges`` is checked, and both are the
+    paper's one layout; ``reset(options={"layout": ...})`` is refused (the paper track is fixed).
+    """
 
     def __init__(
         self,
@@ -42,20 +139,17 @@ class UAVWindowGymEnv(gym.Env):
         normalize_obs: bool = False,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 360),
-        body: str = dynamics.PointMass.name,
+        body: str = POINT_MASS.name,
+        ranges: str = DEFAULT_RANGES,
         **overrides,
     ):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self.render_mode = render_mode
-        self.body = body_of(body)  # the TorchRL env's body part (numpy scalars here)
-        if self.body is not POINT_MASS:
+        if body_of(body) is not POINT_MASS:
             raise ValueError(f"body={body!r} runs on the TorchRL env: gymnasium.make('UAVWindow-v0', body={body!r})")
-        self.render_size = _check_size(render_size)
+        self._setup(render_mode, render_size, ranges, normalize_obs)
+        _check_keywords(overrides, ())
         self.params = dataclasses.replace(dynamics.TaskParams(), **overrides) if overrides else dynamics.TaskParams()
         self.params.check_window_size(window_size)
         self.window_size = float(window_size)
-        self.normalize_obs = bool(normalize_obs)
         p = self.params
         if self.normalize_obs:
             self.observation_space = gym.spaces.Box(-5.0, 5.0, shape=(6,), dtype=np.float32)
@@ -68,18 +162,12 @@ class UAVWindowGymEnv(gym.Env):
         self._gen.manual_seed(int(np.random.SeedSequence().generate_state(1)[0]))
         self._state: dynamics.TaskState | None = None
         self._done = False
-        self._path: list[tuple[float, float, float]] = []
-        self._renderer = None
 
-    # ------------------------------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:
             self._gen.manual_seed(int(seed))
-        options = dict(options or {})
-        unknown = set(options) - set(RESET_OPTIONS)
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; known: 'state', 'window_size'")
+        options = self._options(options, level=False)
         if "window_size" in options:
             self.params.check_window_size(options["window_size"])
             self.window_size = float(options["window_size"])
@@ -90,126 +178,93 @@ class UAVWindowGymEnv(gym.Env):
             noise = torch.randn((1, 5), generator=self._gen, dtype=torch.float32)[0].numpy()
             self._state = dynamics.start_state(window, tuple(noise), self.params)
         self._done = False
-        self._path = [tuple(map(float, self._state.pos))]
-        return self._obs(), self._info(dynamics.EVENT_NONE)
+        s = self._state
+        self._path = [tuple(map(float, s.pos))]
+        return self._obs(), self._info(s.passed, dynamics.EVENT_NONE, s.steps, False, s.pos + s.vel)
 
     def step(self, action):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode has ended: call reset() before step()")
-        state, act = self._state, _action(action)
-        out = (
-            dynamics.step(state, act, self.params)
-            if self.body is POINT_MASS
-            else dynamics.step(state, act, self.params, body=self.body)
-        )
-        self._state = out.state
+        out = dynamics.step(self._state, _action(action), self.params)
+        s = self._state = out.state
         terminated, truncated = bool(out.terminated), bool(out.truncated)
         self._done = terminated or truncated
-        info = self._info(out.event)
-        if self._done:
-            info["success"] = np.bool_(out.event == dynamics.EVENT_SUCCESS)
-        if self.render_mode is not None:
-            self._path.append(tuple(map(float, out.state.pos)))
+        info = self._info(s.passed, out.event, s.steps, out.event == dynamics.EVENT_SUCCESS, s.pos + s.vel)
+        self._moved(s.pos)
         return self._obs(), float(out.reward), terminated, truncated, info
 
-    def render(self):
-        """The current frame (``render_mode="rgb_array"``), else None as gymnasium expects."""
-        if self.render_mode is None:
-            return None
-        from uav_snn_rl.envs.render import FrameRenderer
-
-        if self._renderer is None or not self._renderer.matches(self.params, self.window_size, self.render_size):
-            self._renderer = FrameRenderer(self.params, self.window_size, self.render_size)
-        return self._renderer.frame(self._path)
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    # ----------------------------------------------------------------------------------------- helpers
     def _obs(self) -> np.ndarray:
         s = self._state
         vec = dynamics.normalized_observation(s, self.params) if self.normalize_obs else s.pos + s.vel
         return np.array(vec, dtype=np.float32)
 
-    def _info(self, event: int) -> dict:
-        s = self._state
-        return {
-            "passed_windows": np.int64(s.passed),
-            "event": np.int64(event),
-            "window_size": np.float64(self.window_size),
-            "steps": np.int64(s.steps),
-        }
 
+class UAVTaskGymEnv(_Contract):
+    """One row of the TorchRL env (``UAVWindowEnv(num_envs=1)``, the same step) on any track and body.
 
-def make_gym_env(task=None, **kwargs) -> gym.Env:
-    """``gymnasium.make("UAVWindow-v0", task=..., body=...)``'s entry point: the paper task (numpy fast path) for
-    ``task`` None or "paper", else :class:`UAVTaskGymEnv` for that level of the task family; a body other than
-    the point mass (``body="quadrotor"``) flies :class:`UAVTaskGymEnv` on every track, the paper's too."""
-    from uav_snn_rl.envs.tasks import PAPER, is_paper, task_from
-
-    body = body_of(kwargs.get("body", POINT_MASS.name))
-    paper = task is None or is_paper(task if isinstance(task, str) else task_from(task))
-    if paper and body is POINT_MASS:
-        return UAVWindowGymEnv(**kwargs)
-    return UAVTaskGymEnv(task=PAPER if task is None else task, **kwargs)
-
-
-class UAVTaskGymEnv(gym.Env):
-    """Gymnasium view of a task-family level (``docs/task.md``): one row of :class:`UAVTaskEnv` (the same step).
-
-    Observation: the agent's normalised observation, exactly the TorchRL env's ``"observation"`` (the
-    level's features, noisy when the level adds sensor noise); ``normalize_obs=False``: the same observation in
-    physical units (times the features' scale: lengths as the box's, speeds as v_max's). Action: acceleration
-    (clipped to
-    +-action_bound by the env). ``reset(options={"layout": TRACK})`` flies the given track (the yaml form of
-    ``docs/task.md``, checked first) in that episode; ``"state"`` starts from a given raw state.
-    ``info``: as ``UAVWindow-v0``'s, plus ``state`` (the true raw state); at reset also ``layout`` (the
-    episode's track; not on the paper track). ``body="quadrotor"``: its features and its CTBR command in [-1, 1]^4,
-    on the paper track too.
+    Observation: ``normalize_obs=True`` is exactly the TorchRL agent's ``"observation"`` (a level's or a body's
+    features normalised, noisy when the level adds sensor noise; the paper point mass's 6-D view);
+    ``normalize_obs=False`` (the default, as on the paper task) the same in physical units: the features times
+    their scale (lengths as the box's, speeds as v_max's), the raw state for the paper point mass. Action: the
+    body's (acceleration clipped to +-action_bound; a quadrotor's CTBR command in [-1, 1]^4). Keywords, reset
+    options (``"layout"``: a level's track, the yaml form of ``docs/task.md``, for that episode) and ``info``:
+    ``docs/design.md`` ("Gymnasium env"). :attr:`layout` is the running episode's track.
     """
 
-    metadata: ClassVar[dict] = {"render_modes": [], "render_fps": 10}
-    RESET_OPTIONS = ("layout", "state")
+    def __init__(
+        self,
+        task=None,
+        body: str = POINT_MASS.name,
+        ranges: str = DEFAULT_RANGES,
+        normalize_obs: bool = False,
+        window_size: float = dynamics.FINAL_WINDOW_SIZE,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (480, 360),
+        **overrides,
+    ):
+        from uav_snn_rl.envs.torchrl_env import UAVWindowEnv
 
-    def __init__(self, task="offsets", ranges: str = "train", normalize_obs: bool = True, **overrides):
-        from uav_snn_rl.envs.torchrl_env import UAVTaskEnv
-
-        self._env = UAVTaskEnv(num_envs=1, task=task, ranges=ranges, seed=0, **overrides)
-        self.task, self.params = self._env.task, self._env.params
-        self._dim = self._env.body.action_dim
-        self.normalize_obs = bool(normalize_obs)
-        n = self._env.observation_spec["features"].shape[-1]
-        self._scale = self._env.scale_vector
-        bound = np.full(n, 5.0, dtype=np.float32) * (1.0 if self.normalize_obs else self._scale.numpy())
-        self.observation_space = gym.spaces.Box(-bound, bound, dtype=np.float32)
-        b = action_bound_of(self._env.body, self.params)
+        self._setup(render_mode, render_size, ranges, normalize_obs)
+        _check_keywords(overrides, TORCH_OPTIONS)
+        seed = int(np.random.SeedSequence().generate_state(1)[0])
+        env = UAVWindowEnv(1, "cpu", window_size, seed, task=task, ranges=ranges, body=body, **overrides)
+        self._env, self.task, self.params, self.body = env, env.task, env.params, env.body
+        self.window_size = float(window_size)
+        self._features = "features" in env.observation_spec.keys()
+        self._scale = env.scale_vector if self._features else None
+        self._dim = env.body.action_dim
+        p = self.params
+        if not self._features:  # the paper point mass: the numpy adapter's spaces
+            low = np.array([0, 0, 0, -p.v_max, -p.v_max, -p.v_max], dtype=np.float32)
+            high = np.array([p.box, p.box, p.box, p.v_max, p.v_max, p.v_max], dtype=np.float32)
+        else:
+            high = np.full(self._scale.shape[-1], 5.0, dtype=np.float32) * self._scale.numpy()
+            low = -high
+        if self.normalize_obs:
+            low, high = np.full_like(low, -5.0), np.full_like(high, 5.0)
+        self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        b = action_bound_of(env.body, p)
         self.action_space = gym.spaces.Box(-b, b, shape=(self._dim,), dtype=np.float32)
         self._done, self._started, self._passed = False, False, 0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        from uav_snn_rl.envs.layouts import layout_as_track
-
         super().reset(seed=seed)
         if seed is not None:
             self._env.set_seed(int(seed))
-        options = dict(options or {})
-        unknown = set(options) - set(self.RESET_OPTIONS)
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; known: 'layout', 'state'")
+        options = self._options(options, level=self.task is not None)
+        if "window_size" in options:
+            self._env.set_window_size(float(options["window_size"]))  # checked there, one line
+            self.window_size = float(options["window_size"])
         state = None
         if "state" in options:
             state = torch.tensor(_start_vector(options["state"]), dtype=torch.float32).unsqueeze(0)
         out = self._env.reset_all(layout=options.get("layout"), state=state)
         self._passed = 0
         self._done, self._started = False, True
-        info = self._info(out)
-        if self._env.layout is not None:
-            info["layout"] = layout_as_track(self._env.layout, 0)
-        return self._obs(out), info
+        self._path = [tuple(float(v) for v in out["state"][0, :3])]
+        return self._obs(out), self._info_of(out, int(out["event"]))
 
     def step(self, action):
         if not self._started:
@@ -220,25 +275,40 @@ class UAVTaskGymEnv(gym.Env):
         out = self._env.step_outputs(a)
         terminated, truncated = bool(out["terminated"]), bool(out["truncated"])
         self._done = terminated or truncated
-        info = self._info(out)
         passed, self._passed = self._passed, int(out["passed_windows"])
-        # the step's event, as UAVWindow-v0's (spec step 6), not the TorchRL env's ending event
-        info["event"] = np.int64(dynamics.step_event(int(out["event"]), truncated, self._passed > passed))
-        if self._done:
-            info["success"] = np.bool_(out["success"])
-        return self._obs(out), float(out["reward"]), terminated, truncated, info
+        # the step's event, as the numpy adapter's (spec step 6), not the TorchRL env's ending event
+        event = dynamics.step_event(int(out["event"]), truncated, self._passed > passed)
+        self._moved(out["state"][0, :3])
+        return self._obs(out), float(out["reward"]), terminated, truncated, self._info_of(out, event)
+
+    @property
+    def layout(self) -> list[dict] | None:
+        from uav_snn_rl.envs.layouts import layout_as_track
+
+        return None if self._env.layout is None or not self._started else layout_as_track(self._env.layout, 0)
+
+    def _info_of(self, out, event) -> dict:
+        return self._info(int(out["passed_windows"]), event, int(out["step_count"]), bool(out["success"]), out["state"])
 
     def _obs(self, out) -> np.ndarray:
+        if not self._features:
+            raw = out["state"]
+            vec = dynamics.observation_from_raw(raw, out["target_x"][:, 0], self.params) if self.normalize_obs else raw
+            return vec[0].numpy().astype(np.float32)
         obs = dynamics.normalize_features(out["features"][0], self._scale)
         return (obs if self.normalize_obs else obs * self._scale).numpy().astype(np.float32)
 
-    def _info(self, out) -> dict:
-        return {
-            "passed_windows": np.int64(out["passed_windows"]),
-            "event": np.int64(out["event"]),
-            "steps": np.int64(out["step_count"]),
-            "state": out["state"][0].numpy().copy(),
-        }
+
+def _check_keywords(overrides: dict, options: tuple) -> None:
+    """Every keyword the adapters do not name must be a TaskParams field (or one of ``options``); anything else
+    is Python's TypeError for an unknown keyword, in one line (TorchRL's ``GymEnv`` reads that wording)."""
+    fields = {f.name for f in dataclasses.fields(dynamics.TaskParams)}
+    unknown = sorted(set(overrides) - fields - set(options))
+    if unknown:
+        raise TypeError(
+            f"UAVWindow-v0 got an unexpected keyword argument {unknown[0]!r}: its keywords are task, body, backend, "
+            "ranges, normalize_obs, window_size, render_mode, render_size and the TaskParams fields"
+        )
 
 
 def _action(action) -> tuple:

@@ -216,18 +216,19 @@ def _canvas_pixels(fig, size: tuple[int, int]) -> np.ndarray:
 
 
 class FrameRenderer:
-    """Draws the scene once; :meth:`frame` only updates the flight's line (what ``UAVWindow-v0`` uses)."""
+    """Draws the scene once; :meth:`frame` only updates the flight's line (what ``UAVWindow-v0`` uses). ``track``
+    (a level's episode, the yaml form): its openings and walls instead of the paper task's windows."""
 
-    def __init__(self, params: TaskParams, window_size, size: tuple[int, int] = (480, 360)):
-        self.key = (params, window_extent(params, window_size), tuple(size))
+    def __init__(self, params: TaskParams, window_size, size: tuple[int, int] = (480, 360), track=None):
+        self.key = (params, window_extent(params, window_size), tuple(size), track)
         self.size = tuple(int(v) for v in size)
         self.fig, self.ax = _figure(self.size)
-        draw_scene(self.ax, params, window_size)
+        draw_scene(self.ax, params, window_size, track)
         (self.line,) = self.ax.plot([], [], [], color="tab:red", lw=1.6)
         (self.head,) = self.ax.plot([], [], [], "o", color="tab:red", ms=4)
 
-    def matches(self, params: TaskParams, window_size, size) -> bool:
-        return self.key == (params, window_extent(params, window_size), tuple(size))
+    def matches(self, params: TaskParams, window_size, size, track=None) -> bool:
+        return self.key == (params, window_extent(params, window_size), tuple(size), track)
 
     def frame(self, path_xyz) -> np.ndarray:
         pts = _as_path(path_xyz)
