@@ -5,7 +5,7 @@ table): :class:`UAVTaskGymEnv`, one row of the TorchRL env (:class:`~uav_snn_rl.
 with ``num_envs=1``, stepped by ``step_outputs``) for any track and body, and :class:`UAVWindowGymEnv`, the
 paper task's point mass on numpy float32 scalars (:mod:`uav_snn_rl.envs.dynamics` is written once against an
 array namespace; no tensor dispatch per step, bit-equal to the TorchRL env: ``tests/test_gym_adapter.py``), which
-``gym.make`` picks for that case because it steps about 5-25x faster (``docs/performance.md``, "The gymnasium
+``gym.make`` picks for that case because it steps 5-26x faster (``docs/performance.md``, "The gymnasium
 adapter's numpy twin"). ``backend="torch"`` flies the paper point mass on the TorchRL row too.
 """
 
