@@ -250,3 +250,14 @@ def test_design_md_keyword_table_names_every_keyword_of_the_adapters():
     for fn in (make_gym_env, UAVWindowGymEnv, UAVTaskGymEnv):
         named |= {p.name for p in inspect.signature(fn).parameters.values() if p.kind is p.POSITIONAL_OR_KEYWORD}
     assert documented == named
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_the_observation_and_the_info_state_are_separate_arrays(backend):
+    env = gymnasium.make("UAVWindow-v0", backend=backend)
+    obs, info = env.reset(seed=0)
+    obs[:] = -1.0  # a caller writing into the observation leaves the info (and the env) alone
+    assert (info["state"] != -1.0).all()
+    obs, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    np.testing.assert_array_equal(obs, info["state"])
+    assert not np.shares_memory(obs, info["state"])

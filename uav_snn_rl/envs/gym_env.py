@@ -86,14 +86,15 @@ class _Contract(gym.Env):
             raise ValueError("options['layout'] needs a level of the task family (task=...); the paper track is fixed")
         return options
 
-    def _info(self, passed, event, steps, success, state) -> dict:
+    def _info(self, passed, event, steps, success, state: np.ndarray) -> dict:
+        """The info of :data:`INFO_SPEC`; ``state`` a fresh float32 ``(6,)`` array (the info keeps it)."""
         return {
             "passed_windows": np.int64(passed),
             "event": np.int64(event),
             "window_size": np.float64(self.window_size),
             "steps": np.int64(steps),
             "success": np.bool_(success),
-            "state": np.asarray(state, dtype=np.float32).reshape(6).copy(),
+            "state": state,
         }
 
     def _moved(self, pos) -> None:
@@ -180,7 +181,8 @@ class UAVWindowGymEnv(_Contract):
         self._done = False
         s = self._state
         self._path = [tuple(map(float, s.pos))]
-        return self._obs(), self._info(s.passed, dynamics.EVENT_NONE, s.steps, False, s.pos + s.vel)
+        raw = np.array(s.pos + s.vel, dtype=np.float32)
+        return self._obs(raw), self._info(s.passed, dynamics.EVENT_NONE, s.steps, False, raw)
 
     def step(self, action):
         if self._state is None:
@@ -191,14 +193,15 @@ class UAVWindowGymEnv(_Contract):
         s = self._state = out.state
         terminated, truncated = bool(out.terminated), bool(out.truncated)
         self._done = terminated or truncated
-        info = self._info(s.passed, out.event, s.steps, out.event == dynamics.EVENT_SUCCESS, s.pos + s.vel)
+        raw = np.array(s.pos + s.vel, dtype=np.float32)
+        info = self._info(s.passed, out.event, s.steps, out.event == dynamics.EVENT_SUCCESS, raw)
         self._moved(s.pos)
-        return self._obs(), float(out.reward), terminated, truncated, info
+        return self._obs(raw), float(out.reward), terminated, truncated, info
 
-    def _obs(self) -> np.ndarray:
-        s = self._state
-        vec = dynamics.normalized_observation(s, self.params) if self.normalize_obs else s.pos + s.vel
-        return np.array(vec, dtype=np.float32)
+    def _obs(self, raw: np.ndarray) -> np.ndarray:
+        if self.normalize_obs:
+            return np.array(dynamics.normalized_observation(self._state, self.params), dtype=np.float32)
+        return raw.copy()  # the info's state is its own array
 
 
 class UAVTaskGymEnv(_Contract):
@@ -288,7 +291,8 @@ class UAVTaskGymEnv(_Contract):
         return None if self._env.layout is None or not self._started else layout_as_track(self._env.layout, 0)
 
     def _info_of(self, out, event) -> dict:
-        return self._info(int(out["passed_windows"]), event, int(out["step_count"]), bool(out["success"]), out["state"])
+        state = out["state"][0].numpy().copy()
+        return self._info(int(out["passed_windows"]), event, int(out["step_count"]), bool(out["success"]), state)
 
     def _obs(self, out) -> np.ndarray:
         if not self._features:
