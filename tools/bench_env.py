@@ -191,14 +191,15 @@ def check_same_task(episodes: int = 20) -> None:
             obs = [o[0] for o in out]
             assert np.allclose(obs[0], obs[1], atol=1e-6), (ep, obs)
             assert abs(out[0][1] - out[1][1]) < 1e-3 and out[0][2:4] == out[1][2:4], (ep, out)
-            assert _plain_info(out[0][4]) == out[1][4], (ep, out[0][4], out[1][4])
+            assert _plain_info(out[0][4], out[1][4]) == out[1][4], (ep, out[0][4], out[1][4])
             if out[0][2] or out[0][3]:
                 break
 
 
-def _plain_info(info: dict) -> dict:
-    """The adapter's info in the yardstick's plain form: Python numbers, the event by name (None for none)."""
-    plain = {k: v.item() if isinstance(v, np.generic) else v for k, v in info.items()}
+def _plain_info(info: dict, keys) -> dict:
+    """The adapter's info in the yardstick's plain form: the yardstick's ``keys`` (the adapter adds the raw state
+    and ``success`` on every step), Python numbers, the event by name (None for none)."""
+    plain = {k: v.item() if isinstance(v, np.generic) else v for k, v in info.items() if k in keys}
     plain["event"] = None if plain["event"] == 0 else EVENT_NAMES[plain["event"]]
     return plain
 
