@@ -114,7 +114,6 @@ def test_the_spec_builds_the_env_make_env_builds_bit_for_bit(given):
     for key in keys:
         assert torch.equal(got[key], want[key]), key
     assert spec.observation_width == got["observation"].shape[-1]
-    assert torch.equal(_rollout(make_env(num_envs=4, seed=5, spec=spec))["observation"], got["observation"])
 
 
 def test_the_spec_is_frozen_and_holds_a_validated_level():

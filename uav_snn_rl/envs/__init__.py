@@ -37,12 +37,11 @@ __all__ = [
 
 def make_env(
     num_envs: int = 1,
-    window_size: float | None = None,
+    window_size: float = dynamics.FINAL_WINDOW_SIZE,
     seed: int | None = 0,
     device: torch.device | str = "cpu",
     task=None,
     ranges: str = "train",
-    spec: EnvSpec | None = None,
     **overrides,
 ) -> TransformedEnv:
     """The agent's view of the task: ``"observation"`` is the normalised observation and ``"action"`` the raw
@@ -54,10 +53,6 @@ def make_env(
     a transform: the paper track's 6-D :class:`TaskObservationNorm`, a level's :class:`FeatureNorm` of its
     ``features`` (:func:`~uav_snn_rl.envs.observations.task_features`). ``body="quadrotor"`` (an override) flies
     the quadrotor: its features on every track (:class:`FeatureNorm`), its CTBR command scaled by ``tanh``.
-    ``spec`` (an :class:`EnvSpec`) gives the env it defines instead (``task``/``ranges`` then unused;
-    ``window_size`` None: the spec's): :meth:`EnvSpec.make_env`. ``window_size`` None otherwise: 20.
+    :meth:`EnvSpec.make_env` builds the same env from one :class:`EnvSpec` (its fields as these arguments).
     """
-    if spec is not None:
-        return spec.make_env(num_envs, seed=seed, device=device, window_size=window_size, **overrides)
-    window = dynamics.FINAL_WINDOW_SIZE if window_size is None else window_size
-    return build_env(num_envs, window, seed, device, task, ranges, **overrides)
+    return build_env(num_envs, window_size, seed, device, task, ranges, **overrides)
