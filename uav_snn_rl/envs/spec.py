@@ -17,7 +17,7 @@ from typing import Any
 
 from torchrl.envs import CatTensors, Compose, TransformedEnv
 
-from uav_snn_rl.envs.bodies import BODIES, DEFAULT_BODY, action_bound_of, body_of
+from uav_snn_rl.envs.bodies import DEFAULT_BODY, action_bound_of, body_of
 from uav_snn_rl.envs.dynamics import FINAL_WINDOW_SIZE, TaskParams
 from uav_snn_rl.envs.observations import CRITIC_OBSERVATION
 from uav_snn_rl.envs.refusals import refuse, require
@@ -27,8 +27,6 @@ from uav_snn_rl.envs.transforms import FeatureNorm, TanhActionScaling, TaskObser
 
 # the fields only the training env reads (evaluation envs are built without them), with their defaults
 TRAINING_OPTIONS = {"replay_failed": 0.0, "replay_size": 4096, "edge_power": 1.0, "privileged": False}
-# the spec's fields an evaluation may override: the level, its ranges, the body, the opening size
-OVERRIDES = ("task", "ranges", "body", "window_size")
 
 
 def task_params(env_cfg) -> TaskParams:
@@ -120,7 +118,7 @@ class EnvSpec:
     def from_records(cls, env_config: dict, task_config, config: dict | None = None, **overrides) -> EnvSpec:
         """The env a checkpoint's (or an exported graph's) records describe: ``env_config`` (env.*),
         ``task_config`` (task.*; None: the paper task) and the run's ``config`` (its body, curriculum, model);
-        then ``overrides`` of :data:`OVERRIDES` (see :meth:`from_checkpoint`)."""
+        then an evaluation's ``overrides`` (:meth:`overridden`)."""
         config = dict(config or {})
         curriculum, model = dict(config.get("curriculum") or {}), dict(config.get("model") or {})
         stored = cls(
@@ -264,4 +262,4 @@ def build_env(num_envs, window_size, seed, device, task, ranges, **overrides) ->
     return TransformedEnv(base, Compose(*parts))
 
 
-__all__ = ["BODIES", "DEFAULT_BODY", "EnvSpec", "build_env", "task_params"]
+__all__ = ["DEFAULT_BODY", "EnvSpec", "build_env", "task_params"]
