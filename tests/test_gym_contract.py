@@ -95,7 +95,7 @@ def test_ranges_default_and_an_unknown_value_is_one_line(task, body):
     assert env.unwrapped.ranges == "heldout"
     if task is not None:
         assert env.unwrapped._env.ranges is env.unwrapped.task.heldout
-    with pytest.raises(ValueError, match=r"^ranges must be one of train, heldout, got 'bogus'$"):
+    with pytest.raises(ValueError, match=r"^ranges='bogus' is invalid: must be one of train, heldout$"):
         make(task, body, ranges="bogus")
 
 

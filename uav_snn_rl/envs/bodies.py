@@ -13,6 +13,7 @@ from __future__ import annotations
 from uav_snn_rl.envs.dynamics import POINT_MASS, PointMass, TaskParams
 from uav_snn_rl.envs.quadrotor import QUADROTOR, X500, Quadrotor
 from uav_snn_rl.envs.references import point_mass_reference, quadrotor_reference
+from uav_snn_rl.envs.refusals import refuse
 
 BODIES = {POINT_MASS.name: POINT_MASS, QUADROTOR.name: QUADROTOR, X500.name: X500}
 DEFAULT_BODY = POINT_MASS.name  # the paper's
@@ -30,7 +31,7 @@ def body_of(name):
     if not isinstance(name, str) and getattr(name, "name", None) in BODIES:
         return name
     if name not in BODIES:
-        raise ValueError(f"body={name!r} is invalid: must be one of {', '.join(BODIES)}")
+        refuse("body", name, f"one of {', '.join(BODIES)}")
     return BODIES[name]
 
 

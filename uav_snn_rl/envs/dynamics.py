@@ -18,6 +18,8 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from uav_snn_rl.envs.refusals import refuse as _refuse
+
 # Ending events, stored as small integers in tensors; EVENT_NAMES maps them back to the spec's words.
 EVENT_NONE = 0
 EVENT_PASSED_WINDOW = 1
@@ -123,7 +125,7 @@ def _require(ok: bool, name: str, value, rule: str) -> None:
 
 def refuse(name: str, value, rule: str):
     """The one wording of a refused ``env.*`` value (the config validator's): ``env.NAME=VALUE is invalid: ...``."""
-    raise ValueError(f"env.{name}={value!r} is invalid: must be {rule}")
+    _refuse(f"env.{name}", value, rule)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -21,6 +21,7 @@ import torch
 
 from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.bodies import action_bound_of, body_of
+from uav_snn_rl.envs.refusals import refuse
 from uav_snn_rl.envs.tasks import check_range_set
 
 RESET_OPTIONS = ("state", "window_size", "layout")
@@ -47,14 +48,12 @@ def make_gym_env(task=None, body: str = POINT_MASS.name, backend: str = "auto", 
     from uav_snn_rl.envs.tasks import is_paper, task_from
 
     if backend not in BACKENDS:
-        raise ValueError(f"backend={backend!r} is invalid: must be one of {', '.join(BACKENDS)}")
+        refuse("backend", backend, f"one of {', '.join(BACKENDS)}")
     kind = body_of(body)
     numpy_case = kind is POINT_MASS and (task is None or is_paper(task if isinstance(task, str) else task_from(task)))
     if backend == "numpy" and not numpy_case:
-        raise ValueError(
-            f"backend='numpy' is invalid: must be torch or auto with task={task!r}, body={kind.name!r} "
-            "(the numpy twin flies the paper task's point mass only)"
-        )
+        rule = f"torch or auto with task={task!r}, body={kind.name!r} (the numpy twin flies the paper point mass only)"
+        refuse("backend", "numpy", rule)
     if numpy_case and backend != "torch":
         return UAVWindowGymEnv(body=body, **kwargs)
     return UAVTaskGymEnv(task=task, body=body, **kwargs)

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, fields
 import torch
 
 from uav_snn_rl.envs import dynamics
+from uav_snn_rl.envs.refusals import refuse
 
 # TaskState.body columns: attitude quaternion (w, x, y, z; body -> world), body rates (rad/s), motor thrusts (N),
 # the previous command (the observation's "previous action")
@@ -95,7 +96,7 @@ class QuadrotorParams:
 
 
 def _refuse(name, value, rule):
-    raise ValueError(f"quadrotor.{name}={value!r} is invalid: must be {rule}")
+    refuse(f"quadrotor.{name}", value, rule)
 
 
 def mixer_geometry(p: QuadrotorParams):
@@ -155,9 +156,7 @@ class Quadrotor:
     def check_level(self, level) -> None:
         """Its feature scale reads the velocities where the absolute layout has them."""
         if level is not None and level.observation != "absolute":
-            raise ValueError(
-                f"task.observation={level.observation!r} is invalid: must be absolute with body={self.name}"
-            )
+            refuse("task.observation", level.observation, f"absolute with body={self.name}")
 
     def speed_limit(self, params: dynamics.TaskParams) -> float:
         """No speed limit but its own physics."""

@@ -20,6 +20,7 @@ from torchrl.envs import EnvBase
 from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.bodies import DEFAULT_BODY, body_of
 from uav_snn_rl.envs.disturbances import Disturbances
+from uav_snn_rl.envs.refusals import refuse
 from uav_snn_rl.envs.tracks import track_for
 
 
@@ -84,7 +85,7 @@ class UAVWindowEnv(EnvBase):
         self.body = body_of(body)
         self.body.check_level(self.task)
         if not 0 < float(edge_power) <= 1:
-            raise ValueError(f"edge_power={edge_power!r} is invalid: must be in (0, 1] (1: uniform draws)")
+            refuse("edge_power", edge_power, "in (0, 1] (1: uniform draws)")
         self.track.configure(replay_failed, replay_size, edge_power, privileged)
         self.disturbances = Disturbances(self.num_envs, self.device, self.body.action_dim)
         self._transition = torch.compile(transition, dynamic=False) if compile_transition else transition

@@ -15,6 +15,7 @@ from torchrl.data import Bounded, Unbounded
 
 from uav_snn_rl.envs import dynamics, layouts
 from uav_snn_rl.envs.observations import feature_scale, level_entries, privileged_count, privileged_features
+from uav_snn_rl.envs.refusals import refuse
 from uav_snn_rl.envs.tasks import (
     PAPER,
     TaskConfig,
@@ -70,11 +71,11 @@ class PaperTrack:
     def configure(self, replay_failed: float, replay_size: int, edge_power: float, privileged: bool) -> None:
         """The options of a drawn layout, refused here: one layout, observed, nothing drawn."""
         if replay_failed:
-            raise ValueError(f"replay_failed={replay_failed!r} is invalid: must be 0 on the paper track (one layout)")
+            refuse("replay_failed", replay_failed, "0 on the paper track (one layout)")
         if float(edge_power) != 1:
-            raise ValueError(f"edge_power={edge_power!r} is invalid: must be 1 on the paper track (nothing is drawn)")
+            refuse("edge_power", edge_power, "1 on the paper track (nothing is drawn)")
         if privileged:
-            raise ValueError("privileged=True is invalid: must be False on the paper track (its state is observed)")
+            refuse("privileged", True, "False on the paper track (its state is observed)")
 
     def set_ranges(self, name: str) -> None:
         check_range_set(name)  # one fixed layout: its training and held-out ranges are the same

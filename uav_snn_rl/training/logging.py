@@ -7,6 +7,7 @@ import json
 import os
 from pathlib import Path
 
+from uav_snn_rl.envs.refusals import refuse
 from uav_snn_rl.runfiles import EPISODE_COLUMNS, EVAL_HISTORY_COLUMNS, METRICS_CSV, SUMMARY_JSON
 
 
@@ -63,7 +64,7 @@ def check_wandb_mode(mode: str, environ=os.environ, netrc_path: str | None = Non
     login``'s netrc entry), else one line says how to get one or to sync an offline run later (nothing is sent
     to find out)."""
     if mode not in WANDB_MODES:
-        raise ValueError(f"logger.mode={mode!r} is invalid: must be one of {', '.join(WANDB_MODES)}")
+        refuse("logger.mode", mode, f"one of {', '.join(WANDB_MODES)}")
     if mode != "online" or environ.get("WANDB_API_KEY"):
         return
     import netrc
