@@ -232,6 +232,95 @@ def test_training_body_rejects_a_gradient_of_another_shape():
         torch.ops.uav_snn_rl.snn_train_backward(args[0], torch.randn(4, 3), *args[1:], 5, 0.9, 1.0, 25.0)
 
 
+def _lif_from(cur, constant, mem, T=12, beta=0.9, thr=1.0):
+    """A hidden LIF layer from membrane ``mem``, in plain torch: the first reset is the spike ``mem`` stands for."""
+    spike, prev, spikes = FastSigmoid(25.0), None, []
+    prev = spike(mem - thr)
+    for t in range(T):
+        mem = beta * mem + (cur if constant else cur[t]) - prev.detach() * thr
+        prev = spike(mem - thr)
+        spikes.append(prev)
+    return torch.stack(spikes), mem
+
+
+def _head_from(cur, mem, head_reset, beta=0.9, thr=1.0):
+    fired = (mem.detach() - thr > 0).float() if head_reset else torch.zeros_like(mem)
+    for c in cur.unbind(0):
+        mem = beta * mem + c - fired * thr
+        fired = (mem.detach() - thr > 0).float() if head_reset else fired
+    return mem
+
+
+def _stateful_body(cur, m1, m2, mh, w2, b2, wh, bh, head_reset):
+    """The two-hidden-layer body from carried membranes, layer by layer: torch loops, event-ordered synapses."""
+    s1, u1 = _lif_from(cur, True, m1)
+    s2, u2 = _lif_from(native.spike_linear(s1, w2, b2), False, m2)
+    out = _head_from(native.spike_linear(s2, wh, bh), mh, head_reset)
+    return out, torch.stack([s1.sum((0, -1)), s2.sum((0, -1))], -1), u1, u2
+
+
+def _body_args(B, N1, N2, H, seed):
+    torch.manual_seed(seed)
+    cur = torch.randn(B, N1) * 1.5 + 0.3
+    weights = [torch.randn(N2, N1) * 0.3, torch.randn(N2) * 0.1 + 0.3, torch.randn(H, N2) * 0.3, torch.randn(H)]
+    mems = [torch.randn(B, n) * 0.8 + 0.2 for n in (N1, N2, H)]  # some above the threshold: a first-step reset
+    return [cur, *mems, *weights]
+
+
+@pytest.mark.parametrize("head_reset", [False, True])
+@pytest.mark.parametrize(("B", "N1", "N2", "H"), [(1, 48, 10, 6), (45, 37, 13, 1), (300, 64, 24, 6)])
+def test_body_with_carried_state_is_the_torch_loop_forward_and_backward(B, N1, N2, H, head_reset):
+    """native.snn_body_with_state (model.memory=membrane) from nonzero membranes: outputs, counts and final
+    membranes bit for bit against the torch loop; every gradient (current, the three initial membranes, weights),
+    with gradients also reaching the final membranes (the next decision's), to float rounding; the same bits on
+    1 or 2 threads."""
+    args = [a.requires_grad_() for a in _body_args(B, N1, N2, H, B + N1)]
+    cur, m1, m2, mh, w2, b2, wh, bh = args
+    ref = _stateful_body(*args, head_reset)
+    assert bool((m1 > 1).any()) and 0 < float(ref[1][:, 1].detach().sum()) < B * N2 * 12
+    g_out, g_u1, g_u2 = (torch.randn_like(t) for t in (ref[0], ref[2], ref[3]))
+    ref_grads = torch.autograd.grad([ref[0], ref[2], ref[3]], args, [g_out, g_u1, g_u2])
+    before, results = torch.get_num_threads(), []
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            out, counts, u1, u2 = native.snn_body_with_state(*args, 12, 0.9, 1.0, 25.0, head_reset)
+            grads = torch.autograd.grad([out, u1, u2], args, [g_out, g_u1, g_u2])
+            results.append((out, counts, u1, u2, *grads))
+    finally:
+        torch.set_num_threads(before)
+    for x, y in zip(results[0][:4], ref):
+        assert torch.equal(x, y)
+    for g, r in zip(results[0][4:], ref_grads):
+        assert r.abs().max() > 0
+        torch.testing.assert_close(g, r, rtol=1e-5, atol=1e-6 * float(r.abs().max()))
+    for x, y in zip(*results):
+        assert torch.equal(x, y)
+    with torch.no_grad():  # the inference kernel: the same bits
+        for x, y in zip(native.snn_body_with_state(*args[:8], 12, 0.9, 1.0, 25.0, head_reset), ref):
+            assert torch.equal(x, y)
+
+
+@pytest.mark.parametrize("head_reset", [False, True])
+def test_body_with_zero_state_is_the_memoryless_body_bit_for_bit(head_reset):
+    """From rest the stateful kernels compute what the memoryless ones do: outputs, counts and every gradient."""
+    cur, *_, w2, b2, wh, bh = _body_args(50, 40, 16, 6, 2)
+    args = [a.requires_grad_() for a in (cur, w2, b2, wh, bh)]
+    zeros = [torch.zeros(50, n) for n in (40, 16, 6)]
+    out, counts, _, _ = native.snn_body_with_state(args[0], *zeros, *args[1:], 12, 0.9, 1.0, 25.0, head_reset)
+    ref_out, ref_counts = native.snn_train_body(*args, 12, 0.9, 1.0, 25.0, head_reset)
+    assert torch.equal(out, ref_out) and torch.equal(counts, ref_counts)
+    g = torch.randn_like(out)
+    for x, y in zip(torch.autograd.grad(out, args, g), torch.autograd.grad(ref_out, args, g)):
+        assert torch.equal(x, y)
+
+
+def test_body_with_state_rejects_a_state_of_another_shape():
+    cur, m1, m2, mh, *weights = _body_args(4, 8, 3, 2, 0)
+    with pytest.raises(ValueError, match=r"snn_event_forward_state: mem2 must be .* of shape \[4, 3\]"):
+        native.snn_body_with_state(cur, m1, torch.randn(4, 5), mh, *weights, 5, 0.9, 1.0, 25.0)
+
+
 def _training_body(cur, w2, b2, wh, bh, head_reset=False):
     """A two-layer body's training forward through the differentiable ops."""
     c2, n1 = native.lif_spike_linear(cur, w2, b2, 12, 0.9, 1.0, 25.0)

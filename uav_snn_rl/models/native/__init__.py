@@ -35,6 +35,7 @@ __all__ = [
     "lif_forward",
     "lif_layer",
     "lif_spike_linear",
+    "snn_body_with_state",
     "snn_event_forward",
     "snn_train_body",
     "spike_linear",
@@ -141,3 +142,30 @@ def snn_train_body(
     each row's forward in cache, so no ``[T, B, N]`` tensor is stored (the gradients agree with the layer-by-layer
     path to float rounding)."""
     return _ops.SNNTrainBody.call(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, slope, head_reset)
+
+
+def snn_body_with_state(
+    current1: torch.Tensor,
+    mem1: torch.Tensor,
+    mem2: torch.Tensor,
+    mem_head: torch.Tensor,
+    w2: torch.Tensor,
+    b2: torch.Tensor,
+    w_head: torch.Tensor,
+    b_head: torch.Tensor,
+    num_steps: int,
+    beta: float,
+    threshold: float,
+    slope: float,
+    head_reset: bool = True,
+):
+    """A two-hidden-layer spiking body from carried membranes (``model.memory=membrane``), row by row:
+    ``(head final membranes [B, H], counts [B, 2], final mem1 [B, N1], final mem2 [B, N2])`` from the layer-1
+    current ``[B, N1]`` and the initial membranes ``mem1``, ``mem2``, ``mem_head``. From zero membranes it gives
+    :func:`snn_event_forward`'s bits. Without gradient the inference kernel alone; with it differentiable in
+    the current, the membranes and the weights (the backward recomputes each row in cache, as
+    :func:`snn_train_body`'s)."""
+    args = (current1, mem1, mem2, mem_head, w2, b2, w_head, b_head, num_steps, beta, threshold)
+    if torch.is_grad_enabled():
+        return _ops.SNNBodyWithState.call(*args, slope, head_reset)
+    return _OPS.snn_event_forward_state.default(*args, head_reset)

@@ -535,3 +535,142 @@ class SNNTrainBody(_KernelFunction):
             current1, grad_out.contiguous(), w2.detach(), b2.detach(), w_head.detach(), *ctx.consts
         )
         return g_c1, g_w2t.t(), g_b2, g_wht.t(), g_bh, None, None, None, None, None
+
+
+# --- the same body from a carried state (model.memory=membrane): the initial membranes of both hidden layers and
+# the heads are inputs, the final ones outputs (the heads' final membranes are the read-out), and the backward
+# also returns the gradients of the initial membranes, taking those of the final ones: back-propagation through
+# the carried state across decisions runs through the kernels.
+
+
+def _require_state(op: str, current1, w2, w_head, mem1, mem2, mem_head) -> None:
+    B = current1.shape[0]
+    _require(op, "mem1", mem1, (B, current1.shape[1]))
+    _require(op, "mem2", mem2, (B, w2.shape[0]))
+    _require(op, "mem_head", mem_head, (B, w_head.shape[0]))
+
+
+def _event_state_shapes(current1, mem1, mem2, mem_head, w2, b2, w_head, b_head, num_steps, beta, threshold, reset):
+    _require_body("snn_event_forward_state", current1, w2, b2, w_head, num_steps)
+    _require("snn_event_forward_state", "b_head", b_head, (w_head.shape[0],))
+    _require_state("snn_event_forward_state", current1, w2, w_head, mem1, mem2, mem_head)
+    B = current1.shape[0]
+    return [[B, w_head.shape[0]], [B, 2], list(mem1.shape), list(mem2.shape)]
+
+
+def _event_state_fill(current1, mem1, mem2, mem_head, w2, b2, w_head, b_head, num_steps, beta, threshold, reset, *outs):
+    (B, N1), N2, H = current1.shape, w2.shape[0], w_head.shape[0]
+    (w2t, b2), (wht, b_head) = _synapses(w2, b2), _synapses(w_head, b_head)
+    states = (mem1.contiguous(), mem2.contiguous(), mem_head.contiguous())
+    _call(
+        "snn_event_forward_state",
+        current1.contiguous(),
+        *states,
+        B,
+        N1,
+        N2,
+        H,
+        num_steps,
+        w2t,
+        b2,
+        wht,
+        b_head,
+        beta,
+        threshold,
+        int(reset),
+        *outs,
+        _threads(B, 64),
+    )
+
+
+_define(
+    "snn_event_forward_state(Tensor current1, Tensor mem1, Tensor mem2, Tensor mem_head, Tensor w2, Tensor b2, "
+    "Tensor w_head, Tensor b_head, int num_steps, float beta, float threshold, bool head_reset) "
+    "-> (Tensor, Tensor, Tensor, Tensor)",
+    _event_state_shapes,
+    _event_state_fill,
+)
+
+
+def _train_state_shapes(current1, mem1, mem2, grad_out, grad_mem1, grad_mem2, w2, b2, w_head, T, beta, thr, slope):
+    op = "snn_train_backward_state"
+    _require_body(op, current1, w2, b2, w_head, T)
+    _require(op, "grad_out", grad_out, (current1.shape[0], w_head.shape[0]))
+    _require_state(op, current1, w2, w_head, mem1, mem2, grad_out)
+    _require(op, "grad_mem1", grad_mem1, tuple(mem1.shape))
+    _require(op, "grad_mem2", grad_mem2, tuple(mem2.shape))
+    (N2, N1), H = w2.shape, w_head.shape[0]
+    grads = [list(current1.shape), [N1, N2], [N2], [N2, H], [H]]
+    return [*grads, list(mem1.shape), list(mem2.shape), list(grad_out.shape)]
+
+
+def _train_state_fill(current1, mem1, mem2, grad_out, grad_mem1, grad_mem2, w2, b2, w_head, T, beta, thr, slope, *outs):
+    (B, N1), (N2, H) = current1.shape, (w2.shape[0], w_head.shape[0])
+    w2, w2t = w2.contiguous(), w2.t().contiguous()
+    inputs = [t.contiguous() for t in (current1, mem1, mem2, grad_out, grad_mem1, grad_mem2)]
+    _call(
+        "snn_train_backward_state",
+        *inputs,
+        B,
+        N1,
+        N2,
+        H,
+        T,
+        w2,
+        w2t,
+        b2.contiguous(),
+        w_head.contiguous(),
+        beta,
+        thr,
+        slope,
+        *outs,
+        torch.get_num_threads(),
+    )
+
+
+_define(
+    "snn_train_backward_state(Tensor current1, Tensor mem1, Tensor mem2, Tensor grad_out, Tensor grad_mem1, "
+    "Tensor grad_mem2, Tensor w2, Tensor b2, Tensor w_head, int num_steps, float beta, float threshold, "
+    "float slope) -> (Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor)",
+    _train_state_shapes,
+    _train_state_fill,
+)
+
+
+class SNNBodyWithState(_KernelFunction):
+    """:class:`SNNTrainBody` from carried membranes: ``(current1, mem1, mem2, mem_head, weights...)`` ->
+    ``(head final membranes, counts, final mem1, final mem2)``, differentiable in the membranes too."""
+
+    @staticmethod
+    def forward(current1, mem1, mem2, mem_head, w2, b2, w_head, b_head, num_steps, beta, threshold, slope, reset):
+        return _OPS.snn_event_forward_state.default(
+            current1, mem1, mem2, mem_head, w2, b2, w_head, b_head, num_steps, beta, threshold, reset
+        )
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        current1, mem1, mem2, _, w2, b2, w_head, _, num_steps, beta, threshold, slope, _ = inputs
+        ctx.save_for_backward(current1, mem1, mem2, w2, b2, w_head)
+        ctx.consts = (num_steps, beta, threshold, slope)
+        ctx.mark_non_differentiable(output[1])
+
+    @staticmethod
+    def backward(ctx, grad_out, _grad_counts, grad_mem1, grad_mem2):
+        current1, mem1, mem2, w2, b2, w_head = ctx.saved_tensors
+        # an output the loss did not use has no gradient: zeros (the kernel adds them)
+        grad_out = torch.zeros(current1.shape[0], w_head.shape[0]) if grad_out is None else grad_out
+        grad_mem1 = torch.zeros_like(mem1) if grad_mem1 is None else grad_mem1
+        grad_mem2 = torch.zeros_like(mem2) if grad_mem2 is None else grad_mem2
+        g_c1, g_w2t, g_b2, g_wht, g_bh, g_m1, g_m2, g_mh = _OPS.snn_train_backward_state.default(
+            current1,
+            mem1.detach(),
+            mem2.detach(),
+            grad_out.contiguous(),
+            grad_mem1.contiguous(),
+            grad_mem2.contiguous(),
+            w2.detach(),
+            b2.detach(),
+            w_head.detach(),
+            *ctx.consts,
+        )
+        return g_c1, g_m1, g_m2, g_mh, g_w2t.t(), g_b2, g_wht.t(), g_bh, None, None, None, None, None

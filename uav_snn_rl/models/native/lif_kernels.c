@@ -73,6 +73,26 @@ static inline void surrogate_backward_constant(const float *restrict g, const fl
     memcpy(out, acc, (size_t)n * sizeof(float));
 }
 
+/* surrogate_backward_constant for a carried membrane: gT [n] the gradient reaching the final membrane from the
+ * next decision (added at the last step), g0 [n] out: the gradient of the initial membrane (beta times the first
+ * step's). */
+static inline void surrogate_backward_constant_state(const float *restrict g, const float *restrict v, int64_t T,
+                                                     int64_t n, float beta, float thr, float slope,
+                                                     const float *restrict gT, float *restrict gu,
+                                                     float *restrict acc, float *restrict out, float *restrict g0) {
+    for (int64_t k = 0; k < n; ++k) gu[k] = acc[k] = 0.0f;
+    for (int64_t t = T - 1; t >= 0; --t) {
+        for (int64_t k = 0; k < n; ++k) {
+            float val = surrogate_step(g[t * n + k], v[t * n + k], gu[k], beta, thr, slope);
+            if (t == T - 1) val += gT[k]; /* the final membrane's own gradient */
+            gu[k] = val;
+            acc[k] += val;
+        }
+    }
+    memcpy(out, acc, (size_t)n * sizeof(float));
+    for (int64_t k = 0; k < n; ++k) g0[k] = beta * gu[k];
+}
+
 /* Hidden layer backward. g_spk, mem: [T, M]. g_cur: [T, M], or [M] (summed over steps) when constant. */
 void lif_backward(const float *restrict g_spk, const float *restrict mem, int constant, int64_t T, int64_t M,
                   float beta, float thr, float slope, float *restrict g_cur, int nthreads) {
@@ -162,6 +182,20 @@ static inline int64_t spike_events(const float *restrict x, int64_t n, event_t *
     return count;
 }
 
+/* A row's membranes at the start of a decision: the carried ones u0 [n] (their reset is the spike they stand
+ * for, fire_to where u0 - thr > 0), or rest (u0 == NULL: zeros, as every memoryless decision starts). */
+static inline void start_row(float *restrict u, float *restrict r, const float *restrict u0, int64_t n, float thr,
+                             float fire_to) {
+    if (!u0) {
+        memset(u, 0, (size_t)n * sizeof(float)); memset(r, 0, (size_t)n * sizeof(float));
+        return;
+    }
+    for (int64_t k = 0; k < n; ++k) {
+        u[k] = u0[k];
+        r[k] = (u0[k] - thr > 0.0f) ? fire_to : 0.0f;
+    }
+}
+
 /* One LIF step of n neurons (a vectorisable pass), then the list of those that fired (the events). */
 static inline int64_t lif_step_events(float *restrict u, float *restrict r, const float *restrict cur, int64_t n,
                                       float beta, float thr, event_t *restrict events) {
@@ -231,10 +265,12 @@ void spike_linear(const float *restrict s, int64_t M, int64_t K, const float *re
  * counts [B, 2] = spikes of the two hidden layers. One row's whole state stays in cache over its T steps, as
  * on neuromorphic hardware. Neurons and synapses do the same arithmetic in the same order as lif_forward,
  * spike_linear and lif_final_forward layer by layer, so the output is bit-equal to that path. */
-void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T,
-                       const float *restrict w2t, const float *restrict b2, const float *restrict wht,
-                       const float *restrict bh, float beta, float thr, int head_reset, float *restrict out,
-                       float *restrict counts, int nthreads) {
+static void event_forward_rows(const float *restrict c1, const float *m1, const float *m2, const float *mh,
+                               int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T,
+                               const float *restrict w2t, const float *restrict b2, const float *restrict wht,
+                               const float *restrict bh, float beta, float thr, int head_reset,
+                               float *restrict out, float *restrict counts, float *m1_out, float *m2_out,
+                               int nthreads) {
     const float fire_to = head_reset ? 1.0f : 0.0f;
     /* rows are independent: split them over threads (OpenMP when built with it), scratch per thread */
 #pragma omp parallel num_threads(nthreads)
@@ -252,9 +288,9 @@ void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t 
     for (int64_t b = 0; b < B; ++b) {
         const float *restrict c = c1 + b * N1;
         float *restrict uh = out + b * H;
-        memset(u1, 0, (size_t)N1 * sizeof(float)); memset(r1, 0, (size_t)N1 * sizeof(float));
-        memset(u2, 0, (size_t)N2 * sizeof(float)); memset(r2, 0, (size_t)N2 * sizeof(float));
-        memset(uh, 0, (size_t)H * sizeof(float)); memset(rh, 0, (size_t)H * sizeof(float));
+        start_row(u1, r1, m1 ? m1 + b * N1 : NULL, N1, thr, 1.0f);
+        start_row(u2, r2, m2 ? m2 + b * N2 : NULL, N2, thr, 1.0f);
+        start_row(uh, rh, mh ? mh + b * H : NULL, H, thr, fire_to);
         float n1 = 0.0f, n2 = 0.0f;
         for (int64_t t = 0; t < T; ++t) {
             int64_t na = lif_step_events(u1, r1, c, N1, beta, thr, act1);
@@ -272,9 +308,31 @@ void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t 
         }
         counts[2 * b] = n1;
         counts[2 * b + 1] = n2;
+        if (m1_out) memcpy(m1_out + b * N1, u1, (size_t)N1 * sizeof(float));
+        if (m2_out) memcpy(m2_out + b * N2, u2, (size_t)N2 * sizeof(float));
     }
     free(u1); free(r1); free(u2); free(r2); free(i2); free(rh); free(ih); free(act1); free(act2);
     }
+}
+
+void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T,
+                       const float *restrict w2t, const float *restrict b2, const float *restrict wht,
+                       const float *restrict bh, float beta, float thr, int head_reset, float *restrict out,
+                       float *restrict counts, int nthreads) {
+    event_forward_rows(c1, NULL, NULL, NULL, B, N1, N2, H, T, w2t, b2, wht, bh, beta, thr, head_reset, out, counts,
+                       NULL, NULL, nthreads);
+}
+
+/* snn_event_forward from a carried state (model.memory=membrane): each row starts from its membranes m1 [B, N1],
+ * m2 [B, N2] and mh [B, H] instead of rest, and ends with m1_out, m2_out (the heads' final membranes are out).
+ * From zero membranes it computes exactly what snn_event_forward computes. */
+void snn_event_forward_state(const float *restrict c1, const float *restrict m1, const float *restrict m2,
+                             const float *restrict mh, int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T,
+                             const float *restrict w2t, const float *restrict b2, const float *restrict wht,
+                             const float *restrict bh, float beta, float thr, int head_reset, float *restrict out,
+                             float *restrict counts, float *restrict m1_out, float *restrict m2_out, int nthreads) {
+    event_forward_rows(c1, m1, m2, mh, B, N1, N2, H, T, w2t, b2, wht, bh, beta, thr, head_reset, out, counts,
+                       m1_out, m2_out, nthreads);
 }
 
 /* The first hidden layer and the synapses it feeds, fused for training: the layer's input current c1 [B, N1]
@@ -443,11 +501,13 @@ static inline void spike_gradient(float *restrict gw_t, float *restrict gb, cons
  * thread count gives the same bits. Weights: w2 [N2, N1] and wh [H, N2] (nn.Linear layout), w2t [N1, N2] and
  * wht [N2, H] (transposed, as the forward reads them). Out: g_c1 [B, N1], gw2t [N1, N2], gb2 [N2],
  * gwht [N2, H], gbh [H]. */
-void snn_train_backward(const float *restrict c1, const float *restrict g_out, int64_t B, int64_t N1, int64_t N2,
-                        int64_t H, int64_t T, const float *restrict w2, const float *restrict w2t,
-                        const float *restrict b2, const float *restrict wh, float beta, float thr, float slope,
-                        float *restrict g_c1, float *restrict gw2t, float *restrict gb2, float *restrict gwht,
-                        float *restrict gbh, int nthreads) {
+static void train_backward_rows(const float *restrict c1, const float *m1, const float *m2,
+                                const float *restrict g_out, const float *g_m1, const float *g_m2, int64_t B,
+                                int64_t N1, int64_t N2, int64_t H, int64_t T, const float *restrict w2,
+                                const float *restrict w2t, const float *restrict b2, const float *restrict wh,
+                                float beta, float thr, float slope, float *restrict g_c1, float *restrict gw2t,
+                                float *restrict gb2, float *restrict gwht, float *restrict gbh, float *g_m1_0,
+                                float *g_m2_0, float *g_mh_0, int nthreads) {
     const int64_t nblocks = grad_blocks(B), per = (B + nblocks - 1) / nblocks;
     const int64_t P = N1 * N2 + N2 + N2 * H + H; /* one block's weight and bias gradients */
     const int64_t L1 = N1 + EVENT_SLACK, L2 = N2 + EVENT_SLACK;
@@ -474,8 +534,8 @@ void snn_train_backward(const float *restrict c1, const float *restrict g_out, i
         memset(pw2t, 0, (size_t)P * sizeof(float));
         for (int64_t b = blk * per; b < min64(B, (blk + 1) * per); ++b) {
             /* the row's forward again (snn_event_forward's steps), keeping membranes and events */
-            memset(u1, 0, (size_t)N1 * sizeof(float)); memset(r1, 0, (size_t)N1 * sizeof(float));
-            memset(u2, 0, (size_t)N2 * sizeof(float)); memset(r2, 0, (size_t)N2 * sizeof(float));
+            start_row(u1, r1, m1 ? m1 + b * N1 : NULL, N1, thr, 1.0f);
+            start_row(u2, r2, m2 ? m2 + b * N2 : NULL, N2, thr, 1.0f);
             for (int64_t t = 0; t < T; ++t) {
                 n1[t] = lif_step_events(u1, r1, c1 + b * N1, N1, beta, thr, ev1 + t * L1);
                 memcpy(mem1 + t * N1, u1, (size_t)N1 * sizeof(float));
@@ -487,6 +547,8 @@ void snn_train_backward(const float *restrict c1, const float *restrict g_out, i
             for (int64_t h = 0; h < H; ++h) gch[(T - 1) * H + h] = g_out[b * H + h];
             for (int64_t t = T - 2; t >= 0; --t)
                 for (int64_t h = 0; h < H; ++h) gch[t * H + h] = beta * gch[(t + 1) * H + h];
+            if (g_mh_0)
+                for (int64_t h = 0; h < H; ++h) g_mh_0[b * H + h] = beta * gch[h];
             for (int64_t t = 0; t < T; ++t) spike_gradient(pwht, pbh, gch + t * H, ev2 + t * L2, n2[t], H);
             /* layer 2: the spikes' gradient g_ch @ wh, then the surrogate back through the steps */
             memset(gu2, 0, (size_t)N2 * sizeof(float));
@@ -501,13 +563,21 @@ void snn_train_backward(const float *restrict c1, const float *restrict g_out, i
                     gu2[k] = val;
                     out[k] = val;
                 }
+                if (t == T - 1 && g_m2) /* the final membrane's own gradient, from the next decision */
+                    for (int64_t k = 0; k < N2; ++k) out[k] = gu2[k] = gu2[k] + g_m2[b * N2 + k];
             }
+            if (g_m2_0)
+                for (int64_t k = 0; k < N2; ++k) g_m2_0[b * N2 + k] = beta * gu2[k];
             /* synapses w2: every layer-1 spike adds its step's layer-2 current gradient to its row */
             for (int64_t t = 0; t < T; ++t) spike_gradient(pw2t, pb2, gc2 + t * N2, ev1 + t * L1, n1[t], N2);
             /* layer 1: its spikes' gradient g_c2 @ w2, then the surrogate back through the steps (constant
              * input: the current's gradient is the sum over steps) */
             gemm_steps(gc2, N2, w2, T, N2, N1, gs1);
-            surrogate_backward_constant(gs1, mem1, T, N1, beta, thr, slope, gu1, acc1, g_c1 + b * N1);
+            if (g_m1)
+                surrogate_backward_constant_state(gs1, mem1, T, N1, beta, thr, slope, g_m1 + b * N1, gu1, acc1,
+                                                  g_c1 + b * N1, g_m1_0 + b * N1);
+            else
+                surrogate_backward_constant(gs1, mem1, T, N1, beta, thr, slope, gu1, acc1, g_c1 + b * N1);
         }
     }
     free(mem1); free(mem2); free(u1); free(r1); free(u2); free(r2); free(i2); free(gu2); free(gu1); free(acc1);
@@ -525,4 +595,30 @@ void snn_train_backward(const float *restrict c1, const float *restrict g_out, i
         else gbh[e - N1 * N2 - N2 - N2 * H] = s;
     }
     free(partials);
+}
+
+void snn_train_backward(const float *restrict c1, const float *restrict g_out, int64_t B, int64_t N1, int64_t N2,
+                        int64_t H, int64_t T, const float *restrict w2, const float *restrict w2t,
+                        const float *restrict b2, const float *restrict wh, float beta, float thr, float slope,
+                        float *restrict g_c1, float *restrict gw2t, float *restrict gb2, float *restrict gwht,
+                        float *restrict gbh, int nthreads) {
+    train_backward_rows(c1, NULL, NULL, g_out, NULL, NULL, B, N1, N2, H, T, w2, w2t, b2, wh, beta, thr, slope, g_c1,
+                        gw2t, gb2, gwht, gbh, NULL, NULL, NULL, nthreads);
+}
+
+/* snn_train_backward from a carried state (model.memory=membrane): the forward recomputed from the initial
+ * membranes m1 [B, N1], m2 [B, N2] (the heads' never need recomputing: their reset carries no gradient); g_m1,
+ * g_m2 the gradients reaching the final hidden membranes from the next decision (the heads' final membranes are
+ * the output, whose gradient g_out already holds both uses). Out, besides snn_train_backward's: the gradients of
+ * the initial membranes g_m1_0 [B, N1], g_m2_0 [B, N2], g_mh_0 [B, H] (the reset at the first step, the spike
+ * an initial membrane stands for, carries no gradient, as every reset). */
+void snn_train_backward_state(const float *restrict c1, const float *restrict m1, const float *restrict m2,
+                              const float *restrict g_out, const float *restrict g_m1, const float *restrict g_m2,
+                              int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T, const float *restrict w2,
+                              const float *restrict w2t, const float *restrict b2, const float *restrict wh,
+                              float beta, float thr, float slope, float *restrict g_c1, float *restrict gw2t,
+                              float *restrict gb2, float *restrict gwht, float *restrict gbh,
+                              float *restrict g_m1_0, float *restrict g_m2_0, float *restrict g_mh_0, int nthreads) {
+    train_backward_rows(c1, m1, m2, g_out, g_m1, g_m2, B, N1, N2, H, T, w2, w2t, b2, wh, beta, thr, slope, g_c1,
+                        gw2t, gb2, gwht, gbh, g_m1_0, g_m2_0, g_mh_0, nthreads);
 }
