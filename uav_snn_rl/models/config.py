@@ -15,6 +15,9 @@ KERNELS = ("auto", "native", "torch")  # the fused LIF loop: native C (auto: if 
 INFERENCE_MODES = ("event", "dense")  # the no-grad forward: row by row (event-driven) | layer by layer; same bits
 HEAD_RESETS = ("subtract", "none")  # output heads: fire and reset (paper) | leaky integrators
 CRITIC_INPUTS = ("observation", "privileged")  # what the critic reads: the actor's observation | that + privileged
+# what the actor carries from one decision to the next (docs/memory.md): nothing (the paper) | its membranes |
+# membranes and recurrent synapses | membranes and adaptive thresholds
+MEMORY = ("none", "membrane", "recurrent", "adaptive")
 
 # speed-only settings that older checkpoints kept in their model config (now in the runtime group)
 _LEGACY_RUNTIME_KEYS = ("kernel", "inference", "compile")
@@ -36,10 +39,19 @@ class ModelConfig:
     max_std: float = 1.0
     backend: str = "fused"  # fused (layer-by-layer LIF) | snntorch (step-by-step snntorch.Leaky)
     critic_input: str = "observation"  # observation | privileged (a level's critic also sees layout, wind, delay)
+    memory: str = "none"  # none (every decision from rest) | membrane | recurrent | adaptive: the actor's carried state
+    adapt_decay: float = 0.99  # memory=adaptive: threshold adaptation's decay per internal step, in [0, 1)
+    adapt_strength: float = 1.8  # memory=adaptive: threshold = threshold + adapt_strength * adaptation, >= 0
 
 
 DEFAULTS = ModelConfig()
-CHOICES = {"name": MODELS, "backend": BACKENDS, "head_reset": HEAD_RESETS, "critic_input": CRITIC_INPUTS}
+CHOICES = {
+    "name": MODELS,
+    "backend": BACKENDS,
+    "head_reset": HEAD_RESETS,
+    "critic_input": CRITIC_INPUTS,
+    "memory": MEMORY,
+}
 
 
 def model_config(cfg: Any = None) -> ModelConfig:
@@ -63,4 +75,10 @@ def model_config(cfg: Any = None) -> ModelConfig:
     for key, allowed in CHOICES.items():
         if getattr(out, key) not in allowed:
             raise ValueError(f"model.{key}={getattr(out, key)!r} is invalid: must be one of {', '.join(allowed)}")
+    for key, ok, rule in (
+        ("adapt_decay", 0 <= out.adapt_decay < 1, "in [0, 1)"),
+        ("adapt_strength", out.adapt_strength >= 0, ">= 0"),
+    ):
+        if not ok:
+            raise ValueError(f"model.{key}={getattr(out, key)!r} is invalid: must be {rule}")
     return out

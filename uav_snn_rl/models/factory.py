@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,6 +19,7 @@ from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 from uav_snn_rl.envs.dynamics import TaskParams
 from uav_snn_rl.envs.transforms import TanhActionScaling
 from uav_snn_rl.models.config import INFERENCE_MODES, KERNELS, model_config
+from uav_snn_rl.models.memory import SpikingMemoryModule, StatefulPolicyHead, StatefulSpikingBody
 from uav_snn_rl.models.spiking import AnnBody, GaussianPolicyHead, SpikingBody, ValueHead
 
 # the actor's distribution over the raw action u (the env's transform squashes it): ProbabilisticActor builds it
@@ -43,8 +45,12 @@ def make_body(
         init_bias=m.init_bias,
     )
     if m.name == "ann":
+        if m.memory != "none":
+            raise ValueError(f"model.memory={m.memory} needs model.name=snn (the ANN has no carried state here)")
         return AnnBody(**common)
-    return SpikingBody(
+    if m.memory != "none":
+        common.update(memory=m.memory, adapt_decay=m.adapt_decay, adapt_strength=m.adapt_strength)
+    return (SpikingBody if m.memory == "none" else StatefulSpikingBody)(
         **common,
         num_steps=m.num_steps,
         beta=m.beta,
@@ -70,13 +76,16 @@ def make_actor(
     ``"action_log_prob"``. A spiking actor also writes its per-layer spike counts to ``"actor_spikes"``.
     ``env`` (a TorchRL env, e.g. ``make_env(task="full")``): the sizes and the action bound not given are
     read from it (:func:`env_shapes`); without it they are the paper task's (6 inputs, 3 actions).
-    ``**runtime``: ``kernel``, ``inference`` (see :func:`make_body`)."""
+    ``**runtime``: ``kernel``, ``inference`` (see :func:`make_body`). With ``model.memory`` other than none the
+    actor is stateful (:class:`~uav_snn_rl.models.memory.SpikingMemoryModule`: it also reads ``"is_init"`` and
+    its state, and writes its next state); its env needs :func:`~uav_snn_rl.models.memory.memory_transforms`."""
     in_features, action_dim, action_bound = env_shapes(env, obs_key, in_features, action_dim, action_bound)
     m = model_config(cfg)
     body = make_body(m, (action_dim, action_dim), in_features, **runtime)
-    head = GaussianPolicyHead(
-        body, action_dim, action_bound, squash_mean=m.squash_mean, min_std=m.min_std, max_std=m.max_std
-    )
+    head_class = StatefulPolicyHead if isinstance(body, StatefulSpikingBody) else GaussianPolicyHead
+    head = head_class(body, action_dim, action_bound, squash_mean=m.squash_mean, min_std=m.min_std, max_std=m.max_std)
+    if isinstance(head, StatefulPolicyHead):
+        return _probabilistic(SpikingMemoryModule(head, obs_key, ["loc", "scale", SPIKES_KEY]), action_dim)
     spiking = isinstance(body, SpikingBody)
     out_keys = ["loc", "scale", SPIKES_KEY] if spiking else ["loc", "scale"]
     module = TensorDictModule(_DropSpikes(head) if not spiking else head, in_keys=[obs_key], out_keys=out_keys)
@@ -110,6 +119,8 @@ def with_spike_trains(actor: ProbabilisticActor) -> ProbabilisticActor:
     head = policy_head(actor)
     if not isinstance(head.body, SpikingBody):
         raise ValueError("with_spike_trains needs a spiking actor")
+    if isinstance(head, StatefulPolicyHead):
+        raise ValueError("with_spike_trains does not write a stateful actor's trains (model.memory other than none)")
     layers = [(TRAINS_KEY, f"layer{i + 1}") for i in range(len(head.body.hidden))]
     module = TensorDictModule(
         _WithTrains(head), in_keys=list(actor.in_keys), out_keys=["loc", "scale", SPIKES_KEY, *layers]
@@ -135,7 +146,8 @@ def make_critic(
     """State-value critic writing ``"state_value"`` (the value head's final membrane for the SNN); ``env``: the
     input size, if not given, from its ``obs_key`` spec (else 6)."""
     in_features = env_shapes(env, obs_key, in_features)[0]
-    return ValueOperator(ValueHead(make_body(cfg, (1,), in_features, **runtime)), in_keys=[obs_key])
+    m = dataclasses.replace(model_config(cfg), memory="none")  # the critic is memoryless (it may read privileged data)
+    return ValueOperator(ValueHead(make_body(m, (1,), in_features, **runtime)), in_keys=[obs_key])
 
 
 @dataclass

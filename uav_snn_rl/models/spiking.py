@@ -263,13 +263,18 @@ class GaussianPolicyHead(nn.Module):
     def forward(self, obs: torch.Tensor, return_trains: bool = False):
         body_out = self.body(obs, return_trains=True) if return_trains else self.body(obs)
         out, spikes = body_out[:2]
+        loc, scale = self.read_out(out)
+        return (loc, scale, spikes, body_out[2]) if return_trains else (loc, scale, spikes)
+
+    def read_out(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The body's head membranes ``[..., 2 * action_dim]`` -> ``(loc, scale)``."""
         m_mu, m_sigma = out[..., : self.action_dim], out[..., self.action_dim :]
         b = self.action_bound
         loc = b * torch.tanh(m_mu) if self.squash_mean else m_mu
         scale = functional.softplus(m_sigma) + self.min_std
         loc = torch.nan_to_num(loc, nan=0.0, posinf=b, neginf=-b)
         scale = torch.nan_to_num(scale, nan=0.1, posinf=self.max_std, neginf=0.1).clamp(self.min_std, self.max_std)
-        return (loc, scale, spikes, body_out[2]) if return_trains else (loc, scale, spikes)
+        return loc, scale
 
 
 class ValueHead(nn.Module):
