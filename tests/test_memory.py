@@ -160,6 +160,27 @@ def test_a_rollout_carries_the_state_between_steps_and_zeroes_it_at_each_episode
         assert torch.equal(stored[:, 1:][carried], produced[:, :-1][carried])
 
 
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_torchrls_collector_carries_the_state_across_steps_and_batches(kernel):
+    from torchrl.collectors import Collector
+
+    actor = stateful_actor("membrane", kernel)
+    env = make_env(num_envs=2, max_steps=7).append_transform(memory_transforms(actor))
+    collector = Collector(env, actor, frames_per_batch=20, total_frames=40)
+    try:
+        first, second = list(collector)
+    finally:
+        collector.shutdown()
+    key = state_keys(actor)[0]
+    for batch in (first, second):
+        is_init = batch["is_init"].squeeze(-1)
+        assert (batch[key][is_init] == 0).all()
+        carried = ~is_init[:, 1:]
+        assert torch.equal(batch[key][:, 1:][carried], batch[("next", *key)][:, :-1][carried])
+    across = ~second["is_init"][:, 0, 0]  # episodes running on from the first batch into the second
+    assert across.any() and torch.equal(second[key][:, 0][across], first[("next", *key)][:, -1][across])
+
+
 # ------------------------------------------------------------------------------------------------
 # recurrent mode: a [B, L] sequence is the step-by-step rollout
 

@@ -255,32 +255,31 @@ class SpikingMemoryModule(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         shape = tensordict.shape
-        if self.recurrent_mode:
-            if tensordict.ndim == 0:
-                raise ValueError("SpikingMemoryModule in recurrent mode needs a tensordict with a time dim")
-            shaped = tensordict.unsqueeze(0) if tensordict.ndim == 1 else tensordict.reshape(-1, shape[-1])
-        else:
-            shaped = tensordict.reshape(-1).unsqueeze(-1)
-        obs = shaped.get(self.in_keys[0])
-        stored = [shaped.get(k, None) for k in self.state_keys]
-        is_init = shaped.get("is_init", None)
+        if self.recurrent_mode and tensordict.ndim == 0:
+            raise ValueError("SpikingMemoryModule in recurrent mode needs a tensordict with a time dim")
+        lead = (-1, shape[-1]) if self.recurrent_mode else (-1, 1)  # [B, L] sequences; sequential: L = 1
+        obs = tensordict.get(self.in_keys[0])
+        obs = obs.reshape(*lead, obs.shape[-1])
+        stored = [tensordict.get(k, None) for k in self.state_keys]
+        is_init = tensordict.get("is_init", None)
         if is_init is None and any(s is not None for s in stored):
             raise KeyError("a carried state without 'is_init': append InitTracker() to the env (memory_transforms)")
-        state = self.module.body.initial_state(obs[:, 0])
-        if stored[0] is not None:
-            state = tuple(s[:, 0].to(obs.dtype) for s in stored)
+        if stored[0] is None:
+            state = self.module.body.initial_state(obs[:, 0])
+        else:  # the state stored at each sequence's first step (recurrent mode: the later ones are recomputed)
+            state = tuple(s.reshape(*lead, s.shape[-1])[:, 0].to(obs.dtype) for s in stored)
+        is_init = None if is_init is None else is_init.reshape(*lead, 1)
         outs, states = [], []
         for t in range(obs.shape[1]):
             if is_init is not None:
-                reset = is_init[:, t].reshape(-1, 1)
+                reset = is_init[:, t]
                 state = tuple(torch.where(reset, torch.zeros_like(s), s) for s in state)
             *out, state = self.module.step(obs[:, t], state)
             outs.append(out)
             states.append(state)
         for key, values in zip(self.out_keys, [*zip(*outs), *zip(*states)]):
-            shaped.set(key, torch.stack(values, dim=1))
-        if shaped is not tensordict:
-            tensordict.update(shaped.reshape(shape))
+            value = values[0].unsqueeze(1) if len(values) == 1 else torch.stack(values, dim=1)
+            tensordict.set(key, value.reshape(*shape, value.shape[-1]))
         return tensordict
 
 
