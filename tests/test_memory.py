@@ -3,6 +3,7 @@ native kernels = the torch loop, and ``model.memory=none`` = the memoryless acto
 
 from __future__ import annotations
 
+import copy
 import functools
 import io
 import pickle
@@ -10,6 +11,7 @@ import pickle
 import pytest
 import torch
 from tensordict import TensorDict
+from torch.func import functional_call, grad
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 from torchrl.modules import set_recurrent_mode
@@ -313,3 +315,60 @@ def test_memory_transforms_give_init_tracker_and_the_primer():
     transforms = memory_transforms(stateful_actor("adaptive"))
     assert [type(t).__name__ for t in transforms] == ["InitTracker", "TensorDictPrimer"]
     assert isinstance(network_body(stateful_actor("adaptive")), StatefulSpikingBody)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("memory", ["membrane", "adaptive"])
+def test_torch_func_grad_through_a_sequence_equals_autograd(memory, kernel):
+    """torch.func.grad over functional_call of the stateful module on a [B, L] sequence (back-propagation through
+    the carried state, through the native kernels for membrane) equals autograd's."""
+    module = stateful_actor(memory, kernel).module[0]
+    data = inputs_only(rollout(memory, kernel))[:, :6]
+    params = {k: v.detach() for k, v in module.named_parameters()}
+
+    def objective(p):
+        with set_recurrent_mode(True):
+            out = functional_call(module, p, (data.clone(),))
+        return out["loc"].square().sum() + out["scale"].sum()
+
+    g = grad(objective)(params)
+    with set_recurrent_mode(True):
+        out = module(data.clone())
+    reference = torch.autograd.grad(out["loc"].square().sum() + out["scale"].sum(), list(module.parameters()))
+    assert reference[0].abs().max() > 0 and reference[2].abs().max() > 0  # the hidden layers' weights
+    for name, ref in zip(params, reference):
+        torch.testing.assert_close(g[name], ref, rtol=1e-5, atol=1e-6 * float(ref.abs().max()))
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_a_double_stateful_actor_runs_in_float64_and_agrees_with_float32(kernel):
+    actor = stateful_actor("membrane", kernel)
+    data = inputs_only(rollout("membrane", kernel))[:, :6]
+    with set_recurrent_mode(True):
+        loc32 = actor(data.clone())["loc"]
+        actor64 = copy.deepcopy(actor).double()
+        out = actor64(data.clone().apply(lambda t: t.double() if t.is_floating_point() else t))
+    assert out["loc"].dtype == torch.float64 and out[("next", *state_keys(actor)[0])].dtype == torch.float64
+    torch.testing.assert_close(out["loc"].float(), loc32, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.skipif(not native.available(), reason="no C compiler")
+def test_multisync_collector_with_two_workers_runs_the_stateful_actor():
+    from torchrl.collectors import MultiSyncCollector
+
+    actor = stateful_actor("membrane", "native")
+
+    create = functools.partial(_env_with_memory, actor=actor)
+    collector = MultiSyncCollector([create, create], actor, frames_per_batch=40, total_frames=80)
+    try:
+        batches = list(collector)
+    finally:
+        collector.shutdown()
+    key = state_keys(actor)[0]
+    for batch in batches:
+        assert batch.numel() == 40 and batch[("next", *key)].abs().sum() > 0
+        assert (batch[key][batch["is_init"].squeeze(-1)] == 0).all()
+
+
+def _env_with_memory(actor):
+    return make_env(num_envs=2, max_steps=7).append_transform(memory_transforms(actor))
