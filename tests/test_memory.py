@@ -145,8 +145,10 @@ def test_the_state_is_zeroed_where_is_init_and_carried_elsewhere(memory):
     for key in ["loc", *(("next", *k) for k in state_keys(actor))]:
         assert torch.equal(out[key][[0, 2]], rest[key][[0, 2]]) and torch.equal(out[key][[1, 3]], kept[key][[1, 3]])
     assert not torch.equal(rest["loc"][[1, 3]], kept["loc"][[1, 3]])
-    with pytest.raises(KeyError, match="InitTracker"):
+    with pytest.raises(KeyError, match="needs 'is_init': append memory_transforms"):
         module(TensorDict({"observation": obs, **state}, [4]))
+    with pytest.raises(KeyError, match="needs 'is_init'"):
+        module(TensorDict({"observation": obs}, [4]))
 
 
 @pytest.mark.parametrize("kernel", KERNELS)

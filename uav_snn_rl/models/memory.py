@@ -216,7 +216,8 @@ class SpikingMemoryModule(TensorDictModuleBase):
     set_recurrent_mode(True)``, which TorchRL's losses enter, or ``default_recurrent_mode=True``, or
     :meth:`set_recurrent_mode`) reads ``[..., L]`` tensordicts whose last dim is time: it starts from the state
     stored at the first step and loops over the L decisions, zeroing the state wherever ``is_init`` is True,
-    and writes every step's next state. Missing state entries are zeros; a state without ``is_init`` is refused.
+    and writes every step's next state. Missing state entries are zeros; ``is_init`` is required (KeyError), as
+    ``GRUModule`` requires it: code that calls the actor without it would otherwise fly it without its memory.
     """
 
     def __init__(
@@ -262,18 +263,17 @@ class SpikingMemoryModule(TensorDictModuleBase):
         obs = obs.reshape(*lead, obs.shape[-1])
         stored = [tensordict.get(k, None) for k in self.state_keys]
         is_init = tensordict.get("is_init", None)
-        if is_init is None and any(s is not None for s in stored):
-            raise KeyError("a carried state without 'is_init': append InitTracker() to the env (memory_transforms)")
+        if is_init is None:  # as GRUModule: without it every decision would silently start from rest, or never
+            raise KeyError("SpikingMemoryModule needs 'is_init': append memory_transforms(actor) to the env")
         if stored[0] is None:
             state = self.module.body.initial_state(obs[:, 0])
         else:  # the state stored at each sequence's first step (recurrent mode: the later ones are recomputed)
             state = tuple(s.reshape(*lead, s.shape[-1])[:, 0].to(obs.dtype) for s in stored)
-        is_init = None if is_init is None else is_init.reshape(*lead, 1)
+        is_init = is_init.reshape(*lead, 1)
         outs, states = [], []
         for t in range(obs.shape[1]):
-            if is_init is not None:
-                reset = is_init[:, t]
-                state = tuple(torch.where(reset, torch.zeros_like(s), s) for s in state)
+            reset = is_init[:, t]
+            state = tuple(torch.where(reset, torch.zeros_like(s), s) for s in state)
             *out, state = self.module.step(obs[:, t], state)
             outs.append(out)
             states.append(state)
