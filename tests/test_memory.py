@@ -245,9 +245,9 @@ def test_gradient_flows_back_through_the_carried_state_and_stops_at_an_episode_s
 @pytest.mark.skipif(not native.available(), reason="no C compiler")
 @pytest.mark.parametrize("memory", VARIANTS)
 def test_the_native_actor_is_the_torch_loop_from_a_nonzero_state(memory):
-    """The native actor (membrane: the row-by-row kernels with the state in and out; the others: the torch loop
-    with event-driven synapses) against kernel=torch from a carried state: the same numbers to float rounding
-    (the synapses sum in another order), and its two native paths bit for bit."""
+    """The native actor (the row-by-row kernels with the state in and out) against kernel=torch from a carried
+    state: the same numbers to float rounding (the synapses sum in another order); and the native kernel against
+    the loop the native actor trains with (event-driven synapses) bit for bit."""
     data = inputs_only(rollout(memory))[:, 5]  # carried states from the rollout
     torch_actor, native_actor = stateful_actor(memory, "torch"), stateful_actor(memory, "native")
     with torch.no_grad():
@@ -256,11 +256,12 @@ def test_the_native_actor_is_the_torch_loop_from_a_nonzero_state(memory):
     assert any(s.abs().sum() > 0 for s in state)
     for key in ["loc", *(("next", *k) for k in state_keys(native_actor))]:
         torch.testing.assert_close(out[key], ref[key], rtol=1e-5, atol=1e-5)
-    if memory == "membrane":
-        with torch.no_grad():
-            row = body.step(data["observation"], state)
-            layered = body._step_torch(data["observation"], state)
-        assert all(torch.equal(x, y) for x, y in zip([row[0], row[1], *row[2]], [layered[0], layered[1], *layered[2]]))
+    with torch.no_grad():  # the row-by-row kernel, and the loop training runs (with and without gradient)
+        row = body.step(data["observation"], state)
+        layered = body._step_torch(data["observation"], state)
+    trained = body._step_torch(data["observation"], state)
+    for other in (layered, trained):
+        assert all(torch.equal(x, y) for x, y in zip([row[0], row[1], *row[2]], [other[0], other[1], *other[2]]))
 
 
 @pytest.mark.parametrize("kernel", KERNELS)

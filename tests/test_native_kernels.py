@@ -321,6 +321,66 @@ def test_body_with_state_rejects_a_state_of_another_shape():
         native.snn_body_with_state(cur, m1, torch.randn(4, 5), mh, *weights, 5, 0.9, 1.0, 25.0)
 
 
+def _memory_layer_from(ff, constant, mem, adapt, v, T=12, beta=0.9, thr=1.0, decay=0.95, strength=1.5):
+    """A hidden layer from its carried state in plain torch, with recurrent synapses ``v`` (summed as the kernels
+    sum: 0 + the rows of the spikes, then added) and/or adaptive thresholds (``adapt``)."""
+    theta = thr if adapt is None else thr + strength * adapt
+    s, spikes = (mem - theta > 0).float(), []
+    for t in range(T):
+        cur = ff if constant else ff[t]
+        if v is not None:
+            cur = cur + native.spike_linear(s, v, torch.zeros(v.shape[0]))
+        if adapt is None:
+            mem = beta * mem + cur - s * thr
+        else:
+            sub = s * theta
+            adapt = decay * adapt + (1.0 - decay) * s
+            theta = thr + strength * adapt
+            mem = beta * mem + cur - sub
+        s = (mem - theta > 0).float()
+        spikes.append(s)
+    return torch.stack(spikes), mem, adapt
+
+
+@pytest.mark.parametrize("head_reset", [False, True])
+@pytest.mark.parametrize("variant", ["recurrent", "adaptive", "both"])
+def test_memory_inference_kernel_is_the_torch_loop_from_a_carried_state(variant, head_reset):
+    """native.snn_memory_forward (model.memory=recurrent / adaptive, inference) from nonzero membranes and
+    adaptations: outputs, counts, final membranes and adaptations bit for bit against the torch loop, 1 or 2
+    threads."""
+    B, N1, N2, H = 37, 40, 16, 6
+    cur, m1, m2, mh, w2, b2, wh, bh = _body_args(B, N1, N2, H, 11)
+    adapts = (torch.rand(B, N1), torch.rand(B, N2)) if variant != "recurrent" else None
+    rec = (torch.randn(N1, N1) * 0.2, torch.randn(N2, N2) * 0.2) if variant != "adaptive" else None
+    a1, a2 = adapts or (None, None)
+    v1, v2 = rec or (None, None)
+    s1, u1, a1 = _memory_layer_from(cur, True, m1, a1, v1)
+    s2, u2, a2 = _memory_layer_from(native.spike_linear(s1, w2, b2), False, m2, a2, v2)
+    ref = [
+        _head_from(native.spike_linear(s2, wh, bh), mh, head_reset),
+        torch.stack([s1.sum((0, -1)), s2.sum((0, -1))], -1),
+    ]
+    ref += [u1, u2, *((a1, a2) if adapts else ())]
+    assert 0 < float(ref[1][:, 1].sum()) < B * N2 * 12
+    before, results = torch.get_num_threads(), []
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            out = native.snn_memory_forward(
+                cur, (m1, m2, mh), adapts, rec, w2, b2, wh, bh, 12, 0.9, 1.0, 0.95, 1.5, head_reset
+            )
+            results.append(out if adapts else out[:4])
+    finally:
+        torch.set_num_threads(before)
+    for x, y in zip(results[0], ref, strict=True):
+        assert torch.equal(x, y)
+    assert all(torch.equal(x, y) for x, y in zip(*results))
+    with pytest.raises(ValueError, match="adapt1 and adapt2"):
+        torch.ops.uav_snn_rl.snn_memory_forward(
+            cur, m1, m2, mh, m1, None, None, None, w2, b2, wh, bh, 12, 0.9, 1.0, 0.9, 1.0, True
+        )
+
+
 def _training_body(cur, w2, b2, wh, bh, head_reset=False):
     """A two-layer body's training forward through the differentiable ops."""
     c2, n1 = native.lif_spike_linear(cur, w2, b2, 12, 0.9, 1.0, 25.0)

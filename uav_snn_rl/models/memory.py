@@ -60,13 +60,16 @@ def hidden_layer_with_state(
     recurrent: torch.Tensor | None = None,
     decay: float = 0.0,
     strength: float = 0.0,
+    synapses=functional.linear,
 ):
     """One hidden LIF layer over ``num_steps`` steps from membrane ``mem`` ``[..., N]`` (and, adaptive,
     adaptation ``adapt``; recurrent, the weight ``recurrent [N, N]`` of its own previous spikes).
 
-    ``current``: ``[..., N]`` when ``constant`` (the first layer), else ``[T, ..., N]``. Returns
-    ``(spikes [T, ..., N], final membrane, final adaptation or None)``.
+    ``current``: ``[..., N]`` when ``constant`` (the first layer), else ``[T, ..., N]``. ``synapses``: how the
+    recurrent current is summed (``native.spike_linear``: the kernels' order). Returns ``(spikes [T, ..., N],
+    final membrane, final adaptation or None)``.
     """
+    zero = None if recurrent is None else recurrent.new_zeros(recurrent.shape[0])
     grad = torch.is_grad_enabled()
     theta = threshold if adapt is None else threshold + strength * adapt
     prev = _spike(mem - theta, spike_fn, grad)  # the spike the carried membrane stands for (0 from rest)
@@ -79,7 +82,7 @@ def hidden_layer_with_state(
             theta = threshold + strength * adapt
         cur = current if constant else current[t]
         if recurrent is not None:
-            cur = cur + functional.linear(prev, recurrent)
+            cur = cur + synapses(prev, recurrent, zero)
         if adapt is not None:
             mem = beta * mem + cur - sub
         else:
@@ -106,8 +109,10 @@ class StatefulSpikingBody(SpikingBody):
     tensors named by :attr:`state_names`, shaped ``[..., n]`` as :attr:`state_sizes` says. ``forward(obs)``
     runs one decision from rest (the memoryless body's read-out, for code that holds no state).
 
-    With the native kernels, ``membrane`` on a two-hidden-layer body runs the fused row-by-row kernels with the
-    state as their input and output (gradients included); the other variants run the torch loop.
+    With the native kernels a two-hidden-layer body runs the row-by-row kernels with the state as their input and
+    output: ``membrane`` in inference and training (gradients through the state included), ``recurrent`` and
+    ``adaptive`` in inference; their training runs the torch loop with the kernels' event-driven synapses, which
+    sums in the kernel's order (the same bits). Other bodies run that loop.
     """
 
     def __init__(
@@ -154,9 +159,11 @@ class StatefulSpikingBody(SpikingBody):
 
     def step(self, obs: torch.Tensor, state, return_trains: bool = False):
         """One decision from ``state``: ``(head membranes, counts, new state)`` (and the hidden spike trains)."""
-        use_native = self.kernel != "torch" and native.supports(obs) and self.memory == "membrane"
-        if use_native and len(self.hidden) == 2 and not return_trains:
+        use_native = self.kernel != "torch" and native.supports(obs) and len(self.hidden) == 2 and not return_trains
+        if use_native and self.memory == "membrane":
             return self._step_native(obs, state)
+        if use_native and not torch.is_grad_enabled():  # recurrent, adaptive: inference only (training: the loop)
+            return self._step_native_inference(obs, state)
         return self._step_torch(obs, state, return_trains)
 
     def _step_native(self, obs: torch.Tensor, state):
@@ -172,6 +179,21 @@ class StatefulSpikingBody(SpikingBody):
         new = tuple(t.reshape(*lead, t.shape[-1]) for t in (m1, m2, out))
         return new[2], counts.reshape(*lead, 2), new
 
+    def _step_native_inference(self, obs: torch.Tensor, state):
+        lead = obs.shape[:-1]
+        flat = [s.reshape(-1, s.shape[-1]) for s in state]
+        adaptive = self.memory == "adaptive"
+        out, counts, *new = native.snn_memory_forward(
+            self.hidden[0](obs.reshape(-1, obs.shape[-1])), tuple(flat[:3]), tuple(flat[3:]) if adaptive else None,
+            tuple(self.recurrent) if self.memory == "recurrent" else None,
+            self.hidden[1].weight, self.hidden[1].bias, *self._head_weights(), self.num_steps,
+            min(max(self.beta, 0.0), 1.0), self.threshold, self.adapt_decay, self.adapt_strength,
+            self.head_reset == "subtract",
+        )  # fmt: skip
+        new = (new[0], new[1], out, *(new[2:] if adaptive else []))
+        new = tuple(t.reshape(*lead, t.shape[-1]) for t in new)
+        return new[2], counts.reshape(*lead, 2), new
+
     def _step_torch(self, obs: torch.Tensor, state, return_trains: bool = False):
         n = len(self.hidden)
         beta = min(max(self.beta, 0.0), 1.0)
@@ -185,7 +207,7 @@ class StatefulSpikingBody(SpikingBody):
             rec = self.recurrent[i] if self.memory == "recurrent" else None
             x, mems[i], adapts[i] = hidden_layer_with_state(
                 x, constant, self.num_steps, beta, self.threshold, self.spike_fn, mems[i], adapts[i], rec,
-                self.adapt_decay, self.adapt_strength,
+                self.adapt_decay, self.adapt_strength, synapses,
             )  # fmt: skip
             counts.append(x.sum(dim=(0, -1)))
             trains.append(x.detach())

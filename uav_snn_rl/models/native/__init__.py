@@ -37,6 +37,7 @@ __all__ = [
     "lif_spike_linear",
     "snn_body_with_state",
     "snn_event_forward",
+    "snn_memory_forward",
     "snn_train_body",
     "spike_linear",
     "supports",
@@ -169,3 +170,33 @@ def snn_body_with_state(
     if torch.is_grad_enabled():
         return _ops.SNNBodyWithState.call(*args, slope, head_reset)
     return _OPS.snn_event_forward_state.default(*args, head_reset)
+
+
+def snn_memory_forward(
+    current1: torch.Tensor,
+    mems: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+    adapts: tuple[torch.Tensor, torch.Tensor] | None,
+    recurrent: tuple[torch.Tensor, torch.Tensor] | None,
+    w2: torch.Tensor,
+    b2: torch.Tensor,
+    w_head: torch.Tensor,
+    b_head: torch.Tensor,
+    num_steps: int,
+    beta: float,
+    threshold: float,
+    decay: float = 0.0,
+    strength: float = 0.0,
+    head_reset: bool = True,
+):
+    """Row-by-row inference of a two-hidden-layer body from its carried state with recurrent synapses
+    (``recurrent``: ``(V1, V2)``, fed by the previous internal step's spikes) and/or adaptive thresholds
+    (``adapts``: the carried adaptations of both layers; ``decay``, ``strength``): ``(head final membranes,
+    counts [B, 2], final mem1, final mem2, final adapt1, final adapt2)`` (the last two empty without adaptation).
+    ``mems``: the initial membranes of both hidden layers and the heads. No gradient: training runs the torch
+    loop, which sums in the same order (the same bits)."""
+    adapt1, adapt2 = adapts if adapts is not None else (None, None)
+    v1, v2 = recurrent if recurrent is not None else (None, None)
+    return _OPS.snn_memory_forward.default(
+        current1, *mems, adapt1, adapt2, v1, v2, w2, b2, w_head, b_head, num_steps, beta, threshold, decay, strength,
+        head_reset,
+    )  # fmt: skip

@@ -674,3 +674,72 @@ class SNNBodyWithState(_KernelFunction):
             *ctx.consts,
         )
         return g_c1, g_m1, g_m2, g_mh, g_w2t.t(), g_b2, g_wht.t(), g_bh, None, None, None, None, None
+
+
+# --- model.memory=recurrent and adaptive without gradient: the body from its carried state with recurrent synapses
+# (v1, v2 [N, N], nn.Linear layout, fed by the previous internal step's spikes) and/or adaptive thresholds (adapt1,
+# adapt2 the carried adaptations); None: not this variant. Their training runs the torch loop (the same bits).
+
+
+def _memory_shapes(current1, mem1, mem2, mem_head, adapt1, adapt2, v1, v2, w2, b2, w_head, b_head, T, *consts):
+    op = "snn_memory_forward"
+    _require_body(op, current1, w2, b2, w_head, T)
+    _require(op, "b_head", b_head, (w_head.shape[0],))
+    _require_state(op, current1, w2, w_head, mem1, mem2, mem_head)
+    (B, N1), N2 = current1.shape, w2.shape[0]
+    for name, t, want in (
+        ("adapt1", adapt1, (B, N1)),
+        ("adapt2", adapt2, (B, N2)),
+        ("v1", v1, (N1, N1)),
+        ("v2", v2, (N2, N2)),
+    ):
+        if t is not None:
+            _require(op, name, t, want)
+    if (adapt1 is None) != (adapt2 is None) or (v1 is None) != (v2 is None):
+        raise ValueError(f"uav_snn_rl::{op}: adapt1 and adapt2 (and v1 and v2) are given together or not at all")
+    adapted = [[B, N1], [B, N2]] if adapt1 is not None else [[0], [0]]
+    return [[B, w_head.shape[0]], [B, 2], [B, N1], [B, N2], *adapted]
+
+
+def _memory_fill(current1, mem1, mem2, mem_head, adapt1, adapt2, v1, v2, w2, b2, w_head, b_head, T, *rest):
+    beta, threshold, decay, strength, head_reset, *outs = rest
+    (B, N1), N2, H = current1.shape, w2.shape[0], w_head.shape[0]
+    (w2t, b2), (wht, b_head) = _synapses(w2, b2), _synapses(w_head, b_head)
+    recurrent = [None if v is None else v.t().contiguous() for v in (v1, v2)]
+    states = [None if t is None else t.contiguous() for t in (mem1, mem2, mem_head, adapt1, adapt2)]
+    adapted = outs[4:] if adapt1 is not None else [None, None]
+    om = 1.0 - decay  # rounded to float32 as the torch loop's (1 - decay) * s rounds it
+    _call(
+        "snn_memory_forward",
+        current1.contiguous(),
+        *states,
+        *recurrent,
+        B,
+        N1,
+        N2,
+        H,
+        T,
+        w2t,
+        b2,
+        wht,
+        b_head,
+        beta,
+        threshold,
+        decay,
+        om,
+        strength,
+        int(head_reset),
+        *outs[:4],
+        *adapted,
+        _threads(B, 16),
+    )
+
+
+_define(
+    "snn_memory_forward(Tensor current1, Tensor mem1, Tensor mem2, Tensor mem_head, Tensor? adapt1, Tensor? adapt2, "
+    "Tensor? v1, Tensor? v2, Tensor w2, Tensor b2, Tensor w_head, Tensor b_head, int num_steps, float beta, "
+    "float threshold, float decay, float strength, bool head_reset) "
+    "-> (Tensor, Tensor, Tensor, Tensor, Tensor, Tensor)",
+    _memory_shapes,
+    _memory_fill,
+)

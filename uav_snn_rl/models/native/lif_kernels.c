@@ -335,6 +335,152 @@ void snn_event_forward_state(const float *restrict c1, const float *restrict m1,
                        m1_out, m2_out, nthreads);
 }
 
+/* --- model.memory=recurrent and adaptive, without gradient (their training runs the torch loop, which sums in
+ * the same order, so both give the same bits). A hidden layer's row: membrane u, previous spike s (the reset),
+ * and for adaptive thresholds the adaptation a and the threshold th; recurrent synapses vt [n, n] (transposed)
+ * fed by the previous step's events. */
+
+/* A row's hidden layer at the start of a decision: its carried membrane u0 (and adaptation a0, or NULL), the
+ * spike it stands for (u0 above its threshold) as the first step's reset. */
+static inline void start_memory_row(float *restrict u, float *restrict s, float *restrict a, float *restrict th,
+                                    const float *restrict u0, const float *restrict a0, int64_t n, float thr,
+                                    float strength) {
+    for (int64_t k = 0; k < n; ++k) {
+        float theta = thr;
+        if (a0) {
+            a[k] = a0[k];
+            theta = th[k] = thr + strength * a0[k];
+        }
+        u[k] = u0[k];
+        s[k] = (u0[k] - theta > 0.0f) ? 1.0f : 0.0f;
+    }
+}
+
+/* One step of a hidden layer of n neurons fed ff [n] (plus, with vt, the recurrent current of the previous
+ * step's events: 0 + their rows of vt, ascending, then added to ff, as the torch loop's ff + spike_linear(s, V, 0)):
+ * the torch loop's operations in its order (adaptive: sub = s * th; a = decay * a + om * s; th = thr + strength *
+ * a; u = (beta * u + I) - sub; s = u - th > 0). Returns the events of the new spikes. */
+static inline int64_t memory_step_events(float *restrict u, float *restrict s, float *restrict a,
+                                         float *restrict th, const float *restrict ff, float *restrict rec,
+                                         const float *restrict vt, const float *restrict zeros,
+                                         const event_t *restrict prev, int64_t n_prev, int64_t n, float beta,
+                                         float thr, float decay, float om, float strength, event_t *restrict events) {
+    const float *restrict cur = ff;
+    if (vt) {
+        synaptic_events(rec, zeros, vt, prev, n_prev, n);
+        for (int64_t k = 0; k < n; ++k) rec[k] = ff[k] + rec[k];
+        cur = rec;
+    }
+    if (a) {
+        for (int64_t k = 0; k < n; ++k) {
+            float sub = s[k] * th[k];
+            a[k] = decay * a[k] + om * s[k];
+            th[k] = thr + strength * a[k];
+            float v = beta * u[k] + cur[k];
+            v = v - sub;
+            u[k] = v;
+            s[k] = (v - th[k] > 0.0f) ? 1.0f : 0.0f;
+        }
+    } else {
+        for (int64_t k = 0; k < n; ++k) {
+            float v = beta * u[k] + cur[k];
+            v = v - s[k] * thr;
+            u[k] = v;
+            s[k] = (v - thr > 0.0f) ? 1.0f : 0.0f;
+        }
+    }
+    return spike_events(s, n, events);
+}
+
+/* A hidden layer's per-thread scratch: membrane, spike, adaptation, threshold, recurrent current, and two event
+ * lists (this step's and the previous one's, swapped every step). */
+typedef struct {
+    float *u, *s, *a, *th, *rec;
+    event_t *ev, *prev;
+    int64_t n_prev;
+} memory_layer;
+
+static memory_layer memory_layer_alloc(int64_t n) {
+    memory_layer l;
+    l.u = (float *)malloc((size_t)n * sizeof(float)); l.s = (float *)malloc((size_t)n * sizeof(float));
+    l.a = (float *)malloc((size_t)n * sizeof(float)); l.th = (float *)malloc((size_t)n * sizeof(float));
+    l.rec = (float *)malloc((size_t)n * sizeof(float));
+    l.ev = (event_t *)malloc(EVENTS_BYTES(n)); l.prev = (event_t *)malloc(EVENTS_BYTES(n));
+    l.n_prev = 0;
+    return l;
+}
+
+static void memory_layer_free(memory_layer *l) {
+    free(l->u); free(l->s); free(l->a); free(l->th); free(l->rec); free(l->ev); free(l->prev);
+}
+
+static inline int64_t memory_layer_step(memory_layer *l, const float *restrict ff, const float *restrict vt,
+                                        const float *restrict zeros, int adaptive, int64_t n, float beta, float thr,
+                                        float decay, float om, float strength) {
+    int64_t count = memory_step_events(l->u, l->s, adaptive ? l->a : NULL, l->th, ff, l->rec, vt, zeros, l->prev,
+                                       l->n_prev, n, beta, thr, decay, om, strength, l->ev);
+    event_t *swap = l->prev;
+    l->prev = l->ev, l->ev = swap, l->n_prev = count;
+    return count;
+}
+
+/* The two-hidden-layer body from a carried state with recurrent synapses (v1t [N1, N1], v2t [N2, N2], or NULL)
+ * and/or adaptive thresholds (a1 [B, N1], a2 [B, N2] the initial adaptations, or NULL), row by row, without
+ * gradient: m1, m2, mh the initial membranes; out [B, H] the heads' final membranes, counts [B, 2], and the final
+ * m1_out, m2_out, a1_out, a2_out (the last two written only when adaptive). om = 1 - decay as the caller rounds it. */
+void snn_memory_forward(const float *restrict c1, const float *restrict m1, const float *restrict m2,
+                        const float *restrict mh, const float *restrict a1, const float *restrict a2,
+                        const float *restrict v1t, const float *restrict v2t, int64_t B, int64_t N1, int64_t N2,
+                        int64_t H, int64_t T, const float *restrict w2t, const float *restrict b2,
+                        const float *restrict wht, const float *restrict bh, float beta, float thr, float decay,
+                        float om, float strength, int head_reset, float *restrict out, float *restrict counts,
+                        float *restrict m1_out, float *restrict m2_out, float *restrict a1_out,
+                        float *restrict a2_out, int nthreads) {
+    const float fire_to = head_reset ? 1.0f : 0.0f;
+    const int adaptive = a1 != NULL;
+#pragma omp parallel num_threads(nthreads)
+    {
+    memory_layer l1 = memory_layer_alloc(N1), l2 = memory_layer_alloc(N2);
+    float *restrict i2 = (float *)malloc((size_t)N2 * sizeof(float));
+    float *restrict rh = (float *)malloc((size_t)H * sizeof(float)), *restrict ih = (float *)malloc((size_t)H * sizeof(float));
+    float *restrict zeros = (float *)calloc((size_t)(N1 > N2 ? N1 : N2), sizeof(float));
+#pragma omp for schedule(static)
+    for (int64_t b = 0; b < B; ++b) {
+        float *restrict uh = out + b * H;
+        start_memory_row(l1.u, l1.s, l1.a, l1.th, m1 + b * N1, adaptive ? a1 + b * N1 : NULL, N1, thr, strength);
+        start_memory_row(l2.u, l2.s, l2.a, l2.th, m2 + b * N2, adaptive ? a2 + b * N2 : NULL, N2, thr, strength);
+        start_row(uh, rh, mh + b * H, H, thr, fire_to);
+        l1.n_prev = spike_events(l1.s, N1, l1.prev);
+        l2.n_prev = spike_events(l2.s, N2, l2.prev);
+        float n1 = 0.0f, n2 = 0.0f;
+        for (int64_t t = 0; t < T; ++t) {
+            int64_t na = memory_layer_step(&l1, c1 + b * N1, v1t, zeros, adaptive, N1, beta, thr, decay, om, strength);
+            n1 += (float)na;
+            synaptic_events(i2, b2, w2t, l1.prev, na, N2);
+            int64_t nb = memory_layer_step(&l2, i2, v2t, zeros, adaptive, N2, beta, thr, decay, om, strength);
+            n2 += (float)nb;
+            synaptic_events(ih, bh, wht, l2.prev, nb, H);
+            for (int64_t h = 0; h < H; ++h) {
+                float v = beta * uh[h] + ih[h];
+                v = v - rh[h] * thr;
+                rh[h] = (v - thr > 0.0f) ? fire_to : 0.0f;
+                uh[h] = v;
+            }
+        }
+        counts[2 * b] = n1;
+        counts[2 * b + 1] = n2;
+        memcpy(m1_out + b * N1, l1.u, (size_t)N1 * sizeof(float));
+        memcpy(m2_out + b * N2, l2.u, (size_t)N2 * sizeof(float));
+        if (adaptive) {
+            memcpy(a1_out + b * N1, l1.a, (size_t)N1 * sizeof(float));
+            memcpy(a2_out + b * N2, l2.a, (size_t)N2 * sizeof(float));
+        }
+    }
+    memory_layer_free(&l1); memory_layer_free(&l2);
+    free(i2); free(rh); free(ih); free(zeros);
+    }
+}
+
 /* The first hidden layer and the synapses it feeds, fused for training: the layer's input current c1 [B, N1]
  * is constant over the T steps, so its spikes and membranes are recomputed from c1 (cheap) rather than
  * written to memory ([T, B, N1] each) and read back. Forward: c2 [T, B, N2] = the synaptic currents of layer
