@@ -295,7 +295,7 @@ class SpikingMemoryModule(TensorDictModuleBase):
         outs, states = [], []
         for t in range(obs.shape[1]):
             reset = is_init[:, t]
-            state = tuple(torch.where(reset, torch.zeros_like(s), s) for s in state)
+            state = tuple(s.masked_fill(reset, 0.0) for s in state)
             *out, state = self.module.step(obs[:, t], state)
             outs.append(out)
             states.append(state)
