@@ -322,46 +322,54 @@ def test_body_with_state_rejects_a_state_of_another_shape():
 
 
 def _memory_layer_from(ff, constant, mem, adapt, v, T=12, beta=0.9, thr=1.0, decay=0.95, strength=1.5):
-    """A hidden layer from its carried state in plain torch, with recurrent synapses ``v`` (summed as the kernels
-    sum: 0 + the rows of the spikes, then added) and/or adaptive thresholds (``adapt``)."""
+    """A hidden layer from its carried state in plain torch autograd, with recurrent synapses ``v`` (summed as the
+    kernels sum: 0 + the rows of the spikes, then added) and/or adaptive thresholds (``adapt``)."""
+    spike = FastSigmoid(25.0)
     theta = thr if adapt is None else thr + strength * adapt
-    s, spikes = (mem - theta > 0).float(), []
+    s, spikes = spike(mem - theta), []
     for t in range(T):
         cur = ff if constant else ff[t]
         if v is not None:
             cur = cur + native.spike_linear(s, v, torch.zeros(v.shape[0]))
         if adapt is None:
-            mem = beta * mem + cur - s * thr
+            mem = beta * mem + cur - s.detach() * thr
         else:
-            sub = s * theta
+            sub = s.detach() * theta.detach()
             adapt = decay * adapt + (1.0 - decay) * s
             theta = thr + strength * adapt
             mem = beta * mem + cur - sub
-        s = (mem - theta > 0).float()
+        s = spike(mem - theta)
         spikes.append(s)
     return torch.stack(spikes), mem, adapt
 
 
-@pytest.mark.parametrize("head_reset", [False, True])
-@pytest.mark.parametrize("variant", ["recurrent", "adaptive", "both"])
-def test_memory_inference_kernel_is_the_torch_loop_from_a_carried_state(variant, head_reset):
-    """native.snn_memory_forward (model.memory=recurrent / adaptive, inference) from nonzero membranes and
-    adaptations: outputs, counts, final membranes and adaptations bit for bit against the torch loop, 1 or 2
-    threads."""
-    B, N1, N2, H = 37, 40, 16, 6
-    cur, m1, m2, mh, w2, b2, wh, bh = _body_args(B, N1, N2, H, 11)
-    adapts = (torch.rand(B, N1), torch.rand(B, N2)) if variant != "recurrent" else None
-    rec = (torch.randn(N1, N1) * 0.2, torch.randn(N2, N2) * 0.2) if variant != "adaptive" else None
-    a1, a2 = adapts or (None, None)
-    v1, v2 = rec or (None, None)
+def _memory_body(cur, m1, m2, mh, adapts, rec, w2, b2, wh, bh, head_reset):
+    (a1, a2), (v1, v2) = adapts or (None, None), rec or (None, None)
     s1, u1, a1 = _memory_layer_from(cur, True, m1, a1, v1)
     s2, u2, a2 = _memory_layer_from(native.spike_linear(s1, w2, b2), False, m2, a2, v2)
-    ref = [
-        _head_from(native.spike_linear(s2, wh, bh), mh, head_reset),
-        torch.stack([s1.sum((0, -1)), s2.sum((0, -1))], -1),
-    ]
-    ref += [u1, u2, *((a1, a2) if adapts else ())]
-    assert 0 < float(ref[1][:, 1].sum()) < B * N2 * 12
+    out = _head_from(native.spike_linear(s2, wh, bh), mh, head_reset)
+    counts = torch.stack([s1.sum((0, -1)), s2.sum((0, -1))], -1)
+    return [out, counts, u1, u2, *((a1, a2) if adapts else ())]
+
+
+@pytest.mark.parametrize("head_reset", [False, True])
+@pytest.mark.parametrize("variant", ["recurrent", "adaptive", "both"])
+def test_memory_kernels_are_the_torch_loop_from_a_carried_state(variant, head_reset):
+    """native.snn_memory_forward (model.memory=recurrent / adaptive) from nonzero membranes and adaptations:
+    outputs, counts, final membranes and adaptations bit for bit against the torch loop (with and without
+    gradient); every gradient (current, initial membranes and adaptations, recurrent and other weights, with
+    gradients reaching the final state too) to float rounding; 1 or 2 threads bit for bit."""
+    B, N1, N2, H = 37, 40, 16, 6
+    cur, m1, m2, mh, w2, b2, wh, bh = _body_args(B, N1, N2, H, 11)
+    adapts = [torch.rand(B, N1), torch.rand(B, N2)] if variant != "recurrent" else []
+    rec = [torch.randn(N1, N1) * 0.2, torch.randn(N2, N2) * 0.2] if variant != "adaptive" else []
+    leaves = [t.requires_grad_() for t in (cur, m1, m2, mh, *adapts, *rec, w2, b2, wh, bh)]
+    adapts, rec = (tuple(adapts) or None), (tuple(rec) or None)
+    ref = _memory_body(cur, m1, m2, mh, adapts, rec, w2, b2, wh, bh, head_reset)
+    assert 0 < float(ref[1][:, 1].detach().sum()) < B * N2 * 12
+    outputs = [ref[0], *ref[2:]]  # everything but the counts carries a gradient
+    weights = [torch.randn_like(t) for t in outputs]
+    ref_grads = torch.autograd.grad(outputs, leaves, weights)
     before, results = torch.get_num_threads(), []
     try:
         for threads in (1, 2):
@@ -369,12 +377,23 @@ def test_memory_inference_kernel_is_the_torch_loop_from_a_carried_state(variant,
             out = native.snn_memory_forward(
                 cur, (m1, m2, mh), adapts, rec, w2, b2, wh, bh, 12, 0.9, 1.0, 0.95, 1.5, head_reset
             )
-            results.append(out if adapts else out[:4])
+            out = list(out if adapts else out[:4])
+            grads = torch.autograd.grad([out[0], *out[2:]], leaves, weights)
+            results.append([*out, *grads])
     finally:
         torch.set_num_threads(before)
-    for x, y in zip(results[0], ref, strict=True):
+    n = len(ref)
+    for x, y in zip(results[0][:n], ref, strict=True):
         assert torch.equal(x, y)
+    for g, r in zip(results[0][n:], ref_grads, strict=True):
+        assert r.abs().max() > 0
+        torch.testing.assert_close(g, r, rtol=1e-5, atol=1e-6 * float(r.abs().max()))
     assert all(torch.equal(x, y) for x, y in zip(*results))
+    with torch.no_grad():  # the inference kernel: the same bits
+        again = native.snn_memory_forward(
+            cur, (m1, m2, mh), adapts, rec, w2, b2, wh, bh, 12, 0.9, 1.0, 0.95, 1.5, head_reset
+        )
+        assert all(torch.equal(x, y) for x, y in zip(again, ref))
     with pytest.raises(ValueError, match="adapt1 and adapt2"):
         torch.ops.uav_snn_rl.snn_memory_forward(
             cur, m1, m2, mh, m1, None, None, None, w2, b2, wh, bh, 12, 0.9, 1.0, 0.9, 1.0, True

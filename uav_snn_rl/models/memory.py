@@ -110,9 +110,10 @@ class StatefulSpikingBody(SpikingBody):
     runs one decision from rest (the memoryless body's read-out, for code that holds no state).
 
     With the native kernels a two-hidden-layer body runs the row-by-row kernels with the state as their input and
-    output: ``membrane`` in inference and training (gradients through the state included), ``recurrent`` and
-    ``adaptive`` in inference; their training runs the torch loop with the kernels' event-driven synapses, which
-    sums in the kernel's order (the same bits). Other bodies run that loop.
+    output, in inference and training (gradients through the state included): ``membrane`` as the memoryless
+    kernels' stateful twin, ``recurrent`` and ``adaptive`` through ``snn_memory_forward`` / ``_backward``. Other
+    bodies (and ``return_trains``) run the torch loop, with the kernels' event-driven synapses when native, which
+    sums in the kernels' order (the same bits).
     """
 
     def __init__(
@@ -162,8 +163,8 @@ class StatefulSpikingBody(SpikingBody):
         use_native = self.kernel != "torch" and native.supports(obs) and len(self.hidden) == 2 and not return_trains
         if use_native and self.memory == "membrane":
             return self._step_native(obs, state)
-        if use_native and not torch.is_grad_enabled():  # recurrent, adaptive: inference only (training: the loop)
-            return self._step_native_inference(obs, state)
+        if use_native:  # recurrent, adaptive
+            return self._step_native_memory(obs, state)
         return self._step_torch(obs, state, return_trains)
 
     def _step_native(self, obs: torch.Tensor, state):
@@ -179,7 +180,7 @@ class StatefulSpikingBody(SpikingBody):
         new = tuple(t.reshape(*lead, t.shape[-1]) for t in (m1, m2, out))
         return new[2], counts.reshape(*lead, 2), new
 
-    def _step_native_inference(self, obs: torch.Tensor, state):
+    def _step_native_memory(self, obs: torch.Tensor, state):
         lead = obs.shape[:-1]
         flat = [s.reshape(-1, s.shape[-1]) for s in state]
         adaptive = self.memory == "adaptive"
@@ -188,7 +189,7 @@ class StatefulSpikingBody(SpikingBody):
             tuple(self.recurrent) if self.memory == "recurrent" else None,
             self.hidden[1].weight, self.hidden[1].bias, *self._head_weights(), self.num_steps,
             min(max(self.beta, 0.0), 1.0), self.threshold, self.adapt_decay, self.adapt_strength,
-            self.head_reset == "subtract",
+            self.head_reset == "subtract", self.surrogate_slope,
         )  # fmt: skip
         new = (new[0], new[1], out, *(new[2:] if adaptive else []))
         new = tuple(t.reshape(*lead, t.shape[-1]) for t in new)

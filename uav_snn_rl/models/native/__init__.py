@@ -187,16 +187,34 @@ def snn_memory_forward(
     decay: float = 0.0,
     strength: float = 0.0,
     head_reset: bool = True,
+    slope: float = 25.0,
 ):
-    """Row-by-row inference of a two-hidden-layer body from its carried state with recurrent synapses
+    """The row-by-row two-hidden-layer body from its carried state with recurrent synapses
     (``recurrent``: ``(V1, V2)``, fed by the previous internal step's spikes) and/or adaptive thresholds
     (``adapts``: the carried adaptations of both layers; ``decay``, ``strength``): ``(head final membranes,
     counts [B, 2], final mem1, final mem2, final adapt1, final adapt2)`` (the last two empty without adaptation).
-    ``mems``: the initial membranes of both hidden layers and the heads. No gradient: training runs the torch
-    loop, which sums in the same order (the same bits)."""
+    ``mems``: the initial membranes of both hidden layers and the heads. With gradient enabled it is
+    differentiable in the current, the state, the recurrent weights and the other weights (``slope``: the
+    surrogate's): the backward recomputes each row in cache (``snn_memory_backward``)."""
     adapt1, adapt2 = adapts if adapts is not None else (None, None)
     v1, v2 = recurrent if recurrent is not None else (None, None)
-    return _OPS.snn_memory_forward.default(
-        current1, *mems, adapt1, adapt2, v1, v2, w2, b2, w_head, b_head, num_steps, beta, threshold, decay, strength,
-        head_reset,
-    )  # fmt: skip
+    args = (
+        current1,
+        *mems,
+        adapt1,
+        adapt2,
+        v1,
+        v2,
+        w2,
+        b2,
+        w_head,
+        b_head,
+        num_steps,
+        beta,
+        threshold,
+        decay,
+        strength,
+    )
+    if torch.is_grad_enabled():
+        return _ops.SNNMemoryBody.call(*args, slope, head_reset)
+    return _OPS.snn_memory_forward.default(*args, head_reset)

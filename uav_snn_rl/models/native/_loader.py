@@ -46,6 +46,7 @@ SIGNATURES = {
     "snn_event_forward_state": [_P, _P, _P, _P, *[_I64] * 5, _P, _P, _P, _P, _F, _F, _I32, _P, _P, _P, _P, _I32],
     "snn_train_backward_state": [*[_P] * 6, *[_I64] * 5, *[_P] * 4, _F, _F, _F, *[_P] * 8, _I32],
     "snn_memory_forward": [*[_P] * 8, *[_I64] * 5, *[_P] * 4, *[_F] * 5, _I32, *[_P] * 6, _I32],
+    "snn_memory_backward": [*[_P] * 14, *[_I64] * 5, *[_P] * 4, *[_F] * 6, *[_P] * 12, _I32],
 }
 _C_TYPES = {"int": _I32, "int64_t": _I64, "float": _F}
 # an exported function: a definition starting a line with its return type (static helpers start "static")

@@ -678,7 +678,8 @@ class SNNBodyWithState(_KernelFunction):
 
 # --- model.memory=recurrent and adaptive without gradient: the body from its carried state with recurrent synapses
 # (v1, v2 [N, N], nn.Linear layout, fed by the previous internal step's spikes) and/or adaptive thresholds (adapt1,
-# adapt2 the carried adaptations); None: not this variant. Their training runs the torch loop (the same bits).
+# adapt2 the carried adaptations); None: not this variant. The forward gives the torch loop's bits; the backward
+# (snn_memory_backward, SNNMemoryBody below) recomputes each row in cache, as snn_train_backward does.
 
 
 def _memory_shapes(current1, mem1, mem2, mem_head, adapt1, adapt2, v1, v2, w2, b2, w_head, b_head, T, *consts):
@@ -743,3 +744,113 @@ _define(
     _memory_shapes,
     _memory_fill,
 )
+
+
+def _memory_backward_shapes(current1, mem1, mem2, adapt1, adapt2, v1, v2, grad_out, grad_mem1, grad_mem2, *rest):
+    grad_adapt1, grad_adapt2, w2, b2, w_head, T = rest[:6]
+    op = "snn_memory_backward"
+    _require_body(op, current1, w2, b2, w_head, T)
+    _require_state(op, current1, w2, w_head, mem1, mem2, grad_out)
+    (B, N1), N2, H = current1.shape, w2.shape[0], w_head.shape[0]
+    for name, t, want in (("grad_mem1", grad_mem1, (B, N1)), ("grad_mem2", grad_mem2, (B, N2))):
+        _require(op, name, t, want)
+    optional = (("adapt1", adapt1, (B, N1)), ("adapt2", adapt2, (B, N2)), ("grad_adapt1", grad_adapt1, (B, N1)))
+    for name, t, want in (*optional, ("grad_adapt2", grad_adapt2, (B, N2)), ("v1", v1, (N1, N1)), ("v2", v2, (N2, N2))):
+        if t is not None:
+            _require(op, name, t, want)
+    if len({adapt1 is None, adapt2 is None, grad_adapt1 is None, grad_adapt2 is None}) > 1 or (v1 is None) != (
+        v2 is None
+    ):
+        raise ValueError(f"uav_snn_rl::{op}: the adaptations (and their gradients), and v1 and v2, go together")
+    rec = [[N1, N1], [N2, N2]] if v1 is not None else [[0], [0]]
+    adapted = [[B, N1], [B, N2]] if adapt1 is not None else [[0], [0]]
+    return [[B, N1], [N1, N2], [N2], [N2, H], [H], *rec, [B, N1], [B, N2], [B, H], *adapted]
+
+
+def _memory_backward_fill(current1, mem1, mem2, adapt1, adapt2, v1, v2, grad_out, grad_mem1, grad_mem2, *rest):
+    grad_adapt1, grad_adapt2, w2, b2, w_head, T, beta, threshold, decay, strength, slope, *outs = rest
+    (B, N1), N2, H = current1.shape, w2.shape[0], w_head.shape[0]
+    contiguous = [None if t is None else t.contiguous() for t in (current1, mem1, mem2, adapt1, adapt2)]
+    recurrent = [None if v is None else f(v) for v in (v1,) for f in (torch.Tensor.contiguous, _transposed)]
+    recurrent += [None if v is None else f(v) for v in (v2,) for f in (torch.Tensor.contiguous, _transposed)]
+    grads = [None if t is None else t.contiguous() for t in (grad_out, grad_mem1, grad_mem2, grad_adapt1, grad_adapt2)]
+    outs = list(outs)
+    if v1 is None:
+        outs[5] = outs[6] = None
+    if adapt1 is None:
+        outs[10] = outs[11] = None
+    _call(
+        "snn_memory_backward",
+        *contiguous,
+        *recurrent,
+        *grads,
+        B,
+        N1,
+        N2,
+        H,
+        T,
+        w2.contiguous(),
+        w2.t().contiguous(),
+        b2.contiguous(),
+        w_head.contiguous(),
+        beta,
+        threshold,
+        decay,
+        1.0 - decay,
+        strength,
+        slope,
+        *outs,
+        torch.get_num_threads(),
+    )
+
+
+def _transposed(v: torch.Tensor) -> torch.Tensor:
+    return v.t().contiguous()
+
+
+_define(
+    "snn_memory_backward(Tensor current1, Tensor mem1, Tensor mem2, Tensor? adapt1, Tensor? adapt2, Tensor? v1, "
+    "Tensor? v2, Tensor grad_out, Tensor grad_mem1, Tensor grad_mem2, Tensor? grad_adapt1, Tensor? grad_adapt2, "
+    "Tensor w2, Tensor b2, Tensor w_head, int num_steps, float beta, float threshold, float decay, float strength, "
+    "float slope) -> (Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor)",
+    _memory_backward_shapes,
+    _memory_backward_fill,
+)
+
+
+class SNNMemoryBody(_KernelFunction):
+    """snn_memory_forward with its gradient (recurrent and adaptive memory in training): ``(current1, mem1, mem2,
+    mem_head, adapt1, adapt2, v1, v2, w2, b2, w_head, b_head, ...)`` -> the forward's six outputs; the backward
+    recomputes each row in cache (snn_memory_backward) and returns the gradients of the current, the initial
+    state, the recurrent weights and the other weights."""
+
+    @staticmethod
+    def forward(c1, m1, m2, mh, a1, a2, v1, v2, w2, b2, wh, bh, T, beta, threshold, decay, strength, slope, reset):
+        return _OPS.snn_memory_forward.default(
+            c1, m1, m2, mh, a1, a2, v1, v2, w2, b2, wh, bh, T, beta, threshold, decay, strength, reset
+        )
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        c1, m1, m2, _, a1, a2, v1, v2, w2, b2, wh, _, T, beta, threshold, decay, strength, slope, _ = inputs
+        ctx.save_for_backward(c1, m1, m2, a1, a2, v1, v2, w2, b2, wh)
+        ctx.consts = (T, beta, threshold, decay, strength, slope)
+        ctx.mark_non_differentiable(output[1])
+
+    @staticmethod
+    def backward(ctx, g_out, _g_counts, g_m1, g_m2, g_a1, g_a2):
+        c1, m1, m2, a1, a2, v1, v2, w2, b2, wh = ctx.saved_tensors
+        zeros = lambda g, like: torch.zeros_like(like) if g is None else g  # noqa: E731  (an unused output)
+        g_out = torch.zeros(c1.shape[0], wh.shape[0]) if g_out is None else g_out
+        g_m1, g_m2 = zeros(g_m1, m1), zeros(g_m2, m2)
+        adaptive = a1 is not None
+        g_a1, g_a2 = (zeros(g_a1, a1), zeros(g_a2, a2)) if adaptive else (None, None)
+        detached = [None if t is None else t.detach() for t in (m1, m2, a1, a2, v1, v2)]
+        grads = _OPS.snn_memory_backward.default(
+            c1, *detached, g_out, g_m1, g_m2, g_a1, g_a2, w2.detach(), b2.detach(), wh.detach(), *ctx.consts
+        )
+        g_c1, g_w2t, g_b2, g_wht, g_bh, g_v1t, g_v2t, g_m10, g_m20, g_mh0, g_a10, g_a20 = grads
+        rec = (g_v1t.t(), g_v2t.t()) if v1 is not None else (None, None)
+        adapt = (g_a10, g_a20) if adaptive else (None, None)
+        consts = (None,) * 7
+        return (g_c1, g_m10, g_m20, g_mh0, *adapt, *rec, g_w2t.t(), g_b2, g_wht.t(), g_bh, *consts)

@@ -335,8 +335,8 @@ void snn_event_forward_state(const float *restrict c1, const float *restrict m1,
                        m1_out, m2_out, nthreads);
 }
 
-/* --- model.memory=recurrent and adaptive, without gradient (their training runs the torch loop, which sums in
- * the same order, so both give the same bits). A hidden layer's row: membrane u, previous spike s (the reset),
+/* --- model.memory=recurrent and adaptive: the forward (the torch loop of models/memory.py sums in the same order,
+ * so both give the same bits), its backward further below. A hidden layer's row: membrane u, previous spike s (the reset),
  * and for adaptive thresholds the adaptation a and the threshold th; recurrent synapses vt [n, n] (transposed)
  * fed by the previous step's events. */
 
@@ -767,4 +767,187 @@ void snn_train_backward_state(const float *restrict c1, const float *restrict m1
                               float *restrict g_m1_0, float *restrict g_m2_0, float *restrict g_mh_0, int nthreads) {
     train_backward_rows(c1, m1, m2, g_out, g_m1, g_m2, B, N1, N2, H, T, w2, w2t, b2, wh, beta, thr, slope, g_c1,
                         gw2t, gb2, gwht, gbh, g_m1_0, g_m2_0, g_mh_0, nthreads);
+}
+
+/* --- the backward of snn_memory_forward (model.memory=recurrent and adaptive, training). Per row the forward is
+ * recomputed (membranes, thresholds and event lists of every step in per-thread scratch), then the gradient runs
+ * back through the heads, layer 2 and layer 1, each layer through its steps with its couplings: with s_t the
+ * spikes, sigma_t the surrogate at u_t - theta_t and, per step, from the last to the first,
+ *     ds_t = (downstream) + V^T dI_{t+1} + (1 - rho) da_{t+1}
+ *     du_t = sigma_t ds_t + beta du_{t+1},   da_t = -b sigma_t ds_t + rho da_{t+1},   dI_t = du_t
+ * (the final membrane's and adaptation's gradients from the next decision added at the last step), and for the
+ * initial spike (the carried membrane's): ds_0 = V^T dI_1 + (1 - rho) da_1, du_0 = beta du_1 + sigma_0 ds_0,
+ * da_0 = rho da_1 - b sigma_0 ds_0. The resets carry no gradient, as everywhere. */
+
+typedef struct {
+    float *mem, *th, *du, *da, *carry, *gi, *s0;
+    event_t *ev, *ev0;
+    int64_t *nev, nev0;
+} memory_trace;
+
+static memory_trace memory_trace_alloc(int64_t n, int64_t T) {
+    memory_trace r;
+    r.mem = (float *)malloc((size_t)(T * n) * sizeof(float)); r.th = (float *)malloc((size_t)(T * n) * sizeof(float));
+    r.gi = (float *)malloc((size_t)(T * n) * sizeof(float));
+    r.du = (float *)malloc((size_t)n * sizeof(float)); r.da = (float *)malloc((size_t)n * sizeof(float));
+    r.carry = (float *)malloc((size_t)n * sizeof(float)); r.s0 = (float *)malloc((size_t)n * sizeof(float));
+    r.ev = (event_t *)malloc((size_t)(T * (n + EVENT_SLACK)) * sizeof(event_t));
+    r.ev0 = (event_t *)malloc(EVENTS_BYTES(n));
+    r.nev = (int64_t *)malloc((size_t)T * sizeof(int64_t));
+    r.nev0 = 0;
+    return r;
+}
+
+static void memory_trace_free(memory_trace *r) {
+    free(r->mem); free(r->th); free(r->gi); free(r->du); free(r->da); free(r->carry); free(r->s0); free(r->ev);
+    free(r->ev0); free(r->nev);
+}
+
+static inline const event_t *trace_prev(const memory_trace *r, int64_t t, int64_t n, int64_t *count) {
+    *count = t ? r->nev[t - 1] : r->nev0;
+    return t ? r->ev + (t - 1) * (n + EVENT_SLACK) : r->ev0;
+}
+
+/* One hidden layer of a row backward through its T steps: gs [T, n] the gradient reaching its spikes from
+ * downstream; out: r->gi [T, n] its input current's gradient per step, gvt [n, n] (pre, post) += its recurrent
+ * weights' gradient (vt NULL: none), g_u0, g_a0 the initial state's (g_a0 only when adaptive). */
+static void memory_layer_backward(memory_trace *r, const float *restrict gs, const float *restrict v,
+                                  const float *restrict u0, const float *restrict a0, int adaptive, int64_t T,
+                                  int64_t n, float beta, float thr, float decay, float om, float strength, float slope,
+                                  const float *restrict g_uT, const float *restrict g_aT, float *restrict gvt,
+                                  float *restrict g_u0, float *restrict g_a0) {
+    for (int64_t k = 0; k < n; ++k) r->du[k] = r->da[k] = r->carry[k] = 0.0f;
+    for (int64_t t = T - 1; t >= 0; --t) {
+        float *restrict gi = r->gi + t * n;
+        const float *restrict mem = r->mem + t * n, *restrict th = r->th + t * n;
+        for (int64_t k = 0; k < n; ++k) {
+            float x = mem[k] - (adaptive ? th[k] : thr), d = slope * fabsf(x) + 1.0f;
+            float sg = (gs[t * n + k] + r->carry[k]) / (d * d);
+            float du = sg + beta * r->du[k], da = -strength * sg + decay * r->da[k];
+            if (t == T - 1) {
+                du += g_uT[k];
+                if (adaptive) da += g_aT[k];
+            }
+            gi[k] = r->du[k] = du;
+            r->da[k] = da;
+        }
+        /* what reaches the previous step's spikes: V^T dI_t and (1 - rho) da_t; V's gradient from its events */
+        for (int64_t k = 0; k < n; ++k) r->carry[k] = adaptive ? om * r->da[k] : 0.0f;
+        if (v) {
+            for (int64_t j = 0; j < n; ++j)
+                for (int64_t k = 0; k < n; ++k) r->carry[k] += gi[j] * v[j * n + k];
+            int64_t count;
+            const event_t *prev = trace_prev(r, t, n, &count);
+            for (int64_t a = 0; a < count; ++a) {
+                float *restrict row = gvt + (int64_t)prev[a] * n;
+                for (int64_t j = 0; j < n; ++j) row[j] += gi[j];
+            }
+        }
+    }
+    for (int64_t k = 0; k < n; ++k) {
+        float theta0 = adaptive ? thr + strength * a0[k] : thr;
+        float d = slope * fabsf(u0[k] - theta0) + 1.0f, sg = r->carry[k] / (d * d);
+        g_u0[k] = beta * r->du[k] + sg;
+        if (adaptive) g_a0[k] = decay * r->da[k] - strength * sg;
+    }
+}
+
+/* A row's forward again (snn_memory_forward's steps), keeping each step's membranes, thresholds and events. */
+static void memory_trace_forward(memory_trace *r, memory_layer *l, const float *restrict ff, int64_t ff_stride,
+                                 const float *restrict vt, const float *restrict zeros, int adaptive, int64_t t,
+                                 int64_t n, float beta, float thr, float decay, float om, float strength) {
+    int64_t n_prev;
+    const event_t *prev = trace_prev(r, t, n, &n_prev);
+    r->nev[t] = memory_step_events(l->u, l->s, adaptive ? l->a : NULL, l->th, ff + t * ff_stride, l->rec, vt, zeros,
+                                   prev, n_prev, n, beta, thr, decay, om, strength, r->ev + t * (n + EVENT_SLACK));
+    memcpy(r->mem + t * n, l->u, (size_t)n * sizeof(float));
+    if (adaptive) memcpy(r->th + t * n, l->th, (size_t)n * sizeof(float));
+}
+
+void snn_memory_backward(const float *restrict c1, const float *restrict m1, const float *restrict m2,
+                         const float *restrict a1, const float *restrict a2, const float *restrict v1,
+                         const float *restrict v1t, const float *restrict v2, const float *restrict v2t,
+                         const float *restrict g_out, const float *restrict g_m1, const float *restrict g_m2,
+                         const float *restrict g_a1, const float *restrict g_a2, int64_t B, int64_t N1, int64_t N2,
+                         int64_t H, int64_t T, const float *restrict w2, const float *restrict w2t,
+                         const float *restrict b2, const float *restrict wh, float beta, float thr, float decay,
+                         float om, float strength, float slope, float *restrict g_c1, float *restrict gw2t,
+                         float *restrict gb2, float *restrict gwht, float *restrict gbh, float *restrict gv1t,
+                         float *restrict gv2t, float *restrict g_m1_0, float *restrict g_m2_0,
+                         float *restrict g_mh_0, float *restrict g_a1_0, float *restrict g_a2_0, int nthreads) {
+    const int adaptive = a1 != NULL, recurrent = v1 != NULL;
+    const int64_t nblocks = grad_blocks(B), per = (B + nblocks - 1) / nblocks;
+    const int64_t PW = N1 * N2 + N2 + N2 * H + H, P = PW + (recurrent ? N1 * N1 + N2 * N2 : 0);
+    if (nthreads > nblocks) nthreads = (int)nblocks;
+    float *partials = (float *)malloc((size_t)(nblocks * P) * sizeof(float));
+#pragma omp parallel num_threads(nthreads)
+    {
+    memory_layer l1 = memory_layer_alloc(N1), l2 = memory_layer_alloc(N2);
+    memory_trace r1 = memory_trace_alloc(N1, T), r2 = memory_trace_alloc(N2, T);
+    float *restrict zeros = (float *)calloc((size_t)(N1 > N2 ? N1 : N2), sizeof(float));
+    float *restrict i2 = (float *)malloc((size_t)(T * N2) * sizeof(float));
+    float *restrict gch = (float *)malloc((size_t)(T * H) * sizeof(float));
+    float *restrict gs2 = (float *)malloc((size_t)(T * N2) * sizeof(float));
+    float *restrict gs1 = (float *)malloc((size_t)(T * N1) * sizeof(float));
+#pragma omp for schedule(static)
+    for (int64_t blk = 0; blk < nblocks; ++blk) {
+        float *restrict pw2t = partials + blk * P, *restrict pb2 = pw2t + N1 * N2;
+        float *restrict pwht = pb2 + N2, *restrict pbh = pwht + N2 * H;
+        float *restrict pv1t = partials + blk * P + PW, *restrict pv2t = pv1t + N1 * N1;
+        memset(pw2t, 0, (size_t)P * sizeof(float));
+        for (int64_t b = blk * per; b < min64(B, (blk + 1) * per); ++b) {
+            const float *u10 = m1 + b * N1, *u20 = m2 + b * N2;
+            const float *a10 = adaptive ? a1 + b * N1 : NULL, *a20 = adaptive ? a2 + b * N2 : NULL;
+            start_memory_row(l1.u, l1.s, l1.a, l1.th, u10, a10, N1, thr, strength);
+            start_memory_row(l2.u, l2.s, l2.a, l2.th, u20, a20, N2, thr, strength);
+            r1.nev0 = spike_events(l1.s, N1, r1.ev0);
+            r2.nev0 = spike_events(l2.s, N2, r2.ev0);
+            for (int64_t t = 0; t < T; ++t) {
+                memory_trace_forward(&r1, &l1, c1 + b * N1, 0, v1t, zeros, adaptive, t, N1, beta, thr, decay, om, strength);
+                synaptic_events(i2 + t * N2, b2, w2t, r1.ev + t * (N1 + EVENT_SLACK), r1.nev[t], N2);
+                memory_trace_forward(&r2, &l2, i2, N2, v2t, zeros, adaptive, t, N2, beta, thr, decay, om, strength);
+            }
+            /* heads: each step's current gradient, the head weights' gradient, the initial head membranes' */
+            for (int64_t h = 0; h < H; ++h) gch[(T - 1) * H + h] = g_out[b * H + h];
+            for (int64_t t = T - 2; t >= 0; --t)
+                for (int64_t h = 0; h < H; ++h) gch[t * H + h] = beta * gch[(t + 1) * H + h];
+            for (int64_t h = 0; h < H; ++h) g_mh_0[b * H + h] = beta * gch[h];
+            for (int64_t t = 0; t < T; ++t) {
+                spike_gradient(pwht, pbh, gch + t * H, r2.ev + t * (N2 + EVENT_SLACK), r2.nev[t], H);
+                float *restrict g = gs2 + t * N2;
+                for (int64_t k = 0; k < N2; ++k) g[k] = 0.0f;
+                for (int64_t h = 0; h < H; ++h)
+                    for (int64_t k = 0; k < N2; ++k) g[k] += gch[t * H + h] * wh[h * N2 + k];
+            }
+            memory_layer_backward(&r2, gs2, v2, u20, a20, adaptive, T, N2, beta, thr, decay, om, strength, slope,
+                                  g_m2 + b * N2, adaptive ? g_a2 + b * N2 : NULL, pv2t, g_m2_0 + b * N2,
+                                  adaptive ? g_a2_0 + b * N2 : NULL);
+            for (int64_t t = 0; t < T; ++t)
+                spike_gradient(pw2t, pb2, r2.gi + t * N2, r1.ev + t * (N1 + EVENT_SLACK), r1.nev[t], N2);
+            gemm_steps(r2.gi, N2, w2, T, N2, N1, gs1);
+            memory_layer_backward(&r1, gs1, v1, u10, a10, adaptive, T, N1, beta, thr, decay, om, strength, slope,
+                                  g_m1 + b * N1, adaptive ? g_a1 + b * N1 : NULL, pv1t, g_m1_0 + b * N1,
+                                  adaptive ? g_a1_0 + b * N1 : NULL);
+            float *restrict gc = g_c1 + b * N1; /* a constant current: the sum over steps */
+            for (int64_t k = 0; k < N1; ++k) gc[k] = 0.0f;
+            for (int64_t t = T - 1; t >= 0; --t)
+                for (int64_t k = 0; k < N1; ++k) gc[k] += r1.gi[t * N1 + k];
+        }
+    }
+    memory_layer_free(&l1); memory_layer_free(&l2); memory_trace_free(&r1); memory_trace_free(&r2);
+    free(zeros); free(i2); free(gch); free(gs2); free(gs1);
+    }
+    /* the blocks' sums in block order, each element on its own (any thread count: the same bits) */
+#pragma omp parallel for num_threads(nthreads) schedule(static)
+    for (int64_t e = 0; e < P; ++e) {
+        float sum = partials[e];
+        for (int64_t blk = 1; blk < nblocks; ++blk) sum += partials[blk * P + e];
+        if (e < N1 * N2) gw2t[e] = sum;
+        else if (e < N1 * N2 + N2) gb2[e - N1 * N2] = sum;
+        else if (e < N1 * N2 + N2 + N2 * H) gwht[e - N1 * N2 - N2] = sum;
+        else if (e < PW) gbh[e - N1 * N2 - N2 - N2 * H] = sum;
+        else if (e < PW + N1 * N1) gv1t[e - PW] = sum;
+        else gv2t[e - PW - N1 * N1] = sum;
+    }
+    free(partials);
 }
