@@ -35,7 +35,9 @@ __all__ = [
     "lif_forward",
     "lif_layer",
     "lif_spike_linear",
+    "snn_body_with_state",
     "snn_event_forward",
+    "snn_memory_forward",
     "snn_train_body",
     "spike_linear",
     "supports",
@@ -141,3 +143,78 @@ def snn_train_body(
     each row's forward in cache, so no ``[T, B, N]`` tensor is stored (the gradients agree with the layer-by-layer
     path to float rounding)."""
     return _ops.SNNTrainBody.call(current1, w2, b2, w_head, b_head, num_steps, beta, threshold, slope, head_reset)
+
+
+def snn_body_with_state(
+    current1: torch.Tensor,
+    mem1: torch.Tensor,
+    mem2: torch.Tensor,
+    mem_head: torch.Tensor,
+    w2: torch.Tensor,
+    b2: torch.Tensor,
+    w_head: torch.Tensor,
+    b_head: torch.Tensor,
+    num_steps: int,
+    beta: float,
+    threshold: float,
+    slope: float,
+    head_reset: bool = True,
+):
+    """A two-hidden-layer spiking body from carried membranes (``model.memory=membrane``), row by row:
+    ``(head final membranes [B, H], counts [B, 2], final mem1 [B, N1], final mem2 [B, N2])`` from the layer-1
+    current ``[B, N1]`` and the initial membranes ``mem1``, ``mem2``, ``mem_head``. From zero membranes it gives
+    :func:`snn_event_forward`'s bits. Without gradient the inference kernel alone; with it differentiable in
+    the current, the membranes and the weights (the backward recomputes each row in cache, as
+    :func:`snn_train_body`'s)."""
+    args = (current1, mem1, mem2, mem_head, w2, b2, w_head, b_head, num_steps, beta, threshold)
+    if torch.is_grad_enabled():
+        return _ops.SNNBodyWithState.call(*args, slope, head_reset)
+    return _OPS.snn_event_forward_state.default(*args, head_reset)
+
+
+def snn_memory_forward(
+    current1: torch.Tensor,
+    mems: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+    adapts: tuple[torch.Tensor, torch.Tensor] | None,
+    recurrent: tuple[torch.Tensor, torch.Tensor] | None,
+    w2: torch.Tensor,
+    b2: torch.Tensor,
+    w_head: torch.Tensor,
+    b_head: torch.Tensor,
+    num_steps: int,
+    beta: float,
+    threshold: float,
+    decay: float = 0.0,
+    strength: float = 0.0,
+    head_reset: bool = True,
+    slope: float = 25.0,
+):
+    """The row-by-row two-hidden-layer body from its carried state with recurrent synapses
+    (``recurrent``: ``(V1, V2)``, fed by the previous internal step's spikes) and/or adaptive thresholds
+    (``adapts``: the carried adaptations of both layers; ``decay``, ``strength``): ``(head final membranes,
+    counts [B, 2], final mem1, final mem2, final adapt1, final adapt2)`` (the last two empty without adaptation).
+    ``mems``: the initial membranes of both hidden layers and the heads. With gradient enabled it is
+    differentiable in the current, the state, the recurrent weights and the other weights (``slope``: the
+    surrogate's): the backward recomputes each row in cache (``snn_memory_backward``)."""
+    adapt1, adapt2 = adapts if adapts is not None else (None, None)
+    v1, v2 = recurrent if recurrent is not None else (None, None)
+    args = (
+        current1,
+        *mems,
+        adapt1,
+        adapt2,
+        v1,
+        v2,
+        w2,
+        b2,
+        w_head,
+        b_head,
+        num_steps,
+        beta,
+        threshold,
+        decay,
+        strength,
+    )
+    if torch.is_grad_enabled():
+        return _ops.SNNMemoryBody.call(*args, slope, head_reset)
+    return _OPS.snn_memory_forward.default(*args, head_reset)

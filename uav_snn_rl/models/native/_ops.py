@@ -535,3 +535,322 @@ class SNNTrainBody(_KernelFunction):
             current1, grad_out.contiguous(), w2.detach(), b2.detach(), w_head.detach(), *ctx.consts
         )
         return g_c1, g_w2t.t(), g_b2, g_wht.t(), g_bh, None, None, None, None, None
+
+
+# --- the same body from a carried state (model.memory=membrane): the initial membranes of both hidden layers and
+# the heads are inputs, the final ones outputs (the heads' final membranes are the read-out), and the backward
+# also returns the gradients of the initial membranes, taking those of the final ones: back-propagation through
+# the carried state across decisions runs through the kernels.
+
+
+def _require_state(op: str, current1, w2, w_head, mem1, mem2, mem_head) -> None:
+    B = current1.shape[0]
+    _require(op, "mem1", mem1, (B, current1.shape[1]))
+    _require(op, "mem2", mem2, (B, w2.shape[0]))
+    _require(op, "mem_head", mem_head, (B, w_head.shape[0]))
+
+
+def _event_state_shapes(current1, mem1, mem2, mem_head, w2, b2, w_head, b_head, num_steps, beta, threshold, reset):
+    _require_body("snn_event_forward_state", current1, w2, b2, w_head, num_steps)
+    _require("snn_event_forward_state", "b_head", b_head, (w_head.shape[0],))
+    _require_state("snn_event_forward_state", current1, w2, w_head, mem1, mem2, mem_head)
+    B = current1.shape[0]
+    return [[B, w_head.shape[0]], [B, 2], list(mem1.shape), list(mem2.shape)]
+
+
+def _event_state_fill(current1, mem1, mem2, mem_head, w2, b2, w_head, b_head, num_steps, beta, threshold, reset, *outs):
+    (B, N1), N2, H = current1.shape, w2.shape[0], w_head.shape[0]
+    (w2t, b2), (wht, b_head) = _synapses(w2, b2), _synapses(w_head, b_head)
+    states = (mem1.contiguous(), mem2.contiguous(), mem_head.contiguous())
+    _call(
+        "snn_event_forward_state",
+        current1.contiguous(),
+        *states,
+        B,
+        N1,
+        N2,
+        H,
+        num_steps,
+        w2t,
+        b2,
+        wht,
+        b_head,
+        beta,
+        threshold,
+        int(reset),
+        *outs,
+        _threads(B, 64),
+    )
+
+
+_define(
+    "snn_event_forward_state(Tensor current1, Tensor mem1, Tensor mem2, Tensor mem_head, Tensor w2, Tensor b2, "
+    "Tensor w_head, Tensor b_head, int num_steps, float beta, float threshold, bool head_reset) "
+    "-> (Tensor, Tensor, Tensor, Tensor)",
+    _event_state_shapes,
+    _event_state_fill,
+)
+
+
+def _train_state_shapes(current1, mem1, mem2, grad_out, grad_mem1, grad_mem2, w2, b2, w_head, T, beta, thr, slope):
+    op = "snn_train_backward_state"
+    _require_body(op, current1, w2, b2, w_head, T)
+    _require(op, "grad_out", grad_out, (current1.shape[0], w_head.shape[0]))
+    _require_state(op, current1, w2, w_head, mem1, mem2, grad_out)
+    _require(op, "grad_mem1", grad_mem1, tuple(mem1.shape))
+    _require(op, "grad_mem2", grad_mem2, tuple(mem2.shape))
+    (N2, N1), H = w2.shape, w_head.shape[0]
+    grads = [list(current1.shape), [N1, N2], [N2], [N2, H], [H]]
+    return [*grads, list(mem1.shape), list(mem2.shape), list(grad_out.shape)]
+
+
+def _train_state_fill(current1, mem1, mem2, grad_out, grad_mem1, grad_mem2, w2, b2, w_head, T, beta, thr, slope, *outs):
+    (B, N1), (N2, H) = current1.shape, (w2.shape[0], w_head.shape[0])
+    w2, w2t = w2.contiguous(), w2.t().contiguous()
+    inputs = [t.contiguous() for t in (current1, mem1, mem2, grad_out, grad_mem1, grad_mem2)]
+    _call(
+        "snn_train_backward_state",
+        *inputs,
+        B,
+        N1,
+        N2,
+        H,
+        T,
+        w2,
+        w2t,
+        b2.contiguous(),
+        w_head.contiguous(),
+        beta,
+        thr,
+        slope,
+        *outs,
+        torch.get_num_threads(),
+    )
+
+
+_define(
+    "snn_train_backward_state(Tensor current1, Tensor mem1, Tensor mem2, Tensor grad_out, Tensor grad_mem1, "
+    "Tensor grad_mem2, Tensor w2, Tensor b2, Tensor w_head, int num_steps, float beta, float threshold, "
+    "float slope) -> (Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor)",
+    _train_state_shapes,
+    _train_state_fill,
+)
+
+
+class SNNBodyWithState(_KernelFunction):
+    """:class:`SNNTrainBody` from carried membranes: ``(current1, mem1, mem2, mem_head, weights...)`` ->
+    ``(head final membranes, counts, final mem1, final mem2)``, differentiable in the membranes too."""
+
+    @staticmethod
+    def forward(current1, mem1, mem2, mem_head, w2, b2, w_head, b_head, num_steps, beta, threshold, slope, reset):
+        return _OPS.snn_event_forward_state.default(
+            current1, mem1, mem2, mem_head, w2, b2, w_head, b_head, num_steps, beta, threshold, reset
+        )
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        current1, mem1, mem2, _, w2, b2, w_head, _, num_steps, beta, threshold, slope, _ = inputs
+        ctx.save_for_backward(current1, mem1, mem2, w2, b2, w_head)
+        ctx.consts = (num_steps, beta, threshold, slope)
+        ctx.mark_non_differentiable(output[1])
+
+    @staticmethod
+    def backward(ctx, grad_out, _grad_counts, grad_mem1, grad_mem2):
+        current1, mem1, mem2, w2, b2, w_head = ctx.saved_tensors
+        # an output the loss did not use has no gradient: zeros (the kernel adds them)
+        grad_out = torch.zeros(current1.shape[0], w_head.shape[0]) if grad_out is None else grad_out
+        grad_mem1 = torch.zeros_like(mem1) if grad_mem1 is None else grad_mem1
+        grad_mem2 = torch.zeros_like(mem2) if grad_mem2 is None else grad_mem2
+        g_c1, g_w2t, g_b2, g_wht, g_bh, g_m1, g_m2, g_mh = _OPS.snn_train_backward_state.default(
+            current1,
+            mem1.detach(),
+            mem2.detach(),
+            grad_out.contiguous(),
+            grad_mem1.contiguous(),
+            grad_mem2.contiguous(),
+            w2.detach(),
+            b2.detach(),
+            w_head.detach(),
+            *ctx.consts,
+        )
+        return g_c1, g_m1, g_m2, g_mh, g_w2t.t(), g_b2, g_wht.t(), g_bh, None, None, None, None, None
+
+
+# --- model.memory=recurrent and adaptive without gradient: the body from its carried state with recurrent synapses
+# (v1, v2 [N, N], nn.Linear layout, fed by the previous internal step's spikes) and/or adaptive thresholds (adapt1,
+# adapt2 the carried adaptations); None: not this variant. The forward gives the torch loop's bits; the backward
+# (snn_memory_backward, SNNMemoryBody below) recomputes each row in cache, as snn_train_backward does.
+
+
+def _memory_shapes(current1, mem1, mem2, mem_head, adapt1, adapt2, v1, v2, w2, b2, w_head, b_head, T, *consts):
+    op = "snn_memory_forward"
+    _require_body(op, current1, w2, b2, w_head, T)
+    _require(op, "b_head", b_head, (w_head.shape[0],))
+    _require_state(op, current1, w2, w_head, mem1, mem2, mem_head)
+    (B, N1), N2 = current1.shape, w2.shape[0]
+    for name, t, want in (
+        ("adapt1", adapt1, (B, N1)),
+        ("adapt2", adapt2, (B, N2)),
+        ("v1", v1, (N1, N1)),
+        ("v2", v2, (N2, N2)),
+    ):
+        if t is not None:
+            _require(op, name, t, want)
+    if (adapt1 is None) != (adapt2 is None) or (v1 is None) != (v2 is None):
+        raise ValueError(f"uav_snn_rl::{op}: adapt1 and adapt2 (and v1 and v2) are given together or not at all")
+    adapted = [[B, N1], [B, N2]] if adapt1 is not None else [[0], [0]]
+    return [[B, w_head.shape[0]], [B, 2], [B, N1], [B, N2], *adapted]
+
+
+def _memory_fill(current1, mem1, mem2, mem_head, adapt1, adapt2, v1, v2, w2, b2, w_head, b_head, T, *rest):
+    beta, threshold, decay, strength, head_reset, *outs = rest
+    (B, N1), N2, H = current1.shape, w2.shape[0], w_head.shape[0]
+    (w2t, b2), (wht, b_head) = _synapses(w2, b2), _synapses(w_head, b_head)
+    recurrent = [None if v is None else v.t().contiguous() for v in (v1, v2)]
+    states = [None if t is None else t.contiguous() for t in (mem1, mem2, mem_head, adapt1, adapt2)]
+    adapted = outs[4:] if adapt1 is not None else [None, None]
+    om = 1.0 - decay  # rounded to float32 as the torch loop's (1 - decay) * s rounds it
+    _call(
+        "snn_memory_forward",
+        current1.contiguous(),
+        *states,
+        *recurrent,
+        B,
+        N1,
+        N2,
+        H,
+        T,
+        w2t,
+        b2,
+        wht,
+        b_head,
+        beta,
+        threshold,
+        decay,
+        om,
+        strength,
+        int(head_reset),
+        *outs[:4],
+        *adapted,
+        _threads(B, 16),
+    )
+
+
+_define(
+    "snn_memory_forward(Tensor current1, Tensor mem1, Tensor mem2, Tensor mem_head, Tensor? adapt1, Tensor? adapt2, "
+    "Tensor? v1, Tensor? v2, Tensor w2, Tensor b2, Tensor w_head, Tensor b_head, int num_steps, float beta, "
+    "float threshold, float decay, float strength, bool head_reset) "
+    "-> (Tensor, Tensor, Tensor, Tensor, Tensor, Tensor)",
+    _memory_shapes,
+    _memory_fill,
+)
+
+
+def _memory_backward_shapes(current1, mem1, mem2, adapt1, adapt2, v1, v2, grad_out, grad_mem1, grad_mem2, *rest):
+    grad_adapt1, grad_adapt2, w2, b2, w_head, T = rest[:6]
+    op = "snn_memory_backward"
+    _require_body(op, current1, w2, b2, w_head, T)
+    _require_state(op, current1, w2, w_head, mem1, mem2, grad_out)
+    (B, N1), N2, H = current1.shape, w2.shape[0], w_head.shape[0]
+    for name, t, want in (("grad_mem1", grad_mem1, (B, N1)), ("grad_mem2", grad_mem2, (B, N2))):
+        _require(op, name, t, want)
+    optional = (("adapt1", adapt1, (B, N1)), ("adapt2", adapt2, (B, N2)), ("grad_adapt1", grad_adapt1, (B, N1)))
+    for name, t, want in (*optional, ("grad_adapt2", grad_adapt2, (B, N2)), ("v1", v1, (N1, N1)), ("v2", v2, (N2, N2))):
+        if t is not None:
+            _require(op, name, t, want)
+    if len({adapt1 is None, adapt2 is None, grad_adapt1 is None, grad_adapt2 is None}) > 1 or (v1 is None) != (
+        v2 is None
+    ):
+        raise ValueError(f"uav_snn_rl::{op}: the adaptations (and their gradients), and v1 and v2, go together")
+    rec = [[N1, N1], [N2, N2]] if v1 is not None else [[0], [0]]
+    adapted = [[B, N1], [B, N2]] if adapt1 is not None else [[0], [0]]
+    return [[B, N1], [N1, N2], [N2], [N2, H], [H], *rec, [B, N1], [B, N2], [B, H], *adapted]
+
+
+def _memory_backward_fill(current1, mem1, mem2, adapt1, adapt2, v1, v2, grad_out, grad_mem1, grad_mem2, *rest):
+    grad_adapt1, grad_adapt2, w2, b2, w_head, T, beta, threshold, decay, strength, slope, *outs = rest
+    (B, N1), N2, H = current1.shape, w2.shape[0], w_head.shape[0]
+    contiguous = [None if t is None else t.contiguous() for t in (current1, mem1, mem2, adapt1, adapt2)]
+    recurrent = [None if v is None else f(v) for v in (v1,) for f in (torch.Tensor.contiguous, _transposed)]
+    recurrent += [None if v is None else f(v) for v in (v2,) for f in (torch.Tensor.contiguous, _transposed)]
+    grads = [None if t is None else t.contiguous() for t in (grad_out, grad_mem1, grad_mem2, grad_adapt1, grad_adapt2)]
+    outs = list(outs)
+    if v1 is None:
+        outs[5] = outs[6] = None
+    if adapt1 is None:
+        outs[10] = outs[11] = None
+    _call(
+        "snn_memory_backward",
+        *contiguous,
+        *recurrent,
+        *grads,
+        B,
+        N1,
+        N2,
+        H,
+        T,
+        w2.contiguous(),
+        w2.t().contiguous(),
+        b2.contiguous(),
+        w_head.contiguous(),
+        beta,
+        threshold,
+        decay,
+        1.0 - decay,
+        strength,
+        slope,
+        *outs,
+        torch.get_num_threads(),
+    )
+
+
+def _transposed(v: torch.Tensor) -> torch.Tensor:
+    return v.t().contiguous()
+
+
+_define(
+    "snn_memory_backward(Tensor current1, Tensor mem1, Tensor mem2, Tensor? adapt1, Tensor? adapt2, Tensor? v1, "
+    "Tensor? v2, Tensor grad_out, Tensor grad_mem1, Tensor grad_mem2, Tensor? grad_adapt1, Tensor? grad_adapt2, "
+    "Tensor w2, Tensor b2, Tensor w_head, int num_steps, float beta, float threshold, float decay, float strength, "
+    "float slope) -> (Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor)",
+    _memory_backward_shapes,
+    _memory_backward_fill,
+)
+
+
+class SNNMemoryBody(_KernelFunction):
+    """snn_memory_forward with its gradient (recurrent and adaptive memory in training): ``(current1, mem1, mem2,
+    mem_head, adapt1, adapt2, v1, v2, w2, b2, w_head, b_head, ...)`` -> the forward's six outputs; the backward
+    recomputes each row in cache (snn_memory_backward) and returns the gradients of the current, the initial
+    state, the recurrent weights and the other weights."""
+
+    @staticmethod
+    def forward(c1, m1, m2, mh, a1, a2, v1, v2, w2, b2, wh, bh, T, beta, threshold, decay, strength, slope, reset):
+        return _OPS.snn_memory_forward.default(
+            c1, m1, m2, mh, a1, a2, v1, v2, w2, b2, wh, bh, T, beta, threshold, decay, strength, reset
+        )
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        c1, m1, m2, _, a1, a2, v1, v2, w2, b2, wh, _, T, beta, threshold, decay, strength, slope, _ = inputs
+        ctx.save_for_backward(c1, m1, m2, a1, a2, v1, v2, w2, b2, wh)
+        ctx.consts = (T, beta, threshold, decay, strength, slope)
+        ctx.mark_non_differentiable(output[1])
+
+    @staticmethod
+    def backward(ctx, g_out, _g_counts, g_m1, g_m2, g_a1, g_a2):
+        c1, m1, m2, a1, a2, v1, v2, w2, b2, wh = ctx.saved_tensors
+        zeros = lambda g, like: torch.zeros_like(like) if g is None else g  # noqa: E731  (an unused output)
+        g_out = torch.zeros(c1.shape[0], wh.shape[0]) if g_out is None else g_out
+        g_m1, g_m2 = zeros(g_m1, m1), zeros(g_m2, m2)
+        adaptive = a1 is not None
+        g_a1, g_a2 = (zeros(g_a1, a1), zeros(g_a2, a2)) if adaptive else (None, None)
+        detached = [None if t is None else t.detach() for t in (m1, m2, a1, a2, v1, v2)]
+        grads = _OPS.snn_memory_backward.default(
+            c1, *detached, g_out, g_m1, g_m2, g_a1, g_a2, w2.detach(), b2.detach(), wh.detach(), *ctx.consts
+        )
+        g_c1, g_w2t, g_b2, g_wht, g_bh, g_v1t, g_v2t, g_m10, g_m20, g_mh0, g_a10, g_a20 = grads
+        rec = (g_v1t.t(), g_v2t.t()) if v1 is not None else (None, None)
+        adapt = (g_a10, g_a20) if adaptive else (None, None)
+        consts = (None,) * 7
+        return (g_c1, g_m10, g_m20, g_mh0, *adapt, *rec, g_w2t.t(), g_b2, g_wht.t(), g_bh, *consts)

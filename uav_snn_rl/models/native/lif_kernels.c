@@ -73,6 +73,26 @@ static inline void surrogate_backward_constant(const float *restrict g, const fl
     memcpy(out, acc, (size_t)n * sizeof(float));
 }
 
+/* surrogate_backward_constant for a carried membrane: gT [n] the gradient reaching the final membrane from the
+ * next decision (added at the last step), g0 [n] out: the gradient of the initial membrane (beta times the first
+ * step's). */
+static inline void surrogate_backward_constant_state(const float *restrict g, const float *restrict v, int64_t T,
+                                                     int64_t n, float beta, float thr, float slope,
+                                                     const float *restrict gT, float *restrict gu,
+                                                     float *restrict acc, float *restrict out, float *restrict g0) {
+    for (int64_t k = 0; k < n; ++k) gu[k] = acc[k] = 0.0f;
+    for (int64_t t = T - 1; t >= 0; --t) {
+        for (int64_t k = 0; k < n; ++k) {
+            float val = surrogate_step(g[t * n + k], v[t * n + k], gu[k], beta, thr, slope);
+            if (t == T - 1) val += gT[k]; /* the final membrane's own gradient */
+            gu[k] = val;
+            acc[k] += val;
+        }
+    }
+    memcpy(out, acc, (size_t)n * sizeof(float));
+    for (int64_t k = 0; k < n; ++k) g0[k] = beta * gu[k];
+}
+
 /* Hidden layer backward. g_spk, mem: [T, M]. g_cur: [T, M], or [M] (summed over steps) when constant. */
 void lif_backward(const float *restrict g_spk, const float *restrict mem, int constant, int64_t T, int64_t M,
                   float beta, float thr, float slope, float *restrict g_cur, int nthreads) {
@@ -162,6 +182,20 @@ static inline int64_t spike_events(const float *restrict x, int64_t n, event_t *
     return count;
 }
 
+/* A row's membranes at the start of a decision: the carried ones u0 [n] (their reset is the spike they stand
+ * for, fire_to where u0 - thr > 0), or rest (u0 == NULL: zeros, as every memoryless decision starts). */
+static inline void start_row(float *restrict u, float *restrict r, const float *restrict u0, int64_t n, float thr,
+                             float fire_to) {
+    if (!u0) {
+        memset(u, 0, (size_t)n * sizeof(float)); memset(r, 0, (size_t)n * sizeof(float));
+        return;
+    }
+    for (int64_t k = 0; k < n; ++k) {
+        u[k] = u0[k];
+        r[k] = (u0[k] - thr > 0.0f) ? fire_to : 0.0f;
+    }
+}
+
 /* One LIF step of n neurons (a vectorisable pass), then the list of those that fired (the events). */
 static inline int64_t lif_step_events(float *restrict u, float *restrict r, const float *restrict cur, int64_t n,
                                       float beta, float thr, event_t *restrict events) {
@@ -231,10 +265,12 @@ void spike_linear(const float *restrict s, int64_t M, int64_t K, const float *re
  * counts [B, 2] = spikes of the two hidden layers. One row's whole state stays in cache over its T steps, as
  * on neuromorphic hardware. Neurons and synapses do the same arithmetic in the same order as lif_forward,
  * spike_linear and lif_final_forward layer by layer, so the output is bit-equal to that path. */
-void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T,
-                       const float *restrict w2t, const float *restrict b2, const float *restrict wht,
-                       const float *restrict bh, float beta, float thr, int head_reset, float *restrict out,
-                       float *restrict counts, int nthreads) {
+static void event_forward_rows(const float *restrict c1, const float *m1, const float *m2, const float *mh,
+                               int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T,
+                               const float *restrict w2t, const float *restrict b2, const float *restrict wht,
+                               const float *restrict bh, float beta, float thr, int head_reset,
+                               float *restrict out, float *restrict counts, float *m1_out, float *m2_out,
+                               int nthreads) {
     const float fire_to = head_reset ? 1.0f : 0.0f;
     /* rows are independent: split them over threads (OpenMP when built with it), scratch per thread */
 #pragma omp parallel num_threads(nthreads)
@@ -252,9 +288,9 @@ void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t 
     for (int64_t b = 0; b < B; ++b) {
         const float *restrict c = c1 + b * N1;
         float *restrict uh = out + b * H;
-        memset(u1, 0, (size_t)N1 * sizeof(float)); memset(r1, 0, (size_t)N1 * sizeof(float));
-        memset(u2, 0, (size_t)N2 * sizeof(float)); memset(r2, 0, (size_t)N2 * sizeof(float));
-        memset(uh, 0, (size_t)H * sizeof(float)); memset(rh, 0, (size_t)H * sizeof(float));
+        start_row(u1, r1, m1 ? m1 + b * N1 : NULL, N1, thr, 1.0f);
+        start_row(u2, r2, m2 ? m2 + b * N2 : NULL, N2, thr, 1.0f);
+        start_row(uh, rh, mh ? mh + b * H : NULL, H, thr, fire_to);
         float n1 = 0.0f, n2 = 0.0f;
         for (int64_t t = 0; t < T; ++t) {
             int64_t na = lif_step_events(u1, r1, c, N1, beta, thr, act1);
@@ -272,8 +308,176 @@ void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t 
         }
         counts[2 * b] = n1;
         counts[2 * b + 1] = n2;
+        if (m1_out) memcpy(m1_out + b * N1, u1, (size_t)N1 * sizeof(float));
+        if (m2_out) memcpy(m2_out + b * N2, u2, (size_t)N2 * sizeof(float));
     }
     free(u1); free(r1); free(u2); free(r2); free(i2); free(rh); free(ih); free(act1); free(act2);
+    }
+}
+
+void snn_event_forward(const float *restrict c1, int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T,
+                       const float *restrict w2t, const float *restrict b2, const float *restrict wht,
+                       const float *restrict bh, float beta, float thr, int head_reset, float *restrict out,
+                       float *restrict counts, int nthreads) {
+    event_forward_rows(c1, NULL, NULL, NULL, B, N1, N2, H, T, w2t, b2, wht, bh, beta, thr, head_reset, out, counts,
+                       NULL, NULL, nthreads);
+}
+
+/* snn_event_forward from a carried state (model.memory=membrane): each row starts from its membranes m1 [B, N1],
+ * m2 [B, N2] and mh [B, H] instead of rest, and ends with m1_out, m2_out (the heads' final membranes are out).
+ * From zero membranes it computes exactly what snn_event_forward computes. */
+void snn_event_forward_state(const float *restrict c1, const float *restrict m1, const float *restrict m2,
+                             const float *restrict mh, int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T,
+                             const float *restrict w2t, const float *restrict b2, const float *restrict wht,
+                             const float *restrict bh, float beta, float thr, int head_reset, float *restrict out,
+                             float *restrict counts, float *restrict m1_out, float *restrict m2_out, int nthreads) {
+    event_forward_rows(c1, m1, m2, mh, B, N1, N2, H, T, w2t, b2, wht, bh, beta, thr, head_reset, out, counts,
+                       m1_out, m2_out, nthreads);
+}
+
+/* --- model.memory=recurrent and adaptive: the forward (the torch loop of models/memory.py sums in the same order,
+ * so both give the same bits), its backward further below. A hidden layer's row: membrane u, previous spike s (the reset),
+ * and for adaptive thresholds the adaptation a and the threshold th; recurrent synapses vt [n, n] (transposed)
+ * fed by the previous step's events. */
+
+/* A row's hidden layer at the start of a decision: its carried membrane u0 (and adaptation a0, or NULL), the
+ * spike it stands for (u0 above its threshold) as the first step's reset. */
+static inline void start_memory_row(float *restrict u, float *restrict s, float *restrict a, float *restrict th,
+                                    const float *restrict u0, const float *restrict a0, int64_t n, float thr,
+                                    float strength) {
+    for (int64_t k = 0; k < n; ++k) {
+        float theta = thr;
+        if (a0) {
+            a[k] = a0[k];
+            theta = th[k] = thr + strength * a0[k];
+        }
+        u[k] = u0[k];
+        s[k] = (u0[k] - theta > 0.0f) ? 1.0f : 0.0f;
+    }
+}
+
+/* One step of a hidden layer of n neurons fed ff [n] (plus, with vt, the recurrent current of the previous
+ * step's events: 0 + their rows of vt, ascending, then added to ff, as the torch loop's ff + spike_linear(s, V, 0)):
+ * the torch loop's operations in its order (adaptive: sub = s * th; a = decay * a + om * s; th = thr + strength *
+ * a; u = (beta * u + I) - sub; s = u - th > 0). Returns the events of the new spikes. */
+static inline int64_t memory_step_events(float *restrict u, float *restrict s, float *restrict a,
+                                         float *restrict th, const float *restrict ff, float *restrict rec,
+                                         const float *restrict vt, const float *restrict zeros,
+                                         const event_t *restrict prev, int64_t n_prev, int64_t n, float beta,
+                                         float thr, float decay, float om, float strength, event_t *restrict events) {
+    const float *restrict cur = ff;
+    if (vt) {
+        synaptic_events(rec, zeros, vt, prev, n_prev, n);
+        for (int64_t k = 0; k < n; ++k) rec[k] = ff[k] + rec[k];
+        cur = rec;
+    }
+    if (a) {
+        for (int64_t k = 0; k < n; ++k) {
+            float sub = s[k] * th[k];
+            a[k] = decay * a[k] + om * s[k];
+            th[k] = thr + strength * a[k];
+            float v = beta * u[k] + cur[k];
+            v = v - sub;
+            u[k] = v;
+            s[k] = (v - th[k] > 0.0f) ? 1.0f : 0.0f;
+        }
+    } else {
+        for (int64_t k = 0; k < n; ++k) {
+            float v = beta * u[k] + cur[k];
+            v = v - s[k] * thr;
+            u[k] = v;
+            s[k] = (v - thr > 0.0f) ? 1.0f : 0.0f;
+        }
+    }
+    return spike_events(s, n, events);
+}
+
+/* A hidden layer's per-thread scratch: membrane, spike, adaptation, threshold, recurrent current, and two event
+ * lists (this step's and the previous one's, swapped every step). */
+typedef struct {
+    float *u, *s, *a, *th, *rec;
+    event_t *ev, *prev;
+    int64_t n_prev;
+} memory_layer;
+
+static memory_layer memory_layer_alloc(int64_t n) {
+    memory_layer l;
+    l.u = (float *)malloc((size_t)n * sizeof(float)); l.s = (float *)malloc((size_t)n * sizeof(float));
+    l.a = (float *)malloc((size_t)n * sizeof(float)); l.th = (float *)malloc((size_t)n * sizeof(float));
+    l.rec = (float *)malloc((size_t)n * sizeof(float));
+    l.ev = (event_t *)malloc(EVENTS_BYTES(n)); l.prev = (event_t *)malloc(EVENTS_BYTES(n));
+    l.n_prev = 0;
+    return l;
+}
+
+static void memory_layer_free(memory_layer *l) {
+    free(l->u); free(l->s); free(l->a); free(l->th); free(l->rec); free(l->ev); free(l->prev);
+}
+
+static inline int64_t memory_layer_step(memory_layer *l, const float *restrict ff, const float *restrict vt,
+                                        const float *restrict zeros, int adaptive, int64_t n, float beta, float thr,
+                                        float decay, float om, float strength) {
+    int64_t count = memory_step_events(l->u, l->s, adaptive ? l->a : NULL, l->th, ff, l->rec, vt, zeros, l->prev,
+                                       l->n_prev, n, beta, thr, decay, om, strength, l->ev);
+    event_t *swap = l->prev;
+    l->prev = l->ev, l->ev = swap, l->n_prev = count;
+    return count;
+}
+
+/* The two-hidden-layer body from a carried state with recurrent synapses (v1t [N1, N1], v2t [N2, N2], or NULL)
+ * and/or adaptive thresholds (a1 [B, N1], a2 [B, N2] the initial adaptations, or NULL), row by row, without
+ * gradient: m1, m2, mh the initial membranes; out [B, H] the heads' final membranes, counts [B, 2], and the final
+ * m1_out, m2_out, a1_out, a2_out (the last two written only when adaptive). om = 1 - decay as the caller rounds it. */
+void snn_memory_forward(const float *restrict c1, const float *restrict m1, const float *restrict m2,
+                        const float *restrict mh, const float *restrict a1, const float *restrict a2,
+                        const float *restrict v1t, const float *restrict v2t, int64_t B, int64_t N1, int64_t N2,
+                        int64_t H, int64_t T, const float *restrict w2t, const float *restrict b2,
+                        const float *restrict wht, const float *restrict bh, float beta, float thr, float decay,
+                        float om, float strength, int head_reset, float *restrict out, float *restrict counts,
+                        float *restrict m1_out, float *restrict m2_out, float *restrict a1_out,
+                        float *restrict a2_out, int nthreads) {
+    const float fire_to = head_reset ? 1.0f : 0.0f;
+    const int adaptive = a1 != NULL;
+#pragma omp parallel num_threads(nthreads)
+    {
+    memory_layer l1 = memory_layer_alloc(N1), l2 = memory_layer_alloc(N2);
+    float *restrict i2 = (float *)malloc((size_t)N2 * sizeof(float));
+    float *restrict rh = (float *)malloc((size_t)H * sizeof(float)), *restrict ih = (float *)malloc((size_t)H * sizeof(float));
+    float *restrict zeros = (float *)calloc((size_t)(N1 > N2 ? N1 : N2), sizeof(float));
+#pragma omp for schedule(static)
+    for (int64_t b = 0; b < B; ++b) {
+        float *restrict uh = out + b * H;
+        start_memory_row(l1.u, l1.s, l1.a, l1.th, m1 + b * N1, adaptive ? a1 + b * N1 : NULL, N1, thr, strength);
+        start_memory_row(l2.u, l2.s, l2.a, l2.th, m2 + b * N2, adaptive ? a2 + b * N2 : NULL, N2, thr, strength);
+        start_row(uh, rh, mh + b * H, H, thr, fire_to);
+        l1.n_prev = spike_events(l1.s, N1, l1.prev);
+        l2.n_prev = spike_events(l2.s, N2, l2.prev);
+        float n1 = 0.0f, n2 = 0.0f;
+        for (int64_t t = 0; t < T; ++t) {
+            int64_t na = memory_layer_step(&l1, c1 + b * N1, v1t, zeros, adaptive, N1, beta, thr, decay, om, strength);
+            n1 += (float)na;
+            synaptic_events(i2, b2, w2t, l1.prev, na, N2);
+            int64_t nb = memory_layer_step(&l2, i2, v2t, zeros, adaptive, N2, beta, thr, decay, om, strength);
+            n2 += (float)nb;
+            synaptic_events(ih, bh, wht, l2.prev, nb, H);
+            for (int64_t h = 0; h < H; ++h) {
+                float v = beta * uh[h] + ih[h];
+                v = v - rh[h] * thr;
+                rh[h] = (v - thr > 0.0f) ? fire_to : 0.0f;
+                uh[h] = v;
+            }
+        }
+        counts[2 * b] = n1;
+        counts[2 * b + 1] = n2;
+        memcpy(m1_out + b * N1, l1.u, (size_t)N1 * sizeof(float));
+        memcpy(m2_out + b * N2, l2.u, (size_t)N2 * sizeof(float));
+        if (adaptive) {
+            memcpy(a1_out + b * N1, l1.a, (size_t)N1 * sizeof(float));
+            memcpy(a2_out + b * N2, l2.a, (size_t)N2 * sizeof(float));
+        }
+    }
+    memory_layer_free(&l1); memory_layer_free(&l2);
+    free(i2); free(rh); free(ih); free(zeros);
     }
 }
 
@@ -443,11 +647,13 @@ static inline void spike_gradient(float *restrict gw_t, float *restrict gb, cons
  * thread count gives the same bits. Weights: w2 [N2, N1] and wh [H, N2] (nn.Linear layout), w2t [N1, N2] and
  * wht [N2, H] (transposed, as the forward reads them). Out: g_c1 [B, N1], gw2t [N1, N2], gb2 [N2],
  * gwht [N2, H], gbh [H]. */
-void snn_train_backward(const float *restrict c1, const float *restrict g_out, int64_t B, int64_t N1, int64_t N2,
-                        int64_t H, int64_t T, const float *restrict w2, const float *restrict w2t,
-                        const float *restrict b2, const float *restrict wh, float beta, float thr, float slope,
-                        float *restrict g_c1, float *restrict gw2t, float *restrict gb2, float *restrict gwht,
-                        float *restrict gbh, int nthreads) {
+static void train_backward_rows(const float *restrict c1, const float *m1, const float *m2,
+                                const float *restrict g_out, const float *g_m1, const float *g_m2, int64_t B,
+                                int64_t N1, int64_t N2, int64_t H, int64_t T, const float *restrict w2,
+                                const float *restrict w2t, const float *restrict b2, const float *restrict wh,
+                                float beta, float thr, float slope, float *restrict g_c1, float *restrict gw2t,
+                                float *restrict gb2, float *restrict gwht, float *restrict gbh, float *g_m1_0,
+                                float *g_m2_0, float *g_mh_0, int nthreads) {
     const int64_t nblocks = grad_blocks(B), per = (B + nblocks - 1) / nblocks;
     const int64_t P = N1 * N2 + N2 + N2 * H + H; /* one block's weight and bias gradients */
     const int64_t L1 = N1 + EVENT_SLACK, L2 = N2 + EVENT_SLACK;
@@ -474,8 +680,8 @@ void snn_train_backward(const float *restrict c1, const float *restrict g_out, i
         memset(pw2t, 0, (size_t)P * sizeof(float));
         for (int64_t b = blk * per; b < min64(B, (blk + 1) * per); ++b) {
             /* the row's forward again (snn_event_forward's steps), keeping membranes and events */
-            memset(u1, 0, (size_t)N1 * sizeof(float)); memset(r1, 0, (size_t)N1 * sizeof(float));
-            memset(u2, 0, (size_t)N2 * sizeof(float)); memset(r2, 0, (size_t)N2 * sizeof(float));
+            start_row(u1, r1, m1 ? m1 + b * N1 : NULL, N1, thr, 1.0f);
+            start_row(u2, r2, m2 ? m2 + b * N2 : NULL, N2, thr, 1.0f);
             for (int64_t t = 0; t < T; ++t) {
                 n1[t] = lif_step_events(u1, r1, c1 + b * N1, N1, beta, thr, ev1 + t * L1);
                 memcpy(mem1 + t * N1, u1, (size_t)N1 * sizeof(float));
@@ -487,6 +693,8 @@ void snn_train_backward(const float *restrict c1, const float *restrict g_out, i
             for (int64_t h = 0; h < H; ++h) gch[(T - 1) * H + h] = g_out[b * H + h];
             for (int64_t t = T - 2; t >= 0; --t)
                 for (int64_t h = 0; h < H; ++h) gch[t * H + h] = beta * gch[(t + 1) * H + h];
+            if (g_mh_0)
+                for (int64_t h = 0; h < H; ++h) g_mh_0[b * H + h] = beta * gch[h];
             for (int64_t t = 0; t < T; ++t) spike_gradient(pwht, pbh, gch + t * H, ev2 + t * L2, n2[t], H);
             /* layer 2: the spikes' gradient g_ch @ wh, then the surrogate back through the steps */
             memset(gu2, 0, (size_t)N2 * sizeof(float));
@@ -501,13 +709,21 @@ void snn_train_backward(const float *restrict c1, const float *restrict g_out, i
                     gu2[k] = val;
                     out[k] = val;
                 }
+                if (t == T - 1 && g_m2) /* the final membrane's own gradient, from the next decision */
+                    for (int64_t k = 0; k < N2; ++k) out[k] = gu2[k] = gu2[k] + g_m2[b * N2 + k];
             }
+            if (g_m2_0)
+                for (int64_t k = 0; k < N2; ++k) g_m2_0[b * N2 + k] = beta * gu2[k];
             /* synapses w2: every layer-1 spike adds its step's layer-2 current gradient to its row */
             for (int64_t t = 0; t < T; ++t) spike_gradient(pw2t, pb2, gc2 + t * N2, ev1 + t * L1, n1[t], N2);
             /* layer 1: its spikes' gradient g_c2 @ w2, then the surrogate back through the steps (constant
              * input: the current's gradient is the sum over steps) */
             gemm_steps(gc2, N2, w2, T, N2, N1, gs1);
-            surrogate_backward_constant(gs1, mem1, T, N1, beta, thr, slope, gu1, acc1, g_c1 + b * N1);
+            if (g_m1)
+                surrogate_backward_constant_state(gs1, mem1, T, N1, beta, thr, slope, g_m1 + b * N1, gu1, acc1,
+                                                  g_c1 + b * N1, g_m1_0 + b * N1);
+            else
+                surrogate_backward_constant(gs1, mem1, T, N1, beta, thr, slope, gu1, acc1, g_c1 + b * N1);
         }
     }
     free(mem1); free(mem2); free(u1); free(r1); free(u2); free(r2); free(i2); free(gu2); free(gu1); free(acc1);
@@ -523,6 +739,215 @@ void snn_train_backward(const float *restrict c1, const float *restrict g_out, i
         else if (e < N1 * N2 + N2) gb2[e - N1 * N2] = s;
         else if (e < N1 * N2 + N2 + N2 * H) gwht[e - N1 * N2 - N2] = s;
         else gbh[e - N1 * N2 - N2 - N2 * H] = s;
+    }
+    free(partials);
+}
+
+void snn_train_backward(const float *restrict c1, const float *restrict g_out, int64_t B, int64_t N1, int64_t N2,
+                        int64_t H, int64_t T, const float *restrict w2, const float *restrict w2t,
+                        const float *restrict b2, const float *restrict wh, float beta, float thr, float slope,
+                        float *restrict g_c1, float *restrict gw2t, float *restrict gb2, float *restrict gwht,
+                        float *restrict gbh, int nthreads) {
+    train_backward_rows(c1, NULL, NULL, g_out, NULL, NULL, B, N1, N2, H, T, w2, w2t, b2, wh, beta, thr, slope, g_c1,
+                        gw2t, gb2, gwht, gbh, NULL, NULL, NULL, nthreads);
+}
+
+/* snn_train_backward from a carried state (model.memory=membrane): the forward recomputed from the initial
+ * membranes m1 [B, N1], m2 [B, N2] (the heads' never need recomputing: their reset carries no gradient); g_m1,
+ * g_m2 the gradients reaching the final hidden membranes from the next decision (the heads' final membranes are
+ * the output, whose gradient g_out already holds both uses). Out, besides snn_train_backward's: the gradients of
+ * the initial membranes g_m1_0 [B, N1], g_m2_0 [B, N2], g_mh_0 [B, H] (the reset at the first step, the spike
+ * an initial membrane stands for, carries no gradient, as every reset). */
+void snn_train_backward_state(const float *restrict c1, const float *restrict m1, const float *restrict m2,
+                              const float *restrict g_out, const float *restrict g_m1, const float *restrict g_m2,
+                              int64_t B, int64_t N1, int64_t N2, int64_t H, int64_t T, const float *restrict w2,
+                              const float *restrict w2t, const float *restrict b2, const float *restrict wh,
+                              float beta, float thr, float slope, float *restrict g_c1, float *restrict gw2t,
+                              float *restrict gb2, float *restrict gwht, float *restrict gbh,
+                              float *restrict g_m1_0, float *restrict g_m2_0, float *restrict g_mh_0, int nthreads) {
+    train_backward_rows(c1, m1, m2, g_out, g_m1, g_m2, B, N1, N2, H, T, w2, w2t, b2, wh, beta, thr, slope, g_c1,
+                        gw2t, gb2, gwht, gbh, g_m1_0, g_m2_0, g_mh_0, nthreads);
+}
+
+/* --- the backward of snn_memory_forward (model.memory=recurrent and adaptive, training). Per row the forward is
+ * recomputed (membranes, thresholds and event lists of every step in per-thread scratch), then the gradient runs
+ * back through the heads, layer 2 and layer 1, each layer through its steps with its couplings: with s_t the
+ * spikes, sigma_t the surrogate at u_t - theta_t and, per step, from the last to the first,
+ *     ds_t = (downstream) + V^T dI_{t+1} + (1 - rho) da_{t+1}
+ *     du_t = sigma_t ds_t + beta du_{t+1},   da_t = -b sigma_t ds_t + rho da_{t+1},   dI_t = du_t
+ * (the final membrane's and adaptation's gradients from the next decision added at the last step), and for the
+ * initial spike (the carried membrane's): ds_0 = V^T dI_1 + (1 - rho) da_1, du_0 = beta du_1 + sigma_0 ds_0,
+ * da_0 = rho da_1 - b sigma_0 ds_0. The resets carry no gradient, as everywhere. */
+
+typedef struct {
+    float *mem, *th, *du, *da, *carry, *gi, *s0;
+    event_t *ev, *ev0;
+    int64_t *nev, nev0;
+} memory_trace;
+
+static memory_trace memory_trace_alloc(int64_t n, int64_t T) {
+    memory_trace r;
+    r.mem = (float *)malloc((size_t)(T * n) * sizeof(float)); r.th = (float *)malloc((size_t)(T * n) * sizeof(float));
+    r.gi = (float *)malloc((size_t)(T * n) * sizeof(float));
+    r.du = (float *)malloc((size_t)n * sizeof(float)); r.da = (float *)malloc((size_t)n * sizeof(float));
+    r.carry = (float *)malloc((size_t)n * sizeof(float)); r.s0 = (float *)malloc((size_t)n * sizeof(float));
+    r.ev = (event_t *)malloc((size_t)(T * (n + EVENT_SLACK)) * sizeof(event_t));
+    r.ev0 = (event_t *)malloc(EVENTS_BYTES(n));
+    r.nev = (int64_t *)malloc((size_t)T * sizeof(int64_t));
+    r.nev0 = 0;
+    return r;
+}
+
+static void memory_trace_free(memory_trace *r) {
+    free(r->mem); free(r->th); free(r->gi); free(r->du); free(r->da); free(r->carry); free(r->s0); free(r->ev);
+    free(r->ev0); free(r->nev);
+}
+
+static inline const event_t *trace_prev(const memory_trace *r, int64_t t, int64_t n, int64_t *count) {
+    *count = t ? r->nev[t - 1] : r->nev0;
+    return t ? r->ev + (t - 1) * (n + EVENT_SLACK) : r->ev0;
+}
+
+/* One hidden layer of a row backward through its T steps: gs [T, n] the gradient reaching its spikes from
+ * downstream; out: r->gi [T, n] its input current's gradient per step, gvt [n, n] (pre, post) += its recurrent
+ * weights' gradient (vt NULL: none), g_u0, g_a0 the initial state's (g_a0 only when adaptive). */
+static void memory_layer_backward(memory_trace *r, const float *restrict gs, const float *restrict v,
+                                  const float *restrict u0, const float *restrict a0, int adaptive, int64_t T,
+                                  int64_t n, float beta, float thr, float decay, float om, float strength, float slope,
+                                  const float *restrict g_uT, const float *restrict g_aT, float *restrict gvt,
+                                  float *restrict g_u0, float *restrict g_a0) {
+    for (int64_t k = 0; k < n; ++k) r->du[k] = r->da[k] = r->carry[k] = 0.0f;
+    for (int64_t t = T - 1; t >= 0; --t) {
+        float *restrict gi = r->gi + t * n;
+        const float *restrict mem = r->mem + t * n, *restrict th = r->th + t * n;
+        for (int64_t k = 0; k < n; ++k) {
+            float x = mem[k] - (adaptive ? th[k] : thr), d = slope * fabsf(x) + 1.0f;
+            float sg = (gs[t * n + k] + r->carry[k]) / (d * d);
+            float du = sg + beta * r->du[k], da = -strength * sg + decay * r->da[k];
+            if (t == T - 1) {
+                du += g_uT[k];
+                if (adaptive) da += g_aT[k];
+            }
+            gi[k] = r->du[k] = du;
+            r->da[k] = da;
+        }
+        /* what reaches the previous step's spikes: V^T dI_t and (1 - rho) da_t; V's gradient from its events */
+        for (int64_t k = 0; k < n; ++k) r->carry[k] = adaptive ? om * r->da[k] : 0.0f;
+        if (v) {
+            for (int64_t j = 0; j < n; ++j)
+                for (int64_t k = 0; k < n; ++k) r->carry[k] += gi[j] * v[j * n + k];
+            int64_t count;
+            const event_t *prev = trace_prev(r, t, n, &count);
+            for (int64_t a = 0; a < count; ++a) {
+                float *restrict row = gvt + (int64_t)prev[a] * n;
+                for (int64_t j = 0; j < n; ++j) row[j] += gi[j];
+            }
+        }
+    }
+    for (int64_t k = 0; k < n; ++k) {
+        float theta0 = adaptive ? thr + strength * a0[k] : thr;
+        float d = slope * fabsf(u0[k] - theta0) + 1.0f, sg = r->carry[k] / (d * d);
+        g_u0[k] = beta * r->du[k] + sg;
+        if (adaptive) g_a0[k] = decay * r->da[k] - strength * sg;
+    }
+}
+
+/* A row's forward again (snn_memory_forward's steps), keeping each step's membranes, thresholds and events. */
+static void memory_trace_forward(memory_trace *r, memory_layer *l, const float *restrict ff, int64_t ff_stride,
+                                 const float *restrict vt, const float *restrict zeros, int adaptive, int64_t t,
+                                 int64_t n, float beta, float thr, float decay, float om, float strength) {
+    int64_t n_prev;
+    const event_t *prev = trace_prev(r, t, n, &n_prev);
+    r->nev[t] = memory_step_events(l->u, l->s, adaptive ? l->a : NULL, l->th, ff + t * ff_stride, l->rec, vt, zeros,
+                                   prev, n_prev, n, beta, thr, decay, om, strength, r->ev + t * (n + EVENT_SLACK));
+    memcpy(r->mem + t * n, l->u, (size_t)n * sizeof(float));
+    if (adaptive) memcpy(r->th + t * n, l->th, (size_t)n * sizeof(float));
+}
+
+void snn_memory_backward(const float *restrict c1, const float *restrict m1, const float *restrict m2,
+                         const float *restrict a1, const float *restrict a2, const float *restrict v1,
+                         const float *restrict v1t, const float *restrict v2, const float *restrict v2t,
+                         const float *restrict g_out, const float *restrict g_m1, const float *restrict g_m2,
+                         const float *restrict g_a1, const float *restrict g_a2, int64_t B, int64_t N1, int64_t N2,
+                         int64_t H, int64_t T, const float *restrict w2, const float *restrict w2t,
+                         const float *restrict b2, const float *restrict wh, float beta, float thr, float decay,
+                         float om, float strength, float slope, float *restrict g_c1, float *restrict gw2t,
+                         float *restrict gb2, float *restrict gwht, float *restrict gbh, float *restrict gv1t,
+                         float *restrict gv2t, float *restrict g_m1_0, float *restrict g_m2_0,
+                         float *restrict g_mh_0, float *restrict g_a1_0, float *restrict g_a2_0, int nthreads) {
+    const int adaptive = a1 != NULL, recurrent = v1 != NULL;
+    const int64_t nblocks = grad_blocks(B), per = (B + nblocks - 1) / nblocks;
+    const int64_t PW = N1 * N2 + N2 + N2 * H + H, P = PW + (recurrent ? N1 * N1 + N2 * N2 : 0);
+    if (nthreads > nblocks) nthreads = (int)nblocks;
+    float *partials = (float *)malloc((size_t)(nblocks * P) * sizeof(float));
+#pragma omp parallel num_threads(nthreads)
+    {
+    memory_layer l1 = memory_layer_alloc(N1), l2 = memory_layer_alloc(N2);
+    memory_trace r1 = memory_trace_alloc(N1, T), r2 = memory_trace_alloc(N2, T);
+    float *restrict zeros = (float *)calloc((size_t)(N1 > N2 ? N1 : N2), sizeof(float));
+    float *restrict i2 = (float *)malloc((size_t)(T * N2) * sizeof(float));
+    float *restrict gch = (float *)malloc((size_t)(T * H) * sizeof(float));
+    float *restrict gs2 = (float *)malloc((size_t)(T * N2) * sizeof(float));
+    float *restrict gs1 = (float *)malloc((size_t)(T * N1) * sizeof(float));
+#pragma omp for schedule(static)
+    for (int64_t blk = 0; blk < nblocks; ++blk) {
+        float *restrict pw2t = partials + blk * P, *restrict pb2 = pw2t + N1 * N2;
+        float *restrict pwht = pb2 + N2, *restrict pbh = pwht + N2 * H;
+        float *restrict pv1t = partials + blk * P + PW, *restrict pv2t = pv1t + N1 * N1;
+        memset(pw2t, 0, (size_t)P * sizeof(float));
+        for (int64_t b = blk * per; b < min64(B, (blk + 1) * per); ++b) {
+            const float *u10 = m1 + b * N1, *u20 = m2 + b * N2;
+            const float *a10 = adaptive ? a1 + b * N1 : NULL, *a20 = adaptive ? a2 + b * N2 : NULL;
+            start_memory_row(l1.u, l1.s, l1.a, l1.th, u10, a10, N1, thr, strength);
+            start_memory_row(l2.u, l2.s, l2.a, l2.th, u20, a20, N2, thr, strength);
+            r1.nev0 = spike_events(l1.s, N1, r1.ev0);
+            r2.nev0 = spike_events(l2.s, N2, r2.ev0);
+            for (int64_t t = 0; t < T; ++t) {
+                memory_trace_forward(&r1, &l1, c1 + b * N1, 0, v1t, zeros, adaptive, t, N1, beta, thr, decay, om, strength);
+                synaptic_events(i2 + t * N2, b2, w2t, r1.ev + t * (N1 + EVENT_SLACK), r1.nev[t], N2);
+                memory_trace_forward(&r2, &l2, i2, N2, v2t, zeros, adaptive, t, N2, beta, thr, decay, om, strength);
+            }
+            /* heads: each step's current gradient, the head weights' gradient, the initial head membranes' */
+            for (int64_t h = 0; h < H; ++h) gch[(T - 1) * H + h] = g_out[b * H + h];
+            for (int64_t t = T - 2; t >= 0; --t)
+                for (int64_t h = 0; h < H; ++h) gch[t * H + h] = beta * gch[(t + 1) * H + h];
+            for (int64_t h = 0; h < H; ++h) g_mh_0[b * H + h] = beta * gch[h];
+            for (int64_t t = 0; t < T; ++t) {
+                spike_gradient(pwht, pbh, gch + t * H, r2.ev + t * (N2 + EVENT_SLACK), r2.nev[t], H);
+                float *restrict g = gs2 + t * N2;
+                for (int64_t k = 0; k < N2; ++k) g[k] = 0.0f;
+                for (int64_t h = 0; h < H; ++h)
+                    for (int64_t k = 0; k < N2; ++k) g[k] += gch[t * H + h] * wh[h * N2 + k];
+            }
+            memory_layer_backward(&r2, gs2, v2, u20, a20, adaptive, T, N2, beta, thr, decay, om, strength, slope,
+                                  g_m2 + b * N2, adaptive ? g_a2 + b * N2 : NULL, pv2t, g_m2_0 + b * N2,
+                                  adaptive ? g_a2_0 + b * N2 : NULL);
+            for (int64_t t = 0; t < T; ++t)
+                spike_gradient(pw2t, pb2, r2.gi + t * N2, r1.ev + t * (N1 + EVENT_SLACK), r1.nev[t], N2);
+            gemm_steps(r2.gi, N2, w2, T, N2, N1, gs1);
+            memory_layer_backward(&r1, gs1, v1, u10, a10, adaptive, T, N1, beta, thr, decay, om, strength, slope,
+                                  g_m1 + b * N1, adaptive ? g_a1 + b * N1 : NULL, pv1t, g_m1_0 + b * N1,
+                                  adaptive ? g_a1_0 + b * N1 : NULL);
+            float *restrict gc = g_c1 + b * N1; /* a constant current: the sum over steps */
+            for (int64_t k = 0; k < N1; ++k) gc[k] = 0.0f;
+            for (int64_t t = T - 1; t >= 0; --t)
+                for (int64_t k = 0; k < N1; ++k) gc[k] += r1.gi[t * N1 + k];
+        }
+    }
+    memory_layer_free(&l1); memory_layer_free(&l2); memory_trace_free(&r1); memory_trace_free(&r2);
+    free(zeros); free(i2); free(gch); free(gs2); free(gs1);
+    }
+    /* the blocks' sums in block order, each element on its own (any thread count: the same bits) */
+#pragma omp parallel for num_threads(nthreads) schedule(static)
+    for (int64_t e = 0; e < P; ++e) {
+        float sum = partials[e];
+        for (int64_t blk = 1; blk < nblocks; ++blk) sum += partials[blk * P + e];
+        if (e < N1 * N2) gw2t[e] = sum;
+        else if (e < N1 * N2 + N2) gb2[e - N1 * N2] = sum;
+        else if (e < N1 * N2 + N2 + N2 * H) gwht[e - N1 * N2 - N2] = sum;
+        else if (e < PW) gbh[e - N1 * N2 - N2 - N2 * H] = sum;
+        else if (e < PW + N1 * N1) gv1t[e - PW] = sum;
+        else gv2t[e - PW - N1 * N1] = sum;
     }
     free(partials);
 }
