@@ -116,11 +116,6 @@ class UAVWindowEnv(EnvBase):
             shape = (*self.batch_size, self.track.privileged_count())
             self.observation_spec["privileged"] = Bounded(-5.0, 5.0, shape=shape, device=self.device)
 
-    @property
-    def observes_body(self) -> bool:
-        """Does the body add its own features (the quadrotor: attitude, rates, previous command)."""
-        return self.body.extra_features > 0
-
     def _set_seed(self, seed: int | None) -> None:
         rng = torch.Generator(device=self.device)
         rng.manual_seed(int(seed))
@@ -226,10 +221,10 @@ class UAVWindowEnv(EnvBase):
         noise = torch.randn((int(rows.shape[0]), 5), generator=self.rng, device=self.device, dtype=torch.float32)
         starts = self.track.start(rows, self._next_window, self.rng)
         fresh = self.body.start(starts.window, noise, self.params, starts.entry)
-        m2 = mask.unsqueeze(-1)
+        m2, every_row = mask.unsqueeze(-1), int(rows.shape[0]) == self.num_envs
         self._state = dynamics.TaskState(
             *(
-                torch.where(m2 if old.ndim == 2 else mask, old.index_copy(0, rows, new), old)
+                torch.where(m2 if old.ndim == 2 else mask, new if every_row else old.index_copy(0, rows, new), old)
                 for old, new in zip(self._state, fresh)
             )
         )
