@@ -7,7 +7,7 @@ automatic partial resets, as a collector drives the env.
     python tools/bench_env.py                 # table
     python tools/bench_env.py --json          # one JSON object
     python tools/bench_env.py --sizes 1 8192 --seconds 3
-    python tools/bench_env.py --compile       # also with the compiled transition, reset and observation transform
+    python tools/bench_env.py --compile       # also with the compiled transition and observation transform
     python tools/bench_env.py --floor         # also TorchRL's own cost: a do-nothing env with the same specs
     python tools/bench_env.py --gym-only      # only the gym adapter beside the plain-numpy yardstick
     python tools/bench_env.py --tasks paper full --sizes 1024 8192   # task-family levels beside the paper task
@@ -299,7 +299,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=2.0, help="measuring time per configuration")
     ap.add_argument("--threads", type=int, default=2, help="torch threads")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    ap.add_argument("--compile", action="store_true", help="also measure the compiled transition and reset")
+    ap.add_argument("--compile", action="store_true", help="also measure the compiled transition")
     ap.add_argument("--floor", action="store_true", help="also measure a do-nothing env with the same specs")
     ap.add_argument("--gym-only", action="store_true", help="only the gym adapter and the numpy yardstick")
     ap.add_argument("--tasks", nargs="+", help="only these levels of the task family (conf/task/), interleaved")
