@@ -156,7 +156,8 @@ class Quadrotor:
     def check_level(self, level) -> None:
         """Its feature scale reads the velocities where the absolute layout has them."""
         if level is not None and level.observation != "absolute":
-            refuse("task.observation", level.observation, f"absolute with body={self.name}")
+            rule = f"absolute with body={self.name} (its speed features are scaled for the absolute layout)"
+            refuse("task.observation", level.observation, rule)
 
     def speed_limit(self, params: dynamics.TaskParams) -> float:
         """No speed limit but its own physics."""

@@ -71,9 +71,7 @@ class EnvSpec:
         task = self.task
         if not is_paper(task):
             level_task(task, self.params)  # the env.* keys a level cannot apply
-        if self.body != DEFAULT_BODY and task.observation != "absolute":
-            rule = f"absolute with body={self.body} (its speed features are scaled for the absolute layout)"
-            refuse("task.observation", task.observation, rule)
+        body_of(self.body).check_level(None if is_paper(task) else task)  # the levels the body can observe
 
     def _check_window_size(self) -> None:
         """The opening size: inside the box, and 20 with a fixed track (the curriculum scales drawn layouts only)."""
