@@ -26,8 +26,8 @@ from uav_snn_rl.envs.layouts import lateral_demand, layout_as_track
 from uav_snn_rl.envs.refusals import require
 from uav_snn_rl.evaluation.baselines import RandomController, reference_controller, time_optimal_steps
 from uav_snn_rl.evaluation.spikes import SpikeRecorder, energy_per_decision
-from uav_snn_rl.models import SpikingBody, network_body
-from uav_snn_rl.models.factory import TRAINS_KEY, with_spike_trains
+from uav_snn_rl.models import SpikingBody, SpikingMemoryModule, memory_transforms, network_body
+from uav_snn_rl.models.factory import SPIKES_KEY, TRAINS_KEY, with_spike_trains
 from uav_snn_rl.reporting.stats import wilson_interval
 
 POLICIES = ("learned", "pd", "random")
@@ -60,6 +60,9 @@ def evaluate(
     device = _device_of(actor) if policy == "learned" and actor is not None else torch.device("cpu")
     env = spec.make_env(episodes, seed=seed, device=device)
     net = network_body(actor) if policy == "learned" and actor is not None else None
+    stateful = net is not None and any(isinstance(m, SpikingMemoryModule) for m in actor.modules())
+    if stateful:  # model.memory: the env marks episode starts and carries the actor's state (zeroed at reset)
+        env.append_transform(memory_transforms(actor))
     act = _learned(actor, deterministic) if policy == "learned" else _baseline(policy, spec.params, seed, env.base_env)
     layout = SpikeLayout.of(net) if isinstance(net, SpikingBody) else None
     fly = dict(episodes=episodes, seed=seed, trajectories=trajectories, progress=progress)
@@ -159,8 +162,10 @@ def _learned(actor, deterministic: bool):
     if actor is None:
         raise ValueError("policy=learned needs an actor (a checkpoint)")
     kind = InteractionType.DETERMINISTIC if deterministic else InteractionType.RANDOM
-    if isinstance(network_body(actor), SpikingBody):
+    stateful = any(isinstance(m, SpikingMemoryModule) for m in actor.modules())
+    if isinstance(network_body(actor), SpikingBody) and not stateful:
         actor = with_spike_trains(actor)  # the same weights; also writes the hidden spike trains
+    # a stateful actor writes no trains (with_spike_trains refuses it): its per-layer counts are recorded
 
     def act(td):
         with set_interaction_type(kind):
@@ -200,8 +205,11 @@ def _fly(env, act, params: TaskParams, episodes: int, n_traj: int, recorder, pro
     for step in range(params.max_steps):
         td = act(td)
         if recorder is not None:
-            layers = td.get(TRAINS_KEY)
-            recorder.add([layers.get(f"layer{i + 1}").movedim(-2, 0) for i in range(len(recorder.neurons))], active)
+            layers = td.get(TRAINS_KEY, None)
+            if layers is None:  # a stateful actor: its spike counts per hidden layer and decision
+                recorder.add_counts(td.get(SPIKES_KEY), active)
+            else:
+                recorder.add([layers.get(f"layer{i + 1}").movedim(-2, 0) for i in range(len(recorder.neurons))], active)
         td = env.step(td)
         nxt = td["next"]
         done = nxt["done"].squeeze(-1)

@@ -11,6 +11,8 @@ constant over the T steps). The ANN of the same shape does every layer as MACs.
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 E_MAC_PJ = 4.6
@@ -58,6 +60,7 @@ class SpikeRecorder:
         self.total = [0.0] * len(neurons)
         self.silent_steps = [0.0] * len(neurons)
         self.ever_fired = [torch.zeros(n, dtype=torch.bool) for n in neurons]
+        self.counts_only = False  # add_counts was used: no per-step or per-neuron statistics
 
     def add(self, trains: list[torch.Tensor], mask: torch.Tensor) -> None:
         """``trains[l]``: ``[T, B, N_l]`` spikes; ``mask``: ``[B]`` decisions to count."""
@@ -70,6 +73,17 @@ class SpikeRecorder:
             self.silent_steps[i] += float((s.sum(-1) == 0).sum())
             self.ever_fired[i] = self.ever_fired[i].to(s.device) | (s.sum((0, 1)) > 0)  # the trains' device
 
+    def add_counts(self, counts: torch.Tensor, mask: torch.Tensor) -> None:
+        """``counts``: ``[B, layers]`` spikes per hidden layer of each decision (a stateful actor's
+        ``"actor_spikes"``, which writes no trains); ``mask``: ``[B]`` decisions to count. Without the trains
+        the temporal sparsity and the silent fraction are unknown (NaN in :meth:`summary`)."""
+        if not bool(mask.any()):
+            return
+        self.decisions += int(mask.sum())
+        self.counts_only = True
+        for i, total in enumerate(counts[mask].sum(0).tolist()):
+            self.total[i] += total
+
     def summary(self) -> dict:
         out = {}
         d = max(self.decisions, 1)
@@ -81,8 +95,8 @@ class SpikeRecorder:
                 "spikes_per_decision": per_decision,
                 "firing_rate_per_step": rate,
                 "firing_rate_hz": rate / self.step_seconds,
-                "temporal_sparsity": self.silent_steps[i] / (d * self.num_steps),
-                "silent_fraction": float((~self.ever_fired[i]).float().mean()),
+                "temporal_sparsity": math.nan if self.counts_only else self.silent_steps[i] / (d * self.num_steps),
+                "silent_fraction": math.nan if self.counts_only else float((~self.ever_fired[i]).float().mean()),
             }
         out["time_base"] = f"one SNN step = {self.step_seconds * 1e3:g} ms"
         out["decisions"] = self.decisions

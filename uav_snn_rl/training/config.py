@@ -18,7 +18,16 @@ from uav_snn_rl.envs.refusals import require
 from uav_snn_rl.envs.spec import DEFAULT_BODY, EnvSpec
 from uav_snn_rl.envs.tasks import RANGE_SETS, TaskConfig
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES
-from uav_snn_rl.models.config import BACKENDS, CRITIC_INPUTS, HEAD_RESETS, INFERENCE_MODES, KERNELS, MODELS, ModelConfig
+from uav_snn_rl.models.config import (
+    BACKENDS,
+    CRITIC_INPUTS,
+    HEAD_RESETS,
+    INFERENCE_MODES,
+    KERNELS,
+    MEMORY,
+    MODELS,
+    ModelConfig,
+)
 from uav_snn_rl.objectives.returns import ADVANTAGE_STATS, ADVANTAGES, BATCH_CUTS
 from uav_snn_rl.runtime import device_problem
 
@@ -64,6 +73,7 @@ class AlgorithmConfig:
     advantage_decay: float = 0.99  # running: the moving averages' decay per update (memory ~1/(1-decay) updates)
     min_update_steps: int = 2  # batches shorter than this skip the update (the paper)
     mirror: str = "none"  # none | y | z | yz: each update also trains on the batch mirrored in y, z (yz: y, z, both)
+    chunk_length: int = 16  # model.memory other than none: decisions per truncated-BPTT chunk (0: a whole batch row)
 
 
 @dataclass
@@ -178,21 +188,9 @@ def validate(cfg) -> EnvSpec:
         final_max_std,
         f"0 or in [model.min_std={model.min_std}, model.max_std={model.max_std}]",
     )
-    collector, train, runtime = cfg.collector, cfg.train, cfg.runtime
-    _choice(collector.kind, "collector.kind", COLLECTOR_KINDS)
-    _check(collector.num_envs >= 1, "collector.num_envs", collector.num_envs, ">= 1")
-    _check(
-        collector.kind != "episode" or collector.num_envs == 1,
-        "collector.num_envs",
-        collector.num_envs,
-        "1 with collector.kind=episode (one complete episode per update)",
-    )
-    _check(
-        collector.kind != "vector" or collector.frames_per_batch >= collector.num_envs,
-        "collector.frames_per_batch",
-        collector.frames_per_batch,
-        f">= collector.num_envs={collector.num_envs} with collector.kind=vector",
-    )
+    _validate_collector(cfg.collector)
+    _validate_memory(cfg)  # after the collector's: the chunks divide its steps per env
+    train, runtime = cfg.train, cfg.runtime
     _check(train.episodes >= 1, "train.episodes", train.episodes, ">= 1")
     _check(train.checkpoint_every >= 1, "train.checkpoint_every", train.checkpoint_every, ">= 1")
     _check(train.max_frames >= 0, "train.max_frames", train.max_frames, ">= 0")
@@ -311,6 +309,7 @@ def _validate_model(model) -> None:
         ("backend", BACKENDS),
         ("head_reset", HEAD_RESETS),
         ("critic_input", CRITIC_INPUTS),
+        ("memory", MEMORY),
     ):
         _choice(model[key], f"model.{key}", allowed)
     _check(model.num_steps >= 1, "model.num_steps", model.num_steps, ">= 1")
@@ -323,6 +322,69 @@ def _validate_model(model) -> None:
         "a non-empty list of positive sizes",
     )
     _check(0 < model.min_std <= model.max_std, "model.min_std", model.min_std, f"in (0, model.max_std={model.max_std}]")
+
+
+def _validate_collector(collector) -> None:
+    _choice(collector.kind, "collector.kind", COLLECTOR_KINDS)
+    _check(collector.num_envs >= 1, "collector.num_envs", collector.num_envs, ">= 1")
+    _check(
+        collector.kind != "episode" or collector.num_envs == 1,
+        "collector.num_envs",
+        collector.num_envs,
+        "1 with collector.kind=episode (one complete episode per update)",
+    )
+    _check(
+        collector.kind != "vector" or collector.frames_per_batch >= collector.num_envs,
+        "collector.frames_per_batch",
+        collector.frames_per_batch,
+        f">= collector.num_envs={collector.num_envs} with collector.kind=vector",
+    )
+
+
+def _validate_memory(cfg) -> None:
+    """What training a stateful actor (``model.memory`` other than none) needs; nothing for a memoryless one
+    (``algorithm.chunk_length`` is then ignored)."""
+    if cfg.model.memory == "none":
+        return
+    algorithm, collector, length = cfg.algorithm, cfg.collector, cfg.algorithm.chunk_length
+    key = "algorithm.chunk_length"
+    _check(length >= 0, key, length, ">= 0 (0: a whole batch row)")
+    if collector.kind == "episode":
+        _check(length == 0, key, length, "0 with collector.kind=episode and model.memory (an episode is one chunk)")
+        _check(
+            algorithm.minibatch_size == 0,
+            "algorithm.minibatch_size",
+            algorithm.minibatch_size,
+            "0 with collector.kind=episode and model.memory (the episode is one sequence)",
+        )
+    else:
+        steps = collector.frames_per_batch // collector.num_envs
+        _check(
+            length == 0 or steps % length == 0,
+            key,
+            length,
+            f"0 or a divisor of the collector's {steps} steps per env (collector.frames_per_batch / num_envs)",
+        )
+        chunk = length or steps
+        _check(
+            algorithm.minibatch_size % chunk == 0,
+            "algorithm.minibatch_size",
+            algorithm.minibatch_size,
+            f"a multiple of the chunk length {chunk} with model.memory={cfg.model.memory} (minibatches of chunks)",
+        )
+    _check(
+        algorithm.batch_cut != "drop",
+        "algorithm.batch_cut",
+        algorithm.batch_cut,
+        "bootstrap with model.memory (chunks cannot drop frames)",
+    )
+    _check(
+        algorithm.mirror == "none",
+        "algorithm.mirror",
+        algorithm.mirror,
+        "none with model.memory (a mirrored copy has no carried state)",
+    )
+    _check(cfg.model.name == "snn", "model.memory", cfg.model.memory, f"none with model.name={cfg.model.name}")
 
 
 def _validate_algorithm(algorithm) -> None:

@@ -7,12 +7,20 @@ differently (every trajectory since the first release would change) and copies t
 fast-preset update's sampling took 15-18 ms our way against 25-33 ms through the buffer on a 2-core host
 (``tools/bench_minibatch.py``, same run, interleaved; retired: ``git show 37bcb59:tools/bench_minibatch.py``)
 -- small beside the update, so the reason is the first.
+
+A stateful actor (``model.memory`` other than none) is trained over sequences instead of frames: the
+``[num_envs, T]`` batch (its returns computed on it) is cut into ``[num_envs * T / L, L]`` chunks of
+``algorithm.chunk_length`` = L consecutive decisions of one env, each starting from the carried state the
+collector stored at its first decision; epochs shuffle chunks, minibatches hold ``minibatch_size / L`` of them,
+and ClipPPOLoss reads each ``[M, L]`` minibatch in recurrent mode (truncated back-propagation through time).
 """
 
 from __future__ import annotations
 
 import torch
+from torchrl.modules import set_recurrent_mode
 
+from uav_snn_rl.models import SpikingMemoryModule
 from uav_snn_rl.training.symmetry import with_mirrored_copies
 
 # what the loss reads of a batch whose advantages and returns are computed (and so what a mirrored copy keeps)
@@ -30,6 +38,11 @@ STAT_KEYS = (
     "train/grad_norm_critic",
     "train/approx_kl_k3",
 )
+
+
+def is_stateful(actor) -> bool:
+    """Whether ``actor`` carries a state across decisions (``model.memory`` other than none)."""
+    return any(isinstance(m, SpikingMemoryModule) for m in actor.modules())
 
 
 def clip_grad_norm(parameters, max_norm: float) -> torch.Tensor:
@@ -64,6 +77,10 @@ class PPOUpdate:
         self.stat_keys = STAT_KEYS + (("loss/imitation",) if anchor > 0 else ())
         self._max_std = parts.agent.head.max_std  # the model's std cap, where a std schedule starts
         self.train_actor = True  # False: the update's steps move the critic only (a critic warm-up)
+        # model.memory: decisions per chunk (0: a whole batch row); None: frames, the memoryless path
+        self.chunk_length = int(getattr(algorithm, "chunk_length", 0)) if is_stateful(parts.actor) else None
+        if self.chunk_length is not None and self.mirrors:
+            raise ValueError("a stateful actor takes no mirrored copies (a mirrored copy has no carried state)")
 
     def schedule_exploration(self, progress: float) -> None:
         """With ``final_max_std`` > 0, the policy's std cap at ``progress`` (linear from the model's cap). The
@@ -78,15 +95,31 @@ class PPOUpdate:
         if algorithm.reward_scale != 1.0:  # returns, advantages and the critic's targets in scaled units
             batch.set(("next", "reward"), batch.get(("next", "reward")) * algorithm.reward_scale)
         parts.returns(batch)
+        if self.chunk_length is not None:
+            return self._update(self.chunks(batch), batch, progress)
         flat = batch.reshape(-1)
         if "mc_valid" in flat.keys():
             flat = flat[flat.get("mc_valid")]
         if flat.shape[0] < algorithm.min_update_steps:  # e.g. batch_cut=drop left nothing complete
             return {}
         collected = flat
+        flat = with_mirrored_copies(flat, self.mirrors, LOSS_KEYS)
+        return self._update(flat, collected, progress)
+
+    def chunks(self, batch):
+        """``[num_envs, T]`` -> ``[num_envs * T / L, L]``: each row cut into consecutive chunks of L decisions."""
+        if "mc_valid" in batch.keys():
+            raise ValueError("algorithm.batch_cut=drop cannot train a stateful actor (chunks cannot drop frames)")
+        length = self.chunk_length or batch.shape[-1]
+        if batch.shape[-1] % length:
+            raise ValueError(f"algorithm.chunk_length={length} does not divide the batch's {batch.shape[-1]} steps")
+        return batch.reshape(-1, length)
+
+    def _update(self, flat, collected, progress: float) -> dict:
+        """The epochs over ``flat`` (frames ``[N]``, or chunks ``[N, L]``); ``collected``: the batch flown."""
+        parts, algorithm = self.parts, self.algorithm
         if self.anchor > 0 and "teacher_action" not in flat.keys():
             raise KeyError("imitation.anchor > 0 needs the batch's teacher labels: collect with with_teacher_labels")
-        flat = with_mirrored_copies(flat, self.mirrors, LOSS_KEYS)
         n = flat.shape[0]
         if algorithm.lr_schedule == "linear":
             self._set_lr_scale(max(0.0, 1.0 - progress))
@@ -109,7 +142,8 @@ class PPOUpdate:
 
     def _epochs(self, flat, n: int) -> tuple[list[dict], int]:
         algorithm = self.algorithm
-        mb = algorithm.minibatch_size if 0 < algorithm.minibatch_size < n else n
+        size = algorithm.minibatch_size if flat.ndim == 1 else algorithm.minibatch_size // flat.shape[-1]  # chunks
+        mb = size if 0 < size < n else n
         per_epoch = len(range(0, n - mb + 1, mb))  # minibatches per epoch
         stats: list[dict] = []
         epochs_run = 0
@@ -155,7 +189,11 @@ class PPOUpdate:
         total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
         extra = {}
         if self.anchor > 0:
-            dist = parts.actor.get_dist(minibatch.select("observation"))
+            if self.chunk_length is None:
+                dist = parts.actor.get_dist(minibatch.select("observation"))
+            else:  # a stateful actor reads its [M, L] chunks in recurrent mode, as the loss does
+                with set_recurrent_mode(True):
+                    dist = parts.actor.get_dist(minibatch.select(*parts.actor.in_keys))
             extra["loss/imitation"] = -dist.log_prob(minibatch.get("teacher_action")).mean()
             total = total + self.anchor * extra["loss/imitation"]
         # k3 from the loss's mean ratio and k1 = -mean(log r)
@@ -171,13 +209,15 @@ class PPOUpdate:
             parts.opt_actor.step()
         parts.opt_critic.step()
         zero = torch.zeros((), device=out["loss_objective"].device)
+        ev = out["explained_variance"].detach()  # chunks [M, L]: TorchRL's per position, so their mean
+        ev = ev.reshape(()) if self.chunk_length is None else ev.mean()
         return {
             "loss/objective": out["loss_objective"].detach(),
             "loss/critic": out["loss_critic"].detach(),
             "loss/entropy": out.get("loss_entropy", zero).detach(),
             "train/approx_kl": out["kl_approx"].detach(),
             "train/clipfrac": out["clip_fraction"].detach(),
-            "train/explained_variance": out["explained_variance"].detach().reshape(()),
+            "train/explained_variance": ev,
             "train/entropy": out["entropy"].detach() if "entropy" in out.keys() else zero,
             "train/grad_norm_actor": gn_a.detach(),
             "train/grad_norm_critic": gn_c.detach(),

@@ -23,7 +23,7 @@ from torchrl.objectives.value import GAE
 from uav_snn_rl.envs import EnvSpec, WindowCurriculum
 from uav_snn_rl.envs.dynamics import EVENT_NAMES
 from uav_snn_rl.envs.observations import CRITIC_OBSERVATION, privileged_count
-from uav_snn_rl.models import Agent, make_agent
+from uav_snn_rl.models import Agent, make_agent, memory_transforms
 from uav_snn_rl.objectives import MonteCarloReturn, NormalizedReturns, RunningAdvantageNorm
 from uav_snn_rl.reporting.blocks import block_table
 from uav_snn_rl.reporting.blocks import summary as block_summary
@@ -41,7 +41,7 @@ from uav_snn_rl.runtime import apply_runtime
 from uav_snn_rl.training.checkpointing import Checkpointing
 from uav_snn_rl.training.collectors import EpisodeCollector, VectorCollector
 from uav_snn_rl.training.logging import EpisodeLog, EvalHistory, MetricsLogger
-from uav_snn_rl.training.ppo import PPOUpdate
+from uav_snn_rl.training.ppo import PPOUpdate, is_stateful
 from uav_snn_rl.training.progress import TrainProgress
 from uav_snn_rl.training.symmetry import mirrors_of
 
@@ -153,6 +153,8 @@ def build(cfg, spec: EnvSpec | None = None) -> Parts:
     # ops (the native kernels take CPU tensors), and check_devices fails loudly on anything left behind
     agent.actor.to(cfg.env.device)
     agent.critic.to(cfg.env.device)
+    if is_stateful(agent.actor):  # model.memory: the env tracks episode starts and carries the actor's state
+        env.append_transform(memory_transforms(agent.actor))
     maybe_compile(agent.actor_body, runtime.compile)
     maybe_compile(agent.critic_body, runtime.compile)
     algorithm = cfg.algorithm
@@ -419,7 +421,16 @@ class Trainer(Checkpointing):
         from uav_snn_rl.training.imitation import PlannerImitation
 
         im = self.cfg.imitation
-        dagger = PlannerImitation(self.parts, im.rounds, im.steps, im.epochs, im.minibatch_size, im.lr, im.keep)
+        dagger = PlannerImitation(
+            self.parts,
+            im.rounds,
+            im.steps,
+            im.epochs,
+            im.minibatch_size,
+            im.lr,
+            im.keep,
+            self.cfg.algorithm.chunk_length,
+        )
         display = TrainProgress(self.cfg.train.progress, im.rounds, 0, "round", label="imitation")
 
         def report(r: int, stats: dict) -> None:
