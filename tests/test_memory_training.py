@@ -120,6 +120,7 @@ def test_episode_collector_flies_a_stateful_actor_by_rollout(compose):
 
     with tempfile.TemporaryDirectory() as d:
         trainer = Trainer(cfg, d)
+        assert trainer.ppo.chunk_length == 0  # algorithm.chunk_length (16) is not used: the episode is the chunk
         collector = trainer.make_collector()
         assert not collector.lean
         batch = collector.collect_one()
@@ -149,11 +150,12 @@ def test_refusals(compose, overrides, needle):
         validate(compose(*SMALL, *overrides))
 
 
-def test_episode_collector_refuses_a_chunk_length(compose):
+def test_episode_collector_with_memory_takes_the_whole_batch(compose):
     from uav_snn_rl.training.config import ConfigError, validate
 
-    with pytest.raises(ConfigError, match=re.escape("algorithm.chunk_length=16 is invalid: must be 0 with collector")):
-        validate(compose("model.memory=membrane", *QUIET))
+    validate(compose("model.memory=membrane", *QUIET))  # the paper protocol: chunk_length not used
+    with pytest.raises(ConfigError, match=re.escape("algorithm.minibatch_size=8 is invalid: must be 0 with collector")):
+        validate(compose("model.memory=membrane", "algorithm.minibatch_size=8", *QUIET))
 
 
 def test_imitation_flies_the_student_with_its_state_and_fits_chunks(compose):

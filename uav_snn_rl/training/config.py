@@ -73,7 +73,7 @@ class AlgorithmConfig:
     advantage_decay: float = 0.99  # running: the moving averages' decay per update (memory ~1/(1-decay) updates)
     min_update_steps: int = 2  # batches shorter than this skip the update (the paper)
     mirror: str = "none"  # none | y | z | yz: each update also trains on the batch mirrored in y, z (yz: y, z, both)
-    chunk_length: int = 16  # model.memory other than none: decisions per truncated-BPTT chunk (0: a whole batch row)
+    chunk_length: int = 16  # model.memory, vector collector: decisions per truncated-BPTT chunk (0: a whole batch row)
 
 
 @dataclass
@@ -343,14 +343,13 @@ def _validate_collector(collector) -> None:
 
 def _validate_memory(cfg) -> None:
     """What training a stateful actor (``model.memory`` other than none) needs; nothing for a memoryless one
-    (``algorithm.chunk_length`` is then ignored)."""
+    (``algorithm.chunk_length`` is then ignored, as with ``collector.kind=episode``, whose episode is one chunk)."""
     if cfg.model.memory == "none":
         return
     algorithm, collector, length = cfg.algorithm, cfg.collector, cfg.algorithm.chunk_length
     key = "algorithm.chunk_length"
     _check(length >= 0, key, length, ">= 0 (0: a whole batch row)")
-    if collector.kind == "episode":
-        _check(length == 0, key, length, "0 with collector.kind=episode and model.memory (an episode is one chunk)")
+    if collector.kind == "episode":  # an episode is one chunk: chunk_length is not used
         _check(
             algorithm.minibatch_size == 0,
             "algorithm.minibatch_size",

@@ -259,6 +259,8 @@ class Trainer(Checkpointing):
         self.spec = self.parts.spec
         mirrors = mirrors_of(self.spec.task, cfg.algorithm.mirror)
         self.ppo = PPOUpdate(self.parts, cfg.algorithm, mirrors, anchor=cfg.imitation.anchor)
+        if self.ppo.chunk_length is not None and cfg.collector.kind == "episode":
+            self.ppo.chunk_length = 0  # a stateful actor's episode is one chunk (algorithm.chunk_length not used)
         self.episode = 0  # finished episodes
         self.frames = 0
         self.updates = 0
