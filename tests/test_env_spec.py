@@ -270,15 +270,11 @@ def test_aggregate_evaluates_each_runs_final_policy_on_its_training_ranges(runs,
 
 
 @pytest.mark.parametrize("kind", KINDS)
-def test_load_policy_maps_raw_states_of_the_paper_point_mass_and_refuses_the_others(runs, kind):
+def test_load_policy_maps_what_each_env_returns_to_its_bodys_action(runs, kind):
     from uav_snn_rl import load_policy
 
-    if kind == "paper":
-        policy = load_policy(_final(runs, kind))
-        assert policy([10.0, 50.0, 50.0, 0.0, 0.0, 0.0]).shape == (3,)
-    else:
-        with pytest.raises(ValueError, match="feed the env's 'observation' to load_actor"):
-            load_policy(_final(runs, kind))
+    policy = load_policy(_final(runs, kind))  # tests/test_policy.py flies each kind in depth
+    assert policy(torch.zeros(policy.observation_width) + 10.0).shape == (policy.action_dim,)
 
 
 # ------------------------------------------------------------------------------ overrides on evaluation
