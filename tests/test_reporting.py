@@ -447,3 +447,53 @@ def test_the_printed_summary_of_a_batched_run_gives_its_evaluations(tmp_path, ca
     assert "episodes    1-500" not in out
     assert "first 90% evaluation: 93.0% at update 2, 32,768 frames, 5 s" in out
     assert "first 99% evaluation: 99.1% at update 3" in out and "last evaluation     : 99.1%" in out
+
+
+# ------------------------------------------------------------------------------ intervals over seeds (issue 40, 6)
+
+
+def test_the_bootstrap_interval_stays_inside_the_values_range():
+    """The cases the Student-t interval left the range in ("52.9% [-6.9, 112.8]", spikes "97.1 [-145.7, 339.9]"),
+    seed counts on both paths (exact n <= 6, sampled above), and skewed draws: always within [min, max]."""
+    from uav_snn_rl.reporting.stats import mean_ci
+
+    rng = np.random.default_rng(1)
+    cases = [[0.0, 100.0, 100.0, 0.0, 64.5], [0.0, 0.0, 485.5, 0.0, 0.0], [100.0, 99.9]]
+    cases += [list(rng.exponential(50.0, size=n)) for n in (2, 3, 5, 6, 7, 12, 30)]
+    for xs in cases:
+        s = mean_ci(xs)
+        assert min(xs) <= s["low"] <= s["mean"] <= s["high"] <= max(xs), (xs, s)
+        assert s == mean_ci(xs)  # deterministic, the sampled path too
+    success = mean_ci([0.0, 100.0, 100.0, 0.0, 64.5])
+    assert 0 <= success["low"] < success["high"] <= 100
+
+
+def test_the_bootstrap_interval_of_one_value_is_the_value():
+    from uav_snn_rl.reporting.stats import mean_ci
+
+    assert mean_ci([52.9]) == {"mean": 52.9, "low": 52.9, "high": 52.9, "n": 1}
+    assert mean_ci([None, 3.0, None]) == {"mean": 3.0, "low": 3.0, "high": 3.0, "n": 1}
+    assert mean_ci([4.0, 4.0, 4.0]) == {"mean": 4.0, "low": 4.0, "high": 4.0, "n": 3}
+
+
+def test_the_exact_bootstrap_by_hand():
+    """[0, 0, 0, 1]: each of the 4^4 = 256 resamples draws the 1 k ~ Binomial(4, 1/4) times, mean k/4; P(k <= 0) =
+    81/256 = 0.316 >= 0.025, so the 2.5% point is 0; P(k <= 2) = 243/256 = 0.949 < 0.975 <= P(k <= 3) = 255/256,
+    so the 97.5% point is 3/4. [1, 2, 3]: P(all 1) = 1/27 = 0.037 >= 0.025 and P(mean < 3) = 26/27 < 0.975: [1, 3]."""
+    from uav_snn_rl.reporting.stats import bootstrap_means, mean_ci
+
+    means = bootstrap_means([0.0, 0.0, 0.0, 1.0])
+    assert means.shape == (256,)
+    counts = {k: int(np.isclose(means, k / 4).sum()) for k in range(5)}
+    assert counts == {0: 81, 1: 108, 2: 54, 3: 12, 4: 1}
+    assert mean_ci([0.0, 0.0, 0.0, 1.0]) == {"mean": 0.25, "low": 0.0, "high": 0.75, "n": 4}
+    assert mean_ci([1.0, 2.0, 3.0]) == {"mean": 2.0, "low": 1.0, "high": 3.0, "n": 3}
+    assert bootstrap_means(list(range(7))).shape == (10_000,)  # above 6 values: the fixed-seed sample
+
+
+def test_the_aggregate_table_names_its_interval(tmp_path):
+    from uav_snn_rl.reporting.stats import INTERVAL_METHOD
+    from uav_snn_rl.reporting.tables import _intro_lines
+
+    text = "\n".join(_intro_lines(tmp_path, [], []))
+    assert INTERVAL_METHOD in text and "bootstrap" in INTERVAL_METHOD and "Student" not in text

@@ -5,7 +5,6 @@ import contextlib
 import csv
 import itertools
 import json
-import math
 import os
 import signal
 import subprocess
@@ -130,15 +129,11 @@ def test_no_shaping_zeroes_the_shaping_terms_only():
 # ------------------------------------------------------------------------------------------------ statistics
 
 
-def test_mean_ci_student_t():
+def test_mean_ci_bootstrap():
+    """The percentile bootstrap of tests/test_reporting.py; with two or three seeds it is their [min, max]."""
     assert stats.mean_ci([]) == {"mean": None, "low": None, "high": None, "n": 0}
     assert stats.mean_ci([7.0, None]) == {"mean": 7.0, "low": 7.0, "high": 7.0, "n": 1}
-    s = stats.mean_ci([1.0, 2.0, 3.0])  # sd 1, t(0.975, 2) = 4.3027
-    assert s["mean"] == 2.0 and s["n"] == 3
-    assert (s["low"], s["high"]) == pytest.approx((2 - 4.3027 / math.sqrt(3), 2 + 4.3027 / math.sqrt(3)))
-    assert stats.t_quantile_975(1) == pytest.approx(12.7062)
-    assert stats.t_quantile_975(60) == pytest.approx(2.0003, abs=1e-4)
-    assert stats.t_quantile_975(10**6) == pytest.approx(1.95996, abs=1e-4)
+    assert stats.mean_ci([1.0, 2.0, 3.0]) == {"mean": 2.0, "low": 1.0, "high": 3.0, "n": 3}
 
 
 def test_episodes_to_threshold_needs_a_full_window():
@@ -238,9 +233,9 @@ def sweep_dir(tmp_path):
 
 
 def _ci(a, b):
-    """Hand-computed 95% Student-t interval of two values: mean +- 12.7062 * |a - b| / 2."""
-    m, half = (a + b) / 2, 12.7062 * abs(a - b) / 2
-    return pytest.approx((m, m - half, m + half))
+    """The 95% bootstrap interval of two values: of the 4 resamples' means (a, the mean twice, b) the 2.5% and
+    97.5% points are a and b."""
+    return pytest.approx(((a + b) / 2, min(a, b), max(a, b)))
 
 
 def test_aggregate_synthetic_sweep(sweep_dir, capsys):
@@ -277,8 +272,8 @@ def test_aggregate_synthetic_sweep(sweep_dir, capsys):
     assert stat(ann, "wall_time_s") == _ci(10.0, 30.0)
 
     md = (sweep_dir / "aggregate.md").read_text()
-    assert "| `model=ann` | 2 (0, 1) | 25.0 [-292.7, 342.7] | 50.0 (1/2 seeds) | – |" in md
-    assert "| `model=snn` | 2 (0, 1) | 90.0 [-37.1, 217.1] | 85.0 [21.5, 148.5] | 1340 [-1837, 4517] |" in md
+    assert "| `model=ann` | 2 (0, 1) | 25.0 [0.0, 50.0] | 50.0 (1/2 seeds) | – |" in md
+    assert "| `model=snn` | 2 (0, 1) | 90.0 [80.0, 100.0] | 85.0 [80.0, 90.0] | 1340 [1090, 1590] |" in md
     assert "Shared by every group: `+sweep=default`" in md
     assert "![Rolling training success per group](aggregate_curves.png)" in md
     assert md.count("| `model=snn` | ") == 3  # the group row and one row per run

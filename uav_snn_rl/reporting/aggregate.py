@@ -15,8 +15,9 @@ by their overrides without ``seed`` (nor ``resume``, ``logger*``, ``train.progre
 * spikes per decision (summed over the hidden layers) and estimated energy per decision (SNN pJ, else ANN pJ),
   from ``eval.json``.
 
-Each is the mean with a 95% Student-t interval over seeds (mean +- t_{0.975, n-1} s / sqrt(n)); with one seed,
-just the value. Writes ``SWEEP_DIR/aggregate.md``, ``aggregate.csv`` and ``aggregate_curves.png``.
+Each is the mean with a 95% percentile-bootstrap interval over seeds (``reporting.stats.INTERVAL_METHOD``: within
+the seeds' lowest and highest values); with one seed, just the value.
+Writes ``SWEEP_DIR/aggregate.md``, ``aggregate.csv`` and ``aggregate_curves.png``.
 """
 
 from __future__ import annotations

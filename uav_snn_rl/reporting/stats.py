@@ -1,5 +1,6 @@
-"""Small statistics for reports: binomial and Student-t intervals, trailing rolling means and the first time a
-rolling success rate reaches a level, and their constants."""
+"""Small statistics for reports: Wilson (one evaluation's success rate) and percentile-bootstrap (a mean over
+seeds) intervals, both inside the quantity's range; trailing rolling means and the first time a rolling success
+rate reaches a level, and their constants."""
 
 from __future__ import annotations
 
@@ -12,38 +13,12 @@ Z975 = 1.959963984540054  # the standard normal's 0.975 quantile: two-sided 95% 
 ROLLING_WINDOW = 100  # episodes in the rolling means of training curves (and of episodes-to-90%)
 SUCCESS_THRESHOLD = 0.9  # episodes to reach this rolling training success
 
-# Two-sided 95% Student-t quantiles t_{0.975, df} for df = 1..30; larger df use a Cornish-Fisher expansion.
-_T975 = (
-    12.7062,
-    4.3027,
-    3.1824,
-    2.7764,
-    2.5706,
-    2.4469,
-    2.3646,
-    2.3060,
-    2.2622,
-    2.2281,
-    2.2010,
-    2.1788,
-    2.1604,
-    2.1448,
-    2.1314,
-    2.1199,
-    2.1098,
-    2.1009,
-    2.0930,
-    2.0860,
-    2.0796,
-    2.0739,
-    2.0687,
-    2.0639,
-    2.0595,
-    2.0555,
-    2.0518,
-    2.0484,
-    2.0452,
-    2.0423,
+BOOTSTRAP_EXACT_MAX = 6  # up to this many values the bootstrap enumerates all n^n resamples
+BOOTSTRAP_SAMPLES = 10_000  # resamples drawn (generator seed BOOTSTRAP_SEED) above BOOTSTRAP_EXACT_MAX values
+BOOTSTRAP_SEED = 0
+INTERVAL_METHOD = (  # how mean_ci's interval is made, in words, for the tables that print it
+    "95% percentile bootstrap of the mean over seeds (all n^n resamples for n <= 6, else 10,000 with seed 0; "
+    "it stays within the seeds' lowest and highest values)"
 )
 
 
@@ -77,23 +52,22 @@ def rolling_mean(values: Sequence[float], window: int) -> np.ndarray:
     return (csum[idx] - csum[start]) / (idx - start)
 
 
-def t_quantile_975(df: int) -> float:
-    """t_{0.975, df}, the multiplier of a two-sided 95% Student-t interval."""
-    if df < 1:
-        raise ValueError(f"degrees of freedom must be >= 1, got {df}")
-    if df <= len(_T975):
-        return _T975[df - 1]
-    z = Z975
-    return (
-        z
-        + (z**3 + z) / (4 * df)
-        + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
-        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3)
-    )
+def bootstrap_means(xs: Sequence[float]) -> np.ndarray:
+    """The means of the bootstrap resamples of ``xs``: every one of the n^n ordered resamples for n <=
+    :data:`BOOTSTRAP_EXACT_MAX`, else :data:`BOOTSTRAP_SAMPLES` drawn with the fixed seed (deterministic either way)."""
+    x = np.asarray(xs, dtype=float)
+    n = len(x)
+    if n <= BOOTSTRAP_EXACT_MAX:
+        index = np.indices((n,) * n).reshape(n, -1).T  # every ordered resample, one row each
+    else:
+        index = np.random.default_rng(BOOTSTRAP_SEED).integers(0, n, size=(BOOTSTRAP_SAMPLES, n))
+    return x[index].mean(axis=1)
 
 
 def mean_ci(values: Sequence[float | None]) -> dict:
-    """Mean and 95% Student-t interval of the non-missing values; with one value the interval is the value."""
+    """Mean and 95% percentile-bootstrap interval (:data:`INTERVAL_METHOD`) of the non-missing values: the 2.5%
+    and 97.5% points of the resample means (inverted CDF: the lowest mean whose share of resamples at or below it
+    reaches the level), within [min, max] of the values; with one value the interval is the value."""
     xs = [float(v) for v in values if v is not None]
     n = len(xs)
     if n == 0:
@@ -101,9 +75,9 @@ def mean_ci(values: Sequence[float | None]) -> dict:
     mean = sum(xs) / n
     if n == 1:
         return {"mean": mean, "low": mean, "high": mean, "n": 1}
-    sd = math.sqrt(sum((x - mean) ** 2 for x in xs) / (n - 1))
-    half = t_quantile_975(n - 1) * sd / math.sqrt(n)
-    return {"mean": mean, "low": mean - half, "high": mean + half, "n": n}
+    low, high = np.quantile(bootstrap_means(xs), [0.025, 0.975], method="inverted_cdf")
+    lo, hi = min(xs), max(xs)  # a resample's mean can leave [min, max] by a rounding only
+    return {"mean": mean, "low": min(max(float(low), lo), hi), "high": min(max(float(high), lo), hi), "n": n}
 
 
 def episodes_to_threshold(

@@ -21,7 +21,7 @@ from uav_snn_rl.reporting.blocks import (
 )
 from uav_snn_rl.reporting.efficiency import BUDGETS, MARKS, CurveGroup
 from uav_snn_rl.reporting.runs import EXCLUDED, LAST_FRACTION, SWEEP_METRICS, Group
-from uav_snn_rl.reporting.stats import ROLLING_WINDOW, SUCCESS_THRESHOLD, wilson_interval
+from uav_snn_rl.reporting.stats import INTERVAL_METHOD, ROLLING_WINDOW, SUCCESS_THRESHOLD, wilson_interval
 from uav_snn_rl.runfiles import EVAL_JSON, SUMMARY_JSON
 
 
@@ -234,7 +234,7 @@ def _intro_lines(sweep_dir: Path, groups: Sequence[Group], shared: Sequence[str]
         f"without `{EXCLUDED[0]}` (and {excluded})."
         + (f" Shared by every group: `{' '.join(shared)}`." if shared else "")
         + "\n",
-        "Each cell: mean over seeds [95% Student-t interval over seeds, mean ± t₀.₉₇₅,ₙ₋₁·s/√n]; a single seed "
+        f"Each cell: mean over seeds [{INTERVAL_METHOD}]; a single seed "
         f'shows its value only. "(k/n seeds)": only k of the group\'s n runs have that value. {MISSING} : no '
         "value.\n",
     ]
