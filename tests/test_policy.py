@@ -79,14 +79,14 @@ def test_bad_states_are_rejected(checkpoint):
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """A paper point-mass, a level and a quadrotor checkpoint, each trained once (tiny) by the training
+    """A paper point-mass, a level, a quadrotor and an x500 checkpoint, each trained once (tiny) by the training
     command's own ``run``, as tests/test_env_spec.py trains them."""
     from tests.test_env_spec import KINDS, _compose
     from uav_snn_rl.cli.train import run
 
     root = tmp_path_factory.mktemp("kinds")
     out = {}
-    for kind, overrides in KINDS.items():
+    for kind, overrides in {**KINDS, "x500": (*KINDS["quadrotor"], "body=x500")}.items():
         run(_compose("config", *_short_run_defaults(overrides)), str(root / kind))
         out[kind] = str(root / kind / "checkpoints" / "final.pt")
     return out
@@ -96,6 +96,7 @@ KIND_FACTS = {  # kind -> (observation width, action dim, action bound, what it 
     "paper": (6, 3, 0.7, "raw state"),
     "offsets": (21, 3, 0.7, "features in physical units"),
     "quadrotor": (22, 4, 1.0, "features in physical units"),
+    "x500": (22, 4, 1.0, "features in physical units"),
 }
 
 
