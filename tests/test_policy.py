@@ -187,3 +187,31 @@ def test_a_wrong_width_and_a_stateful_checkpoint_are_refused_in_one_line(trained
 def test_load_actor_is_exported_beside_load_policy(trained):
     actor, spec, data = uav_snn_rl.load_actor(trained["quadrotor"])
     assert spec.body == "quadrotor" and spec.action_bound == 1.0 and not actor.training and "actor" in data
+
+
+@pytest.mark.slow
+def test_the_readmes_snippet_flies_a_trained_point_mass(tmp_path):
+    """Learning check (minutes): a fast-preset SNN (245,760 frames: 100% of 200 deterministic evaluations when
+    this test was written) flies >= 18 of 20 gymnasium episodes through the README's lines, in physical units
+    and in the normalised view (``normalized=True`` with ``normalize_obs=True``: no second normalisation)."""
+    from tests.test_env_spec import _compose
+    from uav_snn_rl.cli.train import run
+
+    overrides = ("experiment=fast", "train.max_frames=245760", "train.eval_every=0", "train.eval_episodes=200")
+    overrides += ("logger=none", "train.progress=false", "train.report=false")
+    run(_compose("config", *_short_run_defaults(overrides)), str(tmp_path))
+    ck = str(tmp_path / "checkpoints" / "final.pt")
+    for normalized in (False, True):
+        snippet = _readme_snippet().replace('"RUN/checkpoints/final.pt"', f'"{ck}", normalized={normalized}')
+        scope: dict = {}
+        exec(compile(snippet, "README.md", "exec"), scope)
+        policy, env = scope["policy"], scope["env"]
+        assert env.unwrapped.normalize_obs is normalized
+        wins = 0
+        for episode in range(20):
+            obs, info = env.reset(seed=100 + episode)
+            terminated = truncated = False
+            while not (terminated or truncated):
+                obs, reward, terminated, truncated, info = env.step(policy(obs))
+            wins += bool(info["success"])
+        assert wins >= 18, (normalized, wins)
