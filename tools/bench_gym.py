@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import sys
 import time
@@ -113,17 +111,10 @@ def bench(steps: int, rounds: int, compiled: bool = True) -> dict:
 
 
 def host() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    load = " ".join(f"{v:.1f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
-    return (
-        f"{cpu}, {os.cpu_count()} cores, load avg {load}; python {platform.python_version()}, numpy {np.__version__}, "
-        f"torch {torch.__version__} ({torch.get_num_threads()} threads), gymnasium {gym.__version__}"
-    )
+    """bench_env.py's host line, with the torch threads this measurement used."""
+    from bench_env import host as env_host  # tools/ is on the path of a tool run as a script
+
+    return f"{env_host()}; {torch.get_num_threads()} torch threads"
 
 
 def table(res: dict) -> str:
