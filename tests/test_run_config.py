@@ -76,3 +76,16 @@ def test_imitation_shows_progress_from_its_first_second(compose, tmp_path, capsy
     Trainer(cfg, str(tmp_path)).run()
     err = capsys.readouterr().err.splitlines()
     assert err[:3] == ["[imitation] 0/2 rounds", "[imitation] 1/2 rounds", "[imitation] 2/2 rounds"]
+
+
+def test_json_run_files_are_whole_or_as_before(tmp_path):
+    """eval.json and summary.json are written to a temporary file and renamed: a kill mid-write leaves the old
+    file (or none), never a truncated one that a resumed sweep would take for a finished run's."""
+    from uav_snn_rl.runfiles import write_json
+
+    path = tmp_path / "eval.json"
+    write_json(path, {"success_rate": 0.5})
+    with pytest.raises(TypeError):
+        write_json(path, {"success_rate": object()})  # fails while serialising: nothing replaced
+    assert path.read_text() == '{\n "success_rate": 0.5\n}'
+    assert [p.name for p in tmp_path.iterdir()] == ["eval.json"]

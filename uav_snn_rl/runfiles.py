@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -49,6 +50,19 @@ TRAIN_RANGES_DIR = "train_ranges"  # ... and the evaluation run that wrote it
 FLIGHTS_GIF = "flights.gif"  # an animation of evaluation flights, when one was rendered
 REPORT_MD = "report.md"
 FIGURES_DIR = "figures"
+
+
+def write_json(path: str | Path, values, indent: int = 1) -> None:
+    """``path`` holds ``values`` as JSON, or what it held before: written to a temporary file beside it, then
+    renamed over it (a run killed mid-write never leaves a truncated eval.json that a resumed sweep would take
+    for a finished run's)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(json.dumps(values, indent=indent))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def read_episodes(run_dir: str | Path) -> list[dict]:

@@ -3,13 +3,12 @@ evaluation both run. Prints nothing; the command-line layer shows the table."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from uav_snn_rl.envs import EnvSpec
 from uav_snn_rl.envs.refusals import require
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES, KEPT_TRAJECTORIES, POLICIES, evaluate
-from uav_snn_rl.runfiles import EVAL_JSON
+from uav_snn_rl.runfiles import EVAL_JSON, write_json
 
 
 def evaluate_run(
@@ -51,7 +50,7 @@ def evaluate_run(
         results["baselines"] = {name: evaluate(name, spec, **kw) for name in ("pd", "random")}
     out = Path(run_dir) / EVAL_JSON
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=1))
+    write_json(out, results)
     results["path"] = str(out)
     return results
 

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import csv
-import json
 import os
 from pathlib import Path
 
 from uav_snn_rl.envs.refusals import refuse
-from uav_snn_rl.runfiles import EPISODE_COLUMNS, EVAL_HISTORY_COLUMNS, METRICS_CSV, SUMMARY_JSON
+from uav_snn_rl.runfiles import EPISODE_COLUMNS, EVAL_HISTORY_COLUMNS, METRICS_CSV, SUMMARY_JSON, write_json
 
 
 class EpisodeLog:
@@ -144,7 +143,7 @@ class MetricsLogger:
     def summary(self, values: dict) -> None:
         if self._wandb is not None:
             self._wandb.summary.update(values)
-        (self.run_dir / SUMMARY_JSON).write_text(json.dumps(values, indent=2))
+        write_json(self.run_dir / SUMMARY_JSON, values, indent=2)
 
     def close(self) -> None:
         if self._wandb is not None:
