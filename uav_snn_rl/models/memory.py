@@ -297,7 +297,7 @@ class SpikingMemoryModule(TensorDictModuleBase):
         for t in range(obs.shape[1]):
             reset = is_init[:, t]
             state = tuple(s.masked_fill(reset, 0.0) for s in state)
-            *out, state = self.module.step(obs[:, t], state)
+            *out, state = self.module.step(obs[:, t].contiguous(), state)  # one layout: the same GEMM path either mode
             outs.append(out)
             states.append(state)
         for key, values in zip(self.out_keys, [*zip(*outs), *zip(*states)]):
