@@ -94,7 +94,7 @@ def test_ranges_default_and_an_unknown_value_is_one_line(task, body):
     env = make(task, body, ranges="heldout")
     assert env.unwrapped.ranges == "heldout"
     if task is not None:
-        assert env.unwrapped._env.ranges is env.unwrapped.task.heldout
+        assert env.unwrapped._env.track.ranges is env.unwrapped.task.heldout
     with pytest.raises(ValueError, match=r"^ranges='bogus' is invalid: must be one of train, heldout$"):
         make(task, body, ranges="bogus")
 
@@ -261,3 +261,30 @@ def test_the_observation_and_the_info_state_are_separate_arrays(backend):
     obs, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
     np.testing.assert_array_equal(obs, info["state"])
     assert not np.shares_memory(obs, info["state"])
+
+
+@pytest.mark.parametrize("task, body", [(None, "point_mass"), ("offsets", "point_mass"), ("wind", "quadrotor")])
+def test_an_env_spec_builds_the_same_gym_env_and_the_settings_beside_it_are_refused(task, body):
+    from uav_snn_rl.envs import EnvSpec
+
+    params = dynamics.TaskParams(max_steps=120) if body == "point_mass" else dynamics.TaskParams()
+    spec = EnvSpec(params=params, task=task, body=body, ranges="heldout", window_size=30.0)
+    by_spec = gymnasium.make("UAVWindow-v0", env_spec=spec)
+    by_keywords = make(
+        task, body, ranges="heldout", window_size=30.0, **({"max_steps": 120} if params.max_steps == 120 else {})
+    )
+    assert by_spec.unwrapped.env_spec == spec == by_keywords.unwrapped.env_spec
+    assert type(by_spec.unwrapped) is type(by_keywords.unwrapped)
+    for a, b in zip(fly(by_spec, seed=3, steps=150), fly(by_keywords, seed=3, steps=150), strict=True):
+        assert all(np.array_equal(a[k], b[k]) for k in INFO_SPEC), (a, b)
+    for key, value in [
+        ("task", "offsets"),
+        ("body", "x500"),
+        ("ranges", "train"),
+        ("window_size", 20.0),
+        ("v_max", 4.0),
+    ]:
+        with pytest.raises(ValueError, match=rf"^env_spec= sets {key} already: change it on the EnvSpec"):
+            gymnasium.make("UAVWindow-v0", env_spec=spec, **{key: value})
+    with pytest.raises(TypeError, match=r"^env_spec must be an EnvSpec"):
+        gymnasium.make("UAVWindow-v0", env_spec={"task": "offsets"})

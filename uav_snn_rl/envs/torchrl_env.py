@@ -21,38 +21,36 @@ from uav_snn_rl.envs import dynamics
 from uav_snn_rl.envs.bodies import DEFAULT_BODY, body_of
 from uav_snn_rl.envs.disturbances import Disturbances
 from uav_snn_rl.envs.refusals import refuse
-from uav_snn_rl.envs.tracks import track_for
+from uav_snn_rl.envs.tracks import flying, track_for
 
 
 class UAVWindowEnv(EnvBase):
     """A UAV flying through the openings of a track in a 3-D box (``spec/environment.md``, ``docs/task.md``).
 
     Args:
-        num_envs: batch size; the env is batch-locked to ``[num_envs]``.
-        device: any torch device.
-        window_size: the opening size (w = h) of every episode, until :meth:`set_window_size` changes it; on a
-            level, the curriculum's size ``s`` (drawn openings scaled by ``s / 20``, offsets divided by it).
-        seed: seeds the env's own ``torch.Generator`` (``None``: draw one from torch's global RNG).
+        num_envs: batch size; the env is batch-locked to ``[num_envs]``. ``device``: any torch device.
+        window_size: the opening size (w = h) until :meth:`set_window_size` changes it; on a level, the
+            curriculum's size ``s`` (drawn openings scaled by ``s / 20``, offsets divided by it).
+        seed: seeds the env's own ``torch.Generator`` (``None``: one drawn from torch's global RNG).
         params: a :class:`~uav_snn_rl.envs.dynamics.TaskParams`; ``**overrides`` replace its fields.
         validate_actions: check every action's shape and finiteness (a ``ValueError`` otherwise).
-        compile_transition: ``torch.compile`` the transition for this batch size (static shapes; a one-time
-            compile of tens of seconds, then far fewer kernel launches per step).
-        task: None or ``"paper"``: the paper track; a level (name, mapping or validated ``TaskConfig``): its track,
+        compile_transition: ``torch.compile`` the transition for this batch size (static shapes: a compile of
+            tens of seconds once, then far fewer kernel launches per step).
+        task: None or ``"paper"``: the paper track; a level (name, mapping or ``TaskConfig``): its track,
             disturbances and features. ``ranges``: the level's ``"train"`` or ``"heldout"`` ranges.
         body: a name of :data:`~uav_snn_rl.envs.bodies.BODIES` (``"point_mass"``, the paper's; ``"quadrotor"``,
             ``"x500"``: CTBR actions in [-1, 1], ``features`` on every track) or a body object.
-        replay_failed, replay_size: on a level, a new episode flies one of the last ``replay_size`` layouts an
-            episode failed on with probability ``replay_failed`` (:class:`~uav_snn_rl.envs.tracks.FailureReplay`).
-        edge_power: on a level, draws of the TRAINING ranges (layout numbers and wind) are pushed toward the
-            ranges' ends (:func:`~uav_snn_rl.envs.layouts.toward_edges`; 1: uniform); held-out draws stay uniform.
+        replay_failed, replay_size: on a level, a new episode flies one of the last ``replay_size`` failed layouts
+            with probability ``replay_failed`` (:class:`~uav_snn_rl.envs.tracks.FailureReplay`).
+        edge_power: on a level, training draws (layout numbers, wind) are pushed toward the ranges' ends
+            (:func:`~uav_snn_rl.envs.layouts.toward_edges`; 1: uniform); held-out draws stay uniform.
         privileged: on a level, also write ``privileged`` (what an asymmetric critic sees).
 
-    Observations (all ``[num_envs, k]``): ``state`` (raw ``[x, y, z, vx, vy, vz]``), ``target_x`` (plane of
-    the next window), ``window_size`` (w, h), ``passed_windows``, ``step_count``, ``event`` (a
-    ``dynamics.EVENT_*`` code: on a done step, how the episode ended), ``success``, ``episode_reward``; where the
-    track or the body has them, ``features`` (what the agent observes, physical units). The step count and
-    episode reward are the task's own state (its timeout and events read them inside the step), so TorchRL's
-    ``StepCounter`` / ``RewardSum`` transforms would only count them a second time.
+    Observations (``[num_envs, k]``): ``state`` (raw ``[x, y, z, vx, vy, vz]``), ``target_x``, ``window_size``
+    (w, h), ``passed_windows``, ``step_count``, ``event`` (``dynamics.EVENT_*``: on a done step, how the episode
+    ended), ``success``, ``episode_reward``, and ``features`` where the track or body has them (physical units).
+    The step count and episode reward are the task's own state (its timeout and events read them in the step),
+    so TorchRL's ``StepCounter`` / ``RewardSum`` would only count them a second time.
     """
 
     batch_locked = True
@@ -77,15 +75,14 @@ class UAVWindowEnv(EnvBase):
     ):
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        params = dataclasses.replace(params or dynamics.TaskParams(), **overrides)
-        super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
-        self.params, self.validate_actions, self.num_envs = params, validate_actions, int(num_envs)
-        self.track = track_for(task, params, self.num_envs, self.device)  # where a level enters: validated once
-        self.task = self.track.level  # None on the paper track
-        self.body = body_of(body)
-        self.body.check_level(self.task)
         if not 0 < float(edge_power) <= 1:
             refuse("edge_power", edge_power, "in (0, 1] (1: uniform draws)")
+        super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
+        self.params = params = dataclasses.replace(params or dynamics.TaskParams(), **overrides)
+        self.num_envs, self.validate_actions, self.privileged = int(num_envs), validate_actions, bool(privileged)
+        self.track = track_for(task, params, self.num_envs, self.device)  # where a level enters: validated once
+        self.task, self.body = self.track.level, body_of(body)  # the level is None on the paper track
+        self.body.check_level(self.task)
         self.track.configure(replay_failed, replay_size, edge_power, privileged)
         self.disturbances = Disturbances(self.num_envs, self.device, self.body.action_dim)
         self._transition = torch.compile(transition, dynamic=False) if compile_transition else transition
@@ -99,42 +96,26 @@ class UAVWindowEnv(EnvBase):
         self._state = self.body.start(self._next_window, noise, params)
         self.writes_features = self.track.has_features or self.body.extra_features > 0
         self.scale_vector = self.body.feature_scale(self.track.feature_scale(params)).to(self.device)
-        self.privileged = bool(privileged)
-        self._make_specs()
+        specs = env_specs(params, self.track, self.body, self.batch_size, self.device, self.privileged)
+        self.observation_spec, self.action_spec, self.reward_spec, self.done_spec = specs
         self.set_seed(int(torch.empty((), dtype=torch.int64).random_().item()) if seed is None else seed)
         self._edge_power = float(edge_power)
         self.set_ranges(ranges)
         self.track.prepare(self._next_window, self.rng)
 
-    def _make_specs(self) -> None:
-        specs = env_specs(self.params, self.track, self.body, self.batch_size, self.device)
-        self.observation_spec, self.action_spec, self.reward_spec, self.done_spec = specs
-        if self.writes_features:
-            width = self.track.feature_width + self.body.extra_features
-            self.observation_spec["features"] = Unbounded(shape=(*self.batch_size, width), device=self.device)
-        if self.privileged:
-            shape = (*self.batch_size, self.track.privileged_count())
-            self.observation_spec["privileged"] = Bounded(-5.0, 5.0, shape=shape, device=self.device)
-
     def _set_seed(self, seed: int | None) -> None:
-        rng = torch.Generator(device=self.device)
-        rng.manual_seed(int(seed))
-        self.rng = rng
+        self.rng = torch.Generator(device=self.device)
+        self.rng.manual_seed(int(seed))
 
     # ------------------------------------------------------------------------------ curriculum, level
     def set_window_size(self, size, env_ids: torch.Tensor | None = None) -> None:
-        """Set the opening size (w = h, or a ``[..., 2]`` tensor of (w, h)) of the *next* episode.
-
-        ``env_ids`` (indices or a bool mask) restricts it to some rows; the running episodes are not changed.
-        """
+        """Set the opening size (w = h, or a ``[..., 2]`` tensor of (w, h)) of the *next* episode; ``env_ids``
+        (indices or a bool mask) restricts it to some rows. The running episodes are not changed."""
         size = torch.as_tensor(size, dtype=torch.float32, device=self.device)
         self._check_window_size(size)
         if size.ndim == 0 or size.shape[-1] != 2:
             size = size.unsqueeze(-1).expand(*size.shape, 2)
-        if env_ids is None:
-            self._next_window[:] = size
-        else:
-            self._next_window[env_ids] = size
+        self._next_window[slice(None) if env_ids is None else env_ids] = size
 
     def _check_window_size(self, size) -> None:
         self.params.check_window_size(size)
@@ -144,16 +125,12 @@ class UAVWindowEnv(EnvBase):
     def next_window_size(self) -> torch.Tensor:
         return self._next_window.clone()
 
-    @property
-    def ranges(self):
-        """The level's ranges new episodes are drawn from (None on the paper track)."""
-        return self.track.ranges
-
     def set_ranges(self, name: str) -> None:
         """Draw the next episodes from the level's ``"train"`` or ``"heldout"`` ranges (the paper track has one
         fixed layout: both are it)."""
         self.track.set_ranges(name)
-        self.disturbances.set_ranges(self.ranges, self.body.noise_std(self.ranges))  # and the body's own sensors
+        ranges = self.track.ranges
+        self.disturbances.set_ranges(ranges, self.body.noise_std(ranges))  # and the body's own sensors
         edge = self._edge_power if name == "train" else 1.0  # held-out draws stay uniform: the yardstick
         self.disturbances.edge_power = self.track.edge_power = edge
 
@@ -179,15 +156,13 @@ class UAVWindowEnv(EnvBase):
             "next_window": self._next_window.clone(),
             "rng": self.rng.get_state(),
         }
-        track = self.track.state()
-        if track is not None:
+        if (track := self.track.state()) is not None:
             out["family"] = {**track, **self.disturbances.state()}
         return out
 
     def set_task_state(self, saved: dict) -> None:
-        task_state = dict(saved["task_state"])
-        if "body" not in task_state:  # a checkpoint from before bodies had their own state: the point mass's
-            task_state["body"] = torch.zeros(self.num_envs, 0)
+        # a checkpoint from before bodies had their own state holds the point mass's: no body columns
+        task_state = {"body": torch.zeros(self.num_envs, 0), **saved["task_state"]}
         self._state = dynamics.TaskState(**{k: v.to(self.device) for k, v in task_state.items()})
         self._episode_reward = saved["episode_reward"].to(self.device)
         self._next_window = saved["next_window"].to(self.device)
@@ -200,19 +175,15 @@ class UAVWindowEnv(EnvBase):
     def set_body_state(self, body: torch.Tensor) -> None:
         """Set the running episodes' body state (``[num_envs, k]``, e.g. a quadrotor's attitude; tests, tools)."""
         body = torch.as_tensor(body, dtype=torch.float32, device=self.device)
-        if tuple(body.shape) != (self.num_envs, self.body.state_width):
-            raise ValueError(
-                f"body state must have shape ({self.num_envs}, {self.body.state_width}), got {tuple(body.shape)}"
-            )
+        if tuple(body.shape) != (want := (self.num_envs, self.body.state_width)):
+            raise ValueError(f"body state must have shape {want}, got {tuple(body.shape)}")
         self._state = self._state._replace(body=body.clone())
 
     # -------------------------------------------------------------------------------------- reset/step
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        mask = None if tensordict is None else tensordict.get("_reset", None)
-        mask = torch.ones(self.batch_size, dtype=torch.bool, device=self.device) if mask is None else mask
-        return TensorDict(
-            self._reset_rows(mask.reshape(self.batch_size)), batch_size=self.batch_size, device=self.device
-        )
+        every = torch.ones(self.batch_size, dtype=torch.bool, device=self.device)
+        mask = every if tensordict is None else tensordict.get("_reset", every)
+        return TensorDict(self._reset_rows(mask.reshape(self.batch_size)), self.batch_size, device=self.device)
 
     def _reset_rows(self, mask: torch.Tensor) -> dict:
         """New episodes in the rows of ``mask``: the track says which rows' starts are drawn (the paper's random
@@ -221,45 +192,29 @@ class UAVWindowEnv(EnvBase):
         noise = torch.randn((int(rows.shape[0]), 5), generator=self.rng, device=self.device, dtype=torch.float32)
         starts = self.track.start(rows, self._next_window, self.rng)
         fresh = self.body.start(starts.window, noise, self.params, starts.entry)
-        m2, every_row = mask.unsqueeze(-1), int(rows.shape[0]) == self.num_envs
-        self._state = dynamics.TaskState(
-            *(
-                torch.where(m2 if old.ndim == 2 else mask, new if every_row else old.index_copy(0, rows, new), old)
-                for old, new in zip(self._state, fresh)
-            )
-        )
+        self._state = replace_rows(self._state, fresh, mask, rows)
         self._episode_reward = torch.where(mask, 0.0, self._episode_reward)
         self.disturbances.start(rows, self.rng)
         noise = self.disturbances.observation_noise(self.rng)  # only the new episodes' observation changes
-        return self._reset_entries(None if noise is None else noise * m2)
+        return self._reset_entries(None if noise is None else noise * mask.unsqueeze(-1))
 
     def _reset_entries(self, obs_noise=None) -> dict:
         """What a reset reports for the current state: its observation entries, no event, not done."""
-        out = observe(
-            reset_outputs(self._state, self._episode_reward, self.params),
-            self._state,
-            self.params,
-            self.track.geometry(),
-            self.body,
-            obs_noise,
-        )
-        if self.privileged:
-            out["privileged"] = self.track.privileged(self._state, self.disturbances, self.params)
-        return out
+        outputs = reset_outputs(self._state, self._episode_reward, self.params)
+        return self._with_privileged(observe(outputs, self._state, self.params, self.geometry(), self.body, obs_noise))
+
+    def _with_privileged(self, outputs: dict) -> dict:
+        if self.privileged:  # what the asymmetric critic reads, after the observation
+            outputs["privileged"] = self.track.privileged(self._state, self.disturbances, self.params)
+        return outputs
 
     def reset_all(self, layout=None, state=None) -> dict:
         """Start a new episode in every row; returns the reset outputs as plain tensors (what ``reset()`` puts in
         its tensordict), for lean loops that skip the tensordict machinery (the episode collector). ``layout``
         (a level's track, the yaml form, checked here) is flown by these episodes only; ``state``
         (``[num_envs, 6]`` raw states) starts them there (the reset's observation then has no sensor noise)."""
-        fixed = self.track.fixed if layout is not None else None
-        if layout is not None:
-            self.track.set_layout(layout)
-        try:
+        with flying(self.track, layout):
             out = self._reset_rows(torch.ones(self.batch_size, dtype=torch.bool, device=self.device))
-        finally:
-            if layout is not None:
-                self.track.fixed = fixed
         if state is None:
             return out
         vec = torch.as_tensor(state, dtype=torch.float32, device=self.device).reshape(self.num_envs, 6)
@@ -267,7 +222,7 @@ class UAVWindowEnv(EnvBase):
         return self._reset_entries()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return TensorDict(self.step_outputs(tensordict.get("action")), batch_size=self.batch_size, device=self.device)
+        return TensorDict(self.step_outputs(tensordict.get("action")), self.batch_size, device=self.device)
 
     def step_outputs(self, action: torch.Tensor, transition_fn=None) -> dict:
         """One step from an env-scale action; returns the step outputs as plain tensors (what ``_step`` puts
@@ -277,21 +232,12 @@ class UAVWindowEnv(EnvBase):
             dynamics.check_action(action, self.num_envs, self.body.action_dim)
         dt = self.body.control_dt(self.params)  # the gust's time step
         action, disturbance = self.disturbances.apply(action.to(torch.float32), self.rng, dt)
-        obs_noise = self.disturbances.observation_noise(self.rng)
-        self._state, self._episode_reward, outputs = (transition_fn or self._transition)(
-            self._state,
-            self._episode_reward,
-            action,
-            self.params,
-            self.track.geometry(),
-            disturbance,
-            obs_noise,
-            body=self.body,
+        obs_noise, step = self.disturbances.observation_noise(self.rng), transition_fn or self._transition
+        self._state, self._episode_reward, outputs = step(
+            self._state, self._episode_reward, action, self.params, self.geometry(), disturbance, obs_noise, self.body
         )
         self.track.after_step(outputs)
-        if self.privileged:
-            outputs["privileged"] = self.track.privileged(self._state, self.disturbances, self.params)
-        return outputs
+        return self._with_privileged(outputs)
 
 
 class UAVTaskEnv(UAVWindowEnv):
@@ -302,8 +248,9 @@ class UAVTaskEnv(UAVWindowEnv):
         super().__init__(num_envs=num_envs, task=task if task is not None else "offsets", ranges=ranges, **kwargs)
 
 
-def env_specs(params: dynamics.TaskParams, track, body, B: torch.Size, dev) -> tuple:
-    """``(observation, action, reward, done)`` specs of the env's entries every track and body has."""
+def env_specs(params: dynamics.TaskParams, track, body, B: torch.Size, dev, privileged: bool = False) -> tuple:
+    """``(observation, action, reward, done)`` specs of the env's entries: those every track and body has, then
+    ``features`` where the track or the body observes some and ``privileged`` if asked."""
     speed = body.speed_limit(params)
     low = torch.tensor([0.0, 0.0, 0.0, -speed, -speed, -speed])
     high = torch.tensor([params.box, params.box, params.box, speed, speed, speed])
@@ -320,6 +267,10 @@ def env_specs(params: dynamics.TaskParams, track, body, B: torch.Size, dev) -> t
         shape=B,
         device=dev,
     )
+    if track.has_features or body.extra_features > 0:
+        observation["features"] = Unbounded(shape=(*B, track.feature_width + body.extra_features), device=dev)
+    if privileged:
+        observation["privileged"] = Bounded(-5.0, 5.0, shape=(*B, track.privileged_count()), device=dev)
     bound = body.action_bound(params)
     action = Bounded(-bound, bound, shape=(*B, body.action_dim), device=dev)
     flag = Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev)
@@ -345,6 +296,17 @@ def observation_outputs(
         "success": success.unsqueeze(-1),
         "episode_reward": episode_reward.unsqueeze(-1),
     }
+
+
+def replace_rows(state: dynamics.TaskState, fresh: dynamics.TaskState, mask: torch.Tensor, rows) -> dynamics.TaskState:
+    """``state`` with the rows of ``mask`` taken from ``fresh``, which holds either every row or only ``rows``."""
+    m2, every_row = mask.unsqueeze(-1), int(rows.shape[0]) == int(mask.shape[0])
+    return dynamics.TaskState(
+        *(
+            torch.where(m2 if old.ndim == 2 else mask, new if every_row else old.index_copy(0, rows, new), old)
+            for old, new in zip(state, fresh)
+        )
+    )
 
 
 def reset_outputs(state: dynamics.TaskState, episode_reward: torch.Tensor, params: dynamics.TaskParams) -> dict:

@@ -8,6 +8,7 @@ level's training or held-out ranges, or a fixed track, and gives the step their 
 
 from __future__ import annotations
 
+import contextlib
 from typing import NamedTuple
 
 import torch
@@ -311,3 +312,18 @@ def track_for(task, params: dynamics.TaskParams, num_envs: int, device):
     if level is None or is_paper(level):
         return PaperTrack(params, num_envs, device)
     return LevelTrack(level_task(level, params), params, num_envs, device)
+
+
+@contextlib.contextmanager
+def flying(track, layout):
+    """Inside the block, ``track`` flies ``layout`` (a level's track, the yaml form, checked by ``set_layout``) in
+    the episodes it starts; after it, what it flew before. ``None``: the block changes nothing."""
+    if layout is None:
+        yield
+        return
+    fixed = track.fixed
+    track.set_layout(layout)
+    try:
+        yield
+    finally:
+        track.fixed = fixed
