@@ -352,7 +352,7 @@ def test_the_pictures_draw_the_quadrotors_attitude(tmp_path):
     t = r["trajectories"][0]
     assert len(t["attitude"]) == len(t["xyz"]) and np.allclose(np.linalg.norm(t["attitude"], axis=1), 1, atol=1e-5)
     flights = [{**f, "xyz": f["xyz"][:6], "attitude": f["attitude"][:6]} for f in r["trajectories"]]
-    assert write_flights_animation(flights, D.TaskParams(), 20.0, tmp_path / "f.gif")[0].stat().st_size > 0
+    assert write_flights_animation(flights, EnvSpec(), tmp_path / "f.gif")[0].stat().st_size > 0
     plot_trajectories(r["trajectories"], D.TaskParams(), 20.0, tmp_path / "t.png")
     assert (tmp_path / "t.png").stat().st_size > 0
 

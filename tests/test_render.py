@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 import uav_snn_rl  # noqa: F401  (registers UAVWindow-v0)
-from uav_snn_rl.envs import EVENT_NAMES, TaskParams
+from uav_snn_rl.envs import EVENT_NAMES, EnvSpec, TaskParams
 from uav_snn_rl.envs import render as R
 from uav_snn_rl.envs.gym_env import UAVWindowGymEnv
 
@@ -91,19 +91,19 @@ def test_scene_is_drawn_from_the_params():
     assert len(pieces) == 4 and all((p[:, 0] == 40.0).all() for p in pieces)
     area = sum(np.ptp(p[:, 1]) * np.ptp(p[:, 2]) for p in pieces)
     assert area == pytest.approx(120.0**2 - 16.0 * 10.0)
-    default = R.render_frame(TaskParams(), 20.0, [[30, 50, 50]], size=SIZE)
-    other = R.render_frame(params, (16.0, 10.0), [[30, 50, 50]], size=SIZE)
+    default = R.render_frame(EnvSpec(), [[30, 50, 50]], size=SIZE)
+    other = R.render_frame(EnvSpec(params=params), [[30, 50, 50]], size=SIZE, window_size=(16.0, 10.0))
     assert not np.array_equal(default, other)
 
 
 def test_render_frame_size_and_bad_input():
-    frame = R.render_frame(TaskParams(), 20.0, [[30, 50, 50], [31, 50, 50]], size=(101, 77))
+    frame = R.render_frame(EnvSpec(), [[30, 50, 50], [31, 50, 50]], size=(101, 77))
     assert frame.shape == (77, 101, 3) and frame.dtype == np.uint8
-    assert R.render_frame(TaskParams(), 20.0, [], size=SIZE).shape == (SIZE[1], SIZE[0], 3)  # the empty scene
+    assert R.render_frame(EnvSpec(), [], size=SIZE).shape == (SIZE[1], SIZE[0], 3)  # the empty scene
     with pytest.raises(ValueError, match="x, y, z"):
-        R.render_frame(TaskParams(), 20.0, [[1, 2]], size=SIZE)
+        R.render_frame(EnvSpec(), [[1, 2]], size=SIZE)
     with pytest.raises(ValueError, match="150"):
-        R.render_frame(TaskParams(), 150.0, [[30, 50, 50]], size=SIZE)
+        R.render_frame(EnvSpec(), [[30, 50, 50]], size=SIZE, window_size=150.0)
     with pytest.raises(ValueError, match="3-D axis"):
         R.draw_scene(Figure().add_subplot(), TaskParams(), 20.0)
 
@@ -122,7 +122,7 @@ def test_flights_gif_without_ffmpeg(tmp_path, monkeypatch):
     trajectories = flights()
     assert {t["event"] for t in trajectories} >= {"success", "missed_window"}
     written = R.write_flights_animation(
-        trajectories, TaskParams(), 20.0, tmp_path / "out" / "flights.gif", fps=8, size=(240, 200)
+        trajectories, EnvSpec(), tmp_path / "out" / "flights.gif", fps=8, size=(240, 200)
     )
     assert written == [tmp_path / "out" / "flights.gif"]
     with Image.open(written[0]) as gif:
@@ -142,7 +142,7 @@ def test_flights_mp4_beside_the_gif_when_ffmpeg_exists(tmp_path, monkeypatch):
     if ffmpeg is None:
         pytest.skip("no ffmpeg here (neither on PATH nor from imageio-ffmpeg)")
     monkeypatch.setitem(matplotlib.rcParams, "animation.ffmpeg_path", ffmpeg)
-    written = R.write_flights_animation(flights(2), TaskParams(), 20.0, tmp_path / "flights", fps=5, size=(160, 120))
+    written = R.write_flights_animation(flights(2), EnvSpec(), tmp_path / "flights", fps=5, size=(160, 120))
     assert written == [tmp_path / "flights.gif", tmp_path / "flights.mp4"]
     assert all(p.stat().st_size > 1000 for p in written)
 
@@ -156,8 +156,8 @@ def test_flights_animation_bad_input(tmp_path):
         ([{"xyz": [[1, 2]], "success": False, "event": "timeout"}], r"trajectories\[0\]"),
     ]:
         with pytest.raises(ValueError, match=pattern):
-            R.write_flights_animation(bad, TaskParams(), 20.0, tmp_path / "a.gif")
+            R.write_flights_animation(bad, EnvSpec(), tmp_path / "a.gif")
     with pytest.raises(ValueError, match="GIF"):
-        R.write_flights_animation(good, TaskParams(), 20.0, tmp_path / "a.png")
+        R.write_flights_animation(good, EnvSpec(), tmp_path / "a.png")
     with pytest.raises(ValueError, match="fps"):
-        R.write_flights_animation(good, TaskParams(), 20.0, tmp_path / "a.gif", fps=0)
+        R.write_flights_animation(good, EnvSpec(), tmp_path / "a.gif", fps=0)

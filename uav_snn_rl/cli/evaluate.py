@@ -211,9 +211,7 @@ def write_video(results: dict, run_dir: str, flights: int, spec) -> None:
     ffmpeg)."""
     from uav_snn_rl.envs.render import ffmpeg_missing_message, write_flights_animation
 
-    paths = write_flights_animation(
-        results["trajectories"][:flights], spec.params, results["window_size"], Path(run_dir) / FLIGHTS_GIF
-    )
+    paths = write_flights_animation(results["trajectories"][:flights], spec, Path(run_dir) / FLIGHTS_GIF)
     for path in paths:
         print(f"wrote {path}")
     if not any(str(p).endswith(".mp4") for p in paths):

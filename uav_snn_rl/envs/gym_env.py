@@ -40,13 +40,19 @@ INFO_SPEC = {
 POINT_MASS = dynamics.POINT_MASS  # the default body: the hot path calls dynamics.step without the keyword
 
 
-def make_gym_env(task=None, body: str = POINT_MASS.name, backend: str = "auto", **kwargs) -> gym.Env:
+def make_gym_env(task=None, body: str | None = None, backend: str = "auto", env_spec=None, **kwargs) -> gym.Env:
     """``gymnasium.make("UAVWindow-v0", ...)``'s entry point. ``task`` None or ``"paper"`` (the paper track) or a
-    level of the task family; ``body`` any of ``envs/bodies.py``; ``backend``: ``"auto"`` steps the paper task's
-    point mass on numpy (:class:`UAVWindowGymEnv`) and everything else on the TorchRL row
-    (:class:`UAVTaskGymEnv`), ``"torch"`` everything on the TorchRL row, ``"numpy"`` only the paper point mass."""
+    level of the task family; ``body`` any of ``envs/bodies.py`` (None: the point mass); ``backend``: ``"auto"``
+    steps the paper task's point mass on numpy (:class:`UAVWindowGymEnv`) and everything else on the TorchRL row
+    (:class:`UAVTaskGymEnv`), ``"torch"`` everything on the TorchRL row, ``"numpy"`` only the paper point mass.
+    ``env_spec``: an :class:`~uav_snn_rl.envs.spec.EnvSpec` (e.g. a checkpoint's, ``EnvSpec.from_checkpoint``)
+    in place of ``task``, ``body``, ``ranges``, ``window_size`` and the physics keywords; its training-only
+    options (failure replay, edge draws, the privileged entry) are not the agent's view and are left out."""
     from uav_snn_rl.envs.tasks import is_paper, task_from
 
+    if env_spec is not None:
+        task, body, kwargs = _spec_keywords(env_spec, task, body, kwargs)
+    body = POINT_MASS.name if body is None else body
     if backend not in BACKENDS:
         refuse("backend", backend, f"one of {', '.join(BACKENDS)}")
     kind = body_of(body)
@@ -57,6 +63,23 @@ def make_gym_env(task=None, body: str = POINT_MASS.name, backend: str = "auto", 
     if numpy_case and backend != "torch":
         return UAVWindowGymEnv(body=body, **kwargs)
     return UAVTaskGymEnv(task=task, body=body, **kwargs)
+
+
+def _spec_keywords(spec, task, body, kwargs: dict) -> tuple:
+    """``(task, body, keywords)`` of an :class:`~uav_snn_rl.envs.spec.EnvSpec`; the same settings given beside it
+    are refused in one line (one source for each)."""
+    from uav_snn_rl.envs.spec import EnvSpec
+
+    if not isinstance(spec, EnvSpec):
+        raise TypeError(f"env_spec must be an EnvSpec (uav_snn_rl.envs.EnvSpec), got {type(spec).__name__}")
+    fields = {f.name for f in dataclasses.fields(dynamics.TaskParams)}
+    given = [k for k in ("ranges", "window_size", *sorted(fields)) if k in kwargs]
+    given = (["task"] if task is not None else []) + (["body"] if body is not None else []) + given
+    if given:
+        raise ValueError(f"env_spec= sets {given[0]} already: change it on the EnvSpec (EnvSpec.overridden)")
+    default = dynamics.TaskParams()
+    physics = {k: getattr(spec.params, k) for k in fields if getattr(spec.params, k) != getattr(default, k)}
+    return spec.task, spec.body, {**kwargs, **physics, "ranges": spec.ranges, "window_size": spec.window_size}
 
 
 class _Contract(gym.Env):
@@ -105,6 +128,13 @@ class _Contract(gym.Env):
         """The running episode's track in the yaml form of ``docs/task.md`` (None on the paper track)."""
         return None
 
+    @property
+    def env_spec(self):
+        """The :class:`~uav_snn_rl.envs.spec.EnvSpec` flown (physics, level, body, ranges, the opening size now)."""
+        from uav_snn_rl.envs.spec import EnvSpec
+
+        return EnvSpec(self.params, self.task, self.body.name, self.ranges, self.window_size)
+
     def render(self):
         """The current frame (``render_mode="rgb_array"``: ``[H, W, 3]`` uint8 of the box, the planes and their
         openings, the flight so far), else None as gymnasium expects."""
@@ -112,10 +142,10 @@ class _Contract(gym.Env):
             return None
         from uav_snn_rl.envs.render import FrameRenderer
 
-        track = self.layout
-        if self._renderer is None or not self._renderer.matches(self.params, self.window_size, self.render_size, track):
+        track, spec = self.layout, self.env_spec
+        if self._renderer is None or not self._renderer.matches(spec, self.render_size, track):
             self.close()
-            self._renderer = FrameRenderer(self.params, self.window_size, self.render_size, track)
+            self._renderer = FrameRenderer(spec, self.render_size, track)
         return self._renderer.frame(self._path)
 
     def close(self):
@@ -149,7 +179,7 @@ class UAVWindowGymEnv(_Contract):
         _check_keywords(overrides, ())
         self.params = dataclasses.replace(dynamics.TaskParams(), **overrides) if overrides else dynamics.TaskParams()
         self.params.check_window_size(window_size)
-        self.window_size = float(window_size)
+        self.window_size, self.task, self.body = float(window_size), None, POINT_MASS
         p = self.params
         if self.normalize_obs:
             self.observation_space = gym.spaces.Box(-5.0, 5.0, shape=(6,), dtype=np.float32)

@@ -1,7 +1,7 @@
 """Pictures of flights: the box, the window planes with their openings, and trajectories (matplotlib, Agg, no screen).
 
-Everything is drawn from a :class:`~uav_snn_rl.envs.dynamics.TaskParams` and the opening size, so a task with
-other planes, centres or box is drawn as it is.
+Everything is drawn from an :class:`~uav_snn_rl.envs.spec.EnvSpec` (its physics and opening size; the scene
+helpers take its ``params``), so a task with other planes, centres or box is drawn as it is.
 
 - :func:`draw_scene` draws the task on a 3-D axis;
 - :func:`render_frame` returns one ``[H, W, 3]`` uint8 frame of a flight (``UAVWindow-v0``'s ``rgb_array``);
@@ -216,19 +216,20 @@ def _canvas_pixels(fig, size: tuple[int, int]) -> np.ndarray:
 
 
 class FrameRenderer:
-    """Draws the scene once; :meth:`frame` only updates the flight's line (what ``UAVWindow-v0`` uses). ``track``
-    (a level's episode, the yaml form): its openings and walls instead of the paper task's windows."""
+    """Draws the scene of an env ``spec`` once (``window_size``: another opening, a size or ``(w, h)``; None: the
+    spec's); :meth:`frame` only updates the flight's line (what ``UAVWindow-v0`` uses). ``track`` (a level's
+    episode, the yaml form): its openings and walls instead of the paper task's windows."""
 
-    def __init__(self, params: TaskParams, window_size, size: tuple[int, int] = (480, 360), track=None):
-        self.key = (params, window_extent(params, window_size), tuple(size), track)
+    def __init__(self, spec, size: tuple[int, int] = (480, 360), track=None, window_size=None):
+        self.key = _scene_key(spec, size, track, window_size)
         self.size = tuple(int(v) for v in size)
         self.fig, self.ax = _figure(self.size)
-        draw_scene(self.ax, params, window_size, track)
+        draw_scene(self.ax, spec.params, _window_of(spec, window_size), track)
         (self.line,) = self.ax.plot([], [], [], color="tab:red", lw=1.6)
         (self.head,) = self.ax.plot([], [], [], "o", color="tab:red", ms=4)
 
-    def matches(self, params: TaskParams, window_size, size, track=None) -> bool:
-        return self.key == (params, window_extent(params, window_size), tuple(size), track)
+    def matches(self, spec, size, track=None, window_size=None) -> bool:
+        return self.key == _scene_key(spec, size, track, window_size)
 
     def frame(self, path_xyz) -> np.ndarray:
         pts = _as_path(path_xyz)
@@ -241,9 +242,18 @@ class FrameRenderer:
         self.fig.clear()
 
 
-def render_frame(params: TaskParams, window_size, path_xyz, size: tuple[int, int] = (480, 360)) -> np.ndarray:
-    """One ``[H, W, 3]`` uint8 picture (``size`` = (W, H)) of the task and the flight ``path_xyz`` so far."""
-    renderer = FrameRenderer(params, window_size, size)
+def _window_of(spec, window_size):
+    return spec.window_size if window_size is None else window_size
+
+
+def _scene_key(spec, size, track, window_size) -> tuple:
+    return (spec.params, window_extent(spec.params, _window_of(spec, window_size)), tuple(size), track)
+
+
+def render_frame(spec, path_xyz, size: tuple[int, int] = (480, 360), window_size=None) -> np.ndarray:
+    """One ``[H, W, 3]`` uint8 picture (``size`` = (W, H)) of the env ``spec``'s task and the flight ``path_xyz``
+    so far (``window_size``: another opening than the spec's, a size or ``(w, h)``)."""
+    renderer = FrameRenderer(spec, size, window_size=window_size)
     try:
         return renderer.frame(path_xyz)
     finally:
@@ -329,10 +339,9 @@ class _Mp4Pipe:
             raise RuntimeError(f"ffmpeg failed ({self.proc.returncode}): {err.decode(errors='replace').strip()}")
 
 
-def write_flights_animation(
-    trajectories, params: TaskParams, window_size, path, fps: int = 10, size: tuple[int, int] = (480, 400)
-) -> list[Path]:
-    """An animated GIF of the flights growing step by step (and an MP4 beside it when ffmpeg is on PATH).
+def write_flights_animation(trajectories, spec, path, fps: int = 10, size: tuple[int, int] = (480, 400)) -> list[Path]:
+    """An animated GIF of the flights of the env ``spec`` (an :class:`~uav_snn_rl.envs.spec.EnvSpec`) growing
+    step by step (and an MP4 beside it when ffmpeg is on PATH).
 
     ``trajectories``: ``[{"xyz": [[x, y, z], ...], "success": bool, "event": str}, ...]`` (as
     ``evaluate()`` returns them; with ``"attitude"``, one quaternion per point, the quadrotor's arms are drawn).
@@ -343,6 +352,7 @@ def write_flights_animation(
     if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be > 0, got {fps!r}")
     flights = _check_trajectories(trajectories)
+    params, window_size = spec.params, spec.window_size
     gif, mp4 = _animation_paths(path)
     fig, ax = _figure(size)
     if flights[0]["layout"] is None:

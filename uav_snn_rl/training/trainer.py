@@ -346,10 +346,7 @@ class Trainer(Checkpointing):
             self.final_results["videos"] = [
                 str(p)
                 for p in write_flights_animation(
-                    self.final_results["trajectories"][: train.video],
-                    self.spec.params,
-                    self.spec.window_size,
-                    self.run_dir / FLIGHTS_GIF,
+                    self.final_results["trajectories"][: train.video], self.spec, self.run_dir / FLIGHTS_GIF
                 )
             ]
         return self.final_results
