@@ -24,7 +24,7 @@ from uav_snn_rl.reporting import (
     wilson_interval,
     write_report,
 )
-from uav_snn_rl.runfiles import EPISODE_COLUMNS, run_task_params
+from uav_snn_rl.runfiles import EPISODE_COLUMNS, run_env_spec
 
 SHARED_LOG = Path(__file__).resolve().parents[2] / "shared" / "reference" / "reference_training_log.txt"
 
@@ -288,13 +288,13 @@ def test_trajectory_geometry_is_the_runs_own(tmp_path, monkeypatch):
     from omegaconf import OmegaConf
 
     from uav_snn_rl.checkpoint import save_checkpoint
-    from uav_snn_rl.envs import TaskParams
+    from uav_snn_rl.envs import EnvSpec
 
     run = tmp_path / "run"
     run.mkdir()
-    assert run_task_params(run) == TaskParams()
+    assert run_env_spec(run) == EnvSpec()
     save_checkpoint(run / "checkpoints" / "final.pt", {"env_config": {"box": 120.0, "window_size": 20.0}})
-    assert run_task_params(run).box == 120.0
+    assert run_env_spec(run).params.box == 120.0
     (run / ".hydra").mkdir()
     (run / ".hydra" / "config.yaml").write_text(
         OmegaConf.to_yaml(
@@ -310,7 +310,7 @@ def test_trajectory_geometry_is_the_runs_own(tmp_path, monkeypatch):
             }
         )
     )
-    params = run_task_params(run)
+    params = run_env_spec(run).params
     assert (params.planes, params.window_center_y, params.window_center_z, params.box) == (
         (40.0, 55.0, 70.0),
         45.0,
@@ -497,3 +497,19 @@ def test_the_aggregate_table_names_its_interval(tmp_path):
 
     text = "\n".join(_intro_lines(tmp_path, [], []))
     assert INTERVAL_METHOD in text and "bootstrap" in INTERVAL_METHOD and "Student" not in text
+
+
+def test_the_env_of_a_run_keeps_its_level_and_body(tmp_path):
+    """A run's env for its figures is the EnvSpec of its records: a level's run and a quadrotor's keep both."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    from uav_snn_rl.envs import EnvSpec, task_from
+
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(parents=True)
+    level = dataclasses.asdict(task_from("offsets"))
+    config = {"seed": 0, "body": "quadrotor", "env": {"window_size": 20.0}, "task": level}
+    (run / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(config))
+    assert run_env_spec(run) == EnvSpec(task="offsets", body="quadrotor")

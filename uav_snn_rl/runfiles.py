@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from uav_snn_rl.envs import TaskParams
+    from uav_snn_rl.envs import EnvSpec
 
 # ``episodes.csv``: one row per finished training episode, in this column order.
 EPISODE_COLUMNS = ("episode", "reward", "steps", "windows_passed", "success", "window_size", "event", "wall_time")
@@ -183,29 +183,33 @@ def run_collector_kind(run_dir: str | Path) -> str:
     return str(collector.get("kind", "episode"))
 
 
-def run_task_params(run_dir: str | Path, result: Mapping | None = None) -> TaskParams:
-    """The task a run flew, for its figures: the env section of its ``.hydra/config.yaml``, else the env config
-    of its checkpoint (``eval.json``'s, else ``checkpoints/final.pt``), else the env's defaults."""
-    from uav_snn_rl.envs import TaskParams, task_params
+def run_env_spec(run_dir: str | Path, result: Mapping | None = None) -> EnvSpec:
+    """The env a run flew (an :class:`~uav_snn_rl.envs.spec.EnvSpec`), for its figures: from the ``env``, ``task``
+    and ``body`` of its ``.hydra/config.yaml``, else from its checkpoint (``eval.json``'s, else
+    ``checkpoints/final.pt``), else the env's defaults."""
+    from uav_snn_rl.envs import EnvSpec
 
     run_dir = Path(run_dir)
     env = read_config_section(run_dir, "env")
-    if env is None:
-        checkpoints = [Path(result["checkpoint"])] if result and result.get("checkpoint") else []
-        for path in (*checkpoints, run_dir / FINAL_CHECKPOINT):
-            env = _checkpoint_env_config(path)
-            if env is not None:
-                break
-    return TaskParams() if env is None else task_params(env)
+    if env is not None:
+        config = {"body": read_config_value(run_dir, "body")}
+        return EnvSpec.from_records(env, read_config_section(run_dir, "task"), config)
+    checkpoints = [Path(result["checkpoint"])] if result and result.get("checkpoint") else []
+    for path in (*checkpoints, run_dir / FINAL_CHECKPOINT):
+        data = _checkpoint_records(path)
+        if data is not None:
+            return EnvSpec.from_checkpoint(data)
+    return EnvSpec()
 
 
-def _checkpoint_env_config(path: Path) -> dict | None:
+def _checkpoint_records(path: Path) -> dict | None:
+    """A checkpoint's records if it is readable and has an env config, else None (the caller's next source)."""
     if not path.is_file():
         return None
     from uav_snn_rl.checkpoint import CheckpointError, load_checkpoint
 
     try:
-        env = load_checkpoint(path).get("env_config")
-    except CheckpointError:  # unreadable: the next source
+        data = load_checkpoint(path)
+    except CheckpointError:
         return None
-    return dict(env) if isinstance(env, Mapping) else None
+    return data if isinstance(data.get("env_config"), Mapping) else None

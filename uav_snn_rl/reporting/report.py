@@ -47,7 +47,7 @@ from uav_snn_rl.runfiles import (
     read_eval_history,
     read_summary,
     run_collector_kind,
-    run_task_params,
+    run_env_spec,
 )
 
 
@@ -126,7 +126,7 @@ def _evaluation_section(run_dir: Path, result: Mapping, fig_dir: Path) -> list[s
     """The evaluation tables, and the trajectories drawn in the run's own task geometry when eval.json has them."""
     md = ["## Evaluation\n", evaluation_markdown(result)]
     if result.get("trajectories") and result.get("window_size") is not None:
-        params = run_task_params(run_dir, result)
+        params = run_env_spec(run_dir, result).params
         plot_trajectories(result["trajectories"], params, result["window_size"], fig_dir / "trajectories_3d.png")
         md.append("![Evaluation trajectories](figures/trajectories_3d.png)\n")
     return md
