@@ -232,9 +232,9 @@ class UAVWindowEnv(EnvBase):
             dynamics.check_action(action, self.num_envs, self.body.action_dim)
         dt = self.body.control_dt(self.params)  # the gust's time step
         action, disturbance = self.disturbances.apply(action.to(torch.float32), self.rng, dt)
-        obs_noise, step = self.disturbances.observation_noise(self.rng), transition_fn or self._transition
-        self._state, self._episode_reward, outputs = step(
-            self._state, self._episode_reward, action, self.params, self.geometry(), disturbance, obs_noise, self.body
+        obs_noise, geometry = self.disturbances.observation_noise(self.rng), self.geometry()
+        self._state, self._episode_reward, outputs = (transition_fn or self._transition)(
+            self._state, self._episode_reward, action, self.params, geometry, disturbance, obs_noise, body=self.body
         )
         self.track.after_step(outputs)
         return self._with_privileged(outputs)
