@@ -26,8 +26,11 @@ train: $(STAMP)
 paper: $(STAMP)
 	$(PY) -m uav_snn_rl.cli.train experiment=paper $(ARGS)
 
+# The default suite on TEST_WORKERS processes (pytest-xdist): most tests wait on a CLI subprocess or run one
+# thread, so two workers cut the wall time by a third on a 2-core machine (docs/design.md, "Tests")
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest $(ARGS)
+	$(PY) -m pytest -n $(TEST_WORKERS) $(ARGS)
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
