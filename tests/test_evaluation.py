@@ -95,3 +95,18 @@ def test_uav_snn_eval_writes_an_animation_of_n_flights(tmp_path, capsys):
     assert gif.n_frames >= 2 and len(results["trajectories"]) == 3  # video=3 keeps 3 flights, more than 2
     out = capsys.readouterr().out
     assert "flights.gif" in out and ("flights.mp4" in out or "ffmpeg" in out)
+
+
+def test_eval_progress_off_a_terminal_is_a_few_lines(tmp_path, capsys):
+    """Without a terminal (a log, a CI job) the evaluation's progress is a line at its first step and one per
+    tenth of the episodes, not one per env step."""
+    from omegaconf import OmegaConf
+
+    from uav_snn_rl.cli.evaluate import EvalConfig, run_eval
+
+    cfg = OmegaConf.structured(EvalConfig(policy="pd", episodes=64, baselines=False, progress=True))
+    run_eval(cfg, str(tmp_path / "eval"))
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("[eval]")]
+    assert 2 <= len(lines) <= 12, lines
+    assert lines[0].startswith("[eval] 0/64 episodes") and lines[-1].startswith("[eval] 64/64 episodes")
+    assert "success (so far)" in lines[-1]

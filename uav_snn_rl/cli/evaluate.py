@@ -219,22 +219,24 @@ def write_video(results: dict, run_dir: str, flights: int, spec) -> None:
 
 
 class _EvalBar:
-    """A progress bar over the episodes that have ended, with the success rate among them."""
+    """Progress over the episodes that have ended, with the success rate among them: a bar on a terminal, else
+    a line at the first step and one per tenth of the episodes (a log stays a few lines)."""
 
     def __init__(self, episodes: int):
-        self.episodes, self.bar = episodes, None  # opened at the first step: a bad input errs before any bar
+        self.episodes, self.progress = episodes, None  # opened at the first step: a bad input errs before it
 
     def __call__(self, step: int, ended: int, successes: int) -> None:
-        if self.bar is None:
-            from tqdm import tqdm
+        if self.progress is None:
+            from uav_snn_rl.training.progress import TrainProgress
 
-            self.bar = tqdm(total=self.episodes, desc="eval", unit="episode", dynamic_ncols=True)
-        self.bar.update(ended - self.bar.n)
-        self.bar.set_postfix(step=step, success=f"{successes / max(ended, 1):.0%}")
+            bar = sys.stderr.isatty()
+            self.progress = TrainProgress(bar, self.episodes, 0, "episode", label="eval", success_of="so far")
+        rate = successes / ended if ended else None
+        self.progress.update(ended - self.progress.done, success=rate)
 
     def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
+        if self.progress is not None:
+            self.progress.close()
 
 
 @hydra.main(version_base="1.3", config_path="pkg://uav_snn_rl.conf", config_name="eval")

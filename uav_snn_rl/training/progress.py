@@ -7,8 +7,14 @@ import sys
 
 
 class TrainProgress:
-    def __init__(self, bar: bool, total: int, initial: int, unit: str, label: str = "train"):
+    """``bar``: a tqdm bar (on a terminal); else a line now and one per tenth of ``total``. ``success_of`` says
+    what the success rate is measured over."""
+
+    def __init__(
+        self, bar: bool, total: int, initial: int, unit: str, label: str = "train", success_of="last 100 episodes"
+    ):
         self.total, self.done, self.unit, self.label = int(total), int(initial), unit, label
+        self.success_of = success_of
         self._next_tenth = self._tenth() + 1
         self._bar = None
         if bar:
@@ -33,10 +39,15 @@ class TrainProgress:
         if self._bar is not None:
             self._bar.update(n)
             if success is not None:
-                self._bar.set_postfix(success=f"{success:.0%}", reward=f"{reward:.0f}", w=f"{window:.1f}")
+                post = {"success": f"{success:.0%}"}
+                if reward is not None:
+                    post["reward"] = f"{reward:.0f}"
+                if window is not None:
+                    post["w"] = f"{window:.1f}"
+                self._bar.set_postfix(post)
         elif self._tenth() >= self._next_tenth:
             self._next_tenth = self._tenth() + 1
-            self._line("" if success is None else f"  success (last 100 episodes) {success:.0%}")
+            self._line("" if success is None else f"  success ({self.success_of}) {success:.0%}")
 
     def close(self) -> None:
         if self._bar is not None:
