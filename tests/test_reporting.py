@@ -449,6 +449,21 @@ def test_the_printed_summary_of_a_batched_run_gives_its_evaluations(tmp_path, ca
     assert "first 99% evaluation: 99.1% at update 3" in out and "last evaluation     : 99.1%" in out
 
 
+def test_the_printed_summary_says_how_a_frame_budget_was_rounded(tmp_path, capsys):
+    """A frame budget ends with the batch that reaches it: the summary gives the frames run and the budget."""
+    from uav_snn_rl.cli.train import print_summary
+
+    run = tmp_path / "quad"
+    _write_batched_run(run, [0.5])
+    print_summary({"episodes": 0, "wall_time_s": 1.0, "frames": 135168}, str(run), "vector", 120000)
+    out = capsys.readouterr().out
+    assert (
+        "frames              : 135,168  (train.max_frames=120,000: a run stops with the batch that reaches it)" in out
+    )
+    print_summary({"episodes": 0, "wall_time_s": 1.0, "frames": 131072}, str(run), "vector", 131072)
+    assert "frames              : 131,072\n" in capsys.readouterr().out
+
+
 # ------------------------------------------------------------------------------ intervals over seeds (issue 40, 6)
 
 

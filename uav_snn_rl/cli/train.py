@@ -42,7 +42,7 @@ def run(cfg: DictConfig, run_dir: str) -> dict:
         summary = trainer.run()
     if trainer.final_results is not None:
         print_table(trainer.final_results)
-    print_summary(summary, run_dir, cfg.collector.kind)
+    print_summary(summary, run_dir, cfg.collector.kind, cfg.train.max_frames)
     return summary
 
 
@@ -118,9 +118,13 @@ def _exit_if_unwritable(path: str, what: str) -> None:
         sys.exit(2)
 
 
-def print_summary(s: dict, run_dir: str, collector: str = "episode") -> None:
+def print_summary(s: dict, run_dir: str, collector: str = "episode", max_frames: int = 0) -> None:
     print(f"\nTraining summary ({run_dir})")
     print(f"  episodes            : {s['episodes']}")
+    if "frames" in s:  # a frame budget ends with the batch (or imitation round) that reaches it: said, not hidden
+        over = max_frames > 0 and s["frames"] > max_frames
+        note = f"  (train.max_frames={max_frames:,}: a run stops with the batch that reaches it)" if over else ""
+        print(f"  frames              : {s['frames']:,}{note}")
     if s.get("episodes"):
         print(f"  full successes      : {s['successes']}  ({100 * s['success_rate']:.2f}%)")
         print(f"  mean reward         : {s['mean_reward']:.2f}")

@@ -86,7 +86,7 @@ class CollectorConfig:
 @dataclass
 class TrainConfig:
     episodes: int = 3000  # stop after this many finished episodes
-    max_frames: int = 0  # also stop after this many env frames (0: no frame limit)
+    max_frames: int = 0  # also stop at the end of the batch (or imitation round) reaching this many frames (0: none)
     checkpoint_every: int = 100  # episodes between checkpoints (checkpoints/last.pt)
     eval_every: int = 0  # vector collector: updates between deterministic evaluations (0: none)
     eval_episodes: int = EVAL_EPISODES  # episodes per periodic evaluation (and per final evaluation)
