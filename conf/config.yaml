@@ -17,6 +17,8 @@ defaults:
 # quadrotor body"; experiment=quadrotor sets it). Not set here: this file comes last and would undo an experiment's.
 
 hydra:
+  help:  # --help: the groups this command reads, every setting with its one-line documentation
+    template: ${uav_help:train}
   run:
     dir: outputs/${experiment_name}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
   sweep:

@@ -5,6 +5,8 @@ defaults:
   - _self_
 
 hydra:
+  help:  # --help: the groups this command reads, every setting with its one-line documentation
+    template: ${uav_help:eval}
   run:
     dir: outputs/eval/${now:%Y-%m-%d_%H-%M-%S}_${policy}
   job:

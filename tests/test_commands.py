@@ -146,3 +146,27 @@ def test_the_task_table_gives_a_quadrotor_run_its_flight_time_and_spikes(tmp_pat
     assert (
         "| paper ANN seed 0 | 98.0% | - | success 990, timeout 10 | 39.0 | 19.50 | - | 12.1 nJ | 37.7 (18.85) |" in out
     )
+
+
+def _settings(help_text: str) -> list[str]:
+    return [ln for ln in help_text.split("== Settings", 1)[1].splitlines()[1:] if ln.startswith("  ")]
+
+
+def test_the_eval_help_shows_the_groups_it_reads_and_every_settings_documentation():
+    out = _run(["-m", "uav_snn_rl.cli.evaluate", "--help", "episodes=64"], cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    groups = out.stdout.split("== Config groups", 1)[1].split("== Settings", 1)[0]
+    assert "  task: corridor, full, offsets, paper, shapes, wind" in groups
+    assert not any(f"  {g}:" in groups for g in ("model", "experiment", "sweep", "algorithm", "collector"))
+    settings = _settings(out.stdout)
+    assert "  episodes=64  # episodes, all run at once in one batched env" in settings
+    assert settings and all("  # " in ln for ln in settings), [ln for ln in settings if "  # " not in ln]
+
+
+def test_the_train_help_gives_every_setting_its_value_and_documentation():
+    out = _run(["-m", "uav_snn_rl.cli.train", "--help", "experiment=fast", "algorithm.epochs=4"], cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    settings = _settings(out.stdout)
+    assert "  algorithm.epochs=4  # PPO epochs per update" in settings
+    assert any(ln.startswith("  collector.kind=vector  # ") for ln in settings)  # the preset's value
+    assert all("  # " in ln for ln in settings), [ln for ln in settings if "  # " not in ln]

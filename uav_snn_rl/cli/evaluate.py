@@ -22,6 +22,7 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 
+from uav_snn_rl.cli.helptext import register as register_help
 from uav_snn_rl.evaluation.evaluate import EVAL_EPISODES, KEPT_TRAJECTORIES
 from uav_snn_rl.runfiles import FLIGHTS_GIF
 from uav_snn_rl.runtime import device_problem
@@ -30,7 +31,7 @@ from uav_snn_rl.runtime import device_problem
 @dataclass
 class EvalConfig:
     checkpoint: Optional[str] = None  # a training checkpoint (needed for policy=learned)
-    policy: str = "learned"  # learned | pd | random
+    policy: str = "learned"  # learned | pd | random | nir (an exported graph: nir=, nir_runtime=)
     episodes: int = EVAL_EPISODES  # episodes, all run at once in one batched env
     window_size: Optional[float] = None  # opening size of the evaluated task (None: the checkpoint's env.window_size)
     deterministic: bool = True  # learned policy: the mean action (true) or a sample (false)
@@ -50,6 +51,7 @@ class EvalConfig:
 
 
 ConfigStore.instance().store(name="eval_schema", node=EvalConfig)
+register_help()  # --help: conf/eval.yaml's hydra.help.template
 
 
 def print_table(results: dict) -> None:

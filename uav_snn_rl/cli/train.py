@@ -22,8 +22,11 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
+from uav_snn_rl.cli.helptext import register as register_help
 from uav_snn_rl.runfiles import EVAL_HISTORY_CSV, EVAL_JSON, FINAL_CHECKPOINT, LAST_CHECKPOINT, read_eval_history
 from uav_snn_rl.training.config import ConfigError, validate  # importing it registers the schema
+
+register_help()  # --help: conf/config.yaml's hydra.help.template
 
 
 def run(cfg: DictConfig, run_dir: str) -> dict:

@@ -34,3 +34,9 @@ EnvConfig = dataclasses.make_dataclass(
 )
 EnvConfig.__doc__ = "env.*: window_size, device, and every TaskParams field (uav_snn_rl/envs/dynamics.py)."
 EnvConfig.__module__ = __name__
+# the one-line documentation of each field (--help): TaskParams' own comments, then the two settings above
+EnvConfig.__doc_sources__ = (TaskParams,)
+EnvConfig.__field_docs__ = {
+    "window_size": "the final opening size w = h (the curriculum ends here, evaluation uses it)",
+    "device": "torch device of the env",
+}

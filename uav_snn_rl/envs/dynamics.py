@@ -44,8 +44,8 @@ class TaskParams:
     box: float = 100.0  # the box is [0, box]^3
     entry_x: float = 60.0  # x of the first window plane
     corridor_length: float = 10.0  # distance between consecutive window planes
-    window_center_y: float = 50.0
-    window_center_z: float = 50.0
+    window_center_y: float = 50.0  # y of every window's centre
+    window_center_z: float = 50.0  # z of every window's centre
     dt: float = 0.5  # integration step
     v_max: float = 3.0  # per-axis speed limit
     action_bound: float = 0.7  # per-axis acceleration limit (the env clips to it)
@@ -54,22 +54,22 @@ class TaskParams:
     start_pos_std: float = 5.0  # y0, z0 = centre + N(0, std)
     start_vel_std: float = 0.1  # v0 ~ N(0, std) per axis
     # terminal and event rewards
-    step_penalty: float = 0.1
-    window_rewards: tuple[float, float, float] = (40.0, 80.0, 150.0)
-    success_reward: float = 200.0
-    out_of_bounds_penalty: float = 50.0
-    missed_window_penalty: float = 50.0
-    timeout_penalty: float = 10.0
+    step_penalty: float = 0.1  # paid on every step
+    window_rewards: tuple[float, float, float] = (40.0, 80.0, 150.0)  # for passing window 1, 2, 3
+    success_reward: float = 200.0  # on passing the last window (the episode ends)
+    out_of_bounds_penalty: float = 50.0  # on leaving the box (the episode ends)
+    missed_window_penalty: float = 50.0  # on crossing a plane outside its opening (the episode ends)
+    timeout_penalty: float = 10.0  # on reaching max_steps (truncated)
     # environment terms (step 4 of the spec; not added on out-of-bounds steps)
-    centering_coeff: float = 0.003
-    lateral_coeff: float = 0.02
+    centering_coeff: float = 0.003  # x (|y - centre_y| + |z - centre_z|), subtracted (spec step 4)
+    lateral_coeff: float = 0.02  # x (|vy| + |vz|), subtracted (spec step 4)
     # shaping terms (step 7 of the spec; added on every step)
-    progress_coeff: float = 0.25
-    progress_clip: float = 0.4
-    align_max: float = 0.3
-    align_coeff: float = 0.1
-    stability_coeff: float = 0.02
-    corridor_bonus: float = 0.1
+    progress_coeff: float = 0.25  # x the step's progress toward the target plane, added (spec step 7)
+    progress_clip: float = 0.4  # the progress term is clipped to +-this
+    align_max: float = 0.3  # alignment term: align_max - align_coeff x offset, clipped to +-align_max
+    align_coeff: float = 0.1  # x the offset from the centres in half-openings (the alignment term)
+    stability_coeff: float = 0.02  # x (|vy| + |vz|), subtracted again in step 7 (as the reference run)
+    corridor_bonus: float = 0.1  # added near the target plane inside its opening (spec step 7)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "window_rewards", tuple(float(r) for r in self.window_rewards))

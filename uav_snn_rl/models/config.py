@@ -36,7 +36,7 @@ class ModelConfig:
     head_reset: str = "subtract"  # output heads' LIF: subtract (paper: they fire and reset) | none (leaky integrator)
     squash_mean: bool = True  # mean = bound * tanh(m) as the paper (then squashed again by the env transform)
     min_std: float = 0.03  # std = softplus(m) + min_std, clamped to [min_std, max_std]
-    max_std: float = 1.0
+    max_std: float = 1.0  # the std's upper clamp (see min_std)
     backend: str = "fused"  # fused (layer-by-layer LIF) | snntorch (step-by-step snntorch.Leaky)
     critic_input: str = "observation"  # observation | privileged (a level's critic also sees layout, wind, delay)
     memory: str = "none"  # none (every decision from rest) | membrane | recurrent | adaptive: the actor's carried state
