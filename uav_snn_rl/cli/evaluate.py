@@ -51,7 +51,7 @@ class EvalConfig:
 
 
 ConfigStore.instance().store(name="eval_schema", node=EvalConfig)
-register_help()  # --help: conf/eval.yaml's hydra.help.template
+register_help("eval", EvalConfig)  # --help: conf/eval.yaml's hydra.help.template
 
 
 def print_table(results: dict) -> None:

@@ -40,6 +40,7 @@ USAGE = {
     "train": "uav-snn-train [group=option ...] [key=value ...]   (-m: a sweep, e.g. -m +sweep=default)",
     "eval": "uav-snn-eval checkpoint=PATH [key=value ...]   (or policy=pd|random, or policy=nir nir=GRAPH.nir)",
 }
+SCHEMAS: dict[str, type] = {}  # command -> its config's schema dataclass (filled by register)
 _FIELD = re.compile(r"^\s+(\w+)\s*:[^#]*#\s*(.+?)\s*$")
 
 
@@ -97,29 +98,21 @@ def _options(group: str) -> str:
     return ", ".join(sorted(p.stem for p in folder.glob("*.yaml") if p.stem != "__init__"))
 
 
-def _schema(command: str):
-    if command == "train":
-        from uav_snn_rl.training.config import Config
-
-        return Config
-    from uav_snn_rl.cli.evaluate import EvalConfig
-
-    return EvalConfig
-
-
 def help_text(command: str, _root_: DictConfig) -> str:
     """The help of ``command`` for the composed config ``_root_`` (a Hydra template: ``$`` doubled)."""
-    if command not in USAGE:
-        raise ValueError(f"{RESOLVER}: unknown command {command!r}; known: {', '.join(USAGE)}")
+    if command not in SCHEMAS:
+        raise ValueError(f"{RESOLVER}: unknown command {command!r}; known: {', '.join(SCHEMAS)}")
     lines = [f"usage: {USAGE[command]}", "", "== Config groups (group=option) =="]
     lines += [f"  {group}: {_options(group)}" for group in GROUPS[command]]
     lines += ["", "== Settings (key=value as composed now  # what it is) =="]
-    lines += setting_lines(_root_, _schema(command))
+    lines += setting_lines(_root_, SCHEMAS[command])
     lines += ["", "Hydra's own flags: --hydra-help; the composed config alone: --cfg job"]
     return "\n".join(lines).replace("$", "$$")
 
 
-def register() -> None:
-    """Make ``${uav_help:COMMAND}`` resolvable (once; the command modules call it at import)."""
+def register(command: str, schema) -> None:
+    """Make ``${uav_help:COMMAND}`` resolvable for ``command``, whose config is composed from the dataclass
+    ``schema`` (the command modules call it at import; the schema's module stays theirs)."""
+    SCHEMAS[command] = schema
     if not OmegaConf.has_resolver(RESOLVER):
         OmegaConf.register_new_resolver(RESOLVER, help_text)

@@ -24,9 +24,9 @@ from omegaconf import DictConfig
 
 from uav_snn_rl.cli.helptext import register as register_help
 from uav_snn_rl.runfiles import EVAL_HISTORY_CSV, EVAL_JSON, FINAL_CHECKPOINT, LAST_CHECKPOINT, read_eval_history
-from uav_snn_rl.training.config import ConfigError, validate  # importing it registers the schema
+from uav_snn_rl.training.config import Config, ConfigError, validate  # importing it registers the schema
 
-register_help()  # --help: conf/config.yaml's hydra.help.template
+register_help("train", Config)  # --help: conf/config.yaml's hydra.help.template
 
 
 def run(cfg: DictConfig, run_dir: str) -> dict:
