@@ -455,8 +455,11 @@ def test_the_printed_summary_says_how_a_frame_budget_was_rounded(tmp_path, capsy
 
     run = tmp_path / "quad"
     _write_batched_run(run, [0.5])
-    print_summary({"episodes": 0, "wall_time_s": 1.0, "frames": 135168}, str(run), "vector", 120000)
+    imitation = {"rounds": 4, "frames": 102400}
+    summary = {"episodes": 0, "wall_time_s": 1.0, "frames": 135168, "updates": 2, "imitation": imitation}
+    print_summary(summary, str(run), "vector", 120000)
     out = capsys.readouterr().out
+    assert "  updates             : 2 PPO updates, after 4 imitation rounds (102,400 frames)\n" in out
     assert (
         "frames              : 135,168  (train.max_frames=120,000: a run stops with the batch that reaches it)" in out
     )

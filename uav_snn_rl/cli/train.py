@@ -124,6 +124,10 @@ def _exit_if_unwritable(path: str, what: str) -> None:
 def print_summary(s: dict, run_dir: str, collector: str = "episode", max_frames: int = 0) -> None:
     print(f"\nTraining summary ({run_dir})")
     print(f"  episodes            : {s['episodes']}")
+    if "updates" in s:  # what learning happened: PPO updates, and the imitation rounds before them
+        im = s.get("imitation")
+        before = f", after {im['rounds']} imitation rounds ({im['frames']:,} frames)" if im else ""
+        print(f"  updates             : {s['updates']} PPO updates{before}")
     if "frames" in s:  # a frame budget ends with the batch (or imitation round) that reaches it: said, not hidden
         over = max_frames > 0 and s["frames"] > max_frames
         note = f"  (train.max_frames={max_frames:,}: a run stops with the batch that reaches it)" if over else ""

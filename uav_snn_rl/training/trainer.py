@@ -531,6 +531,10 @@ class Trainer(Checkpointing):
         summary = block_summary(rows)
         summary["blocks"] = [b for b in block_table(rows) if b["n"]]
         summary.update({"wall_time_s": round(self.elapsed, 2), "frames": self.frames, "interrupted": interrupted})
+        summary["updates"] = self.updates  # PPO updates; the imitation before them, as it ran (rounds x steps x envs)
+        im = self.cfg.imitation
+        if im.rounds > 0:
+            summary["imitation"] = {"rounds": im.rounds, "frames": im.rounds * im.steps * self.cfg.collector.num_envs}
         if self.cfg.train.final_eval and not interrupted:
             summary["eval_success_rate"] = self.final_evaluation()["success_rate"]
         logger.summary(summary)
