@@ -58,3 +58,23 @@ def test_the_env_bench_yardstick_flies_the_adapters_episodes():
     import bench_env
 
     bench_env.check_same_task(episodes=5)
+
+
+def test_the_memory_cost_is_each_variants_seconds_per_frame_over_none_median_of_interleaved_rounds(monkeypatch):
+    calls = []
+    rates = {"none": [100.0, 90.0, 110.0], "membrane": [80.0, 50.0, 90.0]}
+
+    def fake(name, frames, task="paper", extra=()):
+        variant = extra[0].split("=")[1]
+        calls.append(variant)
+        return rates[variant][sum(v == variant for v in calls) - 1]
+
+    monkeypatch.setattr(bench, "train_frames_per_second", fake)
+    out = bench.memory_cost(["membrane"], frames=16, rounds=3)
+    assert calls == ["none", "membrane"] * 3  # interleaved: both see the same machine
+    assert out == {
+        "snn_fast_train_frames_per_s_memory_none": 100.0,
+        "snn_memory_membrane_cost_per_frame_over_none": 1.25,
+    }
+    with pytest.raises(SystemExit, match="'none' is not a memory variant; choose from membrane, recurrent, adaptive"):
+        bench.memory_cost(["none"], frames=16, rounds=1)

@@ -6,6 +6,7 @@
     python tools/bench.py --quick             # shorter measurements
     python tools/bench.py --compile           # also torch.compile'd inference (one-time compile reported)
     python tools/bench.py --family            # only: SNN fast-preset training frames/s on `full` / on the paper task
+    python tools/bench.py --memory membrane adaptive   # only: training cost per frame with model.memory, over none
 
 The training figures carry a roofline: ``snn_train_roofline_fraction`` is the SNN's fast-preset training
 throughput in dense-equivalent FLOPs (:func:`snn_update_flops_per_frame`) over the host's float32 matmul rate at
@@ -75,12 +76,13 @@ def compose_config(overrides: list[str]):
         return compose(config_name="config", overrides=[*overrides, *QUIET])
 
 
-def train_frames_per_second(name: str, frames: int, task: str = "paper") -> float:
-    """Frames/s of the fast preset's training loop (collection + update, no evaluation) on ``task``."""
+def train_frames_per_second(name: str, frames: int, task: str = "paper", extra: tuple[str, ...] = ()) -> float:
+    """Frames/s of the fast preset's training loop (collection + update, no evaluation) on ``task``; ``extra``:
+    more overrides (``model.memory=membrane``)."""
     from uav_snn_rl.training.trainer import Trainer
 
     overrides = ["experiment=fast", f"model={name}", f"train.max_frames={frames}", "train.eval_every=0"]
-    cfg = compose_config([*overrides, f"task={task}"])
+    cfg = compose_config([*overrides, f"task={task}", *extra])
     with tempfile.TemporaryDirectory() as d:
         trainer = Trainer(cfg, d)
         summary = trainer.run()
@@ -97,6 +99,25 @@ def family_ratio(frames: int, rounds: int) -> dict[str, float]:
     med = {task: sorted(v)[len(v) // 2] for task, v in rates.items()}
     out = {f"snn_fast_train_frames_per_s_{task}": v for task, v in med.items()}
     out["snn_train_full_over_paper"] = med["full"] / med["paper"]
+    return out
+
+
+def memory_cost(variants: list[str], frames: int, rounds: int) -> dict[str, float]:
+    """Issue 36's cost: the SNN's fast-preset training seconds per frame with each ``model.memory`` variant over
+    the memoryless net's (the same T, kernel and batch), in interleaved rounds of one process (the median of
+    each), so all see the same machine; the memoryless rate beside them (the host's figure)."""
+    from uav_snn_rl.models.config import MEMORY
+
+    unknown = [v for v in variants if v not in MEMORY or v == "none"]
+    if unknown:
+        raise SystemExit(f"--memory: {unknown[0]!r} is not a memory variant; choose from {', '.join(MEMORY[1:])}")
+    rates: dict[str, list[float]] = {v: [] for v in ("none", *variants)}
+    for _ in range(rounds):
+        for v in rates:
+            rates[v].append(train_frames_per_second("snn", frames, extra=(f"model.memory={v}",)))
+    med = {v: sorted(r)[len(r) // 2] for v, r in rates.items()}
+    out = {"snn_fast_train_frames_per_s_memory_none": med["none"]}
+    out.update({f"snn_memory_{v}_cost_per_frame_over_none": med["none"] / med[v] for v in variants})
     return out
 
 
@@ -204,7 +225,7 @@ def roofline(train_frames_per_s: float, seconds: float, update_s: float | None =
 
 
 def _family_table(out: dict[str, float]) -> str:
-    return "\n".join(f"{k:<40} {v:>12,.2f}" for k, v in out.items())
+    return "\n".join(f"{k:<48} {v:>12,.2f}" for k, v in out.items())
 
 
 def print_table(out: dict[str, float]) -> None:
@@ -221,6 +242,9 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--no-tune-malloc", action="store_true", help="leave glibc's mmap threshold (the trainer tunes it)")
     ap.add_argument("--family", action="store_true", help="only the SNN's training rate on `full` against the paper's")
+    ap.add_argument(
+        "--memory", nargs="+", metavar="VARIANT", help="only: training cost per frame of these model.memory variants"
+    )
     args = ap.parse_args()
     if not args.no_tune_malloc:
         from uav_snn_rl.runtime import tune_malloc
@@ -228,8 +252,9 @@ def main() -> None:
         tune_malloc()
     if args.threads:
         torch.set_num_threads(args.threads)
-    if args.family:
-        out = family_ratio(16384 if args.quick else 65536, 1 if args.quick else 3)
+    if args.family or args.memory:
+        frames, rounds = (16384, 1) if args.quick else (65536, 3)
+        out = memory_cost(args.memory, frames, rounds) if args.memory else family_ratio(frames, rounds)
         print(json.dumps({k: round(v, 4) for k, v in out.items()}) if args.json else _family_table(out))
         return
     out = inference_rates(0.5 if args.quick else 2.0, args.compile)
