@@ -434,6 +434,19 @@ def test_a_batched_run_is_reported_against_frames_and_updates_not_table_2(tmp_pa
     assert not (run / "figures" / "block_success.png").exists()
     # the one-episode protocol's report keeps its blocks; a run may say how it collected
     assert "Table 2" in write_report(run, collector="episode").read_text()
+    assert "150 training episodes from `episodes.csv`, 81,920 frames in 5 PPO updates;" in text  # the history's
+
+
+def test_a_batched_report_counts_the_imitation_rounds_and_updates_as_the_summary_did(tmp_path):
+    import json
+
+    run = tmp_path / "quad"
+    _write_batched_run(run, [0.999, 0.996, 0.998])
+    summary = {"frames": 135168, "updates": 2, "imitation": {"rounds": 4, "frames": 102400}, "wall_time_s": 52.1}
+    (run / "summary.json").write_text(json.dumps(summary))
+    text = write_report(run).read_text()
+    want = "135,168 frames: 4 imitation rounds (102,400 frames), then 2 PPO updates;"
+    assert f"150 training episodes from `episodes.csv`, {want}" in text
 
 
 def test_the_printed_summary_of_a_batched_run_gives_its_evaluations(tmp_path, capsys):

@@ -138,14 +138,20 @@ def _evaluation_section(run_dir: Path, result: Mapping, fig_dir: Path) -> list[s
 def _batched_markdown(run_dir: Path, ours: list[dict], result: Mapping | None, fig_dir: Path) -> list[str]:
     """A batched run: success against updates and frames, beside the reference log in frames, then its episodes."""
     history = read_eval_history(run_dir) if (run_dir / EVAL_HISTORY_CSV).is_file() else []
-    frames = read_summary(run_dir).get("frames") if (run_dir / SUMMARY_JSON).is_file() else None
-    if frames is None and history:
-        frames = history[-1]["frames"]
+    run = read_summary(run_dir) if (run_dir / SUMMARY_JSON).is_file() else {}
+    frames = run.get("frames", history[-1]["frames"] if history else None)
+    updates = run.get("updates", history[-1]["updates"] if history else None)
+    counted = ""
+    if frames is not None:
+        counted = f", {frames:,} frames"
+        im = run.get("imitation")  # what ran, as the summary counted it: imitation rounds, then PPO updates
+        if im and updates is not None:
+            counted += f": {im['rounds']} imitation rounds ({im['frames']:,} frames), then {updates} PPO updates"
+        elif updates is not None:
+            counted += f" in {updates} PPO updates"
     md = [
         f"# Training report: `{run_dir.name}`\n",
-        f"{len(ours)} training episodes from `{EPISODES_CSV}`"
-        + (f", {frames:,} frames" if frames is not None else "")
-        + (f" in {history[-1]['updates']} updates" if history else "")
+        f"{len(ours)} training episodes from `{EPISODES_CSV}`{counted}"
         + (f"; evaluation from `{EVAL_JSON}`." if result is not None else f"; no `{EVAL_JSON}`.")
         + "\n",
         "A batched preset (`collector=vector`): each update learns from a batch of many environments' steps, not "
