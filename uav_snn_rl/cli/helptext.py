@@ -19,23 +19,8 @@ from pathlib import Path
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 RESOLVER = "uav_help"
-# the config groups each command reads (the others belong to the other command)
-GROUPS = {
-    "train": (
-        "env",
-        "task",
-        "curriculum",
-        "model",
-        "algorithm",
-        "collector",
-        "logger",
-        "runtime",
-        "experiment",
-        "online_ablation",
-        "sweep",
-    ),
-    "eval": ("task",),
-}
+# the config groups each command reads (None: every group of conf/, so a new group shows without an edit here)
+GROUPS: dict[str, tuple[str, ...] | None] = {"train": None, "eval": ("task",)}
 USAGE = {
     "train": "uav-snn-train [group=option ...] [key=value ...]   (-m: a sweep, e.g. -m +sweep=default)",
     "eval": "uav-snn-eval checkpoint=PATH [key=value ...]   (or policy=pd|random, or policy=nir nir=GRAPH.nir)",
@@ -91,11 +76,17 @@ def setting_lines(node: DictConfig, cls, prefix: str = "", skip=("hydra",)) -> l
     return out
 
 
-def _options(group: str) -> str:
+def _groups(command: str) -> dict[str, str]:
+    """``{group: its options}`` a command reads, from the folders of conf/ (Hydra's own ``hydra/`` aside)."""
     from uav_snn_rl.conf import CONF_DIR
 
-    folder = Path(CONF_DIR) / group
-    return ", ".join(sorted(p.stem for p in folder.glob("*.yaml") if p.stem != "__init__"))
+    folders = sorted(p for p in Path(CONF_DIR).iterdir() if p.is_dir() and p.name not in ("hydra", "__pycache__"))
+    wanted = GROUPS[command]
+    return {
+        p.name: ", ".join(sorted(f.stem for f in p.glob("*.yaml")))
+        for p in folders
+        if wanted is None or p.name in wanted
+    }
 
 
 def help_text(command: str, _root_: DictConfig) -> str:
@@ -103,7 +94,7 @@ def help_text(command: str, _root_: DictConfig) -> str:
     if command not in SCHEMAS:
         raise ValueError(f"{RESOLVER}: unknown command {command!r}; known: {', '.join(SCHEMAS)}")
     lines = [f"usage: {USAGE[command]}", "", "== Config groups (group=option) =="]
-    lines += [f"  {group}: {_options(group)}" for group in GROUPS[command]]
+    lines += [f"  {group}: {options}" for group, options in _groups(command).items()]
     lines += ["", "== Settings (key=value as composed now  # what it is) =="]
     lines += setting_lines(_root_, SCHEMAS[command])
     lines += ["", "Hydra's own flags: --hydra-help; the composed config alone: --cfg job"]
